@@ -1,0 +1,198 @@
+"""Reading and validating ``campaign.toml`` (raw-data contract version 1).
+
+The structure is checked against ``schema/campaign.schema.json`` with
+jsonschema (unknown keys are errors: a typo must not be silently ignored);
+what a schema cannot say (ranges in order, paths inside the campaign folder,
+unique names) is checked here. TOML has no line numbers after parsing, so an
+error about a key is located by finding the key's line in the text.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tomllib
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path, PurePosixPath
+
+import jsonschema
+
+from .errors import DataError
+from .records import (BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailplanConfig,
+                      SweepConfig, WindtunnelConfig)
+
+CAMPAIGN_FILE = "campaign.toml"
+
+
+@lru_cache(maxsize=1)
+def _schema() -> dict:
+    text = resources.files("coefpack.pipeline").joinpath("schema/campaign.schema.json").read_text()
+    return json.loads(text)
+
+
+def _line_of_key(text: str, path: tuple) -> int | None:
+    """Best-effort line of the last named key of ``path`` in the TOML text."""
+    keys = [p for p in path if isinstance(p, str)]
+    if not keys:
+        return None
+    pattern = re.compile(rf"^\s*(\[\[?\s*)?{re.escape(keys[-1])}(\s*\]\]?)?\s*(=|$)")
+    section = keys[0] if len(keys) > 1 else None
+    in_section = section is None
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if section is not None and stripped.startswith("["):
+            in_section = stripped.strip("[] ") == section
+            if in_section and len(keys) == 1:
+                return number
+            continue
+        if in_section and pattern.match(line):
+            return number
+    return None
+
+
+def _describe(error: jsonschema.ValidationError) -> tuple[tuple, str]:
+    path = tuple(error.absolute_path)
+    if error.validator == "additionalProperties":
+        allowed = sorted(error.schema.get("properties", {}))
+        unknown = sorted(set(error.instance) - set(allowed))
+        where = ".".join(str(p) for p in path) or "top level"
+        return path + (unknown[0],), (f"unknown key '{unknown[0]}' in [{where}]; "
+                                      f"allowed: {', '.join(allowed)}")
+    if error.validator == "required":
+        where = ".".join(str(p) for p in path) or "top level"
+        return path, f"[{where}]: {error.message}"
+    key = ".".join(str(p) for p in path)
+    return path, f"'{key}': {error.message}"
+
+
+def safe_relative_path(root: Path, value: str, source: str, key: str, line: int | None) -> Path:
+    """Resolve a path named in ``campaign.toml``, refusing anything outside ``root``."""
+    pure = PurePosixPath(value)
+    if pure.is_absolute() or "\\" in value or re.match(r"^[A-Za-z]:", value):
+        raise DataError(source, f"'{key}' = '{value}': paths must be relative to the campaign folder",
+                        line=line)
+    if ".." in pure.parts:
+        raise DataError(source, f"'{key}' = '{value}': '..' would leave the campaign folder",
+                        line=line)
+    full = root / pure
+    resolved = full.resolve()
+    if not resolved.is_relative_to(root.resolve()):
+        raise DataError(source, f"'{key}' = '{value}' links outside the campaign folder", line=line)
+    if not resolved.is_file():
+        raise DataError(source, f"'{key}' = '{value}': no such file in the campaign folder", line=line)
+    return full
+
+
+def load_campaign_config(root: Path) -> CampaignConfig:
+    """Parse and validate ``root/campaign.toml``.
+
+    Raises
+    ------
+    DataError
+        Naming ``campaign.toml``, the line where it can be found, and the key.
+    """
+    root = Path(root)
+    path = root / CAMPAIGN_FILE
+    source = str(path)
+    if not path.is_file():
+        raise DataError(source, "no campaign.toml: a campaign folder must hold one")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise DataError(source, "not valid UTF-8", line=line) from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        match = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+        line = int(match.group(1)) if match else None
+        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
+        if match:
+            message += f" (column {match.group(2)})"
+        raise DataError(source, f"TOML syntax error: {message}", line=line) from None
+
+    validator = jsonschema.Draft202012Validator(_schema())
+    # An unknown key is reported before a missing one: a typo causes both, and
+    # naming the typo is what helps.
+    errors = sorted(validator.iter_errors(doc), key=lambda e: (e.validator != "additionalProperties",
+                                                               list(map(str, e.absolute_path)), e.message))
+    if errors:
+        key_path, message = _describe(errors[0])
+        raise DataError(source, message, line=_line_of_key(text, key_path))
+
+    def line(*keys) -> int | None:
+        return _line_of_key(text, keys)
+
+    def rel(value: str, *keys) -> str:
+        safe_relative_path(root, value, source, ".".join(map(str, keys)), line(*keys))
+        return str(PurePosixPath(value))
+
+    def ordered(pair, *keys) -> tuple[float, float]:
+        lo, hi = float(pair[0]), float(pair[1])
+        if not lo < hi:
+            raise DataError(source, f"'{'.'.join(keys)}' = [{lo:g}, {hi:g}]: the lower bound must be "
+                            "below the upper", line=line(*keys))
+        return lo, hi
+
+    c, b = doc["campaign"], doc["boat"]
+    boat = BoatConfig(E_m=b["E_m"], P_m=b["P_m"], I_m=b["I_m"], J_m=b["J_m"],
+                      geometric_span_m=b["geometric_span_m"],
+                      rho_air_kgm3=b.get("rho_air_kgm3", 1.25),
+                      rho_water_kgm3=b.get("rho_water_kgm3", 1000.0))
+
+    windtunnel = None
+    if "windtunnel" in doc:
+        w = doc["windtunnel"]
+        files = tuple(rel(f, "windtunnel", "files") for f in w["files"])
+        if len(set(files)) != len(files):
+            raise DataError(source, "'windtunnel.files' names a file twice", line=line("windtunnel", "files"))
+        windtunnel = WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
+                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"))
+
+    foils = tuple(FoilConfig(name=f["name"], file=rel(f["file"], "foil", "file")) for f in doc.get("foil", []))
+    _unique([f.name for f in foils], "foil", source, text)
+
+    hull = HullConfig(file=rel(doc["hull"]["file"], "hull", "file")) if "hull" in doc else None
+
+    sailplan = None
+    if "sailplan" in doc:
+        s = doc["sailplan"]
+        file = rel(s["file"], "sailplan", "file")
+        if PurePosixPath(file).suffix.lower() not in (".csv", ".stl", ".obj", ".ply"):
+            raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
+                            ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
+        sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
+                                  mirror_z_m=s.get("mirror_z_m"))
+
+    sweeps = []
+    for s in doc.get("sweep", []):
+        overlap = set(s["inputs"]) & set(s["outputs"])
+        if overlap:
+            raise DataError(source, f"sweep '{s['name']}': {sorted(overlap)} is both an input and an output",
+                            line=line("sweep", "inputs"))
+        sweeps.append(SweepConfig(
+            name=s["name"], file=rel(s["file"], "sweep", "file"),
+            inputs=tuple(s["inputs"]), outputs=tuple(s["outputs"]),
+            moment_point_m=tuple(float(v) for v in s.get("moment_point_m", (0.0, 0.0, 0.0))),
+            vpp_origin_m=tuple(float(v) for v in s.get("vpp_origin_m", (0.0, 0.0, 0.0))),
+            reference_area_m2=s.get("reference_area_m2"),
+            reference_length_m=s.get("reference_length_m"),
+            model=s.get("model")))
+    _unique([s.name for s in sweeps], "sweep", source, text)
+
+    return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,
+                          windtunnel=windtunnel, foils=foils, hull=hull, sailplan=sailplan,
+                          sweeps=tuple(sweeps), qa=doc.get("qa", {}))
+
+
+def _unique(names: list[str], section: str, source: str, text: str) -> None:
+    headers = [n for n, line in enumerate(text.splitlines(), start=1)
+               if re.match(rf"^\s*\[\[\s*{re.escape(section)}\s*\]\]", line)]
+    seen = set()
+    for i, name in enumerate(names):
+        if name in seen:
+            raise DataError(source, f"two [[{section}]] sections are named '{name}'",
+                            line=headers[i] if i < len(headers) else None)
+        seen.add(name)

@@ -1,0 +1,303 @@
+"""Numpy-only numerics shared by every model a pack stores.
+
+This module is imported by the pack reader, so it must never import SciPy,
+scikit-learn, cvxpy or trimesh: a pack has to evaluate with numpy alone.
+
+B-splines are evaluated with the local-support recurrence of de Boor (The NURBS
+Book, algorithms A2.1-A2.2): for each point only the ``k + 1`` basis functions
+of degree ``k`` that are non-zero there are formed, so a tensor product over
+``d`` inputs costs ``(k + 1)**d`` products per point whatever the grid size.
+Outside the knot range the end polynomials are continued (as SciPy's
+``BSpline(extrapolate=True)``); whether that is allowed is decided by the
+caller's validity check, not here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+# Points per chunk in tensor evaluation: bounds the (n, (k+1)**d, n_out) gather.
+_CHUNK = 16384
+
+
+class OutOfRangeError(ValueError):
+    """An evaluation point lies outside a model's validity range."""
+
+
+class FlaggedArray(np.ndarray):
+    """An ndarray that carries the boolean mask of extrapolated points.
+
+    Returned by evaluations called with ``extrapolate=True``; ``.extrapolated``
+    is True where the point lay outside the model's validity range.
+    """
+
+    extrapolated: np.ndarray
+
+    def __new__(cls, values: np.ndarray, extrapolated: np.ndarray) -> "FlaggedArray":
+        obj = np.asarray(values).view(cls)
+        obj.extrapolated = np.broadcast_to(np.asarray(extrapolated, dtype=bool), obj.shape).copy()
+        return obj
+
+    def __array_finalize__(self, obj) -> None:  # keeps the attribute on views
+        if obj is not None:
+            self.extrapolated = getattr(obj, "extrapolated", None)
+
+
+class Evaluation(dict):
+    """A mapping of output name to array, plus the ``extrapolated`` mask."""
+
+    def __init__(self, values: Mapping[str, np.ndarray], extrapolated: np.ndarray):
+        super().__init__(values)
+        self.extrapolated = np.asarray(extrapolated, dtype=bool)
+
+
+# --------------------------------------------------------------------------- #
+# B-spline basis
+# --------------------------------------------------------------------------- #
+def find_span(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
+    """Index ``i`` of the knot interval ``[t_i, t_{i+1})`` holding each ``x``.
+
+    Clamped to the interior intervals ``degree .. n_basis - 1`` so that points
+    at (or beyond) the ends use the end polynomial pieces.
+    """
+    n_basis = knots.size - degree - 1
+    span = np.searchsorted(knots, x, side="right") - 1
+    return np.clip(span, degree, n_basis - 1)
+
+
+def local_basis(x: np.ndarray, knots: np.ndarray, degree: int, span: np.ndarray) -> np.ndarray:
+    """The ``degree + 1`` non-zero basis values at each point, shape ``(n, degree + 1)``.
+
+    Column ``r`` belongs to basis function ``span - degree + r``.
+    """
+    n = x.shape[0]
+    basis = np.zeros((n, degree + 1))
+    basis[:, 0] = 1.0
+    left = np.empty((n, degree + 1))
+    right = np.empty((n, degree + 1))
+    for j in range(1, degree + 1):
+        left[:, j] = x - knots[span + 1 - j]
+        right[:, j] = knots[span + j] - x
+        saved = np.zeros(n)
+        for r in range(j):
+            denom = right[:, r + 1] + left[:, j - r]
+            temp = basis[:, r] / denom
+            basis[:, r] = saved + right[:, r + 1] * temp
+            saved = left[:, j - r] * temp
+        basis[:, j] = saved
+    return basis
+
+
+def local_basis_derivative(x: np.ndarray, knots: np.ndarray, degree: int, span: np.ndarray) -> np.ndarray:
+    """First derivative of the ``degree + 1`` non-zero basis functions at each point."""
+    if degree == 0:
+        return np.zeros((x.shape[0], 1))
+    lower = local_basis(x, knots, degree - 1, span)  # functions span-degree+1 .. span
+    padded = np.zeros((x.shape[0], degree + 2))
+    padded[:, 1:-1] = lower
+    out = np.empty((x.shape[0], degree + 1))
+    for r in range(degree + 1):
+        j = span - degree + r
+        d1 = knots[j + degree] - knots[j]
+        d2 = knots[j + degree + 1] - knots[j + 1]
+        # A zero-length support only occurs with repeated knots, where the
+        # matching lower-degree function is identically zero.
+        a = np.divide(padded[:, r], d1, out=np.zeros_like(d1, dtype=float), where=d1 > 0)
+        b = np.divide(padded[:, r + 1], d2, out=np.zeros_like(d2, dtype=float), where=d2 > 0)
+        out[:, r] = degree * (a - b)
+    return out
+
+
+@dataclass(frozen=True)
+class TensorBSpline:
+    """A tensor-product B-spline ``R^d -> R^m`` stored as knots and coefficients.
+
+    Parameters
+    ----------
+    knots : sequence of 1-D arrays, one per input
+        Full knot vectors (boundary knots repeated ``degree + 1`` times).
+    degrees : sequence of int, one per input
+    coefficients : ndarray, shape ``(n_1, ..., n_d, m)``
+        ``n_i = len(knots[i]) - degrees[i] - 1``.
+    """
+
+    knots: tuple
+    degrees: tuple
+    coefficients: np.ndarray
+
+    def __post_init__(self) -> None:
+        knots = tuple(np.asarray(k, dtype=float) for k in self.knots)
+        degrees = tuple(int(k) for k in self.degrees)
+        coef = np.asarray(self.coefficients, dtype=float)
+        if len(knots) != len(degrees) or coef.ndim != len(knots) + 1:
+            raise ValueError("TensorBSpline: knots, degrees and coefficient dimensions disagree")
+        for i, (t, k) in enumerate(zip(knots, degrees)):
+            if coef.shape[i] != t.size - k - 1:
+                raise ValueError(f"TensorBSpline: input {i} has {coef.shape[i]} coefficients, "
+                                 f"knots and degree give {t.size - k - 1}")
+            if np.any(np.diff(t) < 0):
+                raise ValueError(f"TensorBSpline: knots of input {i} are not sorted")
+        object.__setattr__(self, "knots", knots)
+        object.__setattr__(self, "degrees", degrees)
+        object.__setattr__(self, "coefficients", coef)
+
+    @property
+    def n_inputs(self) -> int:
+        return len(self.knots)
+
+    @property
+    def n_outputs(self) -> int:
+        return self.coefficients.shape[-1]
+
+    def evaluate(self, points: np.ndarray, gradient: bool = False):
+        """Values at ``points`` (shape ``(n, d)``), shape ``(n, m)``.
+
+        With ``gradient=True`` also returns the Jacobian, shape ``(n, m, d)``.
+        """
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        n = points.shape[0]
+        values = np.empty((n, self.n_outputs))
+        jac = np.empty((n, self.n_outputs, self.n_inputs)) if gradient else None
+        for start in range(0, n, _CHUNK):
+            sl = slice(start, min(start + _CHUNK, n))
+            v, g = self._evaluate_chunk(points[sl], gradient)
+            values[sl] = v
+            if gradient:
+                jac[sl] = g
+        return (values, jac) if gradient else values
+
+    def _evaluate_chunk(self, pts: np.ndarray, gradient: bool):
+        n = pts.shape[0]
+        d = self.n_inputs
+        shape = self.coefficients.shape[:-1]
+        flat_coef = self.coefficients.reshape(-1, self.n_outputs)
+        bases, derivs, index = [], [], []
+        for i in range(d):
+            x, t, k = pts[:, i], self.knots[i], self.degrees[i]
+            span = find_span(x, t, k)
+            bases.append(local_basis(x, t, k, span))
+            if gradient:
+                derivs.append(local_basis_derivative(x, t, k, span))
+            index.append(span[:, None] - k + np.arange(k + 1)[None, :])
+
+        # Flat coefficient index and weight of every local tensor term.
+        strides = np.cumprod((1,) + shape[::-1])[:-1][::-1]
+        flat_idx = np.zeros((n, 1), dtype=np.int64)
+        weight = np.ones((n, 1))
+        for i in range(d):
+            flat_idx = (flat_idx[:, :, None] + index[i][:, None, :] * strides[i]).reshape(n, -1)
+            weight = (weight[:, :, None] * bases[i][:, None, :]).reshape(n, -1)
+        gathered = flat_coef[flat_idx]  # (n, terms, m)
+        values = np.einsum("nt,ntm->nm", weight, gathered)
+        if not gradient:
+            return values, None
+        jac = np.empty((n, self.n_outputs, d))
+        for j in range(d):
+            w = np.ones((n, 1))
+            for i in range(d):
+                f = derivs[i] if i == j else bases[i]
+                w = (w[:, :, None] * f[:, None, :]).reshape(n, -1)
+            jac[:, :, j] = np.einsum("nt,ntm->nm", w, gathered)
+        return values, jac
+
+    def to_dict(self) -> dict:
+        return {
+            "degrees": list(self.degrees),
+            "knots": [t.tolist() for t in self.knots],
+            "coefficient_shape": list(self.coefficients.shape),
+            "coefficients": self.coefficients.ravel().tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "TensorBSpline":
+        coef = np.asarray(doc["coefficients"], dtype=float).reshape(doc["coefficient_shape"])
+        return cls(tuple(doc["knots"]), tuple(doc["degrees"]), coef)
+
+
+# --------------------------------------------------------------------------- #
+# Validity ranges
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class Validity:
+    """Where a model may be evaluated: a box, optionally cut to the data's convex hull.
+
+    The hull is stored as half-spaces ``A @ x_scaled + b <= 0`` (Qhull's
+    ``equations``) in coordinates scaled to the unit box, so a reader needs
+    no SciPy to test it.
+    """
+
+    names: tuple
+    lower: np.ndarray
+    upper: np.ndarray
+    hull_equations: np.ndarray | None = None
+    tolerance: float = 1e-9
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "names", tuple(self.names))
+        object.__setattr__(self, "lower", np.asarray(self.lower, dtype=float))
+        object.__setattr__(self, "upper", np.asarray(self.upper, dtype=float))
+        if self.hull_equations is not None:
+            object.__setattr__(self, "hull_equations", np.asarray(self.hull_equations, dtype=float))
+
+    def scale(self, points: np.ndarray) -> np.ndarray:
+        span = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
+        return (points - self.lower) / span
+
+    def outside(self, points: np.ndarray) -> np.ndarray:
+        """Boolean mask, True where a point (row of ``points``) lies outside."""
+        points = np.atleast_2d(points)
+        s = self.scale(points)
+        out = np.any((s < -self.tolerance) | (s > 1 + self.tolerance), axis=1)
+        if self.hull_equations is not None and self.hull_equations.size:
+            a, b = self.hull_equations[:, :-1], self.hull_equations[:, -1]
+            out |= np.any(s @ a.T + b > 1e-7, axis=1)
+        return out
+
+    def check(self, points: np.ndarray, extrapolate: bool, model: str) -> np.ndarray:
+        """Raise :class:`OutOfRangeError` for points outside, unless ``extrapolate``.
+
+        Returns the mask of points outside (all False when it did not raise
+        with ``extrapolate=False``).
+        """
+        mask = self.outside(points)
+        if mask.any() and not extrapolate:
+            points = np.atleast_2d(points)
+            first = int(np.flatnonzero(mask)[0])
+            where = ", ".join(f"{n}={v:g}" for n, v in zip(self.names, points[first]))
+            ranges = ", ".join(f"{n} in [{lo:g}, {hi:g}]"
+                               for n, lo, hi in zip(self.names, self.lower, self.upper))
+            hull = " and the data's convex hull" if self.hull_equations is not None else ""
+            raise OutOfRangeError(
+                f"{model}: {int(mask.sum())} point(s) outside the validity range "
+                f"({ranges}{hull}); first at {where}. Pass extrapolate=True to "
+                f"evaluate anyway (the result is then marked).")
+        return mask
+
+    def to_dict(self) -> dict:
+        doc = {"inputs": list(self.names), "lower": self.lower.tolist(), "upper": self.upper.tolist()}
+        if self.hull_equations is not None:
+            doc["hull_equations"] = self.hull_equations.tolist()
+        return doc
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "Validity":
+        eq = doc.get("hull_equations")
+        return cls(tuple(doc["inputs"]), np.asarray(doc["lower"]), np.asarray(doc["upper"]),
+                   None if eq is None else np.asarray(eq))
+
+
+def broadcast_inputs(names: Sequence[str], values: Sequence) -> tuple[np.ndarray, tuple]:
+    """Broadcast named inputs to one shape; return ``(points (n, d), shape)``.
+
+    Raises ValueError naming the input when a value is not finite.
+    """
+    arrays = [np.asarray(v, dtype=float) for v in values]
+    for name, a in zip(names, arrays):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: inputs must be finite numbers")
+    arrays = np.broadcast_arrays(*arrays)
+    shape = arrays[0].shape
+    return np.stack([a.ravel() for a in arrays], axis=1), shape

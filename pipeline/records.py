@@ -1,0 +1,178 @@
+"""Typed records passed between ingest, the fitting stages and the pack writer.
+
+Configuration records mirror ``campaign.toml`` (see docs/raw-data.md); table
+records carry a validated pandas DataFrame in canonical units together with the
+source file and the line number of every row, so that any later stage can still
+point a user at the offending line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+
+# --------------------------------------------------------------------------- #
+# campaign.toml
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class BoatConfig:
+    """``[boat]``: rig dimensions (seed 000 eq. 5) and fluid densities, SI."""
+
+    E_m: float
+    P_m: float
+    I_m: float
+    J_m: float
+    geometric_span_m: float
+    rho_air_kgm3: float = 1.25
+    rho_water_kgm3: float = 1000.0
+
+    @property
+    def reference_area_m2(self) -> float:
+        """Full-scale reference sail area ``A_ref = 0.5 (E P + I J)`` (seed 000 eq. 5)."""
+        return 0.5 * (self.E_m * self.P_m + self.I_m * self.J_m)
+
+
+@dataclass(frozen=True)
+class WindtunnelConfig:
+    files: tuple[str, ...]
+    model_scale: float
+    linear_awa_deg: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class FoilConfig:
+    name: str
+    file: str
+
+
+@dataclass(frozen=True)
+class HullConfig:
+    file: str
+
+
+@dataclass(frozen=True)
+class SailplanConfig:
+    file: str
+    twist_deg: tuple[float, float]
+    mirror_z_m: float | None = None
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    name: str
+    file: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    moment_point_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    vpp_origin_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    reference_area_m2: float | None = None
+    reference_length_m: float | None = None
+    model: str | None = None  # force a surface family ("spline", "rbf", "polynomial")
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """The whole of ``campaign.toml``, validated. Absent sections are ``None`` / empty."""
+
+    name: str
+    title: str
+    synthetic: bool
+    boat: BoatConfig
+    windtunnel: WindtunnelConfig | None = None
+    foils: tuple[FoilConfig, ...] = ()
+    hull: HullConfig | None = None
+    sailplan: SailplanConfig | None = None
+    sweeps: tuple[SweepConfig, ...] = ()
+    qa: dict = field(default_factory=dict)  # [qa] gates, as written (see docs/qa.md)
+
+
+# --------------------------------------------------------------------------- #
+# Validated tables
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class Table:
+    """One validated CSV file.
+
+    ``frame`` holds canonical column names and units (``awa_deg``, ``u_mps``,
+    ``fly_mm`` ...). ``lines`` is the 1-based line number in ``path`` of each
+    row, for error messages and QA reports. ``path`` is relative to the
+    campaign folder.
+    """
+
+    path: str
+    frame: pd.DataFrame
+    lines: np.ndarray
+    kind: str = ""  # "windtunnel-forces", "windtunnel-coefficients", "foil", "hull", "sailplan", "sweep"
+
+    def line_of(self, row: int) -> int:
+        return int(self.lines[row])
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """A row the pipeline left out on purpose, with the reason (reported in QA)."""
+
+    path: str
+    line: int
+    case_id: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class Sailplan:
+    """Sail-plan geometry for the vortex-lattice stage: sections or a mesh file."""
+
+    path: str
+    sections: pd.DataFrame | None  # columns of the contract, rows foot to head per surface
+    mesh_path: str | None = None   # absolute path of an .stl/.obj/.ply to slice instead
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """Everything ingest validated: the configuration and one table per file."""
+
+    root: str
+    config: CampaignConfig
+    windtunnel: tuple[Table, ...] = ()
+    foils: dict = field(default_factory=dict)      # foil name -> Table
+    hull: Table | None = None
+    sailplan: Sailplan | None = None
+    sweeps: dict = field(default_factory=dict)     # sweep name -> Table
+    exclusions: tuple[Exclusion, ...] = ()
+    raw_sha256: dict = field(default_factory=dict)  # relative path -> sha256 of the raw bytes
+
+
+# --------------------------------------------------------------------------- #
+# Stage outputs
+# --------------------------------------------------------------------------- #
+@dataclass(frozen=True)
+class TwistRates:
+    """Twist rates from the vortex-lattice solver (seed 000 eq. 9-10)."""
+
+    dcd_dtwist_per_deg: float
+    dvce_dtwist_per_deg: float
+    dcd_dtwist_stderr: float
+    dvce_dtwist_stderr: float
+    cl_ref: float
+    awa_deg: float
+    r2_cd: float
+    r2_vce: float
+
+
+@dataclass(frozen=True)
+class StageOutput:
+    """What a fitting stage hands to the pack writer.
+
+    ``models`` maps a model key (``"aero/upwind"``, ``"foil/daggerboard"``,
+    ``"hull"``, ``"surface/bem-sails"``) to its JSON document, which the
+    matching reader class in ``pipeline/pack/models`` loads. ``qa`` maps a QA
+    key to a JSON document for the report. Documents hold only JSON types
+    (no NaN: the writer refuses them).
+    """
+
+    models: dict = field(default_factory=dict)
+    qa: dict = field(default_factory=dict)
+    notes: tuple[str, ...] = ()

@@ -1,0 +1,59 @@
+"""Unit suffixes of the raw-data contract and conversion to canonical units.
+
+A dimensional column name ends in its unit (``u_mps``, ``fly_mm``). The
+contract fixes one canonical unit per required column; any other suffix of the
+same dimension is converted on read (``u_kts`` -> ``u_mps``, ``leeway_rad`` ->
+``leeway_deg``, ``fly_m`` -> ``fly_mm``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Unit:
+    suffix: str
+    dimension: str
+    to_si: float  # multiply a value in this unit by to_si to get SI
+
+
+UNITS: dict[str, Unit] = {u.suffix: u for u in (
+    Unit("deg", "angle", math.pi / 180.0),
+    Unit("rad", "angle", 1.0),
+    Unit("mps", "speed", 1.0),
+    Unit("kts", "speed", 1852.0 / 3600.0),
+    Unit("m", "length", 1.0),
+    Unit("mm", "length", 1e-3),
+    Unit("m2", "area", 1.0),
+    Unit("m3", "volume", 1.0),
+    Unit("n", "force", 1.0),
+    Unit("nm", "moment", 1.0),
+    Unit("kgm3", "density", 1.0),
+)}
+
+
+def split_unit(column: str) -> tuple[str, str | None]:
+    """Split ``"u_mps"`` into ``("u", "mps")``; ``("cl", None)`` without a suffix."""
+    stem, sep, suffix = column.rpartition("_")
+    if sep and stem:
+        return stem, suffix
+    return column, None
+
+
+def conversion_factor(source: str, target: str) -> float:
+    """Factor that converts a value in unit ``source`` to unit ``target``.
+
+    Raises ValueError when the units are unknown or of different dimensions.
+    """
+    a, b = UNITS.get(source), UNITS.get(target)
+    if a is None or b is None:
+        raise ValueError(f"unknown unit suffix '{source if a is None else target}'")
+    if a.dimension != b.dimension:
+        raise ValueError(f"'{source}' is a {a.dimension}, '{target}' a {b.dimension}")
+    return a.to_si / b.to_si
+
+
+def known_suffixes() -> str:
+    return ", ".join(f"_{s}" for s in UNITS)

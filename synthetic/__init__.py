@@ -1,0 +1,13 @@
+"""Seeded generator of the synthetic demo campaign ``raw_data/nacra17-demo/``.
+
+* :mod:`coefpack.synthetic.nacra17`: the physical models (sails, foils, hull,
+  sail plan) with Nacra 17 proportions, seed 000;
+* :mod:`coefpack.synthetic.ac75`: the AC75-style trim-sweep model, seed 001;
+* :mod:`coefpack.synthetic.write`: deterministic writers, ``generate(out_dir)``.
+
+Regenerate byte-identically with ``python -m coefpack.synthetic raw_data/nacra17-demo``.
+"""
+
+from .write import generate
+
+__all__ = ["generate"]
