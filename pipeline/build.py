@@ -25,6 +25,8 @@ from .units import UNITS, split_unit
 
 log = logging.getLogger("coefpack.build")
 
+STAGES = ("twist", "aero", "foils", "hull", "sweeps")  # in run order: twist feeds aero
+
 PACKAGES = ("numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema")
 UNIT_NAMES = {"deg": "deg", "rad": "rad", "mps": "m/s", "kts": "kn", "m": "m", "mm": "mm", "m2": "m^2",
               "m3": "m^3", "n": "N", "nm": "N m", "kgm3": "kg/m^3"}
@@ -70,12 +72,18 @@ class Build:
         Stage cache folder; ``None`` runs every stage.
     progress : bool
         Show a progress bar over the stages.
+    stages : collection of str, optional
+        Run only these of ``STAGES``; the others are recorded as missing.
     """
 
-    def __init__(self, campaign_dir, cache_dir=None, progress: bool = False):
+    def __init__(self, campaign_dir, cache_dir=None, progress: bool = False, stages=None):
         self.campaign_dir = Path(campaign_dir)
         self.cache = StageCache(cache_dir)
         self.progress = progress
+        unknown = set(stages or ()) - set(STAGES)
+        if unknown:
+            raise ValueError(f"unknown stages {sorted(unknown)}; known: {', '.join(STAGES)}")
+        self.stages = tuple(STAGES if stages is None else stages)
 
     # -- stage runner ------------------------------------------------------------
     def _run(self, result: BuildResult, label: str, module: str, inputs: dict, settings: dict, fn):
@@ -101,6 +109,9 @@ class Build:
         tasks = []  # (label, callable) in a fixed order: twist feeds aero
 
         def available(stage: str) -> bool:
+            if stage not in self.stages:
+                result.missing.append({"stage": stage, "reason": "not selected for this build"})
+                return False
             if find_spec(f"coefpack.pipeline.stages.{stage}") is None:
                 result.missing.append({"stage": stage, "reason": "this coefpack version has no such stage"})
                 return False
@@ -268,7 +279,7 @@ def _settings(cfg) -> dict:
     return doc
 
 
-def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False) -> tuple[Path, BuildResult]:
+def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, stages=None) -> tuple[Path, BuildResult]:
     """Build ``campaign_dir`` and install the pack atomically at ``out_dir``.
 
     Returns the pack folder and the build result. On any error nothing is
@@ -277,7 +288,7 @@ def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False) -
     from .pack.verify import verify_folder
     from .pack.writer import write_atomic
 
-    result = Build(campaign_dir, cache_dir=cache_dir, progress=progress).run()
+    result = Build(campaign_dir, cache_dir=cache_dir, progress=progress, stages=stages).run()
     failed = [g for g in result.gates if g["status"] == "failed" and g["on_fail"] == "error"]
     if failed:
         raise CoefpackError("QA gate failed: " + "; ".join(g["message"] for g in failed))

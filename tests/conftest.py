@@ -118,7 +118,7 @@ sys.meta_path.insert(0, _Block())
 """
 
 
-def run_blocked(code: str, blocked: set[str]) -> subprocess.CompletedProcess:
+def run_blocked(code: str, blocked: set[str], cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``code`` in a fresh interpreter where the ``blocked`` top-level packages cannot be imported."""
     return subprocess.run([sys.executable, "-c", BLOCKER.format(blocked=sorted(blocked)) + code],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, cwd=cwd)
