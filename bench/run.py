@@ -1,0 +1,123 @@
+"""Run every benchmark and record the figures with a description of the machine.
+
+    python bench/run.py --out bench/results.json      (what `make bench` does)
+
+Each ``bench/bench_<area>.py`` has ``run() -> dict`` of JSON-able figures.
+The build itself is timed here: `make fits` from clean (a fresh output and
+cache folder) and a no-op `make fits` (nothing changed, nothing rebuilt).
+Timings are wall-clock medians of a few repetitions on an otherwise idle
+machine; compare figures only between runs on the same machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gib = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem_gib = round(int(line.split()[1]) / 2**20, 1)
+    except OSError:
+        pass
+    blas = []
+    try:
+        from threadpoolctl import threadpool_info
+
+        import numpy  # noqa: F401  (loads the BLAS that threadpoolctl reports)
+
+        blas = [{k: i.get(k) for k in ("internal_api", "version", "num_threads", "architecture")}
+                for i in threadpool_info()]
+    except ImportError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "memory_gib": mem_gib, "os": platform.platform(),
+            "python": platform.python_version(), "blas": blas,
+            "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE")}
+
+
+def _median_seconds(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return round(statistics.median(times), 4)
+
+
+def bench_build() -> dict:
+    coefpack = [sys.executable, "-m", "coefpack.pipeline.cli", "-q"]
+    out = {}
+    for toml in sorted((ROOT / "raw_data").glob("*/campaign.toml")):
+        name = toml.parent.name
+        with tempfile.TemporaryDirectory() as tmp:
+            def clean_build():
+                shutil.rmtree(Path(tmp) / "cache", ignore_errors=True)
+                subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
+                                           f"{tmp}/cache"], check=True)
+
+            def cached_build():
+                subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
+                                           f"{tmp}/cache"], check=True)
+
+            out[name] = {"build_from_clean_s": _median_seconds(clean_build, 2),
+                         "build_all_stages_cached_s": _median_seconds(cached_build, 3)}
+    subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True)
+    out["make_fits_noop_s"] = _median_seconds(
+        lambda: subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True, capture_output=True), 5)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
+    parser.add_argument("--only", nargs="*", help="run only these areas (build, panel, aero, ...)")
+    args = parser.parse_args()
+
+    results = {"machine": machine(), "results": {}}
+    areas = {"build": bench_build}
+    for path in sorted((ROOT / "bench").glob("bench_*.py")):
+        spec = importlib.util.spec_from_file_location(path.stem, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        areas[path.stem.removeprefix("bench_")] = module.run
+    for area, run in areas.items():
+        if args.only and area not in args.only:
+            continue
+        print(f"bench {area} ...", flush=True)
+        start = time.perf_counter()
+        results["results"][area] = run()
+        print(f"  {time.perf_counter() - start:.1f} s: {json.dumps(results['results'][area])[:300]}", flush=True)
+    if args.only and args.out.exists():  # keep the other areas' last figures
+        previous = json.loads(args.out.read_text())
+        previous["results"].update(results["results"])
+        previous["machine"] = results["machine"]
+        results = previous
+    args.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
