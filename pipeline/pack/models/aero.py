@@ -1,0 +1,213 @@
+"""Reader of an ``aero`` model document: smoothed sail coefficients and the depowering model.
+
+numpy and :mod:`coefpack.pipeline.pack.numerics` only (a pack evaluates
+without SciPy, scikit-learn or cvxpy). The document is written by
+:func:`coefpack.pipeline.stages.aero.fit_aero`; docs/aero.md derives the
+formulas. In short, at apparent wind angle ``AWA`` (deg):
+
+* ``cl, cd, ml, md, ms``: smoothed wind-tunnel curves (1-D B-splines);
+  ``cs``: a constant (seed 000 sec. 4.2);
+* ``vce = md / cl * sqrt(A_ref) / S_G``: height of the centre of effort of the
+  lift over the geometric span ``S_G`` (eq. 10);
+* ``sailed(AWA, flat, twist)``: eq. 11-13 with the induced drag scaled by the
+  square of the lift carried::
+
+      cl, cs, ml, md, ms  -> value * flat
+      cd                  -> cd - CE cl**2 (1 - flat**2) + dcd/dtwist * twist
+      vce                 -> vce + dvce/dtwist * twist
+      dz_ce_m             =  S_G * dvce/dtwist * twist     (lever of eq. 15-16)
+
+  The moments are the flat-scaled tunnel moments; the lowering of the centre
+  of effort by twist enters the VPP through eq. 15-16 (``dz_ce_m``) in the
+  boat axes, so it is not also added to ``md``/``ml`` here.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from coefpack.pipeline import errors
+from coefpack.pipeline.pack import numerics
+
+SMOOTHED = ("cl", "cd", "ml", "md", "ms")
+OUTPUTS = ("cl", "cd", "cs", "ml", "md", "ms", "vce")
+
+
+class AeroModel:
+    """Smoothed 6-DOF sail coefficients of one sail set, effective span and depowering.
+
+    Build with :meth:`from_dict`. Attributes (read-only):
+
+    sail_set : str
+    validity : numerics.Validity
+        AWA range of the wind-tunnel points, deg.
+    effective_span_m, effective_span_stderr_m : float
+        ``S_E`` (eq. 6), m.
+    ce, ce_stderr : float
+        Induced-drag factor ``CE`` (eq. 7), dimensionless.
+    span_ratio, span_ratio_stderr : float
+        ``S_E / S_G`` (eq. 8).
+    span_source : str
+        Sail set whose linear range gave ``S_E`` (this one, or the one with
+        points there when this set has too few).
+    reference_area_m2, geometric_span_m : float
+        ``A_ref`` (eq. 5) and ``S_G``, full scale.
+    cs, cs_stderr : float
+        The averaged spanwise-force coefficient and its standard error.
+    """
+
+    def __init__(self, doc: Mapping):
+        self._doc = doc
+        self.sail_set = str(doc["sail_set"])
+        self.name = f"aero/{self.sail_set}"
+        self.validity = numerics.Validity.from_dict(doc["validity"])
+        self._curves = {c: numerics.TensorBSpline.from_dict(doc["curves"][c]) for c in SMOOTHED}
+        self.cs = float(doc["cs"]["value"])
+        self.cs_stderr = float(doc["cs"]["stderr"])
+        self.reference_area_m2 = float(doc["reference_area_m2"])
+        self.geometric_span_m = float(doc["geometric_span_m"])
+        self._vce_scale = float(doc["vce"]["scale"])
+        span = doc["effective_span"]
+        self.effective_span_m = float(span["effective_span_m"])
+        self.effective_span_stderr_m = float(span["effective_span_stderr_m"])
+        self.ce = float(span["ce"])
+        self.ce_stderr = float(span["ce_stderr"])
+        self.span_ratio = float(span["span_ratio"])
+        self.span_ratio_stderr = float(span["span_ratio_stderr"])
+        self.span_source = str(span["source_sail_set"])
+        self._twist = dict(doc["twist"])
+        self.units = dict(doc.get("units", {}))
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "AeroModel":
+        """Load a model document (``models/aero-<sail_set>.json`` of a pack)."""
+        if doc.get("kind") != "aero":
+            raise errors.PackError(f"not an aero model document (kind {doc.get('kind')!r})")
+        return cls(doc)
+
+    def __repr__(self) -> str:
+        return (f"AeroModel({self.sail_set!r}, S_E={self.effective_span_m:.3f} m from "
+                f"{self.span_source!r}, AWA {self.validity.lower[0]:g}-{self.validity.upper[0]:g} deg)")
+
+    # ------------------------------------------------------------------ twist
+    @property
+    def has_twist_rates(self) -> bool:
+        """Whether the vortex-lattice twist rates (eq. 9-10) are in the pack."""
+        return bool(self._twist.get("available"))
+
+    def _rate(self, key: str) -> float:
+        if not self.has_twist_rates:
+            raise errors.ModelMissingError(
+                f"{self.name}: {key} is not in this pack: {self._twist.get('missing_reason', 'no reason given')}. "
+                f"The twist rates come from the vortex-lattice stage (seed 000 eq. 9-10); "
+                f"sailed() works with twist_deg = 0 without them.")
+        return float(self._twist[key])
+
+    @property
+    def dcd_dtwist_per_deg(self) -> float:
+        """``dcd/dtwist`` (eq. 9), 1/deg. Raises ``ModelMissingError`` when absent."""
+        return self._rate("dcd_dtwist_per_deg")
+
+    @property
+    def dvce_dtwist_per_deg(self) -> float:
+        """``dvce/dtwist`` (eq. 10), fraction of ``S_G`` per deg. Raises ``ModelMissingError`` when absent."""
+        return self._rate("dvce_dtwist_per_deg")
+
+    @property
+    def twist_rates(self) -> dict:
+        """Everything the vortex-lattice stage stored (rates, standard errors, reference state)."""
+        self._rate("dcd_dtwist_per_deg")
+        return {k: v for k, v in self._twist.items() if k != "available"}
+
+    def twist_moment_arm_m(self, twist_deg) -> np.ndarray:
+        """Height change of the centre of effort by twist, ``S_G dvce/dtwist twist``, m.
+
+        The lever of seed 000 eq. 15-16: ``M_x' += F_y' * arm``, ``M_y' += F_x' * arm``
+        (the paper's ``S_E`` there is defined as headboard to water, i.e. ``S_G``,
+        the length ``vce`` is normalized by). Zero twist needs no rates.
+        """
+        t = np.asarray(twist_deg, float)
+        if not np.any(t != 0):
+            return np.zeros_like(t)
+        return self.geometric_span_m * self.dvce_dtwist_per_deg * t
+
+    # ------------------------------------------------------------ evaluation
+    def _tunnel(self, awa: np.ndarray) -> dict:
+        pts = awa.reshape(-1, 1)
+        out = {c: self._curves[c].evaluate(pts)[:, 0].reshape(awa.shape) for c in SMOOTHED}
+        out["cs"] = np.full(awa.shape, self.cs)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out["vce"] = self._vce_scale * out["md"] / out["cl"]
+        return out
+
+    def coefficients(self, awa_deg, *, extrapolate: bool = False) -> numerics.Evaluation:
+        """Smoothed wind-tunnel coefficients at ``awa_deg`` (deg).
+
+        Returns
+        -------
+        numerics.Evaluation
+            ``cl, cd, cs, ml, md, ms`` (dimensionless) and ``vce`` (fraction
+            of ``geometric_span_m``), arrays of the input's shape, plus the
+            ``extrapolated`` mask.
+
+        Raises
+        ------
+        numerics.OutOfRangeError
+            Angles outside the wind-tunnel range unless ``extrapolate=True``.
+        """
+        pts, shape = numerics.broadcast_inputs(("awa_deg",), (awa_deg,))
+        mask = self.validity.check(pts, extrapolate, self.name)
+        out = self._tunnel(pts[:, 0].reshape(shape))
+        return numerics.Evaluation({k: out[k] for k in OUTPUTS}, mask.reshape(shape))
+
+    def sailed(self, awa_deg, flat, twist_deg, *, extrapolate: bool = False) -> numerics.Evaluation:
+        """Depowered coefficients (seed 000 eq. 9-13, induced drag as derived in docs/aero.md).
+
+        Parameters
+        ----------
+        awa_deg : array_like
+            Apparent wind angle, deg.
+        flat : array_like
+            Linear lift reduction in ``[0, 1]`` (flattening or traveller).
+        twist_deg : array_like
+            Twist added to the wind-tunnel trim, deg. Non-zero needs the twist rates.
+
+        Returns
+        -------
+        numerics.Evaluation
+            ``cl, cd, cs, ml, md, ms, vce`` and ``dz_ce_m`` (eq. 15-16 lever, m),
+            broadcast over the inputs. ``flat = 1, twist_deg = 0`` gives exactly
+            :meth:`coefficients`.
+
+        Raises
+        ------
+        numerics.OutOfRangeError
+            AWA outside the data or ``flat`` outside ``[0, 1]``, unless ``extrapolate``.
+        errors.ModelMissingError
+            Non-zero twist without twist rates in the pack.
+        """
+        pts, shape = numerics.broadcast_inputs(("awa_deg", "flat", "twist_deg"), (awa_deg, flat, twist_deg))
+        awa, fl, tw = (pts[:, i].reshape(shape) for i in range(3))
+        mask = self.validity.check(pts[:, :1], extrapolate, self.name).reshape(shape)
+        flat_out = (fl < 0.0) | (fl > 1.0)
+        if flat_out.any() and not extrapolate:
+            raise numerics.OutOfRangeError(
+                f"{self.name}: flat must lie in [0, 1] (got {fl[flat_out].ravel()[0]:g}); "
+                f"pass extrapolate=True to evaluate anyway (the result is then marked)")
+        mask = mask | flat_out
+        twisted = np.any(tw != 0.0)
+        dcd = self.dcd_dtwist_per_deg if twisted else 0.0
+        dvce = self.dvce_dtwist_per_deg if twisted else 0.0
+        wt = self._tunnel(awa)
+        out = {k: wt[k] * fl for k in ("cl", "cs", "ml", "md", "ms")}
+        # Profile drag kept, induced part CE cl**2 scaled by flat**2; 1 - 1 = 0 exactly,
+        # so flat = 1 returns the tunnel drag bit for bit.
+        out["cd"] = wt["cd"] - self.ce * wt["cl"] ** 2 * (1.0 - fl ** 2)
+        out["vce"] = wt["vce"]
+        if twisted:
+            out["cd"] = out["cd"] + dcd * tw
+            out["vce"] = out["vce"] + dvce * tw
+        out["dz_ce_m"] = self.geometric_span_m * dvce * tw
+        return numerics.Evaluation(out, mask)

@@ -1,0 +1,194 @@
+"""Reader of foil force-area models (seed 000 eq. 18-20). numpy only.
+
+A foil model document (``models/foil-<name>.json``, written by
+:func:`coefpack.pipeline.stages.foils.fit_foil`) holds the regression
+coefficients of eq. 18-20 with their uncertainties. This reader evaluates::
+
+    A = bracket(LW, pitch) * (1 - f fly / fly_ref) * (u / u_ref)**e     [m^2]
+
+for the lift, drag and spanwise force areas, where ``bracket`` is the sum of
+``coefficient * LW**a * pitch**b`` over the document's bracket terms. The
+force itself is ``F = 0.5 * rho_water * u**2 * A`` (eq. 17), N.
+
+Physical meaning for the VPP: the areas are in the foil's drag-lift-span
+(DLS) axes. For the semi-L daggerboards and T-rudders of a foiling catamaran,
+``al_m2`` (L) is the horizontal side force of the vertical part (driven mostly
+by leeway), ``as_m2`` (S) the spanwise force, which for these foils is the
+vertical lift of the horizontal tip (driven mostly by pitch), and ``ad_m2`` the
+drag. The quadratic drag coefficients multiply ``LW**2``, ``pitch**2`` and
+``LW*pitch`` directly, as written in eq. 20.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+from .. import numerics
+
+KIND = "foil"
+SUPPORTED_VERSION = 1
+_KEYS = ("al_m2", "ad_m2", "as_m2")
+
+
+class ForceAreas(NamedTuple):
+    """Lift, drag and spanwise force areas, m^2, in the foil's DLS axes.
+
+    Unpacks as ``al, ad, as_ = foil.force_areas(...)``. With
+    ``extrapolate=True`` each array is a :class:`numerics.FlaggedArray`;
+    ``.extrapolated`` is the boolean mask of points outside the validity
+    range (all False when every point was inside).
+    """
+
+    al_m2: np.ndarray
+    ad_m2: np.ndarray
+    as_m2: np.ndarray
+
+    @property
+    def extrapolated(self) -> np.ndarray:
+        mask = getattr(self.al_m2, "extrapolated", None)
+        return np.zeros(np.shape(self.al_m2), dtype=bool) if mask is None else mask
+
+
+class ForceAreaGradient(NamedTuple):
+    """Partial derivatives of one force area, m^2 per unit of each input."""
+
+    d_du_m2_per_mps: np.ndarray
+    d_dleeway_m2_per_deg: np.ndarray
+    d_dpitch_m2_per_deg: np.ndarray
+    d_dfly_m2_per_mm: np.ndarray
+
+
+class _Term(NamedTuple):
+    bracket: np.ndarray    # coefficient per term
+    lw_pow: np.ndarray
+    pitch_pow: np.ndarray
+    f: float
+    e: float
+
+
+class FoilModel:
+    """Force areas of one foil from its regression coefficients (eq. 18-20).
+
+    Build with :meth:`from_dict`. Attributes: ``name``, ``validity``
+    (:class:`numerics.Validity` over ``u_mps, leeway_deg, pitch_deg,
+    fly_mm``), ``coefficients`` (name -> ``{estimate, stderr, ci95_low,
+    ci95_high, bound_active, unit, quantity}``), ``fit`` (per force area: R²,
+    RMSE, CV error ... as fitted), ``units``.
+    """
+
+    def __init__(self, doc: Mapping):
+        if doc.get("kind") != KIND:
+            raise ValueError(f"not a foil model document (kind={doc.get('kind')!r})")
+        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
+            raise ValueError(f"foil model version {doc.get('version')} is newer than this reader "
+                             f"({SUPPORTED_VERSION}); update coefpack")
+        self.name: str = str(doc["name"])
+        self.validity = numerics.Validity.from_dict(doc["validity"])
+        self.units: dict = dict(doc["units"])
+        ref = doc["reference"]
+        self.u_ref_mps = float(ref["u_ref_mps"])
+        self.fly_ref_mm = float(ref["fly_ref_mm"])
+        self.rho_water_kgm3 = float(ref["rho_water_kgm3"])
+        self.coefficients: dict = {k: dict(v) for k, v in doc["coefficients"].items()}
+        self.fit: dict = {k: dict(q["fit"]) for k, q in doc["quantities"].items()}
+        self._terms = {}
+        for key in _KEYS:
+            q = doc["quantities"][key]
+            est = lambda n: float(self.coefficients[n]["estimate"])  # noqa: E731
+            self._terms[key] = _Term(
+                np.array([est(t["coefficient"]) for t in q["bracket"]]),
+                np.array([int(t["leeway_power"]) for t in q["bracket"]]),
+                np.array([int(t["pitch_power"]) for t in q["bracket"]]),
+                est(q["fly_coefficient"]), est(q["speed_exponent"]))
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "FoilModel":
+        """Load a model document (the parsed JSON)."""
+        return cls(doc)
+
+    @property
+    def model(self) -> str:
+        return f"foil/{self.name}"
+
+    def _points(self, u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate):
+        pts, shape = numerics.broadcast_inputs(self.validity.names, (u_mps, leeway_deg, pitch_deg, fly_mm))
+        mask = self.validity.check(pts, extrapolate, self.model)
+        return pts, shape, mask
+
+    def _area(self, key, pts):
+        t = self._terms[key]
+        u, lw, pt, fly = pts.T
+        powers = lw[:, None] ** t.lw_pow * pt[:, None] ** t.pitch_pow
+        bracket = powers @ t.bracket
+        fly_factor = 1.0 - t.f * fly / self.fly_ref_mm
+        # u <= 0 only when extrapolating; the power law has no meaning there,
+        # so the result is NaN rather than a silently wrong number.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            speed = np.where(u > 0, (np.where(u > 0, u, 1.0) / self.u_ref_mps) ** t.e, np.nan)
+        return bracket, fly_factor, speed
+
+    def force_areas(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
+        """Lift, drag and spanwise force areas (eq. 18-20), m^2.
+
+        Parameters
+        ----------
+        u_mps : array_like
+            Flow speed, m/s.
+        leeway_deg, pitch_deg : array_like
+            Leeway and pitch (rake) angles, deg.
+        fly_mm : array_like
+            Fly height of the origin above the water plane, mm.
+        extrapolate : bool
+            Outside the validity range raise :class:`numerics.OutOfRangeError`
+            (default) or evaluate and mark the points.
+
+        Returns
+        -------
+        ForceAreas
+            ``(al_m2, ad_m2, as_m2)`` in the broadcast shape of the inputs;
+            FlaggedArrays with ``extrapolated`` when ``extrapolate=True``.
+        """
+        pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
+        out = []
+        for key in _KEYS:
+            b, ff, sp = self._area(key, pts)
+            v = (b * ff * sp).reshape(shape)
+            out.append(numerics.FlaggedArray(v, mask.reshape(shape)) if extrapolate else v)
+        return ForceAreas(*out)
+
+    def forces_n(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
+        """Lift, drag and spanwise forces ``0.5 rho u^2 A`` (eq. 17), N, as a ForceAreas tuple."""
+        areas = self.force_areas(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate=extrapolate)
+        q = 0.5 * self.rho_water_kgm3 * np.asarray(u_mps, dtype=float) ** 2
+        out = [a * q for a in areas]
+        if extrapolate:
+            out = [numerics.FlaggedArray(np.asarray(v), areas.extrapolated) for v in out]
+        return ForceAreas(*out)
+
+    def gradient(self, quantity: str, u_mps, leeway_deg, pitch_deg, fly_mm, *,
+                 extrapolate: bool = False) -> ForceAreaGradient:
+        """Analytic partial derivatives of one force area (``"al_m2"``, ``"ad_m2"`` or ``"as_m2"``).
+
+        Same inputs and validity handling as :meth:`force_areas`; the arrays
+        are FlaggedArrays when ``extrapolate=True``.
+        """
+        if quantity not in _KEYS:
+            raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
+        pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
+        t = self._terms[quantity]
+        b, ff, sp = self._area(quantity, pts)
+        u, lw, pt, _ = pts.T
+        with np.errstate(invalid="ignore", divide="ignore"):
+            dlw = (t.lw_pow * np.where(t.lw_pow > 0, lw[:, None], 1.0) ** np.maximum(t.lw_pow - 1, 0)
+                   * pt[:, None] ** t.pitch_pow) @ t.bracket
+            dpt = (lw[:, None] ** t.lw_pow * t.pitch_pow
+                   * np.where(t.pitch_pow > 0, pt[:, None], 1.0) ** np.maximum(t.pitch_pow - 1, 0)) @ t.bracket
+            du = b * ff * sp * t.e / u
+        dfly = -b * t.f / self.fly_ref_mm * sp
+        parts = [du, dlw * ff * sp, dpt * ff * sp, dfly]
+        parts = [p.reshape(shape) for p in parts]
+        if extrapolate:
+            parts = [numerics.FlaggedArray(p, mask.reshape(shape)) for p in parts]
+        return ForceAreaGradient(*parts)

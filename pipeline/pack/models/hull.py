@@ -1,0 +1,119 @@
+"""Reader of the hull resistance surface (seed 000 sec. 7, Fig. 15). numpy only.
+
+The document (written by :func:`coefpack.pipeline.stages.hull.fit_hull`)
+stores a bicubic :class:`numerics.TensorBSpline` of the drag area
+``Q = R / (0.5 rho_water u^2)`` (m^2) over ``(u_mps, buoyancy_m3**(2/3))``;
+this reader re-applies that normalization::
+
+    R(u, V) = 0.5 * rho_water * u**2 * Q(u, V**(2/3))                  [N]
+
+The surface reproduces every CFD point and is non-decreasing in buoyancy
+everywhere in (and, by construction of the coefficients, beyond) the grid.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, NamedTuple
+
+import numpy as np
+
+from .. import numerics
+
+KIND = "hull"
+SUPPORTED_VERSION = 1
+INPUTS = ("u_mps", "buoyancy_m3")
+
+
+class ResistanceGradient(NamedTuple):
+    """Resistance and its partial derivatives at the evaluation points."""
+
+    resistance_n: np.ndarray
+    dr_du_n_per_mps: np.ndarray
+    dr_dbuoyancy_n_per_m3: np.ndarray
+
+
+class HullModel:
+    """Hull resistance ``R(u, V)`` from the stored response surface.
+
+    Build with :meth:`from_dict`. Attributes: ``name``, ``validity``
+    (:class:`numerics.Validity` over ``u_mps, buoyancy_m3``), ``grid`` (the
+    CFD speeds and buoyancies), ``fit`` (reproduction error and shape checks),
+    ``units``.
+    """
+
+    def __init__(self, doc: Mapping):
+        if doc.get("kind") != KIND:
+            raise ValueError(f"not a hull model document (kind={doc.get('kind')!r})")
+        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
+            raise ValueError(f"hull model version {doc.get('version')} is newer than this reader "
+                             f"({SUPPORTED_VERSION}); update coefpack")
+        norm = doc["normalization"]
+        if norm.get("kind") != "drag-area":
+            raise ValueError(f"hull: unknown normalization {norm.get('kind')!r}")
+        self.name: str = str(doc.get("name", "hull"))
+        self.validity = numerics.Validity.from_dict(doc["validity"])
+        self.units: dict = dict(doc["units"])
+        self.rho_water_kgm3 = float(norm["rho_water_kgm3"])
+        self.buoyancy_exponent = float(norm["buoyancy_exponent"])
+        self.spline = numerics.TensorBSpline.from_dict(doc["spline"])
+        self.grid: dict = {k: list(v) for k, v in doc["grid"].items()}
+        self.fit: dict = dict(doc.get("fit", {}))
+
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "HullModel":
+        """Load a model document (the parsed JSON)."""
+        return cls(doc)
+
+    def _evaluate(self, u_mps, buoyancy_m3, extrapolate, gradient):
+        pts, shape = numerics.broadcast_inputs(INPUTS, (u_mps, buoyancy_m3))
+        mask = self.validity.check(pts, extrapolate, "hull")
+        u, V = pts[:, 0], pts[:, 1]
+        # Sign-preserving power: V <= 0 can only be reached when extrapolating.
+        s = np.sign(V) * np.abs(V) ** self.buoyancy_exponent
+        q_dyn = 0.5 * self.rho_water_kgm3 * u * u
+        if not gradient:
+            Q = self.spline.evaluate(np.column_stack([u, s]))[:, 0]
+            return (q_dyn * Q,), shape, mask
+        Q, J = self.spline.evaluate(np.column_stack([u, s]), gradient=True)
+        Q, dQ_du, dQ_ds = Q[:, 0], J[:, 0, 0], J[:, 0, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ds_dV = self.buoyancy_exponent * np.abs(V) ** (self.buoyancy_exponent - 1.0)
+        dR_du = self.rho_water_kgm3 * u * Q + q_dyn * dQ_du
+        dR_dV = q_dyn * dQ_ds * ds_dV
+        return (q_dyn * Q, dR_du, dR_dV), shape, mask
+
+    def resistance_n(self, u_mps, buoyancy_m3, *, extrapolate: bool = False) -> np.ndarray:
+        """Resistance of one hull, N.
+
+        Parameters
+        ----------
+        u_mps : array_like
+            Boat speed, m/s.
+        buoyancy_m3 : array_like
+            Buoyancy (displaced volume) carried by the hull, m^3.
+        extrapolate : bool
+            Outside the CFD grid raise :class:`numerics.OutOfRangeError`
+            (default) or evaluate the continued end polynomials and mark the
+            points.
+
+        Returns
+        -------
+        ndarray or numerics.FlaggedArray
+            In the broadcast shape of the inputs; a FlaggedArray (with
+            ``.extrapolated``) when ``extrapolate=True``.
+        """
+        (R,), shape, mask = self._evaluate(u_mps, buoyancy_m3, extrapolate, False)
+        R = R.reshape(shape)
+        return numerics.FlaggedArray(R, mask.reshape(shape)) if extrapolate else R
+
+    def resistance_gradient(self, u_mps, buoyancy_m3, *, extrapolate: bool = False) -> ResistanceGradient:
+        """Resistance (N) and its analytic derivatives dR/du (N per m/s) and dR/dV (N per m^3).
+
+        Same inputs and validity handling as :meth:`resistance_n`; the arrays
+        are FlaggedArrays when ``extrapolate=True``.
+        """
+        parts, shape, mask = self._evaluate(u_mps, buoyancy_m3, extrapolate, True)
+        parts = [p.reshape(shape) for p in parts]
+        if extrapolate:
+            parts = [numerics.FlaggedArray(p, mask.reshape(shape)) for p in parts]
+        return ResistanceGradient(*parts)

@@ -1,0 +1,375 @@
+"""Reader of ``surface/<sweep>`` model documents: response surfaces of a sweep.
+
+A sweep (panel/BEM or CFD runs over trim controls, see docs/raw-data.md) is
+stored as one or more *parts*, each covering some of the declared outputs in
+one of three numeric forms:
+
+``tensor_spline``
+    An interpolating tensor-product B-spline on the full grid of stations,
+    stored as :class:`numerics.TensorBSpline` (knots in the inputs' own units).
+``rbf``
+    A radial-basis interpolant ``s(x) = sum_j w_j phi(eps |u - c_j|) + P(u)``
+    in the scaled coordinates ``u = (x - input_offset) / input_scale``, with a
+    polynomial tail ``P(u) = sum_k a_k prod_i ((u_i - tail_shift_i) /
+    tail_scale_i) ** e_ki`` (SciPy ``RBFInterpolator``'s parametrisation).
+``polynomial``
+    A polynomial ``sum_k a_k prod_i u_i ** e_ki`` in the scaled coordinates
+    ``u = (x - input_offset) / input_scale`` (the fitter maps the data to
+    ``[-1, 1]``).
+
+A part lists the outputs it covers; where several parts list the same output
+their values (and gradients) add -- a polynomial trend plus an RBF
+interpolant of its residuals is stored that way. Every form has an analytic
+gradient. This module imports numpy and
+``numerics`` only, so a pack evaluates where SciPy and scikit-learn cannot be
+imported.
+
+Units: inputs and outputs are in the units of the document's ``units`` map
+(column-name suffixes: ``awa_deg`` in degrees, coefficients dimensionless);
+gradients are in output unit per input unit (e.g. ``1/deg`` for ``awa_deg``).
+Moments are about the VPP origin given in ``moments.about_m`` (boat axes: x
+forward, y to port, z up; right-handed), see
+:func:`coefpack.pipeline.stages.sweeps.transfer_moments`.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .. import numerics
+
+#: Version of the ``surface`` document layout this reader understands.
+FORM_VERSION = 1
+
+# Work arrays per evaluation chunk are bounded to about this many floats
+# (RBF distance arrays, spline term gathers), whatever the number of points.
+_WORK_FLOATS = 1 << 21
+
+
+# --------------------------------------------------------------------------- #
+# Kernels: phi(r) and g(r) = phi'(r) / r, with r already multiplied by epsilon.
+# g is what the gradient needs: d phi(eps |u - c|) / du = eps**2 g(r) (u - c).
+# Where phi'(r) / r is singular at r = 0 (linear, thin plate) the factor
+# (u - c) is zero, so g(0) is set to 0 (the one-sided limit of the product).
+# --------------------------------------------------------------------------- #
+def _safe_log(r: np.ndarray) -> np.ndarray:
+    return np.log(np.where(r > 0, r, 1.0))
+
+
+_KERNELS = {
+    "linear": (lambda r: -r,
+               lambda r: -np.divide(1.0, r, out=np.zeros_like(r), where=r > 0)),
+    "thin_plate_spline": (lambda r: np.where(r > 0, r * r * _safe_log(r), 0.0),
+                          lambda r: np.where(r > 0, 2.0 * _safe_log(r) + 1.0, 0.0)),
+    "cubic": (lambda r: r ** 3, lambda r: 3.0 * r),
+    "quintic": (lambda r: -r ** 5, lambda r: -5.0 * r ** 3),
+    "multiquadric": (lambda r: -np.sqrt(r * r + 1.0), lambda r: -1.0 / np.sqrt(r * r + 1.0)),
+    "inverse_multiquadric": (lambda r: 1.0 / np.sqrt(r * r + 1.0),
+                             lambda r: -(r * r + 1.0) ** -1.5),
+    "inverse_quadratic": (lambda r: 1.0 / (r * r + 1.0), lambda r: -2.0 / (r * r + 1.0) ** 2),
+    "gaussian": (lambda r: np.exp(-r * r), lambda r: -2.0 * np.exp(-r * r)),
+}
+
+
+def _monomials(u: np.ndarray, exponents: np.ndarray, gradient: bool):
+    """Monomials ``prod_i u_i ** e_ki`` at ``u`` (n, d): values (n, T), derivatives (n, T, d).
+
+    Powers are built by repeated multiplication from a table of ``u ** p`` so
+    that the derivative ``e u ** (e - 1)`` needs no negative powers at u = 0.
+    """
+    n, d = u.shape
+    t = exponents.shape[0]
+    top = int(exponents.max()) if exponents.size else 0
+    powers = np.ones((top + 1, n, d))
+    for p in range(1, top + 1):
+        powers[p] = powers[p - 1] * u
+    # factors[i] : (n, T) = u_i ** e_ki
+    factors = [powers[exponents[:, i], :, i].T for i in range(d)]
+    values = np.ones((n, t))
+    for f in factors:
+        values = values * f
+    if not gradient:
+        return values, None
+    deriv = np.empty((n, t, d))
+    for j in range(d):
+        e = exponents[:, j]
+        dj = e[None, :] * powers[np.maximum(e - 1, 0), :, j].T  # e = 0 gives 0
+        prod = dj
+        for i in range(d):
+            if i != j:
+                prod = prod * factors[i]
+        deriv[:, :, j] = prod
+    return values, deriv
+
+
+# --------------------------------------------------------------------------- #
+# Parts: one numeric form covering some outputs. evaluate(points (n, d), gradient)
+# returns values (n, m_part) and, with gradient, the Jacobian (n, m_part, d).
+# --------------------------------------------------------------------------- #
+class _SplinePart:
+    form = "tensor_spline"
+
+    def __init__(self, doc: Mapping, n_inputs: int):
+        self.spline = numerics.TensorBSpline.from_dict(doc["spline"])
+        if self.spline.n_inputs != n_inputs:
+            raise ValueError("surface: tensor_spline part has the wrong number of inputs")
+        # numerics gathers (points, (k+1)**d, m) at once: bound that by chunking here.
+        terms = int(np.prod([k + 1 for k in self.spline.degrees])) * self.spline.n_outputs
+        self.chunk = max(1, _WORK_FLOATS // max(terms, 1))
+
+    def evaluate(self, points: np.ndarray, gradient: bool):
+        n, m = points.shape[0], self.spline.n_outputs
+        values = np.empty((n, m))
+        jac = np.empty((n, m, points.shape[1])) if gradient else None
+        for s in range(0, n, self.chunk):
+            sl = slice(s, min(s + self.chunk, n))
+            if gradient:
+                values[sl], jac[sl] = self.spline.evaluate(points[sl], gradient=True)
+            else:
+                values[sl] = self.spline.evaluate(points[sl])
+        return values, jac
+
+
+class _RBFPart:
+    form = "rbf"
+
+    def __init__(self, doc: Mapping, n_inputs: int):
+        self.kernel = str(doc["kernel"])
+        if self.kernel not in _KERNELS:
+            raise ValueError(f"surface: unknown RBF kernel {self.kernel!r}")
+        self.phi, self.g = _KERNELS[self.kernel]
+        self.epsilon = float(doc["epsilon"])
+        self.offset = np.asarray(doc["input_offset"], dtype=float)
+        self.scale = np.asarray(doc["input_scale"], dtype=float)
+        self.centers = np.asarray(doc["centers"], dtype=float).reshape(-1, n_inputs)
+        m = len(doc["outputs"])
+        self.weights = np.asarray(doc["weights"], dtype=float).reshape(self.centers.shape[0], m)
+        self.tail_exponents = np.asarray(doc["tail_exponents"], dtype=np.int64).reshape(-1, n_inputs)
+        self.tail_shift = np.asarray(doc["tail_shift"], dtype=float)
+        self.tail_scale = np.asarray(doc["tail_scale"], dtype=float)
+        self.tail_coefficients = np.asarray(doc["tail_coefficients"], dtype=float).reshape(
+            self.tail_exponents.shape[0], m)
+        # Distances are taken between eps * u and eps * c, as SciPy does, so the
+        # two evaluations agree to rounding.
+        self.centers_eps = self.centers * self.epsilon
+        self.chunk = max(1, _WORK_FLOATS // (self.centers.shape[0] * (n_inputs + 2)))
+
+    def evaluate(self, points: np.ndarray, gradient: bool):
+        n, d = points.shape
+        m = self.weights.shape[1]
+        values = np.empty((n, m))
+        jac = np.empty((n, m, d)) if gradient else None
+        for s in range(0, n, self.chunk):
+            sl = slice(s, min(s + self.chunk, n))
+            u = (points[sl] - self.offset) / self.scale
+            diff = u[:, None, :] * self.epsilon - self.centers_eps[None, :, :]  # (c, N, d)
+            r = np.sqrt(np.einsum("cnd,cnd->cn", diff, diff))
+            uh = (u - self.tail_shift) / self.tail_scale
+            mono, dmono = _monomials(uh, self.tail_exponents, gradient)
+            values[sl] = self.phi(r) @ self.weights + mono @ self.tail_coefficients
+            if gradient:
+                # d/du of the kernel sum, then chain rule through u = (x - offset) / scale.
+                gk = self.g(r)  # (c, N)
+                du = self.epsilon * np.einsum("cn,cnd,nm->cmd", gk, diff, self.weights)
+                du += np.einsum("ctd,tm->cmd", dmono / self.tail_scale, self.tail_coefficients)
+                jac[sl] = du / self.scale
+        return values, jac
+
+
+class _PolynomialPart:
+    form = "polynomial"
+
+    def __init__(self, doc: Mapping, n_inputs: int):
+        self.offset = np.asarray(doc["input_offset"], dtype=float)
+        self.scale = np.asarray(doc["input_scale"], dtype=float)
+        self.exponents = np.asarray(doc["exponents"], dtype=np.int64).reshape(-1, n_inputs)
+        self.coefficients = np.asarray(doc["coefficients"], dtype=float).reshape(
+            self.exponents.shape[0], len(doc["outputs"]))
+        self.chunk = max(1, _WORK_FLOATS // (self.exponents.shape[0] * (n_inputs + 1)))
+
+    def evaluate(self, points: np.ndarray, gradient: bool):
+        n, d = points.shape
+        m = self.coefficients.shape[1]
+        values = np.empty((n, m))
+        jac = np.empty((n, m, d)) if gradient else None
+        for s in range(0, n, self.chunk):
+            sl = slice(s, min(s + self.chunk, n))
+            u = (points[sl] - self.offset) / self.scale
+            mono, dmono = _monomials(u, self.exponents, gradient)
+            values[sl] = mono @ self.coefficients
+            if gradient:
+                jac[sl] = np.einsum("ntd,tm->nmd", dmono, self.coefficients) / self.scale
+        return values, jac
+
+
+_PARTS = {cls.form: cls for cls in (_SplinePart, _RBFPart, _PolynomialPart)}
+
+
+class ResponseSurface:
+    """Response surfaces of one sweep: every declared output over the declared inputs.
+
+    Build it with :meth:`from_dict` from a ``surface/<sweep>`` model document.
+    All evaluation methods take the inputs as keyword arrays (broadcast
+    together), check them against :attr:`validity` (the data's box and, for
+    partial grids and scattered points, its convex hull) and raise
+    :class:`numerics.OutOfRangeError` outside it unless ``extrapolate=True``,
+    in which case the result carries the ``extrapolated`` mask.
+
+    Attributes
+    ----------
+    name : str
+        Sweep name (``bem-sails``).
+    inputs, outputs : tuple of str
+        Declared input and output columns, in the sweep's order.
+    units : dict
+        Unit of every input and output (``"deg"``, ``"1"`` ...).
+    validity : numerics.Validity
+    moments : dict
+        Where the moment outputs are taken about (``about_m``, boat axes, m)
+        and how they were transferred there.
+    families : dict
+        Output name -> stored form (``tensor_spline``, ``rbf``, ``polynomial``,
+        or ``polynomial+rbf`` for a trend with interpolated residuals).
+    """
+
+    kind = "surface"
+
+    def __init__(self, name: str, inputs: Sequence[str], outputs: Sequence[str], units: Mapping,
+                 validity: numerics.Validity, parts: Sequence, moments: Mapping | None = None):
+        self.name = str(name)
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(outputs)
+        self.units = dict(units)
+        self.validity = validity
+        self.moments = dict(moments or {})
+        self._parts = list(parts)  # (part, output column indices)
+        covered = set()
+        self.families = {}
+        for p, idx in self._parts:
+            covered.update(int(i) for i in idx)
+            for i in idx:
+                prev = self.families.get(self.outputs[i])
+                self.families[self.outputs[i]] = p.form if prev is None else f"{prev}+{p.form}"
+        if covered != set(range(len(self.outputs))):
+            raise ValueError(f"surface/{self.name}: parts do not cover every output")
+        self.families = {o: self.families[o] for o in self.outputs}
+
+    # ------------------------------------------------------------------ I/O
+    @classmethod
+    def from_dict(cls, doc: Mapping) -> "ResponseSurface":
+        """Load a ``surface`` model document (see docs/pack-format.md).
+
+        Raises
+        ------
+        ValueError
+            If the document is not a ``surface`` document of a known version.
+        """
+        if doc.get("kind") != "surface":
+            raise ValueError(f"not a surface document (kind={doc.get('kind')!r})")
+        version = doc.get("form_version")
+        if version != FORM_VERSION:
+            raise ValueError(f"surface/{doc.get('name')}: form_version {version!r} is not "
+                             f"supported by this reader (knows {FORM_VERSION})")
+        inputs, outputs = list(doc["inputs"]), list(doc["outputs"])
+        validity = numerics.Validity.from_dict(doc["validity"])
+        if list(validity.names) != inputs:
+            raise ValueError(f"surface/{doc['name']}: validity inputs differ from the inputs")
+        parts = []
+        for pdoc in doc["parts"]:
+            form = pdoc.get("form")
+            if form not in _PARTS:
+                raise ValueError(f"surface/{doc['name']}: unknown part form {form!r}")
+            idx = np.array([outputs.index(o) for o in pdoc["outputs"]], dtype=np.int64)
+            parts.append((_PARTS[form](pdoc, len(inputs)), idx))
+        return cls(doc["name"], inputs, outputs, doc.get("units", {}), validity, parts,
+                   doc.get("moments"))
+
+    # ----------------------------------------------------------- evaluation
+    def evaluate(self, points: np.ndarray, gradient: bool = False):
+        """Raw evaluation at ``points`` (shape ``(n, n_inputs)``), without the validity check.
+
+        Returns values of shape ``(n, n_outputs)`` and, with ``gradient=True``,
+        also the Jacobian ``(n, n_outputs, n_inputs)``. Use :meth:`predict`,
+        :meth:`gradient` or :meth:`jacobian` unless the points are known to be
+        inside :attr:`validity`.
+        """
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        n = points.shape[0]
+        values = np.zeros((n, len(self.outputs)))
+        jac = np.zeros((n, len(self.outputs), len(self.inputs))) if gradient else None
+        for part, idx in self._parts:
+            v, g = part.evaluate(points, gradient)
+            values[:, idx] += v
+            if gradient:
+                jac[:, idx, :] += g
+        return (values, jac) if gradient else values
+
+    def _points(self, inputs: Mapping, extrapolate: bool):
+        missing = [n for n in self.inputs if n not in inputs]
+        unknown = sorted(set(inputs) - set(self.inputs))
+        if missing or unknown:
+            raise TypeError(f"surface/{self.name}: needs inputs {list(self.inputs)}"
+                            + (f"; missing {missing}" if missing else "")
+                            + (f"; unknown {unknown}" if unknown else ""))
+        points, shape = numerics.broadcast_inputs(self.inputs, [inputs[n] for n in self.inputs])
+        mask = self.validity.check(points, extrapolate, f"surface/{self.name}")
+        return points, shape, mask
+
+    def predict(self, *, extrapolate: bool = False, **inputs) -> numerics.Evaluation:
+        """Every declared output at the given inputs.
+
+        Parameters
+        ----------
+        extrapolate : bool, default False
+            Evaluate points outside the validity range instead of raising.
+        **inputs : array_like
+            One keyword per declared input, in its unit (``awa_deg=12.0`` ...);
+            broadcast together.
+
+        Returns
+        -------
+        numerics.Evaluation
+            Output name -> array of the broadcast shape (moments about the VPP
+            origin), with ``.extrapolated`` of the same shape.
+
+        Raises
+        ------
+        numerics.OutOfRangeError
+            A point lies outside the validity range and ``extrapolate`` is False.
+        TypeError
+            An input is missing or unknown.
+        """
+        points, shape, mask = self._points(inputs, extrapolate)
+        values = self.evaluate(points)
+        return numerics.Evaluation({o: values[:, j].reshape(shape) for j, o in enumerate(self.outputs)},
+                                   mask.reshape(shape))
+
+    def gradient(self, *, extrapolate: bool = False, **inputs) -> numerics.Evaluation:
+        """Partial derivatives of every output with respect to every input.
+
+        Same arguments as :meth:`predict`. Returns a :class:`numerics.Evaluation`
+        mapping output -> {input -> array of the broadcast shape}, in output
+        unit per input unit (``1/deg`` for ``awa_deg``), with ``.extrapolated``.
+        """
+        points, shape, mask = self._points(inputs, extrapolate)
+        _, jac = self.evaluate(points, gradient=True)
+        return numerics.Evaluation(
+            {o: {x: jac[:, j, i].reshape(shape) for i, x in enumerate(self.inputs)}
+             for j, o in enumerate(self.outputs)}, mask.reshape(shape))
+
+    def jacobian(self, *, extrapolate: bool = False, **inputs) -> numerics.FlaggedArray:
+        """The Jacobian as one array, shape ``broadcast_shape + (n_outputs, n_inputs)``.
+
+        Rows follow :attr:`outputs`, columns :attr:`inputs`; the array form of
+        :meth:`gradient` for optimizers. ``.extrapolated`` has the same shape.
+        """
+        points, shape, mask = self._points(inputs, extrapolate)
+        _, jac = self.evaluate(points, gradient=True)
+        full = shape + (len(self.outputs), len(self.inputs))
+        return numerics.FlaggedArray(jac.reshape(full), mask.reshape(shape + (1, 1)))
+
+    def __repr__(self) -> str:
+        forms = ", ".join(f"{o}: {f}" for o, f in self.families.items())
+        return f"ResponseSurface({self.name!r}, inputs={list(self.inputs)}, {forms})"
