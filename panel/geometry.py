@@ -1,0 +1,538 @@
+"""Sail-plan sections and the vortex lattice built on them.
+
+A *surface* (``main``, ``jib`` ...) is a list of sections ordered foot to head,
+each a leading-edge point, a chord length, a chord direction and a camber
+ratio (docs/raw-data.md, ``geometry/sailplan.csv``). Between two sections the
+leading edge, the chord length and the incidence vary **linearly**: the chord
+direction is interpolated along the great circle between the two section
+directions (angle linear in the span parameter), so a sail twisted by 20 deg
+between two sections is twisted by 10 deg half-way. A ruled surface lofted
+between the leading and the trailing edges would give a twist distribution
+that lags on a tapered sail (the long foot chord dominates the interpolated
+chord vector); it is available as ``interpolation="ruled"`` only to show the
+difference.
+
+The lattice is Katz & Plotkin's vortex-ring lattice (sec. 12.3): cosine
+spacing chordwise and spanwise, ring leading segments on the panel quarter
+chord, collocation points at the three-quarter chord. The last ring of each
+strip ends on the trailing edge, where the wake starts; the solver attaches a
+semi-infinite trailing leg to each trailing-edge node along the free stream.
+Equivalently, each strip's horseshoe legs follow the surface to the trailing
+edge and only then the free stream: legs run along the free stream straight
+from each quarter chord would pass above the panels behind and overpredict
+the lift by ~4 % at 4 deg.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from coefpack.pipeline.errors import DataError
+
+SECTION_COLUMNS = ("surface", "x_le_m", "y_le_m", "z_le_m", "x_te_m", "y_te_m", "z_te_m")
+# Chords shorter than this are "zero" (m); a sail section is never below a few cm.
+MIN_CHORD_M = 1e-4
+
+
+@dataclass(frozen=True)
+class Surface:
+    """One lifting surface as its sections, foot to head.
+
+    Attributes
+    ----------
+    name : str
+        Surface name from the ``surface`` column.
+    le_m : (k, 3) ndarray
+        Leading-edge points (m), boat axes.
+    chord_m : (k,) ndarray
+        Chord lengths (m).
+    direction : (k, 3) ndarray
+        Unit chord vectors, leading edge to trailing edge.
+    camber : (k,) ndarray
+        Maximum camber / chord, positive towards ``direction x luff`` (port,
+        i.e. leeward under the contract's wind from starboard).
+    lines : tuple of int or None
+        1-based source line of each section, for error messages.
+    """
+
+    name: str
+    le_m: np.ndarray
+    chord_m: np.ndarray
+    direction: np.ndarray
+    camber: np.ndarray
+    lines: tuple = ()
+
+    @property
+    def te_m(self) -> np.ndarray:
+        """Trailing-edge points (m)."""
+        return self.le_m + self.chord_m[:, None] * self.direction
+
+    def line(self, k: int):
+        """Source line of section ``k`` (None when unknown)."""
+        return self.lines[k] if self.lines else None
+
+
+@dataclass(frozen=True)
+class Sections:
+    """All the surfaces of one sail plan and the file they came from."""
+
+    path: str
+    surfaces: tuple
+
+    def surface(self, name: str) -> Surface:
+        for s in self.surfaces:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+
+# --------------------------------------------------------------------------- #
+# Reading and validating sections
+# --------------------------------------------------------------------------- #
+def sections_from_frame(frame, path: str, lines=None) -> Sections:
+    """Validate a sections table and split it into surfaces.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Columns of the contract (``surface, x_le_m ... z_te_m``, optional
+        ``camber``), rows foot to head per surface.
+    path : str
+        File the table came from (named in every error).
+    lines : sequence of int, optional
+        1-based source line of each row. If omitted, ``frame.attrs["lines"]``
+        or a ``line`` column is used when present.
+
+    Raises
+    ------
+    DataError
+        Missing column, non-finite value, fewer than two sections, zero chord,
+        sections out of foot-to-head order.
+    """
+    if lines is None:
+        if "lines" in getattr(frame, "attrs", {}):
+            lines = list(frame.attrs["lines"])
+        elif "line" in frame.columns:
+            lines = [int(v) for v in frame["line"]]
+    lines = [int(v) for v in lines] if lines is not None else None
+    for col in SECTION_COLUMNS:
+        if col not in frame.columns:
+            raise DataError(path, f"missing required column '{col}'", column=col)
+    has_camber = "camber" in frame.columns
+    names = [str(v) for v in frame["surface"]]
+    coords = {}
+    for col in SECTION_COLUMNS[1:] + (("camber",) if has_camber else ()):
+        values = np.asarray(frame[col], dtype=float)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            r = int(bad[0])
+            raise DataError(path, f"empty or non-finite value in '{col}'",
+                            line=lines[r] if lines else None, column=col)
+        coords[col] = values
+    order = list(dict.fromkeys(names))  # surfaces in order of first appearance
+    surfaces = []
+    for name in order:
+        rows = [r for r, n in enumerate(names) if n == name]
+        surf_lines = tuple(lines[r] for r in rows) if lines else ()
+        le = np.column_stack([coords[c][rows] for c in ("x_le_m", "y_le_m", "z_le_m")])
+        te = np.column_stack([coords[c][rows] for c in ("x_te_m", "y_te_m", "z_te_m")])
+        camber = coords["camber"][rows] if has_camber else np.zeros(len(rows))
+        surfaces.append(make_surface(name, le, te, camber, path, surf_lines))
+    return Sections(path=str(path), surfaces=tuple(surfaces))
+
+
+def make_surface(name, le_m, te_m, camber, path, lines=()) -> Surface:
+    """Build a validated :class:`Surface` from leading- and trailing-edge points (m)."""
+    le_m = np.asarray(le_m, dtype=float)
+    te_m = np.asarray(te_m, dtype=float)
+    camber = np.asarray(camber, dtype=float)
+    line = (lambda k: lines[k]) if lines else (lambda k: None)
+    if len(le_m) < 2:
+        raise DataError(path, f"surface '{name}' has {len(le_m)} section(s); a lifting surface "
+                        "needs at least two (foot and head)", line=line(0) if len(le_m) else None)
+    chord_vec = te_m - le_m
+    chord = np.linalg.norm(chord_vec, axis=1)
+    for k in np.flatnonzero(chord < MIN_CHORD_M):
+        raise DataError(path, f"surface '{name}': section {k + 1} has zero chord "
+                        f"({chord[k]:.3g} m between leading and trailing edge)", line=line(k))
+    dz = np.diff(le_m[:, 2])
+    for k in np.flatnonzero(dz <= 0.0):
+        raise DataError(path, f"surface '{name}': sections must be ordered foot to head "
+                        f"(z_le_m increasing), but section {k + 2} is at z_le_m = "
+                        f"{le_m[k + 1, 2]:.4g} m after {le_m[k, 2]:.4g} m", line=line(k + 1),
+                        column="z_le_m")
+    for k in np.flatnonzero(np.abs(camber) >= 0.5):
+        raise DataError(path, f"surface '{name}': camber {camber[k]:.3g} is not a camber ratio "
+                        "(|camber| < 0.5 expected)", line=line(k), column="camber")
+    return Surface(name=str(name), le_m=le_m, chord_m=chord, direction=chord_vec / chord[:, None],
+                   camber=camber, lines=tuple(lines))
+
+
+def read_sections_csv(path) -> Sections:
+    """Read ``geometry/sailplan.csv`` (contract format), keeping each row's source line.
+
+    ``#`` comment lines and blank lines are skipped; coordinates may be given
+    in ``_mm`` instead of ``_m`` and are converted.
+    """
+    import pandas as pd
+
+    path = str(path)
+    with open(path, newline="", encoding="utf-8") as fh:
+        raw = fh.read().splitlines()
+    body, lines = [], []
+    for number, text in enumerate(raw, start=1):
+        if not text.strip() or text.lstrip().startswith("#"):
+            continue
+        body.append(text)
+        lines.append(number)
+    if not body:
+        raise DataError(path, "no header row")
+    rows = list(csv.reader(body))
+    header = [h.strip() for h in rows[0]]
+    data = rows[1:]
+    for r, row in enumerate(data):
+        if len(row) != len(header):
+            raise DataError(path, f"{len(row)} fields, header has {len(header)}", line=lines[r + 1])
+    frame = pd.DataFrame(data, columns=header)
+    for col in list(frame.columns):
+        if col.endswith("_mm"):
+            new = col[:-3] + "_m"
+            frame[new] = _to_float(frame[col], path, col, lines[1:]) / 1000.0
+            frame = frame.drop(columns=col)
+    for col in SECTION_COLUMNS[1:] + ("camber",):
+        if col in frame.columns:
+            frame[col] = _to_float(frame[col], path, col, lines[1:])
+    return sections_from_frame(frame, path, lines=lines[1:])
+
+
+def _to_float(series, path, col, lines):
+    out = np.empty(len(series))
+    for r, v in enumerate(series):
+        try:
+            out[r] = float(v)
+        except ValueError:
+            raise DataError(path, f"'{v}' is not a number", line=lines[r], column=col) from None
+    return out
+
+
+# --------------------------------------------------------------------------- #
+# Twist
+# --------------------------------------------------------------------------- #
+def rotate(vectors, axis, angle_rad):
+    """Rotate ``vectors`` (..., 3) about unit ``axis`` (..., 3) by ``angle_rad`` (Rodrigues)."""
+    vectors = np.asarray(vectors, dtype=float)
+    axis = np.broadcast_to(axis, vectors.shape)
+    c, s = np.cos(angle_rad)[..., None], np.sin(angle_rad)[..., None]
+    dot = np.sum(axis * vectors, axis=-1, keepdims=True)
+    return vectors * c + np.cross(axis, vectors) * s + axis * dot * (1.0 - c)
+
+
+def luff_axis(surface: Surface) -> np.ndarray:
+    """Unit vector from the foot to the head leading edge (the luff)."""
+    v = surface.le_m[-1] - surface.le_m[0]
+    return v / np.linalg.norm(v)
+
+
+def twist_fraction(surface: Surface) -> np.ndarray:
+    """Each section's position along the luff, 0 at the foot and 1 at the head."""
+    axis = luff_axis(surface)
+    s = (surface.le_m - surface.le_m[0]) @ axis
+    return s / s[-1]
+
+
+def twisted(sections: Sections, twist_deg: float) -> Sections:
+    """Twist every surface linearly in incidence, foot 0 to head ``twist_deg`` less.
+
+    Each section is rotated about the luff axis through its own leading edge by
+    ``-twist_deg * eta`` (``eta`` its luff fraction), which reduces the
+    incidence of a sail drawing positive lift (lift along ``flow x luff``, the
+    contract's sign). Positive ``twist_deg`` is more twist, as sailors say.
+    Because incidence is interpolated linearly between sections, the lattice
+    twist is then exactly linear from foot to head.
+    """
+    out = []
+    for s in sections.surfaces:
+        angle = -np.radians(twist_deg) * twist_fraction(s)
+        out.append(replace(s, direction=rotate(s.direction, luff_axis(s), angle)))
+    return replace(sections, surfaces=tuple(out))
+
+
+def rotated_about_z(sections: Sections, angle_deg: float, origin_m=(0.0, 0.0, 0.0)) -> Sections:
+    """Rotate the whole sail plan rigidly about a vertical axis through ``origin_m``."""
+    a = np.radians(angle_deg)
+    axis = np.array([0.0, 0.0, 1.0])
+    o = np.asarray(origin_m, dtype=float)
+    out = []
+    for s in sections.surfaces:
+        ang = np.full(len(s.chord_m), a)
+        out.append(replace(s, le_m=rotate(s.le_m - o, axis, ang) + o,
+                           direction=rotate(s.direction, axis, ang)))
+    return replace(sections, surfaces=tuple(out))
+
+
+# --------------------------------------------------------------------------- #
+# Lattice
+# --------------------------------------------------------------------------- #
+def cosine_spacing(n: int) -> np.ndarray:
+    """``n + 1`` points on [0, 1] clustered at both ends (full cosine)."""
+    return 0.5 * (1.0 - np.cos(np.pi * np.arange(n + 1) / n))
+
+
+def span_collocation_fraction(n: int) -> np.ndarray:
+    """Where, as a fraction of each strip's width, the cosine mid-angle of strip ``j`` lies."""
+    eta = cosine_spacing(n)
+    mid = 0.5 * (1.0 - np.cos(np.pi * (np.arange(n) + 0.5) / n))
+    return (mid - eta[:-1]) / (eta[1:] - eta[:-1])
+
+
+def _slerp(u0, u1, t):
+    """Unit vectors at fraction ``t`` along the great circle from ``u0`` to ``u1``."""
+    dot = np.clip(np.sum(u0 * u1, axis=-1), -1.0, 1.0)
+    omega = np.arccos(dot)[..., None]
+    t = t[..., None]
+    small = omega < 1e-9
+    safe = np.where(small, 1.0, np.sin(omega))
+    w0 = np.where(small, 1.0 - t, np.sin((1.0 - t) * omega) / safe)
+    w1 = np.where(small, t, np.sin(t * omega) / safe)
+    u = w0 * u0 + w1 * u1
+    return u / np.linalg.norm(u, axis=-1, keepdims=True)
+
+
+def stations(surface: Surface, eta, interpolation: str = "linear"):
+    """Leading edge (m), chord vector (m), camber and camber normal at span fractions ``eta``.
+
+    ``eta`` runs over the cumulative quarter-chord arc length from foot (0)
+    to head (1).
+    """
+    qc = surface.le_m + 0.25 * surface.chord_m[:, None] * surface.direction
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(qc, axis=0), axis=1))])
+    s = arc / arc[-1]
+    k = np.clip(np.searchsorted(s, eta, side="right") - 1, 0, len(s) - 2)
+    t = (eta - s[k]) / (s[k + 1] - s[k])
+    le = surface.le_m[k] + t[:, None] * (surface.le_m[k + 1] - surface.le_m[k])
+    if interpolation == "linear":
+        chord = surface.chord_m[k] + t * (surface.chord_m[k + 1] - surface.chord_m[k])
+        u = _slerp(surface.direction[k], surface.direction[k + 1], t)
+        chord_vec = chord[:, None] * u
+    elif interpolation == "ruled":
+        te = surface.te_m
+        chord_vec = te[k] + t[:, None] * (te[k + 1] - te[k]) - le
+    else:
+        raise ValueError(f"interpolation must be 'linear' or 'ruled', not {interpolation!r}")
+    camber = surface.camber[k] + t * (surface.camber[k + 1] - surface.camber[k])
+    span_dir = qc[k + 1] - qc[k]
+    n_c = np.cross(chord_vec, span_dir)
+    n_c /= np.linalg.norm(n_c, axis=1, keepdims=True)
+    return le, chord_vec, camber, n_c
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """Vortex-ring lattice of one or more surfaces.
+
+    Panels are numbered surface by surface, chordwise row ``i`` (leading edge
+    first) then spanwise strip ``j`` (foot first): ``p = offset + i * n_span + j``.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Surface names.
+    n_chord, n_span : int
+        Panels chordwise and spanwise per surface.
+    grid_m : tuple of (n_chord+1, n_span+1, 3) ndarrays
+        Panel corner points (m), cambered, per surface.
+    collocation_m, normal : (n, 3) ndarrays
+        Three-quarter-chord collocation points (m) and unit normals.
+    panel_area_m2 : (n,) ndarray
+        Planform area of each panel (camber removed), m^2.
+    seg_a_m, seg_b_m : (s, 3) ndarrays
+        Bound (on-surface) vortex filaments of the rings, each shared by at
+        most two rings (m).
+    seg_incidence : scipy.sparse.csr_matrix (s, n)
+        Filament strength = ``seg_incidence @ gamma``.
+    seg_spanwise : (s,) bool ndarray
+        True for filaments running spanwise (the rings' bound legs).
+    seg_strip : (s,) int ndarray
+        Global strip number a filament's force is booked to (chordwise
+        filaments between two strips are split half-half, see ``seg_strip2``).
+    te_m : (t, 3) ndarray
+        Trailing-edge nodes where the semi-infinite legs start (m).
+    leg_incidence : scipy.sparse.csr_matrix (t, n)
+        Leg strength = ``leg_incidence @ gamma``.
+    te_strip_nodes : (n_strips, 2) int ndarray
+        The two trailing-edge nodes of each strip.
+    te_panel : (n_strips,) int ndarray
+        The trailing-edge panel of each strip (its ring strength is the strip
+        circulation).
+    strip_surface : (n_strips,) int ndarray
+        Surface index of each strip.
+    strip_mid_m, strip_width_m, strip_chord_m : ndarrays
+        Quarter-chord midpoint (m), quarter-chord width (m) and mean chord (m)
+        of each strip.
+    """
+
+    names: tuple
+    n_chord: int
+    n_span: int
+    grid_m: tuple
+    collocation_m: np.ndarray
+    normal: np.ndarray
+    panel_area_m2: np.ndarray
+    seg_a_m: np.ndarray
+    seg_b_m: np.ndarray
+    seg_incidence: sp.csr_matrix
+    seg_spanwise: np.ndarray
+    seg_strip: np.ndarray
+    seg_strip2: np.ndarray
+    te_m: np.ndarray
+    leg_incidence: sp.csr_matrix
+    te_strip_nodes: np.ndarray
+    te_panel: np.ndarray
+    strip_surface: np.ndarray
+    strip_mid_m: np.ndarray
+    strip_width_m: np.ndarray
+    strip_chord_m: np.ndarray
+    station_incidence: dict = field(default_factory=dict)
+    path: str = ""
+    section_lines: tuple = ()
+
+    @property
+    def n_panels(self) -> int:
+        return len(self.collocation_m)
+
+    @property
+    def panel_surface(self) -> np.ndarray:
+        """Surface index of every panel."""
+        per = self.n_chord * self.n_span
+        return np.repeat(np.arange(len(self.names)), per)
+
+    def surface_area_m2(self) -> np.ndarray:
+        """Planform area of each surface (m^2)."""
+        return np.bincount(self.panel_surface, weights=self.panel_area_m2, minlength=len(self.names))
+
+    @property
+    def reference_length_m(self) -> float:
+        """Overall size of the lattice (m), the scale of tolerances."""
+        pts = np.concatenate([g.reshape(-1, 3) for g in self.grid_m])
+        return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+
+
+def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
+                  interpolation: str = "linear") -> Lattice:
+    """Mesh every surface of ``sections`` into a vortex-ring lattice.
+
+    Parameters
+    ----------
+    sections : Sections
+        Validated surfaces.
+    n_chord, n_span : int
+        Panels chordwise and spanwise on each surface (cosine spaced).
+    interpolation : {"linear", "ruled"}
+        Between sections: leading edge, chord and incidence linear (default),
+        or a ruled surface between the edges (only to compare).
+    """
+    if n_chord < 1 or n_span < 1:
+        raise ValueError("n_chord and n_span must be at least 1")
+    xi = cosine_spacing(n_chord)
+    eta = cosine_spacing(n_span)
+    grids, coll, normals, areas = [], [], [], []
+    seg_a, seg_b, rows, cols, vals, spanwise, strip1, strip2 = [], [], [], [], [], [], [], []
+    te_nodes, leg_rows, leg_cols, leg_vals = [], [], [], []
+    te_strip_nodes, te_panel, strip_surface = [], [], []
+    strip_mid, strip_width, strip_chord = [], [], []
+    incidence = {}
+    n_seg = n_leg = 0
+    per = n_chord * n_span
+    for si, surf in enumerate(sections.surfaces):
+        le, chord_vec, camber, n_c = stations(surf, eta, interpolation)
+        flat = le[None] + xi[:, None, None] * chord_vec[None]            # (nc+1, ns+1, 3)
+        norm_c = np.linalg.norm(chord_vec, axis=1)
+        lift = (4.0 * xi[:, None] * (1.0 - xi[:, None]) * (camber * norm_c)[None])
+        grid = flat + lift[..., None] * n_c[None]
+        grids.append(grid)
+        incidence[surf.name] = {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
+        qc = le + 0.25 * chord_vec
+        strip_mid.append(0.5 * (qc[1:] + qc[:-1]))
+        strip_width.append(np.linalg.norm(np.diff(qc, axis=0), axis=1))
+        strip_chord.append(0.5 * (norm_c[1:] + norm_c[:-1]))
+        off = si * per
+        # Ring corners: quarter chord of each panel; the last ring ends on the trailing edge.
+        q = grid.copy()
+        q[:-1] = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])
+        # Collocation: three-quarter chord; spanwise at the cosine mid-angle of the strip, not
+        # its arithmetic middle. With the legs at cosine nodes this is the Multhopp/Lan
+        # placement: the elliptic loading is then reproduced almost exactly and the span
+        # efficiency converges like 1/n^2 instead of 1/n (the arithmetic middle puts the tip
+        # control point too far inboard of a tip strip that carries almost no load).
+        p34 = grid[:-1] + 0.75 * (grid[1:] - grid[:-1])
+        f = span_collocation_fraction(n_span)[None, :, None]
+        coll.append((p34[:, :-1] + f * (p34[:, 1:] - p34[:, :-1])).reshape(-1, 3))
+        d1 = grid[1:, 1:] - grid[:-1, :-1]
+        d2 = grid[1:, :-1] - grid[:-1, 1:]
+        nrm = np.cross(d2, d1)
+        normals.append((nrm / np.linalg.norm(nrm, axis=2, keepdims=True)).reshape(-1, 3))
+        fd1 = flat[1:, 1:] - flat[:-1, :-1]
+        fd2 = flat[1:, :-1] - flat[:-1, 1:]
+        areas.append((0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1))
+        pid = off + np.arange(per).reshape(n_chord, n_span)
+        strip_ids = si * n_span + np.arange(n_span)
+        # Spanwise filaments q[i, j] -> q[i, j+1], i < nc: +1 from ring (i, j), -1 from (i-1, j).
+        a = q[:-1, :-1].reshape(-1, 3)
+        b = q[:-1, 1:].reshape(-1, 3)
+        ids = n_seg + np.arange(per).reshape(n_chord, n_span)
+        rows += [ids.ravel(), ids[1:].ravel()]
+        cols += [pid.ravel(), pid[:-1].ravel()]
+        vals += [np.ones(per), -np.ones(per - n_span)]
+        seg_a.append(a), seg_b.append(b)
+        spanwise.append(np.ones(per, bool))
+        js = np.broadcast_to(strip_ids, (n_chord, n_span)).ravel()
+        strip1.append(js), strip2.append(js)
+        n_seg += per
+        # Chordwise filaments q[i, k] -> q[i+1, k]: +1 from ring (i, k-1), -1 from ring (i, k).
+        a = q[:-1].reshape(-1, 3)
+        b = q[1:].reshape(-1, 3)
+        ids = n_seg + np.arange(n_chord * (n_span + 1)).reshape(n_chord, n_span + 1)
+        rows += [ids[:, 1:].ravel(), ids[:, :-1].ravel()]
+        cols += [pid.ravel(), pid.ravel()]
+        vals += [np.ones(per), -np.ones(per)]
+        seg_a.append(a), seg_b.append(b)
+        spanwise.append(np.zeros(n_chord * (n_span + 1), bool))
+        k = np.arange(n_span + 1)
+        left = si * n_span + np.clip(k - 1, 0, n_span - 1)
+        right = si * n_span + np.clip(k, 0, n_span - 1)
+        strip1.append(np.broadcast_to(left, (n_chord, n_span + 1)).ravel())
+        strip2.append(np.broadcast_to(right, (n_chord, n_span + 1)).ravel())
+        n_seg += n_chord * (n_span + 1)
+        # Semi-infinite legs from the trailing-edge nodes: leg k = gamma(te, k-1) - gamma(te, k).
+        te_nodes.append(q[-1])
+        te_row = pid[-1]
+        leg_ids = n_leg + np.arange(n_span + 1)
+        leg_rows += [leg_ids[1:], leg_ids[:-1]]
+        leg_cols += [te_row, te_row]
+        leg_vals += [np.ones(n_span), -np.ones(n_span)]
+        te_strip_nodes.append(np.column_stack([leg_ids[:-1], leg_ids[1:]]))
+        te_panel.append(te_row)
+        strip_surface.append(np.full(n_span, si))
+        n_leg += n_span + 1
+    n = per * len(sections.surfaces)
+    seg_inc = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                            shape=(n_seg, n))
+    leg_inc = sp.csr_matrix((np.concatenate(leg_vals), (np.concatenate(leg_rows),
+                                                         np.concatenate(leg_cols))), shape=(n_leg, n))
+    return Lattice(
+        names=tuple(s.name for s in sections.surfaces), n_chord=n_chord, n_span=n_span,
+        grid_m=tuple(grids), collocation_m=np.concatenate(coll), normal=np.concatenate(normals),
+        panel_area_m2=np.concatenate(areas), seg_a_m=np.concatenate(seg_a),
+        seg_b_m=np.concatenate(seg_b), seg_incidence=seg_inc, seg_spanwise=np.concatenate(spanwise),
+        seg_strip=np.concatenate(strip1), seg_strip2=np.concatenate(strip2),
+        te_m=np.concatenate(te_nodes), leg_incidence=leg_inc,
+        te_strip_nodes=np.concatenate(te_strip_nodes), te_panel=np.concatenate(te_panel),
+        strip_surface=np.concatenate(strip_surface), strip_mid_m=np.concatenate(strip_mid),
+        strip_width_m=np.concatenate(strip_width), strip_chord_m=np.concatenate(strip_chord),
+        station_incidence=incidence, path=sections.path,
+        section_lines=tuple(s.lines for s in sections.surfaces),
+    )

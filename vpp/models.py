@@ -1,0 +1,272 @@
+"""What the VPP consumes: three small protocols and their adapters to a pack.
+
+The equilibrium (:mod:`coefpack.vpp.physics`) only sees these protocols, so a
+test can hand it simple analytic models (:mod:`coefpack.vpp.analytic`) and a
+real run hands it a pack read through the public reader::
+
+    from coefpack import load_pack
+    models = models_from_pack(load_pack("fits/nacra17-demo"), boat)
+
+Protocols (all arrays broadcast; ``extrapolate=False`` raises
+:class:`~coefpack.pipeline.pack.numerics.OutOfRangeError` outside the model's
+validity range, ``True`` evaluates there):
+
+* :class:`SailModel` -- force and moment of one sail set, **starboard tack**
+  (wind from starboard, sails sheeted to port) in body axes (x forward, y to
+  port, z up the mast), moment about the rig origin, N and N m.
+* :class:`FoilModel` -- lift (horizontal side force, positive resisting
+  leeway), drag and spanwise (vertical, positive up) force of one foil in its
+  drag-lift-span axes, N.
+* :class:`HullModel` -- resistance of the hull carrying a buoyancy, N.
+
+Each model has ``name`` (the pack model it stands for, e.g.
+``"foil/rudder"``) and ``ranges``: input name -> ``(lower, upper)`` of its
+validity box, which the optimizer uses as bounds and constraints.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from .boat import Boat
+from .errors import BoatFileError, ModelNeededError
+
+
+@runtime_checkable
+class SailModel(Protocol):
+    name: str
+    ranges: Mapping[str, tuple]          # at least "awa_deg"
+    twist_available: bool
+
+    def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
+        """``(F, M)``, each shape ``(n, 3)``: starboard-tack body axes, M about the rig origin."""
+
+
+@runtime_checkable
+class FoilModel(Protocol):
+    name: str
+    ranges: Mapping[str, tuple]          # u_mps, leeway_deg, pitch_deg, fly_mm
+
+    def forces(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False):
+        """``(lift_n, drag_n, side_n)`` in the foil's DLS axes."""
+
+
+@runtime_checkable
+class HullModel(Protocol):
+    name: str
+    ranges: Mapping[str, tuple]          # u_mps, buoyancy_m3
+
+    def resistance(self, u_mps, buoyancy_m3, *, extrapolate: bool = False):
+        """Resistance of one hull, N (zero at zero buoyancy: the hull is out of the water)."""
+
+
+@dataclass(frozen=True)
+class Models:
+    """Everything the equilibrium evaluates: sail sets by name, the two foil kinds, the hull."""
+
+    sails: Mapping[str, SailModel]
+    daggerboard: FoilModel
+    rudder: FoilModel
+    hull: HullModel
+    source: str = "<models>"
+
+    def sail(self, name: str) -> SailModel:
+        try:
+            return self.sails[name]
+        except KeyError:
+            raise ModelNeededError(f"aero/{name}", f"no such sail set in {self.source} "
+                                   f"(have: {', '.join(sorted(self.sails)) or 'none'})") from None
+
+
+# --------------------------------------------------------------------------- #
+# Shared helpers
+# --------------------------------------------------------------------------- #
+def dls_axes(awa_deg):
+    """Unit drag, lift, span axes of the sails (raw-data contract), each ``(n, 3)``.
+
+    ``D = (-cos awa, sin awa, 0)`` along the apparent wind, ``L = (sin awa,
+    cos awa, 0)`` to leeward and forward, ``S = (0, 0, 1)`` up the mast.
+    """
+    a = np.radians(np.asarray(awa_deg, dtype=float).ravel())
+    z = np.zeros_like(a)
+    return (np.stack([-np.cos(a), np.sin(a), z], -1), np.stack([np.sin(a), np.cos(a), z], -1),
+            np.stack([z, z, z + 1.0], -1))
+
+
+def ranges_of(validity) -> dict:
+    """``{name: (lower, upper)}`` of a reader's ``numerics.Validity`` box."""
+    return {str(n): (float(lo), float(hi)) for n, lo, hi in zip(validity.names, validity.lower, validity.upper)}
+
+
+def _flat(x):
+    return np.asarray(x, dtype=float).ravel()
+
+
+# --------------------------------------------------------------------------- #
+# Adapters from the public pack reader
+# --------------------------------------------------------------------------- #
+class PackSails:
+    """A pack's ``aero`` model as a :class:`SailModel` (seed 000 eq. 3-5, 11-16).
+
+    Forces ``q A (cd D + cl L + cs S)`` and moments ``q A^1.5 (md D + ml L + ms S)``
+    with ``q = 0.5 rho_air AWS^2``; the lowering of the centre of effort by
+    twist (eq. 15-16) is added as the moment of the force moved by
+    ``dz_ce = S_G dvce/dtwist twist`` along the mast: ``M += dz_ce (S x F)``,
+    i.e. ``M_x' += -F_y' dz`` and ``M_y' += F_x' dz`` with the sign of the
+    boat axes (the paper's ``M_x' + F_y' S dvce/dtwist twist`` with heeling
+    positive). The reader's ``sailed`` scales the moments by ``flat`` only and
+    leaves eq. 15-16 to the VPP (docs/aero.md).
+    """
+
+    def __init__(self, aero, rho_air_kgm3: float, reference_area_m2: float, geometric_span_m: float):
+        self.aero = aero
+        self.name = getattr(aero, "name", f"aero/{getattr(aero, 'sail_set', '?')}")
+        self.rho = float(rho_air_kgm3)
+        self.a_ref = float(reference_area_m2)
+        self.s_g = float(geometric_span_m)
+        self.ranges = {"awa_deg": ranges_of(aero.validity)["awa_deg"], "flat": (0.0, 1.0)}
+        self.twist_available = bool(getattr(aero, "has_twist_rates", True))
+        if self.twist_available:
+            self.dvce_dtwist_per_deg = float(aero.dvce_dtwist_per_deg)
+        else:
+            self.dvce_dtwist_per_deg = 0.0
+        self.effective_span_m = float(aero.effective_span_m)
+        self.ce = float(aero.ce)
+
+    def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
+        awa, aws, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, aws_mps, flat, twist_deg))
+        if not self.twist_available:
+            tw = np.zeros_like(tw)
+        c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
+        d, l_, s = dls_axes(awa)
+        q = 0.5 * self.rho * aws**2
+        col = lambda k: np.asarray(c[k], dtype=float).ravel()[:, None]  # noqa: E731
+        force = (q * self.a_ref)[:, None] * (col("cd") * d + col("cl") * l_ + col("cs") * s)
+        moment = (q * self.a_ref**1.5)[:, None] * (col("md") * d + col("ml") * l_ + col("ms") * s)
+        if "dz_ce_m" in c:
+            dz = col("dz_ce_m")[:, 0]
+        else:  # a reader without the lever: eq. 15-16 from the rate directly
+            dz = self.s_g * self.dvce_dtwist_per_deg * tw
+        moment = moment + dz[:, None] * np.cross(s, force)
+        return force, moment
+
+
+class PackFoil:
+    """A pack's foil model as a :class:`FoilModel`: ``F = 0.5 rho u^2 A`` (eq. 17)."""
+
+    def __init__(self, foil, rho_water_kgm3: float, name: str | None = None):
+        self.foil = foil
+        self.name = name or getattr(foil, "model", None) or f"foil/{getattr(foil, 'name', '?')}"
+        self.rho = float(rho_water_kgm3)
+        self.ranges = ranges_of(foil.validity)
+        missing = {"u_mps", "leeway_deg", "pitch_deg", "fly_mm"} - set(self.ranges)
+        if missing:
+            raise ModelNeededError(self.name, f"validity range lacks {', '.join(sorted(missing))}; "
+                                   f"cannot serve the VPP")
+
+    def forces(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False):
+        u, lw, pt, fly = (_flat(v) for v in np.broadcast_arrays(u_mps, leeway_deg, pitch_deg, fly_mm))
+        al, ad, as_ = self.foil.force_areas(u, lw, pt, fly, extrapolate=extrapolate)
+        q = 0.5 * self.rho * u**2
+        return (q * np.asarray(al, float).ravel(), q * np.asarray(ad, float).ravel(),
+                q * np.asarray(as_, float).ravel())
+
+
+class PackHull:
+    """A pack's hull model as a :class:`HullModel`.
+
+    Below the smallest buoyancy of the CFD matrix ``V_lo`` the hull is leaving
+    the water; there ``R(u, V) = R(u, V_lo) V / V_lo`` (zero when the boat
+    flies, ``V = 0``), a documented bridge, not an extrapolation of the
+    surface. Negative extrapolated resistances are clipped at zero.
+    """
+
+    def __init__(self, hull):
+        self.hull = hull
+        self.name = "hull"
+        self.ranges = ranges_of(hull.validity)
+        if "buoyancy_m3" not in self.ranges or "u_mps" not in self.ranges:
+            raise ModelNeededError("hull", "validity range lacks u_mps or buoyancy_m3")
+        self.v_lo = max(self.ranges["buoyancy_m3"][0], 0.0)
+
+    def resistance(self, u_mps, buoyancy_m3, *, extrapolate: bool = False):
+        u, v = (_flat(x) for x in np.broadcast_arrays(u_mps, buoyancy_m3))
+        out = np.zeros_like(u)
+        wet = v > 0
+        if not wet.any():
+            return out
+        uw, vw = u[wet], v[wet]
+        low = vw < self.v_lo
+        v_eval = np.where(low, self.v_lo, vw)
+        r = np.asarray(self.hull.resistance_n(uw, v_eval, extrapolate=extrapolate), float).ravel()
+        if self.v_lo > 0:
+            r = np.where(low, r * vw / self.v_lo, r)
+        out[wet] = np.maximum(r, 0.0)
+        return out
+
+
+def _pack_models_list(pack) -> str:
+    try:
+        names = pack.models() if callable(getattr(pack, "models", None)) else getattr(pack, "models", None)
+    except Exception:  # noqa: BLE001 - only used to word an error message
+        names = None
+    return ", ".join(map(str, names)) if names else "unknown"
+
+
+def _get(pack, key: str, getter, why: str):
+    try:
+        return getter()
+    except (KeyError, LookupError) as exc:
+        raise ModelNeededError(key, f"the pack has no such model, which the VPP needs {why} "
+                               f"(models in the pack: {_pack_models_list(pack)}). Reader said: {exc}") from None
+
+
+def _dimension(pack_value, boat_value, boat: Boat, key: str, model: str) -> float:
+    if pack_value is None and boat_value is None:
+        raise BoatFileError(boat.path, key, f"{model} does not carry it; give it in the boat file")
+    if pack_value is None:
+        return float(boat_value)
+    if boat_value is not None and abs(boat_value - pack_value) > 0.01 * abs(pack_value):
+        raise BoatFileError(boat.path, key, f"{boat_value:g} disagrees with the pack's {model} "
+                            f"({pack_value:g}) by more than 1 %")
+    return float(pack_value)
+
+
+def models_from_pack(pack, boat: Boat) -> Models:
+    """Wrap a loaded pack's models for the boat: every sail set of ``[sails]``,
+    the daggerboard and rudder models of ``[foils]`` and the hull.
+
+    Raises :class:`ModelNeededError` naming the first model the pack lacks.
+    """
+    sails = {}
+    for name in boat.sails:
+        aero = _get(pack, f"aero/{name}", lambda n=name: pack.aero(n),
+                    f"for [sails.{name}] of {boat.path}")
+        a_ref = _dimension(getattr(aero, "reference_area_m2", None), boat.reference_area_m2, boat,
+                           "rig.reference_area_m2", f"aero/{name}")
+        s_g = _dimension(getattr(aero, "geometric_span_m", None), boat.geometric_span_m, boat,
+                         "rig.geometric_span_m", f"aero/{name}")
+        model = PackSails(aero, boat.rho_air_kgm3, a_ref, s_g)
+        # eq. 7 ties CE, S_E and A_ref together: a second check of A_ref.
+        a_from_span = model.ce * math.pi * model.effective_span_m**2
+        if abs(a_from_span - a_ref) > 0.02 * a_ref:
+            warnings.warn(f"aero/{name}: CE pi S_E^2 = {a_from_span:.3g} m^2 differs from A_ref = "
+                          f"{a_ref:.3g} m^2 (seed 000 eq. 7)", stacklevel=2)
+        if not model.twist_available and boat.bounds["twist_deg"] != (0.0, 0.0):
+            warnings.warn(f"aero/{name}: the pack has no twist rates (eq. 9-10); the VPP sails "
+                          f"this set untwisted (twist_deg = 0)", stacklevel=2)
+        sails[name] = model
+    foils = {}
+    for role in ("daggerboard", "rudder"):
+        f = getattr(boat, role)
+        key = f"foil/{f.model}"
+        reader = _get(pack, key, lambda m=f.model: pack.foil(m), f"for [foils.{role}] of {boat.path}")
+        foils[role] = PackFoil(reader, boat.rho_water_kgm3, key)
+    hull = PackHull(_get(pack, "hull", pack.hull, "for the hull resistance"))
+    where = getattr(pack, "campaign", None) or str(pack)
+    return Models(sails, foils["daggerboard"], foils["rudder"], hull, source=f"pack {where}")

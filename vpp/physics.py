@@ -1,0 +1,236 @@
+"""Forces, moments and equilibrium residuals of the sailing catamaran (seed 000 sec. 3-8).
+
+Everything is vectorized over ``n`` states (rows), so that a finite-difference
+Jacobian is one call of the models.
+
+Frames (seed 000 sec. 3; the raw-data contract's axes, x forward, y to port, z up):
+
+* **body** ``x'y'z'``: fixed to the platform, ``x'`` along the centreline,
+  ``z'`` along the mast; origin ``O`` on the centreline at keel-line height;
+* **heading** ``H``: the body frame without heel (horizontal, x along the
+  heading);
+* **equilibrium** ``XYZ``: ``X`` along the boat's velocity through the water
+  (the course), ``Z`` up, ``Y`` horizontal. The heading lies ``LW`` to
+  windward of ``X``.
+
+``side = +1`` when the wind comes from starboard (leeward is +y), ``-1`` from
+port. Heel ``phi`` is positive to leeward. With ``s = side``::
+
+    R = Rz(-s LW) Rx(-s phi)      body -> equilibrium
+
+so the mast ``z'`` is ``(.., s sin phi, cos phi)`` (tipped to leeward) and the
+heading ``x'`` is ``(cos LW, -s sin LW, 0)`` (to windward of the course).
+
+Wind. True wind speed at height ``z`` follows a logarithmic profile
+``TWS(z) = TWS_ref ln(z/z0) / ln(z_ref/z0)``; the sail coefficients take the
+apparent wind at the mast top (``sail_height_m``, default ``S_G``: the tunnel
+measured its reference speed there, sec. 4.5). ``TWA`` is the angle between
+the true wind and the heading (as in eq. 14 and 25); the course is
+``TWA + LW`` off the wind, ``VMG = U cos(TWA + LW)``. The apparent wind is the
+vector ``w - U X``, resolved in the body frame; AWA and AWS are taken in the
+plane normal to the mast (eq. 14: the cross component is scaled by ``cos phi``).
+Eq. 14 as printed adds ``U sin LW`` to the cross wind; with leeway to
+leeward the boat's sideways motion *reduces* the cross component, so the
+vector form (minus) is used here -- the printed sign reads as an OCR or
+sign-convention artefact.
+
+Forces (all about ``O``):
+
+* sails: the :class:`~coefpack.vpp.models.SailModel` wrench (starboard
+  tack), mirrored for port tack, moved from the rig origin to ``O`` and
+  rotated to ``XYZ``;
+* foils: leeward and windward daggerboard, leeward and windward rudder, each
+  at its own pitch and its own fly height ``fly + z(R r_origin)`` (heel lifts
+  the windward foils). The rudders see ``LW + RA``. DLS axes of a foil: D
+  along the water flow (-X), S the root span direction (the mast direction
+  ``z'``) made normal to D, L = normal to both, pointing to windward. Forces
+  act at the foil's ``force_point_m``;
+* hull: the leeward hull carries the buoyancy ``V(d) = V_ref (d/d_ref)^n``
+  of the immersion ``d`` of its bottom below the water plane; the hull
+  resistance ``R(U, V)`` acts along -X. ``V = 0``: the boat flies;
+* gravity: ``m g`` down; the pitching moment of the light ship at
+  ``light_ship_x_m`` and the crew at ``crew_x_m``.
+
+Equilibrium (eq. 22): ``sum Fx = sum Fy = sum Fz + m g = sum My = 0`` with
+``My`` about the heading frame's transverse axis (crew lateral position does
+not enter it); ``Mz`` is reported but not imposed (seed 000's variant,
+sec. 8). Heeling (eq. 23): the flow forces' moment about ``x'`` must not
+exceed the maximum righting moment
+``M_R(phi) = g (m_crew arm cos phi - m z_cg sin phi)`` (largest at windward
+heel because the CG is high), optionally capped by ``max_righting_moment_nm``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+
+from .boat import VARIABLES, Boat
+from .models import Models
+
+FOILS = (  # (key, role, which side, pitch variable, adds rudder angle)
+    ("board_lee", "daggerboard", +1, "pitch_board_lee_deg", False),
+    ("board_wind", "daggerboard", -1, "pitch_board_wind_deg", False),
+    ("rudder_lee", "rudder", +1, "pitch_rudder_lee_deg", True),
+    ("rudder_wind", "rudder", -1, "pitch_rudder_wind_deg", True),
+)
+
+
+def wind_profile_factor(boat: Boat, height_m: float) -> float:
+    """``TWS(height) / TWS(reference height)`` of the logarithmic profile."""
+    z0 = boat.roughness_length_m
+    return math.log(height_m / z0) / math.log(boat.wind_reference_height_m / z0)
+
+
+def sail_height(boat: Boat, models: Models, sail_set: str) -> float:
+    if boat.sail_height_m is not None:
+        return boat.sail_height_m
+    s = models.sail(sail_set)
+    return float(getattr(s, "s_g", None) or boat.geometric_span_m or 10.0)
+
+
+def rotations(side: int, heel_deg, leeway_deg):
+    """``(R, Hm)``: body -> equilibrium and heading -> equilibrium rotations, ``(n, 3, 3)``."""
+    s = float(side)
+    phi, lw = np.radians(heel_deg), np.radians(leeway_deg)
+    cp, sp, cl, sl = np.cos(phi), np.sin(phi), np.cos(lw), np.sin(lw)
+    n = cp.size
+    one, zero = np.ones(n), np.zeros(n)
+    rx = np.stack([np.stack([one, zero, zero], -1),
+                   np.stack([zero, cp, s * sp], -1),
+                   np.stack([zero, -s * sp, cp], -1)], -2)
+    hm = np.stack([np.stack([cl, s * sl, zero], -1),
+                   np.stack([-s * sl, cl, zero], -1),
+                   np.stack([zero, zero, one], -1)], -2)
+    return hm @ rx, hm
+
+
+def _apply(m, v):
+    """``m @ v`` row by row: ``(n,3,3) x (n,3) -> (n,3)``."""
+    return np.einsum("nij,nj->ni", m, v)
+
+
+def _apply_t(m, v):
+    """``m.T @ v`` row by row."""
+    return np.einsum("nji,nj->ni", m, v)
+
+
+def righting_moment_max(boat: Boat, heel_deg) -> np.ndarray:
+    """Maximum righting moment of crew and platform weight about ``x'``, N m."""
+    phi = np.radians(heel_deg)
+    g = boat.g_mps2
+    mr = g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
+    if boat.max_righting_moment_nm is not None:
+        mr = np.minimum(mr, boat.max_righting_moment_nm)
+    return mr
+
+
+def hull_buoyancy(boat: Boat, immersion_m) -> np.ndarray:
+    """Displaced volume of the leeward hull at an immersion of its bottom, m^3."""
+    d = np.maximum(np.asarray(immersion_m, float), 0.0)
+    return boat.hull_reference_volume_m3 * (d / boat.hull_reference_draft_m) ** boat.hull_draft_exponent
+
+
+def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: int,
+             x: Mapping[str, np.ndarray], *, extrapolate: bool = True) -> dict:
+    """Forces, moments, residuals and derived quantities at ``n`` states.
+
+    Parameters
+    ----------
+    x : mapping
+        Every name of :data:`coefpack.vpp.boat.VARIABLES` and ``twa_deg``
+        (the magnitude; ``side`` gives the tack), arrays broadcastable to ``(n,)``.
+    extrapolate : bool
+        Passed to every model; ``False`` raises ``OutOfRangeError`` outside
+        a validity range.
+
+    Returns
+    -------
+    dict of ``(n,)`` arrays. Residuals ``res_fx_n, res_fy_n, res_fz_n``
+    (N, in XYZ, ``res_fz_n`` includes ``-m g``), ``res_my_nm``, ``res_mz_nm``
+    (N m, heading axes, ``My`` positive bow down), ``heeling_moment_nm`` and
+    ``righting_moment_max_nm``; apparent wind, foil fly heights, buoyancy and
+    force components for reporting.
+    """
+    s = 1 if side >= 0 else -1
+    arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in _NAMES))
+    v = dict(zip(_NAMES, arrays))
+    n = arrays[0].size
+    u = v["u_mps"]
+    R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
+    g, m = boat.g_mps2, boat.mass_kg
+
+    # --- apparent wind (eq. 14, vector form) ---------------------------------
+    tws_top = tws_mps * wind_profile_factor(boat, sail_height(boat, models, sail_set))
+    beta = np.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
+    air = -tws_top * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
+    app_e = air - np.stack([u, np.zeros(n), np.zeros(n)], -1)
+    app_b = _apply_t(R, app_e)
+    awa = np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0]))
+    aws = np.hypot(app_b[:, 0], app_b[:, 1])
+
+    # --- sails ---------------------------------------------------------------
+    sail = models.sail(sail_set)
+    f_c, m_c = sail.wrench(awa, aws, v["flat"], v["twist_deg"], extrapolate=extrapolate)
+    f_b = f_c * np.array([1.0, s, 1.0])
+    m_b = m_c * np.array([s, 1.0, s])
+    m_b = m_b + np.cross(np.asarray(boat.rig_origin_m, float), f_b)
+    f_sail = _apply(R, f_b)
+    m_total = _apply(R, m_b)
+    f_total = f_sail.copy()
+
+    # --- foils ---------------------------------------------------------------
+    span = R[:, :, 2]
+    s_hat = np.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
+    s_hat /= np.linalg.norm(s_hat, axis=1, keepdims=True)
+    l_hat = np.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
+    d_hat = np.broadcast_to(np.array([-1.0, 0.0, 0.0]), (n, 3))
+    out = {}
+    for key, role, which, pitch_var, adds_ra in FOILS:
+        spec = getattr(boat, role)
+        model = getattr(models, role)
+        sy = which * s
+        origin = np.array([spec.origin_m[0], sy * abs(spec.origin_m[1]), spec.origin_m[2]])
+        point = np.array([spec.force_point_m[0], sy * abs(spec.force_point_m[1]), spec.force_point_m[2]])
+        fly_mm = 1000.0 * (v["fly_m"] + _apply(R, np.broadcast_to(origin, (n, 3)))[:, 2])
+        lw = v["leeway_deg"] + (v["rudder_angle_deg"] if adds_ra else 0.0)
+        lift, drag, side_f = model.forces(u, lw, v[pitch_var], fly_mm, extrapolate=extrapolate)
+        f = lift[:, None] * l_hat + drag[:, None] * d_hat + side_f[:, None] * s_hat
+        p = _apply(R, np.broadcast_to(point, (n, 3)))
+        f_total += f
+        m_total += np.cross(p, f)
+        out[f"fly_{key}_mm"] = fly_mm
+        out[f"leeway_{key}_deg"] = lw
+        out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = lift, drag, f[:, 2]
+
+    # --- hull ----------------------------------------------------------------
+    r_h = np.array([boat.hull_x_m, s * boat.hull_y_m, 0.0])
+    p_h = _apply(R, np.broadcast_to(r_h, (n, 3)))
+    immersion = -(v["fly_m"] + p_h[:, 2])
+    vol = hull_buoyancy(boat, immersion)
+    res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
+    f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
+    f_total += f_h
+    m_total += np.cross(p_h, f_h)
+
+    # --- gravity and residuals -----------------------------------------------
+    f_total[:, 2] -= m * g
+    m_head = _apply_t(hm, m_total)
+    my = m_head[:, 1] + g * (boat.light_ship_kg * boat.light_ship_x_m + boat.crew_kg * v["crew_x_m"])
+    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])
+
+    out.update({
+        "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
+        "res_my_nm": my, "res_mz_nm": m_head[:, 2],
+        "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
+        "awa_deg": awa, "aws_mps": aws, "tws_sail_mps": np.full(n, tws_top),
+        "buoyancy_m3": vol, "hull_immersion_m": immersion, "hull_resistance_n": res_h,
+        "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
+        "vmg_mps": u * np.cos(beta),
+    })
+    return out
+
+
+_NAMES = ("twa_deg",) + VARIABLES
