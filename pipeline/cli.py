@@ -81,6 +81,31 @@ def _show(args) -> int:
     return 0
 
 
+def _archive(args) -> int:
+    import os
+    import tempfile
+
+    from .pack.reader import _read_files, load_pack
+    from .pack.writer import archive_bytes
+
+    load_pack(args.pack)  # verifies the manifest: only an intact pack is archived
+    data = archive_bytes(_read_files(args.pack))
+    out = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # Write beside the target and rename, so a failure never leaves half a file.
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.new-", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        load_pack(tmp)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    print(f"wrote {out} ({len(data)} bytes)")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # usage errors: status 2, one line, no traceback
         self.print_usage(sys.stderr)
@@ -110,6 +135,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("pack", type=Path)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_show)
+
+    p = sub.add_parser("archive", help="write a pack folder as one deterministic .zip file")
+    p.add_argument("pack", type=Path)
+    p.add_argument("out", type=Path, help="archive to write (.zip)")
+    p.set_defaults(func=_archive)
 
     for name in PLUGINS:
         try:

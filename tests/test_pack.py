@@ -104,6 +104,15 @@ def test_archive_loads_like_the_folder(tmp_path, small_pack):
     assert archive_bytes(files) == archive.read_bytes()  # deterministic
     a, b = load_pack(small_pack), load_pack(archive)
     assert a.sha256 == b.sha256 and a.meta == b.meta
+    # the command writes the same bytes, and refuses a damaged pack without writing anything
+    result = run_cli("archive", str(small_pack), str(tmp_path / "cli.zip"))
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "cli.zip").read_bytes() == archive.read_bytes()
+    (small_pack / "pack.json").write_bytes((small_pack / "pack.json").read_bytes() + b" ")
+    result = run_cli("archive", str(small_pack), str(tmp_path / "bad.zip"))
+    assert result.returncode == 1 and "pack.json" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "bad.zip").exists() and sorted(p.name for p in tmp_path.iterdir()) == \
+        sorted(["cli.zip", "fits", "mini.zip", "raw"])
 
 
 def test_verify_checks_schemas(small_pack):
