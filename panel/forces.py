@@ -86,7 +86,7 @@ def segment_forces(solver: Solver, gamma, flow: OnsetFlow) -> np.ndarray:
     """
     lat = solver.lattice
     mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
-    vel = flow.velocity(mid) + solver.induced_velocity(mid, gamma)
+    vel = flow.velocity(mid) + solver.bound_velocity(gamma)
     g = lat.seg_incidence @ gamma
     return flow.rho_kgm3 * g[:, None] * np.cross(vel, lat.seg_b_m - lat.seg_a_m)
 
@@ -191,7 +191,7 @@ def lift_curve(solver: Solver, flow: OnsetFlow, reference_area_m2: float | None 
     gam = solver.circulation(rhs)                                    # (n, 2)
     u_a = flow.velocity(mid)
     u = np.stack([u_a, np.cross(u_a, Z)], axis=-1)
-    w = u + solver.induced_velocity(mid, gam)                        # (s, 3, 2)
+    w = u + solver.bound_velocity(gam)                               # (s, 3, 2)
     g = lat.seg_incidence @ gam                                      # (s, 2)
     dl = lat.seg_b_m - lat.seg_a_m
     # f[i][j] = sum rho g_i (W_j x dl)
@@ -223,6 +223,17 @@ def solve_delta_for_cl(cl_of_delta, cl_target: float, span_deg: float = 40.0) ->
                        f"{vals.max() + cl_target:.3g})")
     k = sign[np.argmin(np.abs(grid[sign] + 0.5))]
     return float(opt.brentq(lambda x: cl_of_delta(x) - cl_target, grid[k], grid[k + 1], xtol=1e-10))
+
+
+def trim_to_cl(solver: Solver, flow: OnsetFlow, cl_target: float,
+               reference_area_m2: float | None = None):
+    """Rotate ``flow`` so that ``cl == cl_target`` on this solver's factorization (legs kept).
+
+    Returns ``(delta_deg, Result)``; :func:`run_case` with ``cl_target`` also
+    re-aligns the legs with the trimmed onset.
+    """
+    delta = solve_delta_for_cl(lift_curve(solver, flow, reference_area_m2), cl_target)
+    return delta, evaluate(solver, flow.rotated(delta), reference_area_m2=reference_area_m2)
 
 
 @dataclass(frozen=True)

@@ -231,33 +231,56 @@ def rotate(vectors, axis, angle_rad):
     return vectors * c + np.cross(axis, vectors) * s + axis * dot * (1.0 - c)
 
 
-def luff_axis(surface: Surface) -> np.ndarray:
-    """Unit vector from the foot to the head leading edge (the luff)."""
-    v = surface.le_m[-1] - surface.le_m[0]
-    return v / np.linalg.norm(v)
-
-
 def twist_fraction(surface: Surface) -> np.ndarray:
-    """Each section's position along the luff, 0 at the foot and 1 at the head."""
-    axis = luff_axis(surface)
-    s = (surface.le_m - surface.le_m[0]) @ axis
-    return s / s[-1]
+    """Each section's height fraction, 0 at the foot and 1 at the head.
+
+    The same coordinate the lattice stations use (:func:`stations`), so a twist
+    linear in it is linear on the lattice too. On a straight luff it is the
+    fraction of the luff length.
+    """
+    z = surface.le_m[:, 2]
+    return (z - z[0]) / (z[-1] - z[0])
 
 
 def twisted(sections: Sections, twist_deg: float) -> Sections:
     """Twist every surface linearly in incidence, foot 0 to head ``twist_deg`` less.
 
-    Each section is rotated about the luff axis through its own leading edge by
-    ``-twist_deg * eta`` (``eta`` its luff fraction), which reduces the
-    incidence of a sail drawing positive lift (lift along ``flow x luff``, the
-    contract's sign). Positive ``twist_deg`` is more twist, as sailors say.
-    Because incidence is interpolated linearly between sections, the lattice
-    twist is then exactly linear from foot to head.
+    Each section is rotated about the vertical through its own leading edge by
+    ``-twist_deg * eta`` (``eta`` its height fraction, 0 at the foot and 1 at
+    the head). The onset flow is horizontal, so a horizontal section
+    loses exactly ``twist_deg * eta`` of incidence whatever the rake of its
+    luff (a rotation about a raked forestay would change the incidence by less,
+    and tilt the chord out of the horizontal). Positive ``twist_deg`` is more
+    twist, as sailors say. Because the incidence is interpolated linearly
+    between sections, the lattice twist is then exactly linear from foot to
+    head.
     """
     out = []
+    z = np.array([0.0, 0.0, 1.0])
     for s in sections.surfaces:
         angle = -np.radians(twist_deg) * twist_fraction(s)
-        out.append(replace(s, direction=rotate(s.direction, luff_axis(s), angle)))
+        out.append(replace(s, direction=rotate(s.direction, z, angle)))
+    return replace(sections, surfaces=tuple(out))
+
+
+def reflected(sections: Sections, axis: str, plane_m: float = 0.0) -> Sections:
+    """The sail plan reflected in the plane ``y = plane_m`` (``axis="y"``) or ``z = plane_m`` ("z").
+
+    A reflection in ``y`` swaps port and starboard: the camber changes side, so
+    its sign (positive along ``chord x luff``) flips. A reflection in ``z``
+    turns the surfaces upside down; their sections are re-ordered foot to head.
+    """
+    k = {"y": 1, "z": 2}[axis]
+    out = []
+    for s in sections.surfaces:
+        le, d = s.le_m.copy(), s.direction.copy()
+        le[:, k] = 2.0 * plane_m - le[:, k]
+        d[:, k] = -d[:, k]
+        camber = -s.camber if axis == "y" else s.camber
+        order = slice(None, None, -1) if axis == "z" else slice(None)
+        lines = tuple(s.lines[order]) if s.lines else ()
+        out.append(replace(s, le_m=le[order], direction=d[order], chord_m=s.chord_m[order],
+                           camber=camber[order], lines=lines))
     return replace(sections, surfaces=tuple(out))
 
 
@@ -305,12 +328,14 @@ def _slerp(u0, u1, t):
 def stations(surface: Surface, eta, interpolation: str = "linear"):
     """Leading edge (m), chord vector (m), camber and camber normal at span fractions ``eta``.
 
-    ``eta`` runs over the cumulative quarter-chord arc length from foot (0)
-    to head (1).
+    ``eta`` is the height of the leading edge as a fraction of the surface's,
+    foot (0) to head (1). Sections are horizontal slices ordered by that
+    height, and a twist (a rotation about each leading edge) leaves it alone,
+    so a twisted sail keeps the lattice stations of the untwisted one.
     """
     qc = surface.le_m + 0.25 * surface.chord_m[:, None] * surface.direction
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(qc, axis=0), axis=1))])
-    s = arc / arc[-1]
+    z = surface.le_m[:, 2]
+    s = (z - z[0]) / (z[-1] - z[0])
     k = np.clip(np.searchsorted(s, eta, side="right") - 1, 0, len(s) - 2)
     t = (eta - s[k]) / (s[k + 1] - s[k])
     le = surface.le_m[k] + t[:, None] * (surface.le_m[k + 1] - surface.le_m[k])
@@ -415,10 +440,105 @@ class Lattice:
         return np.bincount(self.panel_surface, weights=self.panel_area_m2, minlength=len(self.names))
 
     @property
+    def ring_grid_m(self) -> tuple:
+        """Ring corners of each surface (m): the panels' quarter chords, last row on the trailing edge."""
+        out = []
+        for grid in self.grid_m:
+            q = grid.copy()
+            q[:-1] = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])
+            out.append(q)
+        return tuple(out)
+
+    @property
     def reference_length_m(self) -> float:
         """Overall size of the lattice (m), the scale of tolerances."""
         pts = np.concatenate([g.reshape(-1, 3) for g in self.grid_m])
         return float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+
+
+def surface_grid(surface: Surface, xi, eta, interpolation: str = "linear"):
+    """Cambered and flat panel-corner grids (m) of one surface at chord fractions ``xi`` and span
+    fractions ``eta``, with the leading edge (m), chord vector (m), camber and camber normal of
+    each span station.
+
+    The camber line is the parabola ``4 f xi (1 - xi) c`` offset to leeward.
+    """
+    le, chord_vec, camber, n_c = stations(surface, eta, interpolation)
+    flat = le[None] + xi[:, None, None] * chord_vec[None]            # (nc+1, ns+1, 3)
+    norm_c = np.linalg.norm(chord_vec, axis=1)
+    lift = (4.0 * xi[:, None] * (1.0 - xi[:, None]) * (camber * norm_c)[None])
+    return flat + lift[..., None] * n_c[None], flat, le, chord_vec, camber, n_c
+
+
+def collocation_normals(flat, xi, chord_vec, camber, n_c, span_fraction) -> np.ndarray:
+    """Unit normals (nc, ns, 3) of the cambered surface at the collocation points.
+
+    The flat panel normal is tilted by the camber-line slope ``4 f (1 - 2 xi)``
+    at the collocation point's chord fraction. The mean normal of a cambered
+    panel (from its diagonals) has the slope at the panel's middle instead of
+    its three-quarter point: the lift due to camber then converges only at
+    first order and is ~10 % low with 10 chordwise panels.
+    """
+    d1 = flat[1:, 1:] - flat[:-1, :-1]
+    d2 = flat[1:, :-1] - flat[:-1, 1:]
+    n_flat = np.cross(d2, d1)
+    n_flat /= np.linalg.norm(n_flat, axis=2, keepdims=True)
+    f = span_fraction[:, None]
+    u = chord_vec[:-1] + f * (chord_vec[1:] - chord_vec[:-1])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    side = n_c[:-1] + f * (n_c[1:] - n_c[:-1])
+    cam = camber[:-1] + span_fraction * (camber[1:] - camber[:-1])
+    xi_cp = xi[:-1] + 0.75 * np.diff(xi)
+    slope = 4.0 * cam[None, :] * (1.0 - 2.0 * xi_cp[:, None])                 # (nc, ns)
+    sign = np.sign(np.einsum("ijk,jk->ij", n_flat, side))
+    nrm = n_flat - (sign * slope)[..., None] * u[None]
+    return nrm / np.linalg.norm(nrm, axis=2, keepdims=True)
+
+
+def check_intersections(sections: Sections, interpolation: str = "linear", n_chord: int = 6,
+                        per_section: int = 4) -> None:
+    """Refuse surfaces that cut through each other.
+
+    Every grid line of a coarse lattice of one surface (``n_chord`` panels,
+    ``per_section`` strips per section interval) is tested against the
+    triangles of every other surface (Moller-Trumbore, vectorized).
+
+    Raises
+    ------
+    DataError
+        Naming both surfaces and the first section line of each.
+    """
+    from .influence import ray_triangle
+
+    surfs = sections.surfaces
+    if len(surfs) < 2:
+        return
+    xi = cosine_spacing(n_chord)
+    grids = [surface_grid(s, xi, cosine_spacing(per_section * (len(s.chord_m) - 1)),
+                          interpolation)[0] for s in surfs]
+    for a in range(len(surfs)):
+        g = grids[a]
+        start = np.concatenate([g[:-1].reshape(-1, 3), g[:, :-1].reshape(-1, 3)])
+        step = np.concatenate([np.diff(g, axis=0).reshape(-1, 3), np.diff(g, axis=1).reshape(-1, 3)])
+        for b in range(len(surfs)):
+            if b == a:
+                continue
+            h = grids[b]
+            p00, p10, p11, p01 = h[:-1, :-1], h[1:, :-1], h[1:, 1:], h[:-1, 1:]
+            tri_a = np.concatenate([p00.reshape(-1, 3), p00.reshape(-1, 3)])
+            tri_b = np.concatenate([p10.reshape(-1, 3), p11.reshape(-1, 3)])
+            tri_c = np.concatenate([p11.reshape(-1, 3), p01.reshape(-1, 3)])
+            # Grid lines ending on the other surface's edge (two halves of a split wing meet
+            # there) touch it; only a crossing strictly inside a line is an intersection.
+            t, hit = ray_triangle(start, step, tri_a, tri_b, tri_c, t_max=1.0 - 1e-6, t_min=1e-6)
+            if hit.any():
+                r, k = np.argwhere(hit)[0]
+                z = float(start[r, 2] + t[r, k] * step[r, 2])
+                sa, sb = surfs[a], surfs[b]
+                raise DataError(sections.path, f"surfaces '{sa.name}' (from line {sa.line(0)}) and "
+                                f"'{sb.name}' (from line {sb.line(0)}) intersect near z = {z:.4g} m; "
+                                "thin lifting surfaces must not cut through each other",
+                                line=sa.line(0))
 
 
 def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
@@ -437,6 +557,7 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     """
     if n_chord < 1 or n_span < 1:
         raise ValueError("n_chord and n_span must be at least 1")
+    check_intersections(sections, interpolation)
     xi = cosine_spacing(n_chord)
     eta = cosine_spacing(n_span)
     grids, coll, normals, areas = [], [], [], []
@@ -448,11 +569,8 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     n_seg = n_leg = 0
     per = n_chord * n_span
     for si, surf in enumerate(sections.surfaces):
-        le, chord_vec, camber, n_c = stations(surf, eta, interpolation)
-        flat = le[None] + xi[:, None, None] * chord_vec[None]            # (nc+1, ns+1, 3)
+        grid, flat, le, chord_vec, camber, n_c = surface_grid(surf, xi, eta, interpolation)
         norm_c = np.linalg.norm(chord_vec, axis=1)
-        lift = (4.0 * xi[:, None] * (1.0 - xi[:, None]) * (camber * norm_c)[None])
-        grid = flat + lift[..., None] * n_c[None]
         grids.append(grid)
         incidence[surf.name] = {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
         qc = le + 0.25 * chord_vec
@@ -471,10 +589,8 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         p34 = grid[:-1] + 0.75 * (grid[1:] - grid[:-1])
         f = span_collocation_fraction(n_span)[None, :, None]
         coll.append((p34[:, :-1] + f * (p34[:, 1:] - p34[:, :-1])).reshape(-1, 3))
-        d1 = grid[1:, 1:] - grid[:-1, :-1]
-        d2 = grid[1:, :-1] - grid[:-1, 1:]
-        nrm = np.cross(d2, d1)
-        normals.append((nrm / np.linalg.norm(nrm, axis=2, keepdims=True)).reshape(-1, 3))
+        normals.append(collocation_normals(flat, xi, chord_vec, camber, n_c,
+                                           span_collocation_fraction(n_span)).reshape(-1, 3))
         fd1 = flat[1:, 1:] - flat[:-1, :-1]
         fd2 = flat[1:, :-1] - flat[:-1, 1:]
         areas.append((0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1))
@@ -536,3 +652,57 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         station_incidence=incidence, path=sections.path,
         section_lines=tuple(s.lines for s in sections.surfaces),
     )
+
+
+# --------------------------------------------------------------------------- #
+# Reference planforms (validation, benchmarks)
+# --------------------------------------------------------------------------- #
+def wing_sections(span_m: float, root_chord_m: float, tip_chord_m: float | None = None,
+                  washout_deg: float = 0.0, half: bool = False, name: str = "wing",
+                  path: str = "<wing>") -> Sections:
+    """A straight tapered wing standing on its span like a sail (span along z).
+
+    The quarter-chord line is the z axis (unswept); at zero incidence the chord
+    points along -x, so the onset angle ``awa_deg`` is the root angle of
+    attack and the lift points to port (+y). Incidence falls linearly with
+    ``|z|`` to ``washout_deg`` less at the tips, each section rotated about its
+    leading edge.
+
+    Parameters
+    ----------
+    span_m : float
+        Tip-to-tip span (m); with ``half`` only ``z >= 0`` is built.
+    root_chord_m, tip_chord_m : float
+        Chords (m); ``tip_chord_m`` defaults to the root chord (rectangular).
+    washout_deg : float
+        Incidence reduction at the tips (deg).
+    half : bool
+        Build the half wing ``0 <= z <= span/2`` (for an image plane at z = 0).
+    """
+    tip_chord_m = root_chord_m if tip_chord_m is None else tip_chord_m
+    eta = np.array([0.0, 1.0]) if half else np.array([-1.0, 0.0, 1.0])
+    if not half and washout_deg == 0.0 and tip_chord_m == root_chord_m:
+        eta = np.array([-1.0, 1.0])
+    chord = root_chord_m + np.abs(eta) * (tip_chord_m - root_chord_m)
+    t = np.radians(washout_deg) * np.abs(eta)
+    le = np.column_stack([0.25 * chord * np.cos(t), -0.25 * chord * np.sin(t), 0.5 * span_m * eta])
+    te = le + chord[:, None] * np.column_stack([-np.cos(t), np.sin(t), np.zeros_like(t)])
+    surf = make_surface(name, le, te, np.zeros(len(eta)), path)
+    return Sections(path=path, surfaces=(surf,))
+
+
+def elliptic_wing_sections(span_m: float, root_chord_m: float, n_sections: int = 81,
+                           tip_fraction: float = 0.01, path: str = "<elliptic wing>") -> Sections:
+    """An unswept elliptic wing (span along z), chord ``c0 sqrt(1 - (2z/b)^2)``.
+
+    Sections sit at cosine stations so the ellipse is followed closely near the
+    tips; the tip sections keep ``tip_fraction`` of the root chord because a
+    section of zero chord is refused.
+    """
+    theta = np.linspace(np.pi, 0.0, n_sections)
+    eta = np.cos(theta)
+    chord = root_chord_m * np.maximum(np.sin(theta), tip_fraction)
+    le = np.column_stack([0.25 * chord, np.zeros_like(eta), 0.5 * span_m * eta])
+    te = le - np.column_stack([chord, np.zeros_like(eta), np.zeros_like(eta)])
+    surf = make_surface("wing", le, te, np.zeros(n_sections), path)
+    return Sections(path=path, surfaces=(surf,))

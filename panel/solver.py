@@ -6,8 +6,9 @@ its variation with height) or rotating the whole rig about a vertical axis
 changes only the right-hand side, so :class:`Solver` factorizes once
 (``scipy.linalg.lu_factor``) and back-substitutes for every new onset. The
 trailing legs follow the free stream of the onset the solver was built for
-(``wake_flow``); :func:`coefpack.panel.forces.trim_to_cl` re-aligns them when a
-trim moves the onset angle.
+(``wake_flow``); :func:`coefpack.panel.forces.run_case` re-aligns them when a
+trim moves the onset angle (:func:`coefpack.panel.forces.trim_to_cl` trims on one
+factorization, legs kept).
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from typing import Callable
 
 import numpy as np
 import scipy.linalg as la
-import scipy.sparse as sp
 
 from coefpack.pipeline.errors import DataError
 
@@ -136,6 +136,8 @@ class Solver:
         # Far below any panel size: only regularizes points lying on a filament.
         self.core_m = 1e-7 * lattice.reference_length_m
         self._filaments()
+        self._bound_influence = None
+        self._bound_calls = 0
         if check_wake:
             check_wakes(lattice, self.leg_dir)
         self.aic = self.normal_influence(lattice.collocation_m, lattice.normal)
@@ -147,58 +149,109 @@ class Solver:
 
     # ------------------------------------------------------------------ #
     def _filaments(self):
+        """One structured filament system per surface, and one per image (opposite circulation)."""
         lat = self.lattice
-        a, b, s = lat.seg_a_m, lat.seg_b_m, lat.seg_incidence
-        o, d, g = lat.te_m, self.leg_dir, lat.leg_incidence
-        if self.mirror_z_m is not None:
-            # Image of a filament: mirrored geometry, opposite circulation.
-            zm = self.mirror_z_m
-            a = np.concatenate([a, influence.mirror(lat.seg_a_m, zm)])
-            b = np.concatenate([b, influence.mirror(lat.seg_b_m, zm)])
-            s = sp.vstack([s, -lat.seg_incidence]).tocsr()
-            o = np.concatenate([o, influence.mirror(lat.te_m, zm)])
-            d = np.concatenate([d, influence.mirror_direction(self.leg_dir)])
-            g = sp.vstack([g, -lat.leg_incidence]).tocsr()
-        self._seg_a, self._seg_b, self._seg_inc = a, b, s
-        self._leg_o, self._leg_d, self._leg_inc = o, d, g
-        self._seg_inc_t = s.T.tocsr()
-        self._leg_inc_t = g.T.tocsr()
+        per = lat.n_chord * lat.n_span
+        systems = []
+        n_te = lat.n_span + 1
+        for si, q in enumerate(lat.ring_grid_m):
+            d = self.leg_dir[si * n_te:(si + 1) * n_te]
+            systems.append((q, d, 1.0, si * per))
+            if self.mirror_z_m is not None:
+                systems.append((influence.mirror(q, self.mirror_z_m), influence.mirror_direction(d),
+                                -1.0, si * per))
+        self._systems = systems
+        self._n_nodes = sum(q.shape[0] * q.shape[1] for q, *_ in systems)
 
     def _map_blocks(self, fn, n_points: int):
-        n_fil = len(self._seg_a) + len(self._leg_o)
-        chunks = list(influence.blocks(n_points, n_fil))
+        chunks = list(influence.blocks(n_points, self._n_nodes))
+        if len(chunks) == 1:
+            return [fn(chunks[0])]
         with ThreadPoolExecutor(max_workers=_workers()) as pool:
             return list(pool.map(fn, chunks))
 
+    def _fill(self, points_m, lead, add):
+        """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``.
+
+        Writing into one preallocated array spares a concatenation (a copy of the
+        whole matrix, ~0.2 GB for the bound-filament velocities of 2000 panels).
+        """
+        points_m = np.asarray(points_m, dtype=float)
+        out = np.zeros(lead + (len(points_m), self.lattice.n_panels))
+
+        def block(sl):
+            for system in self._systems:
+                add(out[..., sl, :], points_m[sl], sl, system)
+
+        self._map_blocks(block, len(points_m))
+        return out
+
     def normal_influence(self, points_m, normals) -> np.ndarray:
         """Normal velocity (m/s) at ``points_m`` per unit ring circulation: (m, n) matrix."""
-        def block(sl):
-            p, nrm = points_m[sl], normals[sl]
-            vx, vy, vz = influence.segment_velocity(p, self._seg_a, self._seg_b, self.core_m)
-            w = vx * nrm[:, 0:1] + vy * nrm[:, 1:2] + vz * nrm[:, 2:3]
-            out = (self._seg_inc_t @ w.T).T
-            vx, vy, vz = influence.semi_infinite_velocity(p, self._leg_o, self._leg_d, self.core_m)
-            w = vx * nrm[:, 0:1] + vy * nrm[:, 1:2] + vz * nrm[:, 2:3]
-            out += (self._leg_inc_t @ w.T).T
-            return out
+        normals = np.asarray(normals, dtype=float)
+        per = self.lattice.n_chord * self.lattice.n_span
 
-        return np.concatenate(self._map_blocks(block, len(points_m)), axis=0)
+        def add(out, p, sl, system):
+            q, d, sign, off = system
+            w = influence.ring_normal_influence(p, normals[sl], q, d, self.core_m)
+            if sign > 0:
+                out[:, off:off + per] += w
+            else:
+                out[:, off:off + per] -= w
+
+        return self._fill(points_m, (), add)
+
+    def velocity_influence(self, points_m) -> np.ndarray:
+        """Velocity (m/s) at ``points_m`` per unit ring circulation, images included: (3, m, n),
+        component first."""
+        per = self.lattice.n_chord * self.lattice.n_span
+
+        def add(out, p, sl, system):
+            q, d, sign, off = system
+            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, q, d, self.core_m, sign)
+
+        return self._fill(points_m, (3,), add)
+
+    def bound_velocity(self, gamma) -> np.ndarray:
+        """Induced velocity (m/s) at the midpoints of the bound filaments, (s, 3) or (s, 3, k).
+
+        The first call evaluates Biot-Savart directly. From the second on (a
+        trim, a lift curve, a new onset on the same lattice) the influence
+        matrix of these points (``(3, s, n)``, ~0.2 GB at 2000 panels) is built
+        once and kept, so every further onset costs one matrix product.
+        """
+        gamma = np.asarray(gamma, dtype=float)
+        lat = self.lattice
+        mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
+        self._bound_calls += 1
+        if self._bound_influence is None and self._bound_calls < 2:
+            return self.induced_velocity(mid, gamma)
+        if self._bound_influence is None:
+            self._bound_influence = self.velocity_influence(mid)
+        m = self._bound_influence
+        v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
+        return np.moveaxis(v, 0, 1)
 
     def induced_velocity(self, points_m, gamma) -> np.ndarray:
         """Velocity (m/s) induced at ``points_m`` by ring circulations ``gamma`` (n,) or (n, k).
 
         Returns (m, 3) or (m, 3, k). The images are included.
         """
+        lat = self.lattice
         gamma = np.asarray(gamma, dtype=float)
         g2 = gamma.reshape(len(gamma), -1)
-        seg_g = self._seg_inc @ g2
-        leg_g = self._leg_inc @ g2
+        per = lat.n_chord * lat.n_span
+        strengths = []
+        for q, d, sign, off in self._systems:
+            g = sign * g2[off:off + per].reshape(lat.n_chord, lat.n_span, -1)
+            strengths.append(influence.filament_strengths(g))
+        points_m = np.asarray(points_m, dtype=float)
 
         def block(sl):
-            p = points_m[sl]
-            vs = influence.segment_velocity(p, self._seg_a, self._seg_b, self.core_m)
-            vl = influence.semi_infinite_velocity(p, self._leg_o, self._leg_d, self.core_m)
-            return np.stack([vs[c] @ seg_g + vl[c] @ leg_g for c in range(3)], axis=1)
+            out = 0.0
+            for (q, d, _, _), st in zip(self._systems, strengths):
+                out = out + influence.system_induced_velocity(points_m[sl], q, d, self.core_m, st)
+            return out
 
         out = np.concatenate(self._map_blocks(block, len(points_m)), axis=0)
         return out[..., 0] if gamma.ndim == 1 else out
@@ -238,7 +291,6 @@ def check_wakes(lattice: Lattice, leg_dir: np.ndarray, tolerance: float = 0.25) 
     if n_surf < 2:
         return
     per = lattice.n_chord * lattice.n_span
-    nc, ns = lattice.n_chord, lattice.n_span
     for sa in range(n_surf):
         strips = np.flatnonzero(lattice.strip_surface == sa)
         nodes = lattice.te_strip_nodes[strips]
@@ -284,7 +336,6 @@ def check_wakes(lattice: Lattice, leg_dir: np.ndarray, tolerance: float = 0.25) 
                     f"the wake of '{names[sa]}' passes through '{names[sb]}' near z = "
                     f"{crossed:.3g} m: a prescribed straight wake cannot cross another sail",
                     line=_te_line(lattice, sa))
-    del nc, ns
 
 
 def _te_line(lattice: Lattice, surface_index: int):
@@ -298,30 +349,8 @@ def _legs_cross(o, o2, d, grid):
     tri_a = np.concatenate([grid[:-1, :-1].reshape(-1, 3), grid[1:, 1:].reshape(-1, 3)])
     tri_b = np.concatenate([grid[1:, :-1].reshape(-1, 3), grid[:-1, 1:].reshape(-1, 3)])
     tri_c = np.concatenate([grid[1:, 1:].reshape(-1, 3), grid[:-1, :-1].reshape(-1, 3)])
-    t, hit = ray_triangle(start, d, tri_a, tri_b, tri_c)
+    t, hit = influence.ray_triangle(start, d, tri_a, tri_b, tri_c)
     if not hit.any():
         return None
     r, k = np.argwhere(hit)[0]
     return float(start[r, 2] + t[r, k] * d[r, 2])
-
-
-def ray_triangle(origin, direction, a, b, c, t_max=np.inf, eps=1e-12):
-    """Möller–Trumbore for every (ray, triangle) pair.
-
-    Returns ``(t, hit)``, both (rays, triangles): the distance along each ray
-    and whether it meets the triangle with ``0 < t < t_max``.
-    """
-    e1 = (b - a)[None]
-    e2 = (c - a)[None]
-    dvec = direction[:, None, :]
-    pvec = np.cross(dvec, e2)
-    det = np.einsum("rtc,rtc->rt", e1 * np.ones_like(pvec), pvec)
-    ok = np.abs(det) > eps * np.linalg.norm(e1, axis=2) * np.linalg.norm(e2, axis=2)
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tvec = origin[:, None, :] - a[None]
-    u = np.einsum("rtc,rtc->rt", tvec, pvec) * inv
-    qvec = np.cross(tvec, e1)
-    v = np.einsum("rtc,rtc->rt", dvec * np.ones_like(qvec), qvec) * inv
-    t = np.einsum("rtc,rtc->rt", e2 * np.ones_like(qvec), qvec) * inv
-    hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9) & (t < t_max)
-    return t, hit

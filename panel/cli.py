@@ -1,0 +1,111 @@
+"""``coefpack panel``: ad-hoc vortex-lattice runs on a sail plan (sections CSV or mesh).
+
+    coefpack panel raw_data/nacra17-demo/geometry/sailplan.csv --awa-deg 25
+    coefpack panel sailplan.stl --awa-deg 20 --cl 1.2 --twist-deg 10 --json --export-mesh rig.ply
+
+Prints the lift coefficient, the Trefftz-plane induced drag coefficient, the
+centre-of-effort height, the span efficiency, each surface's share of the lift
+and the apparent wind angle actually used (with ``--cl`` it is solved for,
+``--awa-deg`` being the start). The image plane defaults to the campaign's
+``[sailplan] mirror_z_m`` when the file sits in a campaign folder
+(``<campaign>/geometry/...`` next to ``campaign.toml``; no key there means no
+image), else to the contract's water plane ``z = 0``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tomllib
+from pathlib import Path
+
+from coefpack.pipeline.errors import DataError
+
+DEFAULT_MIRROR_Z_M = 0.0  # docs/raw-data.md: z is measured up from the water plane
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, not {text}")
+    return value
+
+
+def add_parser(subparsers) -> None:
+    """Register ``coefpack panel`` (called by coefpack.pipeline.cli)."""
+    p = subparsers.add_parser("panel", help="vortex-lattice run on a sail plan (sections CSV or mesh)")
+    p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
+    p.add_argument("--awa-deg", type=float, required=True,
+                   help="apparent wind angle (deg); with --cl the starting guess")
+    p.add_argument("--cl", type=float, dest="cl_target", help="solve the onset angle for this lift coefficient")
+    p.add_argument("--twist-deg", type=float, default=0.0,
+                   help="twist every surface linearly, 0 at the foot to this much less incidence at the head")
+    mirror = p.add_mutually_exclusive_group()
+    mirror.add_argument("--mirror-z-m", type=float, help="height (m) of the image plane")
+    mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
+    p.add_argument("--n-chord", type=_positive_int, default=10, help="panels chordwise per surface (10)")
+    p.add_argument("--n-span", type=_positive_int, default=40, help="panels spanwise per surface (40)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
+    p.add_argument("--export-mesh", type=Path, metavar="FILE",
+                   help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
+
+
+def campaign_mirror_z_m(sections_file: Path):
+    """The image-plane height for ``sections_file`` (see the module docstring); None for no image."""
+    toml = Path(sections_file).resolve().parent.parent / "campaign.toml"
+    if not toml.is_file():
+        return DEFAULT_MIRROR_Z_M
+    try:
+        data = tomllib.loads(toml.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise DataError(str(toml), f"cannot read the campaign file: {exc}") from None
+    value = data.get("sailplan", {}).get("mirror_z_m")
+    return None if value is None else float(value)
+
+
+def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float) -> str:
+    lines = [
+        f"awa_deg            {result.awa_deg:.4f}" + ("" if result.awa_deg == awa_start_deg
+                                                     else f"   (solved; start {awa_start_deg:g})"),
+        f"cl                 {result.cl:.5f}",
+        f"cdi                {result.cdi:.6f}",
+        f"z_ce_m             {result.z_ce_m:.4f}",
+        f"span_efficiency    {result.span_efficiency:.4f}",
+        f"effective_span_m   {result.effective_span_m:.4f}",
+    ]
+    lines += [f"lift_share[{name}]".ljust(19) + f"{share:.4f}" for name, share in result.lift_share.items()]
+    lines.append(f"panels {result.n_panels}, twist {twist_deg:g} deg, image plane "
+                 + ("none" if mirror_z_m is None else f"z = {mirror_z_m:g} m"))
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    """Run one case; data errors propagate as CoefpackError (exit 1, one line)."""
+    from . import forces, geometry, mesh
+    from .solver import OnsetFlow
+
+    if not args.sections_file.is_file():
+        raise DataError(str(args.sections_file), "no such file")
+    sections = mesh.read_sections(args.sections_file)
+    if args.twist_deg:
+        sections = geometry.twisted(sections, args.twist_deg)
+    if args.no_mirror:
+        mirror_z_m = None
+    elif args.mirror_z_m is not None:
+        mirror_z_m = args.mirror_z_m
+    else:
+        mirror_z_m = campaign_mirror_z_m(args.sections_file)
+    case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
+                           n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target)
+    result = case.result
+    if args.export_mesh is not None:
+        mesh.export_mesh(case.solver.lattice, args.export_mesh, case.solver.leg_dir)
+    if args.json:
+        out = {"sections_file": str(args.sections_file), "twist_deg": args.twist_deg,
+               "mirror_z_m": mirror_z_m, "n_chord": args.n_chord, "n_span": args.n_span,
+               "cl_target": args.cl_target, "awa_start_deg": args.awa_deg,
+               "factorizations": case.factorizations, **result.to_dict()}
+        print(json.dumps(out, indent=1, sort_keys=True))
+    else:
+        print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg))
+    return 0

@@ -1,0 +1,105 @@
+"""``coefpack panel``: output, trims, image-plane default, exit codes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from coefpack.panel import forces, geometry
+from coefpack.panel.solver import OnsetFlow
+from coefpack.pipeline.cli import main
+
+DEMO = Path(__file__).resolve().parents[1] / "raw_data" / "nacra17-demo"
+CSV = DEMO / "geometry" / "sailplan.csv"
+SMALL = ["--n-chord", "3", "--n-span", "8"]
+
+
+def run_json(capsys, *argv):
+    assert main(["panel", *argv, *SMALL, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_prints_the_figures(capsys):
+    assert main(["panel", str(CSV), "--awa-deg", "25", *SMALL]) == 0
+    out = capsys.readouterr().out
+    for key in ("awa_deg", "cl ", "cdi", "z_ce_m", "span_efficiency", "lift_share[main]", "lift_share[jib]"):
+        assert key in out
+
+
+def test_json_matches_the_library(capsys):
+    out = run_json(capsys, str(CSV), "--awa-deg", "25")
+    ref = forces.run_case(geometry.read_sections_csv(CSV), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
+                          n_chord=3, n_span=8).result
+    assert out["cl"] == pytest.approx(ref.cl, rel=1e-12)
+    assert out["cdi"] == pytest.approx(ref.cdi, rel=1e-12)
+    assert out["awa_deg"] == 25.0 and out["mirror_z_m"] == 0.0
+    assert sum(out["lift_share"].values()) == pytest.approx(1.0)
+
+
+def test_cl_target_solves_the_onset_angle(capsys):
+    out = run_json(capsys, str(CSV), "--awa-deg", "25", "--cl", "1.6")
+    assert out["cl"] == pytest.approx(1.6, abs=2e-3)
+    assert out["awa_deg"] != 25.0
+    # The solved angle reproduces the target when run directly.
+    again = run_json(capsys, str(CSV), "--awa-deg", str(out["awa_deg"]))
+    assert again["cl"] == pytest.approx(1.6, abs=2e-3)
+
+
+def test_twist_lowers_the_centre_of_effort(capsys):
+    flat = run_json(capsys, str(CSV), "--awa-deg", "25", "--cl", "1.5")
+    twisted = run_json(capsys, str(CSV), "--awa-deg", "25", "--cl", "1.5", "--twist-deg", "10")
+    assert twisted["z_ce_m"] < flat["z_ce_m"] - 0.1
+    assert twisted["cdi"] > flat["cdi"]
+
+
+def test_image_plane_options(capsys, tmp_path):
+    default = run_json(capsys, str(CSV), "--awa-deg", "25")
+    none = run_json(capsys, str(CSV), "--awa-deg", "25", "--no-mirror")
+    raised = run_json(capsys, str(CSV), "--awa-deg", "25", "--mirror-z-m", "0.5")
+    assert none["mirror_z_m"] is None and raised["mirror_z_m"] == 0.5
+    # The endplate raises the lift; a plane closer to the foot raises it more.
+    assert none["cl"] < default["cl"] < raised["cl"]
+    # Outside a campaign folder the contract's water plane z = 0 is the default.
+    loose = tmp_path / "sailplan.csv"
+    shutil.copy(CSV, loose)
+    assert run_json(capsys, str(loose), "--awa-deg", "25")["mirror_z_m"] == 0.0
+    # A campaign without [sailplan] mirror_z_m means no image.
+    camp = tmp_path / "camp"
+    (camp / "geometry").mkdir(parents=True)
+    shutil.copy(CSV, camp / "geometry" / "sailplan.csv")
+    (camp / "campaign.toml").write_text("[sailplan]\nfile = 'geometry/sailplan.csv'\n", encoding="utf-8")
+    assert run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")["mirror_z_m"] is None
+
+
+def test_mesh_input_and_export(capsys, tmp_path):
+    target = tmp_path / "rig.obj"
+    out = run_json(capsys, str(DEMO / "geometry" / "sailplan.stl"), "--awa-deg", "25",
+                   "--export-mesh", str(target))
+    assert target.stat().st_size > 0
+    csv = run_json(capsys, str(CSV), "--awa-deg", "25")
+    assert out["cl"] == pytest.approx(csv["cl"], rel=1e-3)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["missing.csv", "--awa-deg", "25"], "no such file"),
+    (["{bad}", "--awa-deg", "25"], "ordered foot to head"),
+    ([str(CSV), "--awa-deg", "25", "--cl", "40"], "no onset angle"),
+    ([str(CSV), "--awa-deg", "10"], "wake of 'jib' lies in the plane of 'main'"),
+])
+def test_bad_input_exits_1_with_one_line(capsys, tmp_path, argv, message):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\nmain,0,0,5,-2,0,5\nmain,0,0,1,-1,0,1\n",
+                   encoding="utf-8")
+    argv = [str(bad) if a == "{bad}" else a for a in argv]
+    assert main(["panel", *argv, *SMALL]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0]
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["panel", str(CSV), "--awa-deg", "25", "--no-mirror", "--mirror-z-m", "1"])
+    assert exc.value.code == 2
