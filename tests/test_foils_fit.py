@@ -7,9 +7,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from coefpack.pipeline import records
+from coefpack.pipeline import errors, ingest, records
+from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.pack.models.foil import FoilModel
 from coefpack.pipeline.stages import foils
+
+from coefpack.synthetic import nacra17 as n17
+from conftest import DEMO
 
 BOAT = records.BoatConfig(E_m=2.5, P_m=8.7, I_m=6.6, J_m=1.8, geometric_span_m=9.86, rho_water_kgm3=1025.0)
 CFG = records.FoilConfig("daggerboard", "cfd/daggerboard.csv")
@@ -198,3 +202,171 @@ def test_same_input_same_document():
     b = foils.fit_foil(make_table(6), CFG, BOAT)
     assert json.dumps(a.models, sort_keys=True) == json.dumps(b.models, sort_keys=True)
     assert json.dumps(a.qa, sort_keys=True) == json.dumps(b.qa, sort_keys=True)
+
+
+# --------------------------------------------------------------------------- #
+# Bad matrices: clear FitError / DataError naming the model, never a silent fit
+# --------------------------------------------------------------------------- #
+def _tie_pitch_to_leeway(frame):
+    frame = frame.copy()
+    frame["pitch_deg"] = 2.0 * frame["leeway_deg"] - 2.0
+    return frame
+
+
+@pytest.mark.parametrize("kwargs, edit, match", [
+    ({"u": (6, 8), "lw": (0, 3), "pt": (0, 2), "fly": (0,)}, None, r"8 converged case\(s\) for the 8 coefficients"),
+    ({"u": (8,)}, None, r"every case is at one speed \(8 m/s\).*l_u, s_u, d_u"),
+    ({"fly": (300,)}, None, r"every case is at one fly height \(300 mm\).*l_f, s_f, d_f"),
+    ({"lw": (2.0,)}, None, r"every case is at one leeway angle \(2 deg\)"),
+    ({"pt": (0, 3)}, None, r"pitch angle takes only 2 values.*quadratic pitch term"),
+    ({}, _tie_pitch_to_leeway, r"pitch and leeway were varied together"),
+])
+def test_matrices_that_cannot_determine_the_model(kwargs, edit, match):
+    table = make_table(8, **kwargs)
+    if edit is not None:
+        table = records.Table(table.path, edit(table.frame), table.lines, "foil")
+    with pytest.raises(errors.FitError, match=r"^foil/daggerboard: .*" + match) as info:
+        foils.fit_foil(table, CFG, BOAT)
+    assert info.value.model == "foil/daggerboard"
+
+
+@pytest.mark.parametrize("speed", [0.0, -4.0])
+def test_non_positive_speed_is_a_data_error(speed):
+    table = make_table(9)
+    frame = table.frame.copy()
+    frame.loc[17, "u_mps"] = speed
+    with pytest.raises(errors.DataError, match=r"cfd/daggerboard.csv, line 20, column 'u_mps'.*c0017"):
+        foils.fit_foil(records.Table(table.path, frame, table.lines, "foil"), CFG, BOAT)
+
+
+# --------------------------------------------------------------------------- #
+# Unconverged CFD cases: excluded by ingest, listed with their reason
+# --------------------------------------------------------------------------- #
+def test_unconverged_cases_are_excluded_and_listed():
+    table = make_table(10)
+    frame = table.frame.copy()
+    frame["converged"] = "true"
+    junk = [5, 77, 250]
+    frame.loc[junk, ["lift_n", "drag_n", "side_n"]] *= np.array([40.0, -3.0, 0.01])   # a crashed solver's numbers
+    frame.loc[junk, "converged"] = "false"
+    text = "# foil export\n" + frame.to_csv(index=False, lineterminator="\n")
+    clean, excluded = ingest.read_foil("cfd/daggerboard.csv", text.encode())
+    assert len(clean.frame) == len(frame) - 3
+    out = foils.fit_foil(clean, CFG, BOAT, exclusions=tuple(excluded))
+    qa = out.qa["foil/daggerboard"]
+    # Header on line 2 (after the comment): case i sits on line i + 3.
+    assert qa["exclusions"] == [{"path": "cfd/daggerboard.csv", "line": i + 3, "case_id": f"c{i:04d}",
+                                 "reason": "converged = false"} for i in junk]
+    assert not {f"c{i:04d}" for i in junk} & set(qa["cases"]["case_id"])
+    # The junk never reached the fit: same coefficients as without those rows.
+    ref = foils.fit_foil(records.Table(table.path, table.frame.drop(index=junk).reset_index(drop=True),
+                                       np.delete(table.lines, junk), "foil"), CFG, BOAT, cv_folds=0)
+    for name, c in out.models["foil/daggerboard"]["coefficients"].items():
+        assert c["estimate"] == pytest.approx(ref.models["foil/daggerboard"]["coefficients"][name]["estimate"],
+                                              rel=1e-9, abs=1e-15)
+
+
+def test_outliers_carry_their_reason_and_residual_data():
+    table = make_table(1)
+    frame = table.frame.copy()
+    frame.loc[200, "drag_n"] *= 1.5
+    out = foils.fit_foil(records.Table(table.path, frame, table.lines, "foil"), CFG, BOAT, cv_folds=0)
+    qa = out.qa["foil/daggerboard"]
+    hit = [o for o in qa["outliers"] if o["case_id"] == "c0200" and o["quantity"] == "ad_m2"]
+    assert hit and "studentized residual" in hit[0]["reason"] and "beyond +-3" in hit[0]["reason"]
+    cases = qa["cases"]
+    for key in ("al_m2", "ad_m2", "as_m2"):
+        measured, fitted, resid = (np.array(cases[key + s]) for s in ("", "_fit", "_residual"))
+        assert np.allclose(measured - fitted, resid, rtol=0, atol=1e-15)
+    assert len(cases["u_mps"]) == len(cases["ad_m2_residual"]) == 320
+
+
+# --------------------------------------------------------------------------- #
+# Validity: the data's hull; outside it refused or marked
+# --------------------------------------------------------------------------- #
+def test_validity_is_the_hull_of_the_data():
+    table = make_table(11)
+    # No case at high speed AND high fly height: that corner of the box is unsupported.
+    keep = ~((table.frame["u_mps"] >= 10) & (table.frame["fly_mm"] >= 400))
+    part = records.Table(table.path, table.frame[keep].reset_index(drop=True), table.lines[keep.to_numpy()], "foil")
+    out = foils.fit_foil(part, CFG, BOAT, cv_folds=0)
+    model = FoilModel.from_dict(json.loads(json.dumps(out.models["foil/daggerboard"])))
+    assert out.qa["foil/daggerboard"]["validity_hull_volume_fraction"] < 0.99
+    inside = model.force_areas(8.0, 2.0, 1.0, 300.0)
+    assert np.isfinite(inside.al_m2)
+    with pytest.raises(numerics.OutOfRangeError, match=r"foil/daggerboard: 1 point\(s\) outside .*convex hull"):
+        model.force_areas([8.0, 12.0], 2.0, 1.0, [300.0, 600.0])       # inside the box, outside the hull
+    with pytest.raises(numerics.OutOfRangeError):
+        model.force_areas(13.0, 2.0, 1.0, 0.0)                          # outside the box
+    marked = model.force_areas([8.0, 12.0, 13.0], 2.0, 1.0, [300.0, 600.0, 0.0], extrapolate=True)
+    assert list(marked.extrapolated) == [False, True, True]
+    assert list(marked.ad_m2.extrapolated) == [False, True, True]
+    with pytest.raises(numerics.OutOfRangeError, match="u_mps must be positive"):
+        model.force_areas(0.0, 2.0, 1.0, 300.0, extrapolate=True)
+    # A full factorial's hull is its box: no half-spaces stored.
+    full = foils.fit_foil(table, CFG, BOAT, cv_folds=0)
+    assert "hull_equations" not in full.models["foil/daggerboard"]["validity"]
+    assert full.qa["foil/daggerboard"]["validity_hull_volume_fraction"] == 1.0
+
+
+def test_force_area_gradient_matches_finite_differences(fitted):
+    _, out = fitted
+    model = FoilModel.from_dict(out.models["foil/daggerboard"])
+    x = [np.array([5.0, 9.0, 11.0]), np.array([0.5, 2.0, 4.0]), np.array([-1.0, 1.5, 3.5]),
+         np.array([50.0, 300.0, 550.0])]
+    steps = (1e-5, 1e-6, 1e-6, 1e-3)
+    for key in ("al_m2", "ad_m2", "as_m2"):
+        g = model.gradient(key, *x)
+        for j, (h, got) in enumerate(zip(steps, g)):
+            hi = [v + h * (i == j) for i, v in enumerate(x)]
+            lo = [v - h * (i == j) for i, v in enumerate(x)]
+            fd = (getattr(model.force_areas(*hi), key) - getattr(model.force_areas(*lo), key)) / (2 * h)
+            assert np.allclose(got, fd, rtol=1e-5, atol=1e-12), (key, j)
+
+
+# --------------------------------------------------------------------------- #
+# The demo campaign: converges unaided, as close to the truth as eq. 18-20 allow
+# --------------------------------------------------------------------------- #
+@pytest.mark.parametrize("name", ["daggerboard", "rudder"])
+def test_demo_fit_is_as_close_to_the_truth_as_the_equations_allow(name):
+    campaign = ingest.ingest(DEMO)
+    cfg = next(f for f in campaign.config.foils if f.name == name)
+    out = foils.fit_foil(campaign.foils[name], cfg, campaign.config.boat, cv_folds=0)
+    doc = out.models[f"foil/{name}"]
+    f = campaign.foils[name].frame
+    cases = (f["u_mps"], f["leeway_deg"], f["pitch_deg"], f["fly_mm"])
+    # The generator's CFD truth has terms eq. 18-20 lack (heel coupling,
+    # LW*pitch, pitch^2, fly^2) on top of which the data carry 1.5 % noise.
+    # Eq. 18-20 with the generator's own coefficients miss the truth by the
+    # model-form error; the least-squares fit must do at least as well,
+    # i.e. the noise must not pull it further from the truth.
+    truth = n17.foil_force_areas_true(n17.FOIL_PARAMS[name], n17.FOIL_FORM[name], *cases, f["heel_deg"])
+    eq_form = n17.foil_force_areas_eq(n17.FOIL_PARAMS[name], *cases)
+    fitted = FoilModel.from_dict(doc).force_areas(*cases)
+    for key, got, true, best in zip(("al_m2", "ad_m2", "as_m2"), fitted, truth, eq_form):
+        rms = lambda a: float(np.sqrt(np.mean(np.square(a))))  # noqa: E731
+        assert rms(got - true) < rms(best - true), key
+        assert doc["quantities"][key]["fit"]["r2"] > 0.99
+    for c in doc["coefficients"].values():
+        assert not c["bound_active"]
+    # CFD-like (multiplicative) noise is detected and weighted for.
+    assert doc["quantities"]["ad_m2"]["fit"]["error_model"]["kind"] == "relative"
+
+
+def test_residual_trends_reveal_a_missing_term(fitted):
+    # A pitch^2 term eq. 19 cannot represent, of 2.5 noise sigma at the ends:
+    # the residuals per pitch level must show it; eq.-form data must not.
+    table = make_table(12)
+    frame = table.frame.copy()
+    q = 0.5 * BOAT.rho_water_kgm3 * frame["u_mps"] ** 2
+    frame["side_n"] += 5e-5 * (frame["pitch_deg"] - 1.0) ** 2 * q
+    out = foils.fit_foil(records.Table(table.path, frame, table.lines, "foil"), CFG, BOAT, cv_folds=0)
+    rows = out.qa["foil/daggerboard"]["residuals_by_input"]["as_m2"]["pitch_deg"]
+    assert [r["level"] for r in rows] == [-2, 0, 2, 4] and sum(r["n"] for r in rows) == 320
+    assert max(abs(r["t"]) for r in rows) > foils.TREND_T
+    assert any("as_m2 residuals trend with pitch_deg" in n for n in out.notes)
+    _, clean = fitted
+    assert not any("residuals trend" in n for n in clean.notes)
+    for per_input in clean.qa["foil/daggerboard"]["residuals_by_input"].values():
+        for rows in per_input.values():
+            assert all(abs(r["t"]) < foils.TREND_T for r in rows)

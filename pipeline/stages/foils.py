@@ -51,13 +51,32 @@ Physical bounds, imposed only where the data would break them:
   points, tightened by exact cutting planes (the exact minimum of a quadratic
   on a rectangle), solved as a QP with cvxpy inside the projection.
 
-Uncertainties come from the Jacobian ``J`` of the full model at the optimum
-and the residual variance ``s^2 = RSS / (n - p)``: ``cov = s^2 (J^T J)^-1``,
-95 % intervals with Student's t on ``n - p`` degrees of freedom. When a bound
-is active the coefficient is flagged ``bound_active`` and its interval is
-truncated to the feasible side (the linearized interval is then only
-indicative). Studentized residuals are external (deleted) ones from the
-Jacobian's hat matrix; cross validation is a seeded 10-fold refit.
+Error model. CFD errors tend to scale with the force (mesh and convergence
+errors are relative), and ordinary least squares then gives intervals that
+cover the truth 78-99 % of the time instead of 95 %. After the ordinary fit,
+Koenker's Breusch-Pagan test asks whether the squared residuals grow with the
+fitted area; at p < 1e-3 the fit switches to weighted least squares with the
+variance ``a^2 + (b A)^2`` (``a^2, b^2`` by non-negative least squares of the
+squared residuals on ``[1, A^2]``; ``a`` floored at 5 % of the largest area's
+error; two reweighting passes). The QA document says which model was used and
+why (``error_model``).
+
+Uncertainties come from the (weighted) Jacobian ``J`` of the full model at the
+optimum and the residual variance ``s^2 = RSS_w / (n - p)``:
+``cov = s^2 (J^T J)^-1``, 95 % intervals with Student's t on ``n - p`` degrees
+of freedom. When a bound is active the coefficient is flagged ``bound_active``
+and its interval is truncated to the feasible side (the linearized interval is
+then only indicative). Studentized residuals are external (deleted) ones from
+the Jacobian's hat matrix, in the weighted norm; cross validation is a seeded
+10-fold refit with the same method, bounds and weights (its RMSE in m^2).
+The residuals are also summarized per level of every input: a level whose
+mean residual is more than 4 standard errors from zero is flagged as a
+model-form misfit (a term eq. 18-20 do not have). An outer iteration that does
+not converge is a FitError, never a silently accepted iterate.
+
+Validity range: the box of the data in ``(u, LW, pitch, fly)``, cut to the
+data's convex hull unless the cases form a full factorial (then the hull is the
+box); the fraction of the box inside the hull is reported.
 """
 
 from __future__ import annotations
@@ -67,6 +86,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from .. import errors, records
 from ..pack import numerics
@@ -76,6 +96,11 @@ FLY_REF_MM = 1000.0    # eq. 18-20: fly / 1000 mm
 CV_FOLDS = 10
 CV_SEED = 20240417     # fixed: the pack must be byte-reproducible
 OUTLIER_T = 3.0
+HETERO_P = 1e-3       # Koenker-Breusch-Pagan p below which the relative error model is used
+IRLS_PASSES = 2
+WEIGHT_FLOOR = 0.05    # absolute error floor: this fraction of the relative error of the largest area
+TREND_T = 4.0          # |mean residual| / its standard error at one input level: a model-form flag
+TREND_BINS = 8         # inputs with more distinct values are binned by quantiles
 INPUTS = ("u_mps", "leeway_deg", "pitch_deg", "fly_mm")
 REQUIRED = ("case_id",) + INPUTS + ("lift_n", "drag_n", "side_n")
 
@@ -128,6 +153,11 @@ class _Fit:
     residual: np.ndarray
     f_active: bool
     active_points: np.ndarray  # (k, 2) box points where the drag bracket is held at 0
+    nfev: int = 0              # outer (variable-projection) evaluations of the last solve
+
+
+class NotConverged(RuntimeError):
+    """The outer iteration stopped without meeting its tolerances."""
 
 
 class _Problem:
@@ -145,6 +175,10 @@ class _Problem:
         lo, hi = fly_range[0] / FLY_REF_MM, fly_range[1] / FLY_REF_MM
         self.f_upper = 1.0 / hi if hi > 0 else math.inf
         self.f_lower = 1.0 / lo if lo < 0 else -math.inf
+        # Square roots of the case weights: all 1 (absolute error model) or
+        # 1 / sigma_i of the variance model (set by fit_foil).
+        self.sw = np.ones_like(self.y)
+        self._qp_cache = {}
 
     # -- the model ---------------------------------------------------------- #
     def factor(self, f: float, e: float, idx=slice(None)) -> np.ndarray:
@@ -163,15 +197,16 @@ class _Problem:
 
     # -- the start: lifted linear fit over a scan of the speed exponent ------- #
     def start(self, idx) -> tuple[float, float]:
-        X, y, fly, lnu = self.X[idx], self.y[idx], self.fly[idx], self.lnu[idx]
+        X, y, fly, lnu, sw = self.X[idx], self.y[idx], self.fly[idx], self.lnu[idx], self.sw[idx]
         p = X.shape[1]
+        y = sw * y
         best = (math.inf, 0.0, 0.0)
         # Exponents of force areas with speed are O(1); a scan of +-4 in steps
         # of 0.25 brackets every physically plausible value, and the VP
         # iteration then refines it (the scan is a start, not a tuning).
         for e in np.arange(-4.0, 4.0001, 0.25):
             s = np.exp(e * lnu)[:, None]
-            A = np.hstack([s * X, -s * fly[:, None] * X])
+            A = sw[:, None] * np.hstack([s * X, -s * fly[:, None] * X])
             coef, *_ = np.linalg.lstsq(A, y, rcond=None)
             rss = float(np.sum((y - A @ coef) ** 2))
             if rss < best[0]:
@@ -183,16 +218,19 @@ class _Problem:
 
     # -- inner problems ------------------------------------------------------ #
     def inner_lstsq(self, f, e, idx):
-        M = self.factor(f, e, idx)[:, None] * self.X[idx]
-        beta, *_ = np.linalg.lstsq(M, self.y[idx], rcond=None)
+        """Bracket coefficients for fixed ``(f, e)`` and the weighted matrix they solve."""
+        sw = self.sw[idx]
+        M = (sw * self.factor(f, e, idx))[:, None] * self.X[idx]
+        beta, *_ = np.linalg.lstsq(M, sw * self.y[idx], rcond=None)
         return beta, M
 
     def inner_qp(self, f, e, idx, points):
         """Bracket coefficients with the drag bracket >= 0 at ``points`` (cvxpy QP)."""
         import cvxpy as cp
 
-        M = self.factor(f, e, idx)[:, None] * self.X[idx]
-        y = self.y[idx]
+        sw = self.sw[idx]
+        M = (sw * self.factor(f, e, idx))[:, None] * self.X[idx]
+        y = sw * self.y[idx]
         # Scale columns and data so the solver sees O(1) numbers (force areas
         # are 1e-3 m^2 and LW^2 terms 1e1 deg^2).
         cs = np.linalg.norm(M, axis=0)
@@ -202,8 +240,8 @@ class _Problem:
         c = Q.T @ (y / ys)
         C = design_matrix(points[:, 0], points[:, 1], self.q.terms) / cs
         C = C / np.linalg.norm(C, axis=1, keepdims=True)
-        z = cp.Variable(M.shape[1])
-        prob = cp.Problem(cp.Minimize(cp.sum_squares(R @ z - c)), [C @ z >= 0])
+        prob, (z, Rp, cp_, Cp) = self._qp(M.shape[1], C.shape[0])
+        Rp.value, cp_.value, Cp.value = R, c, C
         try:
             prob.solve(solver=cp.CLARABEL)
         except cp.SolverError:
@@ -211,6 +249,23 @@ class _Problem:
         if z.value is None:
             raise RuntimeError(f"constrained drag fit failed: {prob.status}")
         return np.asarray(z.value) * ys / cs, M
+
+    def _qp(self, p: int, k: int):
+        """The QP ``min |R z - c|^2, C z >= 0`` as a parametrized cvxpy problem.
+
+        Built once per problem size and re-solved with new numbers: the outer
+        iteration solves it dozens of times, and compiling it each time would
+        cost ten times the solve (cvxpy's DPP caches the canonicalization).
+        """
+        import cvxpy as cp
+
+        key = (p, k)
+        if key not in self._qp_cache:
+            z = cp.Variable(p)
+            R, c, C = cp.Parameter((p, p)), cp.Parameter(p), cp.Parameter((k, p))
+            prob = cp.Problem(cp.Minimize(cp.sum_squares(R @ z - c)), [C @ z >= 0])
+            self._qp_cache[key] = (prob, (z, R, c, C))
+        return self._qp_cache[key]
 
     # -- the outer (variable-projection) iteration --------------------------- #
     def solve(self, idx=slice(None), theta0=None, points=None) -> _Fit:
@@ -222,7 +277,7 @@ class _Problem:
         f0 = float(np.clip(theta0[0], *self._interior(f_lo, f_hi)))
         x0 = np.array([f0, float(theta0[1])])
         lower, upper = np.array([f_lo, -np.inf]), np.array([f_hi, np.inf])
-        y = self.y[idx]
+        y, sw = self.y[idx], self.sw[idx]
 
         if points is None:
             cache = {}
@@ -238,12 +293,12 @@ class _Problem:
 
             def resid(th):
                 beta, _ = inner(th)
-                return y - self.predict(beta, th[0], th[1], idx)
+                return sw * (y - self.predict(beta, th[0], th[1], idx))
 
             def jac(th):
                 # Kaufman's approximation: -P_perp (dM/dtheta) beta.
                 beta, Q = inner(th)
-                D = self.jacobian(beta, th[0], th[1], idx)[:, -2:]
+                D = sw[:, None] * self.jacobian(beta, th[0], th[1], idx)[:, -2:]
                 return -(D - Q @ (Q.T @ D))
 
             sol = least_squares(resid, x0, jac=jac, bounds=(lower, upper), method="trf",
@@ -251,10 +306,15 @@ class _Problem:
         else:
             def resid(th):
                 beta, _ = self.inner_qp(th[0], th[1], idx, points)
-                return y - self.predict(beta, th[0], th[1], idx)
+                return sw * (y - self.predict(beta, th[0], th[1], idx))
 
             sol = least_squares(resid, x0, jac="2-point", bounds=(lower, upper), method="trf",
                                 x_scale="jac", xtol=1e-10, ftol=1e-12, gtol=1e-10, max_nfev=300)
+        if sol.status <= 0:
+            # status 0: evaluation budget used up; a silently accepted iterate
+            # would give coefficients and intervals that mean nothing.
+            raise NotConverged(f"{self.q.key}: variable projection did not converge after "
+                               f"{sol.nfev} evaluations ({sol.message})")
         f, e = float(sol.x[0]), float(sol.x[1])
         # TRF stays strictly inside the bounds; snap to a bound it has reached.
         f_active = False
@@ -269,7 +329,7 @@ class _Problem:
             q = design_matrix(points[:, 0], points[:, 1], self.q.terms) @ beta
             scale = max(float(np.max(np.abs(q))), 1e-300)
             active = points[q <= 1e-6 * scale]
-        return _Fit(beta, f, e, y - self.predict(beta, f, e, idx), f_active, active)
+        return _Fit(beta, f, e, y - self.predict(beta, f, e, idx), f_active, active, int(sol.nfev))
 
     @staticmethod
     def _interior(lo, hi):
@@ -399,6 +459,41 @@ def _check_identifiable(model: str, frame: pd.DataFrame, n_coef_max: int) -> Non
                               f"that vary leeway and pitch independently")
 
 
+def data_hull(points: np.ndarray, box: np.ndarray) -> tuple[numerics.Validity, float]:
+    """Validity range of a foil fit: the box of the data, cut to their convex hull.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 4)
+        ``u_mps, leeway_deg, pitch_deg, fly_mm`` of the fitted cases.
+    box : ndarray, shape (4, 2)
+        Lower and upper value of each input.
+
+    Returns
+    -------
+    (numerics.Validity, float)
+        The validity range and the fraction of the box's volume inside it
+        (1.0 for a full factorial design, whose hull is the box).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    box_only = numerics.Validity(INPUTS, box[:, 0], box[:, 1])
+    levels = [_levels(points[:, j]).size for j in range(points.shape[1])]
+    distinct = np.unique(np.round(box_only.scale(points), 9), axis=0).shape[0]
+    if distinct == math.prod(levels):
+        return box_only, 1.0
+    try:
+        hull = ConvexHull(box_only.scale(points))
+    except QhullError:
+        # Flat data are refused before this by the identifiability checks;
+        # should Qhull still fail, the box is the safe (wider) range.
+        return box_only, 1.0
+    # Qhull splits facets into simplices; round before np.unique so the
+    # repeated planes merge and the order is stable (byte-reproducible packs).
+    eq = np.unique(np.round(hull.equations, 12), axis=0)
+    return numerics.Validity(INPUTS, box[:, 0], box[:, 1], eq), float(hull.volume)
+
+
 # --------------------------------------------------------------------------- #
 # Statistics
 # --------------------------------------------------------------------------- #
@@ -415,7 +510,7 @@ def _finite(x) -> float | None:
 
 def _uncertainty(model, prob: _Problem, fit: _Fit, names):
     """Covariance, hat diagonal, residual variance from the full Jacobian."""
-    J = prob.jacobian(fit.beta, fit.f, fit.e)
+    J = prob.sw[:, None] * prob.jacobian(fit.beta, fit.f, fit.e)
     n, p = J.shape
     scale = np.linalg.norm(J, axis=0)
     scale[scale == 0] = 1.0
@@ -426,12 +521,65 @@ def _uncertainty(model, prob: _Problem, fit: _Fit, names):
         raise errors.FitError(model, f"the data do not determine {', '.join(weak)} of eq. "
                               f"{prob.q.equation} (Jacobian condition {sv[0] / max(sv[-1], 1e-300):.2g}); "
                               f"the cases vary too little in the corresponding inputs")
-    rss = float(fit.residual @ fit.residual)
+    wr = prob.sw * fit.residual
+    rss = float(wr @ wr)
     dof = n - p
     s2 = rss / dof
     cov = s2 * (Vt.T / sv ** 2) @ Vt / np.outer(scale, scale)
     hat = np.sum(U ** 2, axis=1)
     return cov, hat, s2, dof
+
+
+def heteroscedasticity_test(residual: np.ndarray, fitted: np.ndarray) -> tuple[float, float]:
+    """Koenker's studentized Breusch-Pagan test of variance growing with the fitted area.
+
+    Regresses the squared residuals on ``[1, fitted**2]``; ``LM = n R^2`` is
+    chi-squared with one degree of freedom when the variance is constant.
+
+    Parameters
+    ----------
+    residual, fitted : ndarray, shape (n,)
+        Residuals and fitted values of a force area, m^2.
+
+    Returns
+    -------
+    (float, float)
+        The statistic ``LM`` and its p-value.
+    """
+    from scipy.stats import chi2
+
+    e2, z = residual ** 2, fitted ** 2
+    if np.ptp(z) == 0 or np.ptp(e2) == 0:
+        return 0.0, 1.0
+    r = float(np.corrcoef(e2, z)[0, 1])
+    lm = residual.size * r * r
+    # Only variance *growing* with the area argues for relative errors.
+    return lm, float(chi2.sf(lm, 1)) if r > 0 else 1.0
+
+
+def variance_weights(residual: np.ndarray, fitted: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Square roots of the weights of the error model ``var = a^2 + (b * fitted)^2``.
+
+    ``a^2`` and ``b^2`` are the non-negative least-squares fit of the squared
+    residuals on ``[1, fitted^2]`` (the Breusch-Pagan auxiliary regression):
+    ``b`` is the relative (CFD-like) error and ``a`` an absolute part (e.g.
+    model-form error that does not scale with the force). ``a`` is floored at
+    ``WEIGHT_FLOOR`` of the largest relative error so that cases with an area
+    near zero do not take all the weight.
+
+    Returns
+    -------
+    (ndarray, float, float)
+        ``1 / sqrt(var)`` per case (1/m^2), ``a`` (m^2) and ``b`` (1).
+    """
+    from scipy.optimize import nnls
+
+    z = fitted ** 2
+    scale = max(float(np.max(z)), 1e-300)
+    (a2, b2), _ = nnls(np.column_stack([np.ones_like(z), z / scale]), residual ** 2)
+    b2 /= scale
+    a2 = max(a2, b2 * (WEIGHT_FLOOR * float(np.max(np.abs(fitted)))) ** 2, 1e-300)
+    return 1.0 / np.sqrt(a2 + b2 * z), math.sqrt(a2), math.sqrt(b2)
 
 
 def _studentized(residual, hat, s2, dof) -> np.ndarray:
@@ -445,9 +593,15 @@ def _studentized(residual, hat, s2, dof) -> np.ndarray:
     return r * np.sqrt((dof - 1) / inside)
 
 
-def _cross_validate(prob: _Problem, fit: _Fit, n: int):
-    """Seeded k-fold CV (k = min(10, n)): RMSE of held-out predictions, m^2."""
-    k = min(CV_FOLDS, n)
+def _cross_validate(prob: _Problem, fit: _Fit, n: int, folds: int):
+    """Seeded k-fold CV (k = min(folds, n)): RMSE of held-out predictions, m^2.
+
+    Every fold is refitted with the same method and bounds as the full fit;
+    ``folds = 0`` skips the check (returns ``None``).
+    """
+    if folds <= 0:
+        return None, 0, None
+    k = min(folds, n)
     order = np.random.default_rng(CV_SEED).permutation(n)
     fold = np.empty(n, dtype=int)
     fold[order] = np.arange(n) % k
@@ -463,6 +617,52 @@ def _cross_validate(prob: _Problem, fit: _Fit, n: int):
     return float(np.sqrt(np.mean(err ** 2))), k, None
 
 
+def residual_trends(residual: np.ndarray, frame: pd.DataFrame, sigma: float,
+                    sw: np.ndarray | None = None) -> dict:
+    """Residuals summarized per input level: what a residual-versus-input plot shows.
+
+    Parameters
+    ----------
+    residual : ndarray, shape (n,)
+        Measured minus fitted force area, m^2.
+    frame : DataFrame
+        The cases, with the columns of ``INPUTS``.
+    sigma : float
+        Residual standard deviation of the (weighted) fit.
+    sw : ndarray, shape (n,), optional
+        Square roots of the case weights (default 1); ``t`` is formed from
+        the weighted residuals ``sw * residual``, in which ``sigma`` is given.
+
+    Returns
+    -------
+    dict
+        Per input a list of ``{level, n, mean_residual_m2, rms_residual_m2,
+        t}`` over its distinct values (or ``TREND_BINS`` quantile bins, then
+        ``level`` is the bin's mean), where ``t`` is the mean weighted
+        residual divided by ``sigma / sqrt(n)``. A large ``|t|`` at one level
+        is a systematic misfit there (model form), not noise.
+    """
+    out = {}
+    for inp in INPUTS:
+        x = frame[inp].to_numpy(float)
+        levels = _levels(x)
+        if levels.size <= TREND_BINS:
+            group = np.abs(x[:, None] - levels[None, :]).argmin(axis=1)
+        else:
+            edges = np.quantile(x, np.linspace(0, 1, TREND_BINS + 1)[1:-1])
+            group = np.searchsorted(edges, x, side="right")
+        n = np.bincount(group)
+        keep = np.flatnonzero(n)
+        mean = np.bincount(group, residual)[keep] / n[keep]
+        rms = np.sqrt(np.bincount(group, residual ** 2)[keep] / n[keep])
+        level = np.bincount(group, x)[keep] / n[keep]
+        wmean = np.bincount(group, residual * (1.0 if sw is None else sw))[keep] / n[keep]
+        t = wmean / (max(sigma, 1e-300) / np.sqrt(n[keep]))
+        out[inp] = [{"level": float(a), "n": int(b), "mean_residual_m2": float(c), "rms_residual_m2": float(d),
+                     "t": float(e)} for a, b, c, d, e in zip(level, n[keep], mean, rms, t)]
+    return out
+
+
 # --------------------------------------------------------------------------- #
 # The stage
 # --------------------------------------------------------------------------- #
@@ -473,7 +673,7 @@ def force_areas(frame: pd.DataFrame, rho_water_kgm3: float) -> dict:
 
 
 def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.BoatConfig,
-             exclusions: tuple = ()) -> records.StageOutput:
+             exclusions: tuple = (), *, cv_folds: int = CV_FOLDS) -> records.StageOutput:
     """Fit the force-area regressions of one foil (seed 000 eq. 17-20).
 
     Parameters
@@ -489,6 +689,9 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
         ``rho_water_kgm3`` (kg/m^3) forms the force areas (eq. 17).
     exclusions : tuple of records.Exclusion
         Cases ingest left out (e.g. unconverged), reported in the QA document.
+    cv_folds : int
+        Folds of the cross validation (0 skips it; the coefficients do not
+        depend on it).
 
     Returns
     -------
@@ -503,8 +706,17 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
     errors.FitError
         The matrix cannot determine the coefficients (too few cases, a single
         speed or fly height, pitch and leeway varied together, a rank-deficient
-        design).
+        design), or the iteration does not converge.
     """
+    # The linear algebra is small (at most a few hundred unknowns): BLAS
+    # threads only contend for the cores (up to ten times slower on a busy
+    # machine), and one thread gives the same bits whatever the core count.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_foil(table, config, boat, exclusions, cv_folds)
+
+
+def _fit_foil(table: records.Table, config: records.FoilConfig, boat: records.BoatConfig,
+              exclusions: tuple, cv_folds: int) -> records.StageOutput:
     model = f"foil/{config.name}"
     frame = table.frame.reset_index(drop=True)
     missing = [c for c in REQUIRED if c not in frame.columns]
@@ -525,20 +737,32 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
     pt = frame["pitch_deg"].to_numpy(float)
     fly = frame["fly_mm"].to_numpy(float)
     box = np.array([[frame[c].min(), frame[c].max()] for c in INPUTS], dtype=float)
-    validity = numerics.Validity(INPUTS, box[:, 0], box[:, 1])
+    validity, hull_fraction = data_hull(frame[list(INPUTS)].to_numpy(float), box)
     areas = force_areas(frame, boat.rho_water_kgm3)
     case_ids = [str(c) for c in frame["case_id"]]
     lines = [int(x) for x in np.asarray(table.lines)]
     n = len(frame)
 
-    coefficients, quantities, outliers, qa_cases, notes = {}, {}, [], {}, []
+    coefficients, quantities, outliers, qa_cases, trends, notes = {}, {}, [], {}, {}, []
     for qt in QUANTITIES:
         X = design_matrix(lw, pt, qt.terms)
         prob = _Problem(areas[qt.key], X, fly, u, qt, tuple(box[1]), tuple(box[2]), tuple(box[3]))
         names = list(qt.bracket) + [qt.fly_name, qt.speed_name]
-        fit = prob.fit()
+        try:
+            fit = prob.fit()
+            lm, p_value = heteroscedasticity_test(fit.residual, prob.y - fit.residual)
+            relative = p_value < HETERO_P
+            var_a = var_b = None
+            # Variance growing with the area: weighted least squares, weights
+            # from the residuals of the fit before (two reweighting passes).
+            for _ in range(IRLS_PASSES if relative else 0):
+                prob.sw, var_a, var_b = variance_weights(fit.residual, prob.y - fit.residual)
+                fit = prob.fit(theta0=(fit.f, fit.e))
+        except NotConverged as exc:
+            raise errors.FitError(model, f"{exc}; the data do not pin the fly-height factor and "
+                                  f"speed exponent of eq. {qt.equation}") from None
         cov, hat, s2, dof = _uncertainty(model, prob, fit, names)
-        stud = _studentized(fit.residual, hat, s2, dof)
+        stud = _studentized(prob.sw * fit.residual, hat, s2, dof)
         tq = _t975(dof)
         est = np.concatenate([fit.beta, [fit.f, fit.e]])
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -578,14 +802,23 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
         y = areas[qt.key]
         rss = float(fit.residual @ fit.residual)
         tss = float(np.sum((y - y.mean()) ** 2))
-        cv_rmse, k, cv_note = _cross_validate(prob, fit, n)
+        cv_rmse, k, cv_note = _cross_validate(prob, fit, n, cv_folds)
         if cv_note:
             notes.append(f"{model}: {qt.key} cross validation skipped: {cv_note}")
         stats = {"n_cases": n, "n_coefficients": len(names), "dof": int(dof),
                  "r2": float(1.0 - rss / tss) if tss > 0 else 0.0,
-                 "rmse_m2": float(math.sqrt(rss / n)), "residual_std_m2": float(math.sqrt(s2)),
+                 "rmse_m2": float(math.sqrt(rss / n)), "residual_std_m2": float(math.sqrt(rss / dof)),
                  "max_abs_error_m2": float(np.max(np.abs(fit.residual))),
-                 "cv_rmse_m2": cv_rmse, "cv_folds": int(k), "t975": tq}
+                 "cv_rmse_m2": cv_rmse, "cv_folds": int(k), "t975": tq,
+                 "error_model": {
+                     "kind": "relative" if relative else "absolute",
+                     "variance": ("a^2 + (b * area)^2, scaled by residual_scale^2" if relative
+                                  else "constant, residual_scale^2"),
+                     "a_m2": var_a, "b": var_b, "residual_scale": float(math.sqrt(s2)),
+                     "breusch_pagan_lm": float(lm), "breusch_pagan_p": float(p_value),
+                     "switch_below_p": HETERO_P},
+                 "optimizer": {"method": "variable projection (scipy least_squares, trf)",
+                               "converged": True, "evaluations": fit.nfev}}
         quantities[qt.key] = {
             "equation": qt.equation, "force_column": qt.column,
             "bracket": [{"coefficient": nm, "leeway_power": a, "pitch_power": b}
@@ -597,9 +830,21 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
         for i in np.flatnonzero(np.abs(stud) > OUTLIER_T):
             outliers.append({"case_id": case_ids[i], "line": lines[i], "quantity": qt.key,
                              "studentized_residual": float(stud[i]),
-                             "residual_m2": float(fit.residual[i])})
+                             "residual_m2": float(fit.residual[i]),
+                             "reason": f"externally studentized residual {stud[i]:+.2f} of "
+                                       f"{qt.key} beyond +-{OUTLIER_T:g} (measured "
+                                       f"{y[i]:.6g} m^2, fitted {y[i] - fit.residual[i]:.6g} m^2)"})
         qa_cases[qt.key] = y.tolist()
         qa_cases[qt.key + "_fit"] = (y - fit.residual).tolist()
+        qa_cases[qt.key + "_residual"] = fit.residual.tolist()
+        trends[qt.key] = residual_trends(fit.residual, frame, math.sqrt(s2), prob.sw)
+        for inp, rows in trends[qt.key].items():
+            worst = max(rows, key=lambda r: abs(r["t"]))
+            if abs(worst["t"]) > TREND_T:
+                notes.append(f"{model}: {qt.key} residuals trend with {inp}: mean "
+                             f"{worst['mean_residual_m2']:+.3g} m^2 over the {worst['n']} cases at "
+                             f"{inp} = {worst['level']:g} ({worst['t']:+.1f} standard errors); "
+                             f"eq. {qt.equation} may miss a term in {inp}")
         qa_cases[qt.key + "_studentized"] = stud.tolist()
 
     if outliers:
@@ -625,10 +870,12 @@ def fit_foil(table: records.Table, config: records.FoilConfig, boat: records.Boa
     }
     qa = {
         "kind": "foil-qa", "name": config.name, "path": table.path, "n_cases": n,
-        "validity": validity.to_dict(), "coefficients": coefficients,
+        "validity": validity.to_dict(), "validity_hull_volume_fraction": hull_fraction,
+        "coefficients": coefficients,
         "fit": {k: v["fit"] for k, v in quantities.items()},
         "constraints": {k: v["constraints"] for k, v in quantities.items()},
         "outliers": outliers, "outlier_threshold": OUTLIER_T,
+        "residuals_by_input": trends, "trend_threshold_t": TREND_T,
         "exclusions": [{"path": e.path, "line": int(e.line), "case_id": str(e.case_id),
                         "reason": str(e.reason)} for e in exclusions],
         "cases": {"case_id": case_ids, "line": lines, **{c: frame[c].astype(float).tolist()

@@ -6,24 +6,33 @@ points, and a coarse speed grid cannot resolve the hull's wave hump, so the
 surface does not interpolate ``R`` itself but a well-behaved normalized
 quantity on a displacement-based axis:
 
-* output: the drag area ``Q = R / (0.5 rho_water u^2)`` (m^2). Dividing by the
-  dynamic pressure takes out the ``u^2`` growth, leaving a slowly varying
-  resistance coefficient (friction ~ constant, the wave part a single broad
-  bump in Froude number) that a cubic through three speeds follows without
-  overshoot;
-* buoyancy axis: ``s = V**(2/3)`` (m^2), proportional to the wetted area, on
-  which the frictional part of ``Q`` is linear.
+* output: ``q = ln(R / (0.5 rho_water u^2))``, the logarithm of the drag area
+  (m^2). Dividing by the dynamic pressure takes out the ``u^2`` growth; the
+  logarithm turns the power laws in buoyancy (friction ~ wetted area
+  ~ ``V^(1/2)``, wave resistance ~ ``V^(4/3)``) and the multiplicative hump
+  into sums that a cubic follows without overshoot;
+* buoyancy axis: ``w = ln V``, on which both power laws are straight lines.
 
-Both maps are monotone, so the surface still reproduces every CFD point and
-``R`` is increasing in ``V`` exactly when ``Q`` is increasing in ``s``.
+Equivalently the surface interpolates the log of the resistance coefficient
+``R / (0.5 rho u^2 V^(2/3))``: the two differ by ``(2/3) w``, a linear function
+the least-energy interpolant carries unchanged (it has no bending energy); the
+monotonicity constraint is on ``q`` itself, i.e. on ``R``.
+
+On the demo campaign's truth (noise-free, 10 speeds x 6 buoyancies) this
+choice halves the worst between-point error of interpolating the drag area
+on ``V^(2/3)`` (2.9 % against 4.1 %) and of ``R`` itself (11 %); on seed
+000's 3 x 3 grid it gives 3.3 % against 7.1 % (``docs/foils-hull.md``).
+Both maps are strictly monotone, so the surface still reproduces every CFD
+point and ``R`` is increasing in ``V`` exactly when ``q`` is increasing in
+``w``.
 
 The surface is a bicubic tensor B-spline with a double knot at every data
 level (C1 piecewise cubic, :class:`numerics.TensorBSpline`), chosen as the
-interpolant of least bending energy ``\\iint Q_xx^2 + 2 Q_xy^2 + Q_yy^2`` on
+interpolant of least bending energy ``\\iint q_xx^2 + 2 q_xy^2 + q_yy^2`` on
 the unit-scaled box (in 1-D this is the natural cubic spline). Monotonicity in
 buoyancy is imposed as a sufficient linear condition: B-spline coefficients
 non-decreasing along the buoyancy index (B-spline bases are non-negative, so
-the ``s``-derivative is then non-negative everywhere, also between the data).
+the ``w``-derivative is then non-negative everywhere, also between the data).
 When the least-energy interpolant already satisfies it no constraint is used;
 otherwise a QP (cvxpy) finds the least-energy monotone interpolant, and its
 active set is re-solved exactly (KKT system) so the CFD points are reproduced
@@ -34,6 +43,11 @@ monotone in buoyancy are refused.
 Non-grid input (scattered points, a missing case) is refused with a message
 that lists the missing (speed, buoyancy) combinations: a tensor interpolant
 needs the full matrix, and silently filling a hole would invent CFD results.
+
+The QA document holds the CFD points, the surface on a grid through them
+(seed 000 Fig. 15) and a speed-refinement check: every interior speed is left
+out in turn and predicted from the others, which measures how well the speed
+grid resolves the wave hump.
 """
 
 from __future__ import annotations
@@ -41,12 +55,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .. import errors, records
 from ..pack import numerics
 
 MODEL = "hull"
-BUOYANCY_EXPONENT = 2.0 / 3.0   # s = V^(2/3), proportional to wetted area
+QA_SUBDIVISIONS = (10, 5)      # surface points per CFD interval in speed and buoyancy (QA grid)
+REFINE_WARN = 0.10             # note when a left-out speed is predicted more than 10 % off
 DEGREE = 3
 REQUIRED = ("case_id", "u_mps", "buoyancy_m3", "resistance_n")
 
@@ -113,11 +129,11 @@ def fit_surface(u_levels: np.ndarray, s_levels: np.ndarray, Q: np.ndarray):
     Parameters
     ----------
     u_levels : ndarray, shape (nu,)
-        Speeds, m/s, increasing.
+        First axis (speeds, m/s), increasing.
     s_levels : ndarray, shape (ns,)
-        Buoyancy-axis values ``V**(2/3)``, m^2, increasing.
+        Second axis (here ``ln V``), increasing.
     Q : ndarray, shape (nu, ns)
-        Normalized resistance (drag area), m^2, non-decreasing along axis 1.
+        Values to interpolate (here the log drag area), non-decreasing along axis 1.
 
     Returns
     -------
@@ -210,12 +226,20 @@ def fit_hull(table: records.Table, config: records.HullConfig, boat: records.Boa
     Raises
     ------
     errors.DataError
-        Missing column, non-positive speed or buoyancy, negative resistance,
+        Missing column, non-positive speed, buoyancy or resistance,
         two cases at the same (speed, buoyancy).
     errors.FitError
         Not a full grid, fewer than two speeds or buoyancies, or resistance
         falling with buoyancy at some speed.
     """
+    # The linear algebra is small (at most a few hundred unknowns): BLAS
+    # threads only contend for the cores (up to ten times slower on a busy
+    # machine), and one thread gives the same bits whatever the core count.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_hull(table, boat)
+
+
+def _fit_hull(table: records.Table, boat: records.BoatConfig) -> records.StageOutput:
     frame = table.frame.reset_index(drop=True)
     path = table.path
     missing = [c for c in REQUIRED if c not in frame.columns]
@@ -230,9 +254,10 @@ def fit_hull(table: records.Table, config: records.HullConfig, boat: records.Boa
         if bad.size:
             raise errors.DataError(path, f"{what} must be positive (got {vals[bad[0]]:g}; {bad.size} "
                                    f"such row(s))", line=table.line_of(int(bad[0])), column=col)
-    bad = np.flatnonzero(~(R >= 0))
+    bad = np.flatnonzero(~(R > 0))
     if bad.size:
-        raise errors.DataError(path, f"resistance must not be negative (got {R[bad[0]]:g} N)",
+        # The surface interpolates ln(R / q): a hull in the water always has drag.
+        raise errors.DataError(path, f"resistance must be positive (got {R[bad[0]]:g} N)",
                                line=table.line_of(int(bad[0])), column="resistance_n")
 
     ul, vl = _levels(u), _levels(V)
@@ -265,51 +290,51 @@ def fit_hull(table: records.Table, config: records.HullConfig, boat: records.Boa
                                   f"{table.line_of(int(cell[i, j + 1]))}); check those CFD cases")
 
     rho = float(boat.rho_water_kgm3)
-    q_dyn = 0.5 * rho * ul[:, None] ** 2
-    Q = Rg / q_dyn
-    s = vl ** BUOYANCY_EXPONENT
-    spline, n_active = fit_surface(ul, s, Q)
-
-    # Checks that go into the QA document: reproduction and shape.
-    pts = np.column_stack([np.repeat(ul, vl.size), np.tile(s, ul.size)])
-    R_fit = (spline.evaluate(pts)[:, 0] * np.repeat(q_dyn[:, 0], vl.size)).reshape(Rg.shape)
-    err = R_fit - Rg
-    fu = np.linspace(ul[0], ul[-1], 121)
-    fs = np.linspace(s[0], s[-1], 121)
-    grid = np.array([(a, b) for a in fu for b in fs])
-    Qf, Jf = spline.evaluate(grid, gradient=True)
-    dR_du = rho * grid[:, 0] * Qf[:, 0] + 0.5 * rho * grid[:, 0] ** 2 * Jf[:, 0, 0]
-    dR_ds = 0.5 * rho * grid[:, 0] ** 2 * Jf[:, 0, 1]
-    notes = []
-    if n_active:
-        notes.append(f"hull: {n_active} monotonicity constraint(s) active in the surface")
-    if float(np.min(dR_du)) < 0:
-        k = int(np.argmin(dR_du))
-        notes.append(f"hull: resistance falls with speed near u = {grid[k, 0]:.3g} m/s, "
-                     f"V = {grid[k, 1] ** 1.5:.3g} m^3 (dR/du = {dR_du[k]:.3g} N/(m/s)); "
-                     f"check the CFD matrix")
-
+    spline, n_active = fit_surface(ul, np.log(vl), log_drag_area(Rg, ul, rho))
     validity = numerics.Validity(("u_mps", "buoyancy_m3"), [ul[0], vl[0]], [ul[-1], vl[-1]])
     doc = {
         "kind": "hull", "name": "hull", "version": 1,
         "units": {"u_mps": "m/s", "buoyancy_m3": "m^3", "resistance_n": "N"},
         "validity": validity.to_dict(),
         "normalization": {
-            "kind": "drag-area",
-            "description": ("spline(u_mps, buoyancy_m3**buoyancy_exponent) = resistance_n / "
-                            "(0.5 * rho_water_kgm3 * u_mps**2)"),
-            "rho_water_kgm3": rho, "buoyancy_exponent": BUOYANCY_EXPONENT,
+            "kind": "log-drag-area",
+            "description": ("spline(u_mps, ln(buoyancy_m3)) = ln(resistance_n / "
+                            "(0.5 * rho_water_kgm3 * u_mps**2))"),
+            "rho_water_kgm3": rho,
         },
-        "spline_inputs": ["u_mps", "buoyancy_m3**buoyancy_exponent"],
-        "spline_units": {"inputs": ["m/s", "m^2"], "output": "m^2"},
+        "spline_inputs": ["u_mps", "ln(buoyancy_m3)"],
+        "spline_units": {"inputs": ["m/s", "ln(m^3)"], "output": "ln(m^2)"},
         "spline": spline.to_dict(),
         "grid": {"u_mps": ul.tolist(), "buoyancy_m3": vl.tolist()},
-        "fit": {"max_abs_error_n": float(np.max(np.abs(err))),
-                "max_rel_error": float(np.max(np.abs(err) / np.maximum(np.abs(Rg), 1e-300))),
-                "monotone_constraints_active": int(n_active),
-                "min_dR_dbuoyancy_axis": float(np.min(dR_ds)),
-                "min_dR_du_n_per_mps": float(np.min(dR_du))},
     }
+    # Every check below goes through the numpy-only reader, i.e. exactly what
+    # the VPP will evaluate.
+    from ..pack.models.hull import HullModel
+
+    reader = HullModel.from_dict(doc)
+    R_fit = reader.resistance_n(ul[:, None], vl[None, :])
+    err = R_fit - Rg
+    gu, gv = _subdivide(ul, QA_SUBDIVISIONS[0]), _subdivide(vl, QA_SUBDIVISIONS[1])
+    dense = reader.resistance_gradient(gu[:, None], gv[None, :])
+    refine = speed_refinement(ul, vl, Rg, rho)
+    notes = []
+    if n_active:
+        notes.append(f"hull: {n_active} monotonicity constraint(s) active in the surface")
+    if float(np.min(dense.dr_du_n_per_mps)) < 0:
+        i, j = np.unravel_index(int(np.argmin(dense.dr_du_n_per_mps)), dense.dr_du_n_per_mps.shape)
+        notes.append(f"hull: resistance falls with speed near u = {gu[i]:.3g} m/s, V = {gv[j]:.3g} m^3 "
+                     f"(dR/du = {dense.dr_du_n_per_mps[i, j]:.3g} N/(m/s)); check the CFD matrix")
+    if refine["max_rel_error"] is not None and refine["max_rel_error"] > REFINE_WARN:
+        worst = max(refine["speeds"], key=lambda r: r["max_rel_error"])
+        notes.append(f"hull: the speed grid resolves the resistance curve poorly: leaving out "
+                     f"u = {worst['u_mps']:g} m/s, the others predict it {100 * worst['max_rel_error']:.1f} % "
+                     f"off; between speeds the surface may miss a wave hump (add CFD speeds there)")
+    doc["fit"] = {"max_abs_error_n": float(np.max(np.abs(err))),
+                  "max_rel_error": float(np.max(np.abs(err) / Rg)),
+                  "monotone_constraints_active": int(n_active),
+                  "min_dR_dV_n_per_m3": float(np.min(dense.dr_dbuoyancy_n_per_m3)),
+                  "min_dR_du_n_per_mps": float(np.min(dense.dr_du_n_per_mps)),
+                  "speed_refinement_max_rel_error": refine["max_rel_error"]}
     extra = {c: frame[c].astype(float).tolist() for c in ("sinkage_m", "trim_deg") if c in frame.columns}
     qa = {
         "kind": "hull-qa", "path": path, "n_cases": int(len(frame)),
@@ -318,6 +343,63 @@ def fit_hull(table: records.Table, config: records.HullConfig, boat: records.Boa
                   "line": [int(x) for x in np.asarray(table.lines)],
                   "u_mps": u.tolist(), "buoyancy_m3": V.tolist(), "resistance_n": R.tolist(),
                   "resistance_fit_n": R_fit[iu, iv].tolist(), **extra},
+        # Seed 000 Fig. 15: the surface on a grid through the CFD levels.
+        "surface": {"layout": "resistance_n[i][j] at u_mps[i], buoyancy_m3[j]",
+                    "u_mps": gu.tolist(), "buoyancy_m3": gv.tolist(),
+                    "resistance_n": dense.resistance_n.tolist(),
+                    "dR_du_n_per_mps": dense.dr_du_n_per_mps.tolist(),
+                    "dR_dV_n_per_m3": dense.dr_dbuoyancy_n_per_m3.tolist()},
+        "speed_refinement": refine,
         "notes": notes,
     }
     return records.StageOutput(models={MODEL: doc}, qa={MODEL: qa}, notes=tuple(notes))
+
+
+def log_drag_area(resistance_n: np.ndarray, u_mps: np.ndarray, rho_water_kgm3: float) -> np.ndarray:
+    """``ln(R / (0.5 rho u^2))``, the interpolated quantity, ln(m^2).
+
+    Parameters
+    ----------
+    resistance_n : ndarray, shape (nu, nv)
+        Resistance, N, positive.
+    u_mps : ndarray, shape (nu,)
+        Speeds of the rows, m/s.
+    rho_water_kgm3 : float
+    """
+    return np.log(resistance_n / (0.5 * rho_water_kgm3 * np.asarray(u_mps, dtype=float)[:, None] ** 2))
+
+
+def _subdivide(levels: np.ndarray, parts: int) -> np.ndarray:
+    """``levels`` with ``parts - 1`` evenly spaced points inserted in every interval."""
+    t = np.arange(parts) / parts
+    inner = (levels[:-1, None] + np.diff(levels)[:, None] * t[None, :]).ravel()
+    return np.append(inner, levels[-1])
+
+
+def speed_refinement(ul: np.ndarray, vl: np.ndarray, Rg: np.ndarray, rho_water_kgm3: float) -> dict:
+    """Leave each interior speed out, predict it from the others: the grid's resolution error.
+
+    Parameters
+    ----------
+    ul, vl : ndarray
+        Speed (m/s) and buoyancy (m^3) levels.
+    Rg : ndarray, shape (len(ul), len(vl))
+        CFD resistance, N.
+    rho_water_kgm3 : float
+
+    Returns
+    -------
+    dict
+        ``speeds``: per interior speed ``u_mps`` and the largest relative
+        error of its prediction over the buoyancies; ``max_rel_error`` their
+        maximum (None with fewer than three speeds).
+    """
+    rows = []
+    w = np.log(vl)
+    for i in range(1, ul.size - 1):
+        keep = np.arange(ul.size) != i
+        spline, _ = fit_surface(ul[keep], w, log_drag_area(Rg[keep], ul[keep], rho_water_kgm3))
+        pts = np.column_stack([np.full(vl.size, ul[i]), w])
+        pred = np.exp(spline.evaluate(pts)[:, 0]) * 0.5 * rho_water_kgm3 * ul[i] ** 2
+        rows.append({"u_mps": float(ul[i]), "max_rel_error": float(np.max(np.abs(pred / Rg[i] - 1.0)))})
+    return {"speeds": rows, "max_rel_error": max((r["max_rel_error"] for r in rows), default=None)}

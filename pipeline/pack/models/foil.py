@@ -73,7 +73,8 @@ class FoilModel:
 
     Build with :meth:`from_dict`. Attributes: ``name``, ``validity``
     (:class:`numerics.Validity` over ``u_mps, leeway_deg, pitch_deg,
-    fly_mm``), ``coefficients`` (name -> ``{estimate, stderr, ci95_low,
+    fly_mm``: the data's box, cut to their convex hull unless the CFD matrix
+    is a full factorial), ``coefficients`` (name -> ``{estimate, stderr, ci95_low,
     ci95_high, bound_active, unit, quantity}``), ``fit`` (per force area: R²,
     RMSE, CV error ... as fitted), ``units``.
     """
@@ -115,19 +116,31 @@ class FoilModel:
     def _points(self, u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate):
         pts, shape = numerics.broadcast_inputs(self.validity.names, (u_mps, leeway_deg, pitch_deg, fly_mm))
         mask = self.validity.check(pts, extrapolate, self.model)
+        if np.any(pts[:, 0] <= 0):
+            # Only reachable with extrapolate=True: (u / u_ref)**e has no value
+            # there, and a NaN would pass silently into the VPP.
+            raise numerics.OutOfRangeError(f"{self.model}: u_mps must be positive, even when extrapolating")
         return pts, shape, mask
 
-    def _area(self, key, pts):
-        t = self._terms[key]
+    def _parts(self, pts):
+        """Per-point pieces shared by the three areas: powers of LW and pitch, fly, ln(u / u_ref)."""
         u, lw, pt, fly = pts.T
-        powers = lw[:, None] ** t.lw_pow * pt[:, None] ** t.pitch_pow
-        bracket = powers @ t.bracket
-        fly_factor = 1.0 - t.f * fly / self.fly_ref_mm
-        # u <= 0 only when extrapolating; the power law has no meaning there,
-        # so the result is NaN rather than a silently wrong number.
-        with np.errstate(invalid="ignore", divide="ignore"):
-            speed = np.where(u > 0, (np.where(u > 0, u, 1.0) / self.u_ref_mps) ** t.e, np.nan)
-        return bracket, fly_factor, speed
+        # Powers by multiplication (eq. 18-20 need at most squares): ``**``
+        # with an integer array would call pow() per element and term.
+        top = max(int(max(t.lw_pow.max(), t.pitch_pow.max())) for t in self._terms.values())
+        lw_p, pt_p = [np.ones_like(lw)], [np.ones_like(pt)]
+        for _ in range(top):
+            lw_p.append(lw_p[-1] * lw)
+            pt_p.append(pt_p[-1] * pt)
+        return lw_p, pt_p, fly, np.log(u / self.u_ref_mps)
+
+    def _area(self, key, parts):
+        t = self._terms[key]
+        lw_p, pt_p, fly, log_u = parts
+        bracket = np.zeros_like(fly)
+        for c, a, b in zip(t.bracket, t.lw_pow, t.pitch_pow):
+            bracket += c * lw_p[a] * pt_p[b]
+        return bracket, 1.0 - t.f * fly / self.fly_ref_mm, np.exp(t.e * log_u)
 
     def force_areas(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
         """Lift, drag and spanwise force areas (eq. 18-20), m^2.
@@ -151,9 +164,10 @@ class FoilModel:
             FlaggedArrays with ``extrapolated`` when ``extrapolate=True``.
         """
         pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
+        parts = self._parts(pts)
         out = []
         for key in _KEYS:
-            b, ff, sp = self._area(key, pts)
+            b, ff, sp = self._area(key, parts)
             v = (b * ff * sp).reshape(shape)
             out.append(numerics.FlaggedArray(v, mask.reshape(shape)) if extrapolate else v)
         return ForceAreas(*out)
@@ -178,17 +192,18 @@ class FoilModel:
             raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
         pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
         t = self._terms[quantity]
-        b, ff, sp = self._area(quantity, pts)
-        u, lw, pt, _ = pts.T
-        with np.errstate(invalid="ignore", divide="ignore"):
-            dlw = (t.lw_pow * np.where(t.lw_pow > 0, lw[:, None], 1.0) ** np.maximum(t.lw_pow - 1, 0)
-                   * pt[:, None] ** t.pitch_pow) @ t.bracket
-            dpt = (lw[:, None] ** t.lw_pow * t.pitch_pow
-                   * np.where(t.pitch_pow > 0, pt[:, None], 1.0) ** np.maximum(t.pitch_pow - 1, 0)) @ t.bracket
-            du = b * ff * sp * t.e / u
+        parts = self._parts(pts)
+        b, ff, sp = self._area(quantity, parts)
+        lw_p, pt_p = parts[0], parts[1]
+        dlw, dpt = np.zeros_like(b), np.zeros_like(b)
+        for c, i, j in zip(t.bracket, t.lw_pow, t.pitch_pow):
+            if i:
+                dlw += c * i * lw_p[i - 1] * pt_p[j]
+            if j:
+                dpt += c * j * lw_p[i] * pt_p[j - 1]
+        du = b * ff * sp * t.e / pts[:, 0]
         dfly = -b * t.f / self.fly_ref_mm * sp
-        parts = [du, dlw * ff * sp, dpt * ff * sp, dfly]
-        parts = [p.reshape(shape) for p in parts]
+        grads = [g.reshape(shape) for g in (du, dlw * ff * sp, dpt * ff * sp, dfly)]
         if extrapolate:
-            parts = [numerics.FlaggedArray(p, mask.reshape(shape)) for p in parts]
-        return ForceAreaGradient(*parts)
+            grads = [numerics.FlaggedArray(g, mask.reshape(shape)) for g in grads]
+        return ForceAreaGradient(*grads)

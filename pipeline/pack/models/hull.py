@@ -1,14 +1,17 @@
 """Reader of the hull resistance surface (seed 000 sec. 7, Fig. 15). numpy only.
 
 The document (written by :func:`coefpack.pipeline.stages.hull.fit_hull`)
-stores a bicubic :class:`numerics.TensorBSpline` of the drag area
-``Q = R / (0.5 rho_water u^2)`` (m^2) over ``(u_mps, buoyancy_m3**(2/3))``;
-this reader re-applies that normalization::
+stores a bicubic :class:`numerics.TensorBSpline` ``q(u, w)`` of the log drag
+area ``q = ln(R / (0.5 rho_water u^2))`` over ``(u_mps, w = ln buoyancy_m3)``;
+this reader undoes that normalization::
 
-    R(u, V) = 0.5 * rho_water * u**2 * Q(u, V**(2/3))                  [N]
+    R(u, V) = 0.5 * rho_water * u**2 * exp(q(u, ln V))                 [N]
 
 The surface reproduces every CFD point and is non-decreasing in buoyancy
 everywhere in (and, by construction of the coefficients, beyond) the grid.
+Gradients are analytic (the VPP optimizer uses them)::
+
+    dR/du = R (2 / u + dq/du),     dR/dV = R (dq/dw) / V
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from .. import numerics
 KIND = "hull"
 SUPPORTED_VERSION = 1
 INPUTS = ("u_mps", "buoyancy_m3")
+_NORMALIZATIONS = ("log-drag-area", "drag-area")
 
 
 class ResistanceGradient(NamedTuple):
@@ -48,13 +52,16 @@ class HullModel:
             raise ValueError(f"hull model version {doc.get('version')} is newer than this reader "
                              f"({SUPPORTED_VERSION}); update coefpack")
         norm = doc["normalization"]
-        if norm.get("kind") != "drag-area":
-            raise ValueError(f"hull: unknown normalization {norm.get('kind')!r}")
+        self.normalization = str(norm.get("kind"))
+        if self.normalization not in _NORMALIZATIONS:
+            raise ValueError(f"hull: unknown normalization {self.normalization!r} (this reader knows "
+                             f"{', '.join(map(repr, _NORMALIZATIONS))}); update coefpack")
+        # "drag-area" (packs built before the log form): spline(u, V**b) = R / q.
+        self.buoyancy_exponent = float(norm.get("buoyancy_exponent", 1.0))
         self.name: str = str(doc.get("name", "hull"))
         self.validity = numerics.Validity.from_dict(doc["validity"])
         self.units: dict = dict(doc["units"])
         self.rho_water_kgm3 = float(norm["rho_water_kgm3"])
-        self.buoyancy_exponent = float(norm["buoyancy_exponent"])
         self.spline = numerics.TensorBSpline.from_dict(doc["spline"])
         self.grid: dict = {k: list(v) for k, v in doc["grid"].items()}
         self.fit: dict = dict(doc.get("fit", {}))
@@ -68,19 +75,31 @@ class HullModel:
         pts, shape = numerics.broadcast_inputs(INPUTS, (u_mps, buoyancy_m3))
         mask = self.validity.check(pts, extrapolate, "hull")
         u, V = pts[:, 0], pts[:, 1]
-        # Sign-preserving power: V <= 0 can only be reached when extrapolating.
-        s = np.sign(V) * np.abs(V) ** self.buoyancy_exponent
+        if np.any(V <= 0):
+            # Only reachable with extrapolate=True: ln V has no value there, and
+            # a hull that carries nothing is out of the water (no CFD can say).
+            raise numerics.OutOfRangeError("hull: buoyancy_m3 must be positive, even when "
+                                           "extrapolating (the surface is over ln V)")
         q_dyn = 0.5 * self.rho_water_kgm3 * u * u
+        if self.normalization == "log-drag-area":
+            w, dw_dV = np.log(V), 1.0 / V
+        else:
+            w, dw_dV = V ** self.buoyancy_exponent, self.buoyancy_exponent * V ** (self.buoyancy_exponent - 1.0)
+        xy = np.column_stack([u, w])
         if not gradient:
-            Q = self.spline.evaluate(np.column_stack([u, s]))[:, 0]
-            return (q_dyn * Q,), shape, mask
-        Q, J = self.spline.evaluate(np.column_stack([u, s]), gradient=True)
-        Q, dQ_du, dQ_ds = Q[:, 0], J[:, 0, 0], J[:, 0, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ds_dV = self.buoyancy_exponent * np.abs(V) ** (self.buoyancy_exponent - 1.0)
-        dR_du = self.rho_water_kgm3 * u * Q + q_dyn * dQ_du
-        dR_dV = q_dyn * dQ_ds * ds_dV
-        return (q_dyn * Q, dR_du, dR_dV), shape, mask
+            Q = self.spline.evaluate(xy)[:, 0]
+            return (q_dyn * self._drag_area(Q),), shape, mask
+        q, J = self.spline.evaluate(xy, gradient=True)
+        Q = self._drag_area(q[:, 0])
+        R = q_dyn * Q
+        # dQ/dq: Q for the log form, 1 for the plain drag area.
+        dQ = Q if self.normalization == "log-drag-area" else np.ones_like(Q)
+        dR_du = self.rho_water_kgm3 * u * Q + q_dyn * dQ * J[:, 0, 0]
+        dR_dV = q_dyn * dQ * J[:, 0, 1] * dw_dV
+        return (R, dR_du, dR_dV), shape, mask
+
+    def _drag_area(self, q: np.ndarray) -> np.ndarray:
+        return np.exp(q) if self.normalization == "log-drag-area" else q
 
     def resistance_n(self, u_mps, buoyancy_m3, *, extrapolate: bool = False) -> np.ndarray:
         """Resistance of one hull, N.

@@ -1,0 +1,218 @@
+"""Hull resistance surface (seed 000 sec. 7, Fig. 15): reproduction, shape, accuracy, refusals."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from coefpack.pipeline import errors, records
+from coefpack.pipeline.ingest import ingest
+from coefpack.pipeline.pack import numerics
+from coefpack.pipeline.pack.models.hull import HullModel
+from coefpack.pipeline.stages import hull
+from coefpack.synthetic import nacra17 as n17
+
+from conftest import DEMO
+
+BOAT = records.BoatConfig(E_m=2.5, P_m=8.7, I_m=6.6, J_m=1.8, geometric_span_m=9.86, rho_water_kgm3=1000.0)
+CFG = records.HullConfig("cfd/hull.csv")
+DEMO_U = np.arange(1.0, 11.0)                       # the demo's CFD matrix
+DEMO_V = np.array([0.05, 0.1, 0.15, 0.2, 0.27, 0.34])
+SEED_U, SEED_V = np.array([3.0, 6.0, 9.0]), np.array([0.1, 0.2, 0.34])   # seed 000 sec. 7
+
+
+def grid_table(u_levels, v_levels, resistance=n17.hull_resistance):
+    g = np.array([(a, b) for a in u_levels for b in v_levels], float)
+    frame = pd.DataFrame({"case_id": [f"h{i:03d}" for i in range(len(g))], "u_mps": g[:, 0],
+                          "buoyancy_m3": g[:, 1], "resistance_n": resistance(g[:, 0], g[:, 1])})
+    return records.Table("cfd/hull.csv", frame, np.arange(len(g)) + 2, "hull")
+
+
+def reader(out) -> HullModel:
+    """The model as a VPP sees it: through JSON and the numpy-only reader."""
+    return HullModel.from_dict(json.loads(json.dumps(out.models["hull"], allow_nan=False)))
+
+
+@pytest.fixture(scope="module")
+def demo():
+    campaign = ingest(DEMO)
+    out = hull.fit_hull(campaign.hull, campaign.config.hull, campaign.config.boat)
+    return campaign.hull.frame, out, reader(out)
+
+
+def dense(u_levels, v_levels, n_u=181, n_v=59):
+    return np.meshgrid(np.linspace(u_levels[0], u_levels[-1], n_u),
+                       np.linspace(v_levels[0], v_levels[-1], n_v), indexing="ij")
+
+
+def test_demo_reproduces_every_cfd_point(demo):
+    frame, out, model = demo
+    got = model.resistance_n(frame["u_mps"].to_numpy(), frame["buoyancy_m3"].to_numpy())
+    want = frame["resistance_n"].to_numpy()
+    assert np.max(np.abs(got / want - 1.0)) < 1e-9
+    assert out.models["hull"]["fit"]["max_rel_error"] < 1e-9
+    qa = out.qa["hull"]["cases"]
+    assert np.allclose(qa["resistance_fit_n"], qa["resistance_n"], rtol=1e-9, atol=0)
+
+
+def test_demo_monotone_in_buoyancy_on_dense_grid(demo):
+    _, _, model = demo
+    U, V = dense(DEMO_U, DEMO_V, 271, 291)
+    R = model.resistance_n(U, V)
+    assert np.all(np.diff(R, axis=1) > 0)
+    g = model.resistance_gradient(U, V)
+    assert np.all(g.dr_dbuoyancy_n_per_m3 > 0)
+    # No spurious wiggles in speed either: resistance rises with speed everywhere.
+    assert np.all(np.diff(R, axis=0) > 0)
+
+
+def test_between_points_against_generator_truth(demo):
+    # Bound: noise-free CFD on the demo matrix -> within 3 % of the generator's
+    # resistance everywhere between the points (measured 2.85 %, at 1.45 m/s
+    # where friction gives way to wave resistance); with the demo's 1 % CFD
+    # noise the error stays below the largest noise of the data plus that 3 %.
+    _, _, model = demo
+    U, V = dense(DEMO_U, DEMO_V)
+    truth = n17.hull_resistance(U, V)
+    exact = reader(hull.fit_hull(grid_table(DEMO_U, DEMO_V), CFG, BOAT))
+    assert np.max(np.abs(exact.resistance_n(U, V) / truth - 1.0)) < 0.03
+    frame = demo[0]
+    noise = np.max(np.abs(frame["resistance_n"] / n17.hull_resistance(frame["u_mps"], frame["buoyancy_m3"]) - 1))
+    assert np.max(np.abs(model.resistance_n(U, V) / truth - 1.0)) < noise + 0.03
+
+
+def test_coarse_seed_grid_spans_the_wave_hump():
+    # Seed 000's 3 x 3 matrix brackets the hump (3.59 m/s) with 3, 6 and 9 m/s:
+    # interpolating ln(R/q) over ln V keeps the error within 4 % (measured
+    # 3.3 %) where a spline of R itself is 7.6 % off.
+    U, V = dense(SEED_U, SEED_V)
+    model = reader(hull.fit_hull(grid_table(SEED_U, SEED_V), CFG, BOAT))
+    err = np.abs(model.resistance_n(U, V) / n17.hull_resistance(U, V) - 1.0)
+    assert err.max() < 0.04
+    assert np.all(np.diff(model.resistance_n(U, V), axis=1) > 0)
+
+
+def test_qa_holds_points_and_surface_on_a_grid(demo):
+    frame, out, model = demo
+    qa = out.qa["hull"]
+    json.dumps(qa, allow_nan=False)
+    assert qa["cases"]["case_id"] == list(frame["case_id"])
+    s = qa["surface"]
+    gu, gv, R = np.array(s["u_mps"]), np.array(s["buoyancy_m3"]), np.array(s["resistance_n"])
+    assert R.shape == (gu.size, gv.size)
+    assert set(DEMO_U) <= set(np.round(gu, 12)) and set(DEMO_V) <= set(np.round(gv, 12))
+    assert np.allclose(R, model.resistance_n(gu[:, None], gv[None, :]), rtol=1e-12)
+    i, j = list(np.round(gu, 12)).index(6.0), list(np.round(gv, 12)).index(0.2)
+    row = frame[(frame["u_mps"] == 6.0) & (frame["buoyancy_m3"] == 0.2)]["resistance_n"].item()
+    assert R[i, j] == pytest.approx(row, rel=1e-9)
+    # Leaving 3 m/s out, 2 and 4 m/s cannot predict the hump's rise: the check says so.
+    ref = {r["u_mps"]: r["max_rel_error"] for r in qa["speed_refinement"]["speeds"]}
+    assert set(ref) == set(DEMO_U[1:-1])
+    assert ref[3.0] > ref[7.0]
+
+
+def test_speed_refinement_warns_when_the_hump_falls_between_speeds():
+    out = hull.fit_hull(grid_table([1.0, 2.0, 4.5, 7.0, 10.0], DEMO_V), CFG, BOAT)
+    assert out.qa["hull"]["speed_refinement"]["max_rel_error"] > hull.REFINE_WARN
+    assert any("wave hump" in n for n in out.notes)
+
+
+def test_monotone_constraint_keeps_resistance_rising_between_points():
+    # Nearly flat in buoyancy at the middle speed, steep at the others: the
+    # least-energy interpolant would dip between the data; the constrained one must not.
+    def resistance(u, v):
+        base = n17.hull_resistance(u, v)
+        flat = n17.hull_resistance(u, 0.1) * (1.0 + 0.01 * (v - 0.1))
+        return np.where(u == 5.0, flat, base * (1 + 2.0 * (v - 0.1) ** 2 * u))
+
+    table = grid_table([3.0, 5.0, 7.0], [0.1, 0.2, 0.34], resistance)
+    out = hull.fit_hull(table, CFG, BOAT)
+    model = reader(out)
+    assert out.models["hull"]["fit"]["monotone_constraints_active"] > 0
+    assert any("monotonicity constraint" in n for n in out.notes)
+    f = table.frame
+    got = model.resistance_n(f["u_mps"].to_numpy(), f["buoyancy_m3"].to_numpy())
+    assert np.max(np.abs(got / f["resistance_n"].to_numpy() - 1)) < 1e-9
+    U, V = dense([3.0, 7.0], [0.1, 0.34], 81, 241)
+    assert np.all(np.diff(model.resistance_n(U, V), axis=1) >= -1e-9 * model.resistance_n(U, V)[:, 1:])
+
+
+def test_gradient_matches_finite_differences(demo):
+    _, _, model = demo
+    u = np.array([1.3, 3.6, 5.0, 7.7, 9.9])
+    v = np.array([0.06, 0.12, 0.2, 0.3, 0.33])
+    g = model.resistance_gradient(u, v)
+    h_u, h_v = 1e-6, 1e-8
+    fd_u = (model.resistance_n(u + h_u, v) - model.resistance_n(u - h_u, v)) / (2 * h_u)
+    fd_v = (model.resistance_n(u, v + h_v) - model.resistance_n(u, v - h_v)) / (2 * h_v)
+    assert np.allclose(g.dr_du_n_per_mps, fd_u, rtol=1e-5)
+    assert np.allclose(g.dr_dbuoyancy_n_per_m3, fd_v, rtol=1e-5)
+    assert np.allclose(g.resistance_n, model.resistance_n(u, v), rtol=1e-14)
+
+
+def test_outside_the_matrix_is_refused_or_marked(demo):
+    _, _, model = demo
+    with pytest.raises(numerics.OutOfRangeError, match=r"hull: 2 point\(s\) outside"):
+        model.resistance_n([5.0, 11.0, 5.0], [0.2, 0.2, 0.4])
+    r = model.resistance_n([5.0, 11.0, 5.0], [0.2, 0.2, 0.4], extrapolate=True)
+    assert list(r.extrapolated) == [False, True, True]
+    assert np.all(np.isfinite(r))
+    with pytest.raises(numerics.OutOfRangeError, match="buoyancy_m3 must be positive"):
+        model.resistance_n(5.0, 0.0, extrapolate=True)
+    with pytest.raises(ValueError, match="finite"):
+        model.resistance_n(np.nan, 0.2)
+
+
+@pytest.mark.parametrize("u_levels, v_levels, drop, match", [
+    ([4.0], DEMO_V, None, r"^hull: .* 1 speed\(s\) and 6 buoyancy value\(s\)"),
+    (DEMO_U, [0.2], None, r"^hull: .* 10 speed\(s\) and 1 buoyancy value\(s\)"),
+    (DEMO_U, DEMO_V, 13, r"^hull: .* not a full speed x buoyancy grid .*missing \(u=3 m/s, V=0.1 m\^3\)"),
+])
+def test_matrices_that_cannot_make_a_surface(u_levels, v_levels, drop, match):
+    table = grid_table(u_levels, v_levels)
+    if drop is not None:
+        frame = table.frame.drop(index=drop).reset_index(drop=True)
+        table = records.Table(table.path, frame, np.delete(table.lines, drop), "hull")
+    with pytest.raises(errors.FitError, match=match) as info:
+        hull.fit_hull(table, CFG, BOAT)
+    assert info.value.model == "hull"
+
+
+def test_bad_values_are_refused_with_line_and_column():
+    table = grid_table([3.0, 6.0], [0.1, 0.2])
+    frame = table.frame.copy()
+    frame.loc[2, "resistance_n"] = 0.0
+    with pytest.raises(errors.DataError, match="line 4, column 'resistance_n'.*positive"):
+        hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
+    frame = table.frame.copy()
+    frame.loc[1, "u_mps"] = -3.0
+    with pytest.raises(errors.DataError, match="line 3, column 'u_mps'.*positive"):
+        hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
+    frame = table.frame.copy()
+    frame.loc[3, "resistance_n"] = frame.loc[2, "resistance_n"] * 0.9   # falls with buoyancy
+    with pytest.raises(errors.FitError, match="hull: resistance falls with buoyancy at u = 6 m/s"):
+        hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
+
+
+def test_reader_still_evaluates_packs_of_the_plain_drag_area_form():
+    # Packs built before the log form store spline(u, V**(2/3)) = R / q; they must keep loading.
+    R = n17.hull_resistance(SEED_U[:, None], SEED_V[None, :])
+    q = 0.5 * BOAT.rho_water_kgm3 * SEED_U[:, None] ** 2
+    spline, _ = hull.fit_surface(SEED_U, SEED_V ** (2 / 3), R / q)
+    doc = {"kind": "hull", "name": "hull", "version": 1, "units": {},
+           "validity": numerics.Validity(("u_mps", "buoyancy_m3"), [3.0, 0.1], [9.0, 0.34]).to_dict(),
+           "normalization": {"kind": "drag-area", "rho_water_kgm3": BOAT.rho_water_kgm3,
+                             "buoyancy_exponent": 2 / 3},
+           "spline": spline.to_dict(), "grid": {"u_mps": SEED_U.tolist(), "buoyancy_m3": SEED_V.tolist()}}
+    model = HullModel.from_dict(doc)
+    assert np.allclose(model.resistance_n(SEED_U[:, None], SEED_V[None, :]), R, rtol=1e-9)
+    g = model.resistance_gradient(5.5, 0.22)
+    h = 1e-6
+    fd_u = (model.resistance_n(5.5 + h, 0.22) - model.resistance_n(5.5 - h, 0.22)) / (2 * h)
+    fd_v = (model.resistance_n(5.5, 0.22 + h) - model.resistance_n(5.5, 0.22 - h)) / (2 * h)
+    assert g.dr_du_n_per_mps == pytest.approx(fd_u, rel=1e-5)
+    assert g.dr_dbuoyancy_n_per_m3 == pytest.approx(fd_v, rel=1e-5)
+    doc["normalization"]["kind"] = "cubic-of-something"
+    with pytest.raises(ValueError, match="unknown normalization 'cubic-of-something'"):
+        HullModel.from_dict(doc)
