@@ -141,11 +141,16 @@ class Build:
                 from .stages.aero import fit_aero
 
                 rates = twist_holder.get("rates")
+                # Without rates the aero model says why, in the words the pack uses for the missing stage.
+                reason = None if rates else next(
+                    (f"twist stage: {m['reason']}" for m in result.missing if m["stage"] == "twist"),
+                    "twist stage did not run")
                 doc = self._run(result, "aero", "coefpack.pipeline.stages.aero",
                                 {"files": {f: raw[f] for f in cfg.windtunnel.files}},
                                 {"boat": boat, "windtunnel": asdict(cfg.windtunnel),
-                                 "twist": asdict(rates) if rates else None},
-                                lambda: _output_to_json(fit_aero(campaign.windtunnel, cfg.boat, cfg.windtunnel, rates)))
+                                 "twist": asdict(rates) if rates else None, "twist_missing": reason},
+                                lambda: _output_to_json(fit_aero(campaign.windtunnel, cfg.boat, cfg.windtunnel, rates,
+                                                                 twist_missing_reason=reason)))
                 result.outputs["aero"] = _output_from_json(doc)
             tasks.append(("aero", aero_task))
 

@@ -12,19 +12,23 @@ Reduction (eq. 3-5)
     are scale-free, so the full-scale model uses them as they are.
 
 Smoothing (sec. 4.2)
-    Penalized B-splines (P-splines, Eilers & Marx 1996): cubic B-splines on
-    equally spaced knots over the measured AWA range, a second-order difference
-    penalty, and the penalty weight chosen by generalized cross-validation
-    (GCV). A penalty (rather than few knots) lets the data decide how sharp the
-    lift peak is; GCV keeps it from following the trim scatter. Robustness:
-    iteratively reweighted least squares with Huber weights (c = 1.345 robust
-    standard deviations, the robust scale from the median absolute deviation),
+    A cubic smoothing spline: cubic B-splines with a knot at every distinct
+    measured angle (at their quantiles beyond ``MAX_SEGMENTS`` intervals),
+    penalized by the integrated squared curvature ``int f''(AWA)**2 dAWA``
+    (exact, :func:`curvature_penalty`), so straight lines cost nothing and
+    uneven angle spacing is handled (equally spaced knots with a difference
+    penalty let the curve sag between the sparse post-stall angles). The
+    penalty weight is chosen by REML (:func:`reml_fit`; GCV undersmoothed now
+    and then). Robustness: iteratively reweighted least squares with Huber
+    weights (c = 1.345 robust standard deviations, the scale ``1.4826 MAD``),
     then the stated rejection rule: a point whose leverage-standardized
-    residual exceeds ``OUTLIER_Z = 3.5`` robust standard deviations is flagged
+    residual exceeds ``OUTLIER_Z = 4`` robust standard deviations is flagged
     (reported with file and line) and left out; the remaining points get a
-    plain least-squares fit. ``cd > 0`` is imposed on a fine grid; when the
-    unconstrained fit already satisfies it, that fit *is* the solution of the
-    constrained problem (convex), so cvxpy is only called when it is active.
+    plain least-squares fit. ``cd >= 0``: when the unconstrained curve dips
+    below zero on a 0.25 deg grid, the fit is redone by cvxpy with every
+    B-spline coefficient ``>= 0``, which keeps the whole curve non-negative
+    (B-splines are non-negative and sum to one); otherwise the unconstrained
+    fit is the solution.
     No other shape constraint is imposed: lift, moments and their curvature
     change sign over the AWA range of real rigs.
 
@@ -34,25 +38,32 @@ Smoothing (sec. 4.2)
 
 Effective span (sec. 4.3, eq. 6-8)
     A straight line ``cd = cd0 + k cl**2`` over the points inside
-    ``linear_awa_deg``. Noise in a measured ``cl`` attenuates the ordinary
-    least-squares slope of ``cd`` on ``cl**2`` (errors in variables: the slope
-    shrinks by ``var(x) / (var(x) + var(noise))``, here 1-3 %, which overstates
-    ``S_E`` by half that). The regressor is therefore the *smoothed* lift
-    ``cl_s(AWA)**2`` at the measured angles: AWA is set by the tunnel, not
-    measured with the trim error, so it acts as an instrument. This is
-    consistent whether the scatter is balance noise (independent of ``cd``) or
-    trim variation that moves a point along its drag polar (then
-    ``E[cd | AWA] = cd0 + k (cl_s**2 + var)``, a shift of the intercept only).
-    Deming regression would need the ratio of the two noise variances, which
-    differs between those two cases and is not known. Then
-    ``S_E = sqrt(A_ref / (pi k))`` (eq. 6), ``CE = A_ref / (pi S_E**2) = k``
-    (eq. 7), ``S_E / S_G`` (eq. 8); standard errors by first-order propagation
-    of the slope's: ``se(S_E) = S_E se(k) / (2 k)``. Linearity is reported as
-    the slope of ``cl`` over AWA in the range and its R**2, next to the R**2 of
-    the drag line. A set with fewer than ``MIN_SPAN_POINTS`` points (or fewer
-    than three distinct angles) in the range uses the span of the set with the
-    most points there (seed 000 applies one ``S_E`` to all angles), and the
-    model document names it.
+    ``linear_awa_deg``. Scatter in the measured ``cl`` is of two kinds. Balance
+    noise in ``cl`` alone is an error in the regressor: it attenuates the
+    ordinary least-squares slope by ``var(x) / (var(x) + var(noise))``
+    (1.5 % on the demo's noise level, overstating ``S_E`` by 0.8 %). Trim
+    variation moves the point along its polar, the drag follows, and OLS on
+    the measured ``cl**2`` is then right. The estimator used holds in both
+    cases (a control function, the regression form of two-stage least
+    squares with AWA as the instrument)::
+
+        cd = cd0 + k cl_s**2 + k_t (cl**2 - cl_s**2)
+
+    with ``cl_s`` the smoothed lift at the measured angle (AWA is set by the
+    tunnel, not by the trimmer). ``k`` comes from the AWA-driven variation of
+    the lift only; ``k_t`` absorbs the drag's response to the trim scatter,
+    and ``trim_share = k_t / k`` says which kind of scatter the data hold
+    (1: trim, 0: balance noise). Deming regression would need the ratio of
+    the noise variances, which is not known and differs between the cases.
+    The standard error of ``k`` is the delete-one jackknife of the whole
+    estimator (smoother and line). Then ``S_E = sqrt(A_ref / (pi k))``
+    (eq. 6), ``CE = A_ref / (pi S_E**2) = k`` (eq. 7), ``S_E / S_G`` (eq. 8);
+    their errors by first-order propagation, ``se(S_E) = S_E se(k) / (2 k)``.
+    Linearity is reported as the slope of ``cl`` over AWA in the range and
+    its R**2, next to the R**2 of the drag line. A set with fewer than
+    ``MIN_SPAN_POINTS`` points (or fewer than three distinct angles) in the
+    range uses the span of the set with the most points there (seed 000
+    applies one ``S_E`` to all angles), and the model document names it.
 
 Centre of effort (eq. 10, 15)
     In the DLS axes of the contract the moment about the D (flow) axis through
@@ -112,15 +123,16 @@ from coefpack.pipeline.pack import numerics
 # Settings (recorded in every model document)
 # --------------------------------------------------------------------------- #
 DEGREE = 3               # cubic B-splines: C2 curves, continuous curvature for the VPP optimizer
-PENALTY_ORDER = 2        # second differences: the unpenalized limit is a straight line
-MAX_SEGMENTS = 30        # knot intervals; enough for any peak, the penalty does the smoothing
+NULL_DIM = 2             # the curvature penalty leaves straight lines unpenalized
+MAX_SEGMENTS = 30        # knot intervals at most (knots at the distinct angles up to this)
 HUBER_C = 1.345          # 95 % efficiency at the normal distribution
-OUTLIER_Z = 3.5          # rejection rule: |standardized residual| > 3.5 robust std
+OUTLIER_Z = 4.0          # rejection rule; 3.5 flagged 0.37 honest points per curve (trim scatter
+                         # is heteroscedastic, one scale for all angles), 4.0 flags 0.1 and still
+                         # caught every 8-sigma point in a 150-fit Monte Carlo (docs/aero.md)
 MIN_ANGLES = 4           # distinct AWA values needed to smooth a curve
 MIN_SPAN_POINTS = 5      # points in linear_awa_deg needed for an own effective-span fit
 MAX_SPAN_REL_STDERR = 0.5  # slope of cd over cl**2 with a larger relative error is not a measurement
-LOG10_LAMBDA = np.arange(-6.0, 8.0001, 0.2)  # GCV search grid, relative to tr(B'WB)/tr(D'D)
-CRITERION = "gcv"
+LOG10_LAMBDA = np.arange(-6.0, 8.0001, 0.1)  # REML search grid, relative to tr(B'WB)/tr(P)
 GRID_STEP_DEG = 0.25     # QA curves and the cd > 0 constraint grid
 SMOOTHED = ("cl", "cd", "ml", "md", "ms")
 COEFFICIENTS = ("cl", "cd", "cs", "ml", "md", "ms")
@@ -237,9 +249,55 @@ def reduce_forces(table: records.Table, boat: records.BoatConfig, model_scale: f
 # --------------------------------------------------------------------------- #
 # Smoothing (sec. 4.2)
 # --------------------------------------------------------------------------- #
-def _clamped_knots(lo: float, hi: float, n_segments: int, degree: int) -> np.ndarray:
-    inner = np.linspace(lo, hi, n_segments + 1)
-    return np.concatenate([np.full(degree, lo), inner, np.full(degree, hi)])
+def spline_knots(x, degree: int = 3, max_segments: int = 30) -> np.ndarray:
+    """Clamped knot vector for smoothing over ``x`` (AWA, deg).
+
+    A knot at every distinct value of ``x`` (a cubic smoothing spline), or at
+    ``max_segments + 1`` quantiles of them when there are more; the end knots
+    repeated ``degree + 1`` times.
+    """
+    u = np.unique(np.asarray(x, float))
+    if u.size - 1 > max_segments:
+        u = np.unique(np.quantile(u, np.linspace(0.0, 1.0, max_segments + 1)))
+    return np.concatenate([np.full(degree, u[0]), u, np.full(degree, u[-1])])
+
+
+def derivative_matrix(knots: np.ndarray, degree: int) -> np.ndarray:
+    """Matrix ``D`` with ``D c`` the coefficients of ``f'`` (degree ``degree - 1`` on ``knots[1:-1]``).
+
+    ``f = sum c_i B_i`` on the clamped ``knots``; de Boor's derivative formula
+    ``(c_{i+1} - c_i) degree / (t_{i+degree+1} - t_{i+1})``, shape ``(n - 1, n)``.
+    """
+    n = knots.size - degree - 1
+    h = knots[degree + 1:degree + n] - knots[1:n]
+    d = np.divide(degree, h, out=np.zeros_like(h), where=h > 0)
+    m = np.zeros((n - 1, n))
+    i = np.arange(n - 1)
+    m[i, i], m[i, i + 1] = -d, d
+    return m
+
+
+def curvature_penalty(knots: np.ndarray, degree: int) -> np.ndarray:
+    """Exact ``P`` with ``c' P c = integral of f''(x)**2 dx`` for a cubic spline on ``knots``.
+
+    ``f''`` is piecewise linear: its coefficients are ``D2 c`` (two
+    :func:`derivative_matrix` steps) in the hat-function basis on
+    ``knots[2:-2]``, whose Gram matrix is tridiagonal (``h/3`` and ``h/6``
+    per interval of length ``h``), so ``P = D2' G D2``. Units: 1/deg**3 for
+    ``x`` in degrees (absorbed by the penalty weight).
+    """
+    d2 = derivative_matrix(knots[1:-1], degree - 1) @ derivative_matrix(knots, degree)
+    t = knots[2:-2]          # knots of the piecewise-linear second derivative
+    k = degree - 2
+    if k != 1:
+        raise ValueError("curvature_penalty is written for cubic splines")
+    n = t.size - 2
+    g = np.zeros((n, n))
+    j = np.arange(n)
+    g[j, j] = (t[j + 2] - t[j]) / 3.0
+    j = np.arange(n - 1)
+    g[j, j + 1] = g[j + 1, j] = (t[j + 2] - t[j + 1]) / 6.0
+    return d2.T @ g @ d2
 
 
 def design_matrix(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
@@ -271,18 +329,20 @@ class SmoothFit:
     residuals : ndarray
         ``value - fitted`` at each input point.
     z : ndarray
-        Residual over its robust standard deviation, leverage-corrected.
+        Leverage-corrected residual over its robust standard deviation.
     outlier : ndarray of bool
         Points beyond ``OUTLIER_Z``, left out of the final fit.
     residual_std : float
         Standard deviation of the residuals of the points kept,
         ``sqrt(RSS / (n_kept - edf))``.
     robust_std : float
-        ``1.4826 MAD`` of the standardized residuals.
+        ``1.4826 MAD`` of the leverage-corrected residuals (all angles).
     lam : float
-        Penalty weight chosen by GCV (in the units of ``B'B``).
+        Penalty weight chosen by REML (in the units of ``B'WB``).
     edf : float
         Effective degrees of freedom (trace of the hat matrix).
+    reml : float
+        The restricted-likelihood criterion at ``lam`` (lower is better).
     constrained : bool
         Whether the lower bound was active (solved with cvxpy).
     """
@@ -296,70 +356,98 @@ class SmoothFit:
     robust_std: float
     lam: float
     edf: float
-    gcv: float
+    reml: float
     iterations: int
     constrained: bool = False
     lower_bound: float | None = None
+    hat_columns: np.ndarray | None = field(default=None, repr=False)  # B (B'WB + lam P)^-1 B', (n, n)
 
     def __call__(self, awa_deg) -> np.ndarray:
         a = np.asarray(awa_deg, float)
         return self.spline.evaluate(a.reshape(-1, 1))[:, 0].reshape(a.shape)
 
+    def leave_one_out(self, rows) -> np.ndarray:
+        """Fitted values at every point with each of ``rows`` left out, shape ``(len(rows), n)``.
+
+        At the chosen penalty weight and outlier set (the standard rank-one
+        downdate of a linear smoother): ``f_-i = f - G[:, i] r_i / (1 - G_ii)``
+        with ``G = B (B'WB + lam P)^-1 B'``. Rows already rejected return the fit.
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        g = self.hat_columns
+        kept = ~self.outlier[rows]
+        gii = g[rows, rows]
+        step = np.where(kept, self.residuals[rows] / np.clip(1.0 - gii, 1e-9, None), 0.0)
+        return self.fitted[None, :] - (g[:, rows] * step[None, :]).T
+
     def summary(self) -> dict:
-        return {"lambda": float(self.lam), "edf": float(self.edf), "gcv": float(self.gcv),
+        kept = ~self.outlier
+        n = float(kept.sum())
+        # GCV score at the REML choice, n RSS / (n - edf)**2: a leave-one-out estimate of the
+        # squared prediction error (the report shows its root as the curve's CV error).
+        gcv = n * float(np.sum(self.residuals[kept] ** 2)) / max(n - self.edf, 1.0) ** 2
+        return {"lambda": float(self.lam), "edf": float(self.edf), "reml": float(self.reml), "gcv": gcv,
                 "residual_std": float(self.residual_std), "robust_std": float(self.robust_std),
                 "n_outliers": int(self.outlier.sum()), "irls_iterations": int(self.iterations),
                 "constraint_active": bool(self.constrained),
                 "lower_bound": None if self.lower_bound is None else float(self.lower_bound)}
 
 
-def _penalized_solve(bwb: np.ndarray, bwy: np.ndarray, pen: np.ndarray, lam: float):
-    m = bwb + lam * pen
-    # A tiny ridge keeps M regular when the data do not touch every basis function.
-    m = m + 1e-12 * np.trace(bwb) / bwb.shape[0] * np.eye(bwb.shape[0])
-    inv = np.linalg.inv(m)
-    return inv @ bwy, inv
+def reml_fit(b: np.ndarray, y: np.ndarray, w: np.ndarray, pen: np.ndarray):
+    """Weighted penalized least squares with the penalty weight chosen by REML.
 
+    Minimizes over ``LOG10_LAMBDA`` the restricted (marginal) likelihood
+    criterion of the spline seen as a mixed model (Wood 2011, JRSS B 73,
+    profiled over the noise variance)::
 
-def _gcv_fit(b: np.ndarray, y: np.ndarray, w: np.ndarray, pen: np.ndarray):
-    """Weighted P-spline fit with the penalty weight minimizing GCV.
+        (n - m0) log(RSS_w + lam c'Pc) + log|B'WB + lam P| - (p - m0) log(lam)
 
-    ``GCV(lam) = n RSS_w / (n - edf)**2`` with ``n`` the number of points of
-    non-zero weight (Craven & Wahba 1979).
+    with ``m0 = NULL_DIM = 2`` (straight lines are not penalized). REML is
+    preferred to GCV because the GCV criterion is flat near interpolation and
+    now and then undersmooths (Reiss & Ogden 2009): on generated campaigns
+    with repeated trims at few angles it chose interpolating curves that
+    wiggled between the angles. All penalty weights of the grid are solved in
+    one batched call.
+
+    Returns
+    -------
+    tuple
+        ``(criterion, lam, coefficients, inverse of B'WB + lam P, edf)``.
     """
     bw = b * w[:, None]
     bwb = b.T @ bw
     bwy = bw.T @ y
+    p = bwb.shape[0]
     n = float(np.count_nonzero(w > 0))
-    scale = np.trace(bwb) / max(np.trace(pen), 1e-300)
-    p = pen.shape[0]
-    m0 = PENALTY_ORDER
-    best = None
-    for g in LOG10_LAMBDA:
-        lam = scale * 10.0 ** g
-        c, inv = _penalized_solve(bwb, bwy, pen, lam)
-        edf = float(np.sum(inv * bwb))  # tr(inv @ bwb), both symmetric
-        r = y - b @ c
-        rss = float(np.sum(w * r * r))
-        denom = n - edf
-        if denom <= 1.0:  # interpolating fits have no GCV; never pick them
-            continue
-        if CRITERION == "gcv":
-            gcv = n * rss / denom ** 2
-        else:
-            dev = rss + lam * float(c @ pen @ c)
-            gcv = (n - m0) * math.log(dev) - np.linalg.slogdet(inv)[1] - (p - m0) * math.log(lam)
-        if best is None or gcv < best[0] * (1 - 1e-12):
-            best = (gcv, lam, c, inv, edf)
-    if best is None:
+    lam = np.trace(bwb) / max(np.trace(pen), 1e-300) * 10.0 ** LOG10_LAMBDA
+    # All grid values at once. B'WB alone is singular (two more basis functions than
+    # distinct angles), B'WB + lam P is not for lam > 0; the ridge only guards round-off.
+    ridge = 1e-12 * np.trace(bwb) / p * np.eye(p)
+    m = bwb[None] + lam[:, None, None] * pen[None] + ridge[None]
+    inv = np.linalg.inv(m)
+    c = inv @ bwy
+    edf = np.einsum("kij,ji->k", inv, bwb)
+    dev = float(np.sum(w * y * y)) - c @ bwy             # RSS_w + lam c'Pc at the optimum c
+    logdet = np.linalg.slogdet(m)[1]
+    crit = (n - NULL_DIM) * np.log(np.maximum(dev, 1e-300)) + logdet - (p - NULL_DIM) * np.log(lam)
+    crit = np.where(n - edf > 1.0, crit, np.inf)       # interpolating fits leave no residual dof
+    if not np.isfinite(crit).any():
         raise ValueError("no penalty weight leaves degrees of freedom for the residuals")
-    return best
+    i = int(np.argmin(crit))
+    return float(crit[i]), float(lam[i]), c[i], inv[i], float(edf[i])
 
 
 def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
                        n_segments: int | None = None, name: str = "coefficient",
                        model: str = "aero") -> SmoothFit:
-    """Robust P-spline smoothing of one coefficient over AWA.
+    """Robust penalized cubic-spline smoothing of one coefficient over AWA.
+
+    A cubic B-spline with a knot at every distinct measured angle, penalized
+    by its integrated squared curvature (a cubic smoothing spline), the
+    penalty weight chosen by REML (:func:`reml_fit`). Robustness: Huber IRLS
+    on residuals standardized by their leverage and their robust scale
+    (``1.4826 MAD``), then points beyond ``OUTLIER_Z`` are rejected and
+    the rest get a plain least-squares fit (re-checked until stable).
 
     Parameters
     ----------
@@ -368,10 +456,12 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     values : array_like
         The coefficient at each point (dimensionless).
     lower_bound : float, optional
-        Shape constraint ``curve >= lower_bound`` on a ``GRID_STEP_DEG`` grid
-        (``0`` for ``cd``), imposed with cvxpy when the unconstrained fit breaks it.
+        Shape constraint ``curve >= lower_bound`` (``0`` for ``cd``): when the
+        unconstrained curve breaks it on a ``GRID_STEP_DEG`` grid, refitted by
+        cvxpy with every spline coefficient ``>= lower_bound``.
     n_segments : int, optional
-        Knot intervals; default ``min(MAX_SEGMENTS, distinct angles - 1)``, at least 3.
+        At most this many knot intervals (default ``MAX_SEGMENTS``); with more
+        distinct angles the knots go to their quantiles.
     name, model : str
         For error messages.
 
@@ -382,7 +472,8 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     Raises
     ------
     errors.FitError
-        Fewer than ``MIN_ANGLES`` distinct angles, or non-finite values.
+        Fewer than ``MIN_ANGLES`` distinct angles, non-finite values, or too
+        few points left after outlier rejection.
     """
     x = np.asarray(awa_deg, float)
     y = np.asarray(values, float)
@@ -395,11 +486,9 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
         raise errors.FitError(model, f"{name}: {n_angles} distinct apparent wind angle(s); "
                                      f"a curve needs at least {MIN_ANGLES}")
     lo, hi = float(x.min()), float(x.max())
-    nseg = n_segments or int(np.clip(n_angles - 1, 3, MAX_SEGMENTS))
-    knots = _clamped_knots(lo, hi, nseg, DEGREE)
+    knots = spline_knots(x, DEGREE, n_segments or MAX_SEGMENTS)
     b = design_matrix(x, knots, DEGREE)
-    d = np.diff(np.eye(b.shape[1]), PENALTY_ORDER, axis=0)
-    pen = d.T @ d
+    pen = curvature_penalty(knots, DEGREE)
     y_scale = max(float(np.max(np.abs(y))), 1e-12)
 
     def diagnostics(w, c, inv):
@@ -418,7 +507,7 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     w = np.ones_like(y)
     it = 0
     for it in range(1, 51):
-        gcv, lam, c, inv, edf = _gcv_fit(b, y, w, pen)
+        crit, lam, c, inv, edf = reml_fit(b, y, w, pen)
         _, _, z, _ = diagnostics(w, c, inv)
         w_new = np.minimum(1.0, HUBER_C / np.maximum(np.abs(z), 1e-300))
         if np.max(np.abs(w_new - w)) < 1e-4:
@@ -430,7 +519,7 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
         w = np.where(outlier, 0.0, 1.0)
         if np.count_nonzero(w) < MIN_ANGLES + 2:
             raise errors.FitError(model, f"{name}: too few points left after outlier rejection")
-        gcv, lam, c, inv, edf = _gcv_fit(b, y, w, pen)
+        crit, lam, c, inv, edf = reml_fit(b, y, w, pen)
         fitted, r, z, sigma = diagnostics(w, c, inv)
         new = np.abs(z) > OUTLIER_Z
         if np.array_equal(new, outlier):
@@ -443,34 +532,41 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
         grid[-1] = min(grid[-1], hi)
         bg = design_matrix(grid, knots, DEGREE)
         if np.min(bg @ c) < lower_bound:
-            c = _constrained_solve(b, y, w, pen, lam, bg, lower_bound, c)
+            c = _constrained_solve(b, y, w, pen, lam, lower_bound, c)
             constrained = True
             fitted, r, z, sigma = diagnostics(w, c, inv)
     kept = ~outlier
     dof = max(float(kept.sum()) - edf, 1.0)
     residual_std = math.sqrt(float(np.sum(r[kept] ** 2)) / dof)
     spline = numerics.TensorBSpline((knots,), (DEGREE,), c.reshape(-1, 1))
+    hat = b @ inv @ b.T
     return SmoothFit(spline, fitted, r, z, outlier, residual_std, sigma, float(lam), float(edf),
-                     float(gcv), it, constrained, lower_bound)
+                     float(crit), it, constrained, lower_bound, hat)
 
 
-def _constrained_solve(b, y, w, pen, lam, bg, lower_bound, c0):
-    """The penalized least squares with ``B_grid c >= lower_bound``, by cvxpy (a QP)."""
+def _constrained_solve(b, y, w, pen, lam, lower_bound, c0):
+    """The penalized least squares with every B-spline coefficient ``>= lower_bound``, by cvxpy (a QP).
+
+    B-splines are non-negative and sum to one, so coefficients above the bound
+    keep the whole curve above it, between grid points too (a bound on grid
+    values alone left dips of 1e-6 between them).
+    """
     import cvxpy as cp  # fitting side only; the reader never imports this module
 
     sw = np.sqrt(w)
     # Penalty as a square root so the objective is a sum of squares (well scaled for the solver).
-    r_pen = np.linalg.cholesky(pen + 1e-10 * np.eye(pen.shape[0])).T
+    ev, vec = np.linalg.eigh(pen)
+    r_pen = np.sqrt(np.clip(ev, 0.0, None))[:, None] * vec.T   # r_pen' r_pen = pen
     coef = cp.Variable(b.shape[1])
     objective = cp.sum_squares(cp.multiply(sw, y - b @ coef)) + lam * cp.sum_squares(r_pen @ coef)
-    problem = cp.Problem(cp.Minimize(objective), [bg @ coef >= lower_bound])
+    problem = cp.Problem(cp.Minimize(objective), [coef >= lower_bound])
     coef.value = c0
     problem.solve(solver=cp.CLARABEL)
     if coef.value is None or problem.status not in ("optimal", "optimal_inaccurate"):
         raise errors.FitError("aero", f"constrained smoothing failed ({problem.status})")
     c = np.asarray(coef.value, float)
     # Interior-point solutions sit a hair inside or outside the bound; clamp to it.
-    return c + max(0.0, lower_bound - float(np.min(bg @ c)))
+    return np.maximum(c, lower_bound)
 
 
 # --------------------------------------------------------------------------- #
@@ -478,7 +574,14 @@ def _constrained_solve(b, y, w, pen, lam, bg, lower_bound, c0):
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class SpanFit:
-    """Straight line ``cd = intercept + slope cl**2`` in the linear range, and eq. 6-8."""
+    """Straight line ``cd = intercept + slope cl**2`` in the linear range, and eq. 6-8.
+
+    ``trim_share`` is the coefficient of the control term (see
+    :func:`fit_effective_span`) over the slope: near 1 when the scatter in
+    ``cl`` is trim variation that the drag follows along its polar, near 0
+    when it is balance noise in ``cl`` alone. ``ols_measured_slope`` is the
+    naive slope of ``cd`` on the measured ``cl**2``, kept for comparison.
+    """
 
     slope: float
     slope_stderr: float
@@ -496,6 +599,11 @@ class SpanFit:
     cl_slope_per_deg: float
     cl_slope_stderr_per_deg: float
     cl_r2: float
+    trim_share: float
+    trim_share_stderr: float
+    ols_measured_slope: float
+    residual_std: float
+    slope_stderr_ols: float
     used: np.ndarray = field(repr=False, default=None)  # mask over the points given
 
     def to_dict(self) -> dict:
@@ -504,20 +612,22 @@ class SpanFit:
                 for k, v in self.__dict__.items() if k != "used"}
 
 
+def _ols(x: np.ndarray, y: np.ndarray):
+    """OLS ``y = x @ beta``: ``(beta, covariance, r2, residual std)``; ``x`` holds a constant column."""
+    n, p = x.shape
+    beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    res = y - x @ beta
+    s2 = float(res @ res) / max(n - p, 1)
+    cov = s2 * np.linalg.pinv(x.T @ x)
+    syy = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(res @ res) / syy if syy > 0 else 0.0
+    return beta, cov, r2, math.sqrt(s2)
+
+
 def _line(x: np.ndarray, y: np.ndarray):
     """OLS ``y = a + b x``: ``(b, se_b, a, se_a, r2)``."""
-    n = x.size
-    xm, ym = x.mean(), y.mean()
-    sxx = float(np.sum((x - xm) ** 2))
-    slope = float(np.sum((x - xm) * (y - ym))) / sxx
-    icpt = float(ym - slope * xm)
-    res = y - icpt - slope * x
-    s2 = float(np.sum(res ** 2)) / max(n - 2, 1)
-    syy = float(np.sum((y - ym) ** 2))
-    r2 = 1.0 - float(np.sum(res ** 2)) / syy if syy > 0 else 0.0
-    se_b = math.sqrt(s2 / sxx)
-    se_a = math.sqrt(s2 * (1.0 / n + xm * xm / sxx))
-    return slope, se_b, icpt, se_a, r2
+    beta, cov, r2, _ = _ols(np.column_stack([np.ones_like(x), x]), y)
+    return float(beta[1]), math.sqrt(cov[1, 1]), float(beta[0]), math.sqrt(cov[0, 0]), r2
 
 
 def span_points(awa_deg, linear_awa_deg) -> np.ndarray:
@@ -533,8 +643,19 @@ def has_span_points(awa_deg, linear_awa_deg) -> bool:
     return a.size >= MIN_SPAN_POINTS and np.unique(a).size >= 3
 
 
+def _jackknife_slopes(x_loo: np.ndarray, v_loo: np.ndarray, y: np.ndarray, control: bool) -> np.ndarray:
+    """Slope of each delete-one fit: row ``i`` of ``x_loo``/``v_loo`` is the regressor with point ``i`` out."""
+    m = x_loo.shape[0]
+    keep = 1.0 - np.eye(m)                                   # weight 0 for the deleted point
+    cols = [np.ones_like(x_loo), x_loo] + ([v_loo] if control else [])
+    xs = np.stack(cols, axis=-1)                             # (m, m, k)
+    xtx = np.einsum("ij,ijk,ijl->ikl", keep, xs, xs)
+    xty = np.einsum("ij,ijk,j->ik", keep, xs, y)
+    return np.linalg.solve(xtx, xty[..., None])[:, 1, 0]
+
+
 def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, reference_area_m2: float,
-                       geometric_span_m: float, model: str = "aero") -> SpanFit:
+                       geometric_span_m: float, model: str = "aero", cl_loo=None) -> SpanFit:
     """Effective span from the drag over lift-squared line (seed 000 eq. 6-8).
 
     Parameters
@@ -542,16 +663,25 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
     awa_deg : array_like
         Angles of the (outlier-free, reference-trim) points, deg.
     cl : array_like
-        Measured lift coefficients (only for the linearity check ``dcl/dAWA``).
+        Measured lift coefficients: the control term ``cl**2 - cl_s**2`` and
+        the linearity check ``dcl/dAWA``.
     cl_smoothed : array_like
-        Smoothed lift at the same angles: the regressor (see the module
-        docstring: the measured ``cl`` would attenuate the slope).
+        Smoothed lift ``cl_s`` at the same angles: the regressor of the slope
+        (see the module docstring: balance noise in the measured ``cl`` would
+        attenuate it).
     cd : array_like
         Measured drag coefficients: the response.
     linear_awa_deg : (float, float)
         AWA range of linear lift, deg.
     reference_area_m2, geometric_span_m : float
         ``A_ref`` (m^2) and ``S_G`` (m), full scale.
+    cl_loo : ndarray, optional
+        Smoothed lift at every point given with each point inside the range
+        left out in turn, shape ``(n_inside, n)`` (:meth:`SmoothFit.leave_one_out`).
+        With it the slope's standard error is the delete-one jackknife of the
+        whole estimator (smoother and line), which also holds when the scatter
+        is balance noise in ``cl`` (then the OLS error ignores the error of the
+        smoothed regressor and is 25 % too small); without it, the OLS error.
 
     Returns
     -------
@@ -571,13 +701,32 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
                                      f"{np.unique(a[inside]).size} angle(s) in linear_awa_deg "
                                      f"[{lo:g}, {hi:g}]; at least {MIN_SPAN_POINTS} points at 3 angles needed")
     x = np.asarray(cl_smoothed, float)[inside] ** 2
+    v = np.asarray(cl, float)[inside] ** 2 - x
     y = np.asarray(cd, float)[inside]
     spread = float(np.ptp(x))
     if spread <= 1e-6 * max(1.0, float(np.max(np.abs(x)))):
         raise errors.FitError(model, f"effective span: no spread in cl**2 over linear_awa_deg "
                                      f"[{lo:g}, {hi:g}] (cl**2 = {x.mean():.4g} throughout): "
                                      f"the slope of cd over cl**2 is undetermined")
-    slope, se_k, icpt, se_a, r2 = _line(x, y)
+    # Control function: the drag's response to the trim scatter in cl (v) is estimated
+    # alongside, so the slope comes from the AWA-driven variation of cl alone (x) and the
+    # residual is only the balance noise of cd. Without scatter in cl there is nothing to control.
+    control = float(np.ptp(v)) > 1e-9 * max(1.0, float(np.max(x)))
+    design = np.column_stack([np.ones_like(x), x, v] if control else [np.ones_like(x), x])
+    beta, cov, r2, res_std = _ols(design, y)
+    slope, se_k = float(beta[1]), math.sqrt(cov[1, 1])
+    se_ols = se_k
+    icpt, se_a = float(beta[0]), math.sqrt(cov[0, 0])
+    share = float(beta[2]) / slope if control and slope > 0 else 0.0
+    share_se = math.sqrt(cov[2, 2]) / abs(slope) if control and slope != 0 else 0.0
+    naive, *_ = _line(np.asarray(cl, float)[inside] ** 2, y)
+    if cl_loo is not None:
+        loo = np.asarray(cl_loo, float)[:, inside]
+        x_loo = loo ** 2
+        v_loo = np.asarray(cl, float)[inside][None, :] ** 2 - x_loo
+        jack = _jackknife_slopes(x_loo, v_loo, y, control)
+        m = jack.size
+        se_k = math.sqrt((m - 1) / m * float(np.sum((jack - jack.mean()) ** 2)))
     if slope <= 0:
         raise errors.FitError(model, f"effective span: the slope of cd over cl**2 in linear_awa_deg "
                                      f"[{lo:g}, {hi:g}] is {slope:.4g} <= 0 (drag must grow with lift); "
@@ -592,7 +741,7 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
     cls, cls_se, _, _, cl_r2 = _line(a[inside], np.asarray(cl, float)[inside])
     return SpanFit(slope, se_k, icpt, se_a, r2, int(inside.sum()), (float(x.min()), float(x.max())),
                    span, span_se, ce, se_k, span / geometric_span_m, span_se / geometric_span_m,
-                   cls, cls_se, cl_r2, inside)
+                   cls, cls_se, cl_r2, share, share_se, float(naive), res_std, se_ols, inside)
 
 
 # --------------------------------------------------------------------------- #
@@ -736,9 +885,11 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
         a = p["awa_deg"].to_numpy()[clean]
         if has_span_points(a, config.linear_awa_deg):
             own[s] = int(span_points(a, config.linear_awa_deg).sum())
+            rows = np.flatnonzero(clean)[span_points(a, config.linear_awa_deg)]
             spans[s] = fit_effective_span(a, p["cl"].to_numpy()[clean], smooth["cl"](a),
                                           p["cd"].to_numpy()[clean], linear_awa_deg=config.linear_awa_deg,
-                                          reference_area_m2=area, geometric_span_m=s_g, model=f"aero/{s}")
+                                          reference_area_m2=area, geometric_span_m=s_g, model=f"aero/{s}",
+                                          cl_loo=smooth["cl"].leave_one_out(rows)[:, clean])
     lo, hi = sorted(map(float, config.linear_awa_deg))
     if not own:
         counts = ", ".join(f"{s}: {int(span_points(fits[s][0]['awa_deg'], config.linear_awa_deg).sum())}"
@@ -792,10 +943,14 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                 "fit": span.to_dict(),
             },
             "twist": _twist_doc(twist, twist_missing_reason),
-            "settings": {"degree": DEGREE, "penalty_order": PENALTY_ORDER, "max_segments": MAX_SEGMENTS,
-                         "smoothing_parameter": "GCV", "robust_loss": f"Huber c={HUBER_C}",
+            "settings": {"degree": DEGREE, "knots": "every distinct AWA (quantiles above max_segments)",
+                         "penalty": "integral of the squared second derivative",
+                         "max_segments": MAX_SEGMENTS, "smoothing_parameter": "REML",
+                         "robust_loss": f"Huber c={HUBER_C}",
                          "outlier_rule": f"|standardized residual| > {OUTLIER_Z} robust std: rejected",
-                         "constraints": {"cd": ">= 0"}, "span_regressor": "smoothed cl",
+                         "constraints": {"cd": ">= 0"},
+                         "span_estimator": "cd = cd0 + k cl_s**2 + k_t (cl**2 - cl_s**2), cl_s smoothed "
+                                           "(AWA as instrument); jackknife standard error",
                          "min_span_points": MIN_SPAN_POINTS},
             "smoothing": {c: smooth[c].summary() for c in SMOOTHED},
             "depowering": {
@@ -861,6 +1016,9 @@ def _qa_doc(s, p, smooth, span, src, grid, curves, vce, cs, profile, depowered, 
             "in_linear_range": [bool(v) for v in span_points(p["awa_deg"], linear)],
             "line": {"slope": span.slope, "intercept": span.intercept, "cl2_range": list(span.cl2_range)},
             "fit": span.to_dict(),
+            # Gated like every "r2": a range that is not linear in AWA is not the range of eq. 6.
+            "linearity": {"cl_slope_per_deg": span.cl_slope_per_deg,
+                          "cl_slope_stderr_per_deg": span.cl_slope_stderr_per_deg, "r2": span.cl_r2},
         },
         "depowered_points": {"file": [str(v) for v in depowered["file"]],
                              "line": [int(v) for v in depowered["line"]],

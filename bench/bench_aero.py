@@ -1,0 +1,118 @@
+"""Benchmark of the aero stage (seed 000 sec. 4) on the demo campaign.
+
+``run()`` ingests ``raw_data/nacra17-demo`` once (timed separately and NOT
+part of the stage figure), then times the whole aero stage,
+:func:`coefpack.pipeline.stages.aero.fit_aero`: reduction of both wind-tunnel
+files, robust REML smoothing of five coefficients per sail set, ``cs``, the
+effective-span fit with its jackknife, ``vce`` and the model and QA
+documents. The twist rates are passed as missing (they are the vortex-lattice
+stage's cost, not this one's). Also timed: one smoothing of the upwind lift
+and the reader's ``sailed()`` throughput. Wall-clock medians; run it with
+``python bench/bench_aero.py``; nothing is written.
+
+``python bench/bench_aero.py --accuracy N`` instead prints the accuracy
+figures of docs/aero.md sec. 8 (not part of ``make bench``): campaigns
+generated with root seeds 1..N (the test suite's generator and truth), the
+RMS error of every smoothed curve over its noise SD at the measured angles
+and on a uniform grid, and the errors of ``S_E`` and ``CE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from run import _median_seconds as median_seconds  # noqa: E402  (bench/run.py: the shared timer)
+
+from coefpack.pipeline.ingest import ingest
+from coefpack.pipeline.pack.models.aero import AeroModel
+from coefpack.pipeline.stages import aero
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMO = ROOT / "raw_data" / "nacra17-demo"
+REPEAT = 7
+N_EVAL = 100_000
+
+
+def run() -> dict:
+    start = time.perf_counter()
+    campaign = ingest(DEMO)
+    ingest_s = time.perf_counter() - start
+    cfg = campaign.config
+    tables = campaign.windtunnel
+
+    out = aero.fit_aero(tables, cfg.boat, cfg.windtunnel, None)
+    stage_s = median_seconds(lambda: aero.fit_aero(tables, cfg.boat, cfg.windtunnel, None), REPEAT)
+    up = aero.reduce_forces(tables[0], cfg.boat, cfg.windtunnel.model_scale)
+    smooth_s = median_seconds(lambda: aero.smooth_coefficient(up["awa_deg"], up["cl"]), REPEAT)
+
+    model = AeroModel.from_dict(json.loads(json.dumps(out.models["aero/upwind"])))
+    rng = np.random.default_rng(0)
+    awa = rng.uniform(model.validity.lower[0], model.validity.upper[0], N_EVAL)
+    flat = rng.uniform(0.5, 1.0, N_EVAL)
+    sailed_s = median_seconds(lambda: model.sailed(awa, flat, 0.0), 5)
+
+    span = out.models["aero/upwind"]["effective_span"]
+    return {
+        "campaign": cfg.name,
+        "what": "fit_aero on the demo's wind-tunnel tables (ingest excluded, twist rates missing)",
+        "points": int(sum(len(t.frame) for t in tables)),
+        "sail_sets": sorted(k.split("/", 1)[1] for k in out.models),
+        "aero_stage_s": round(stage_s, 4),
+        "ingest_whole_campaign_s_excluded": round(ingest_s, 4),
+        "smooth_one_curve_s": round(smooth_s, 4),
+        "sailed_points_per_s": round(N_EVAL / sailed_s),
+        "effective_span_m": round(span["effective_span_m"], 4),
+        "repeats": REPEAT,
+    }
+
+
+def accuracy(n_seeds: int) -> dict:
+    """Accuracy over generated campaigns with root seeds ``1..n_seeds`` (see the module docstring)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_aero import SETS, fitted, model, truth
+    from coefpack.synthetic import nacra17 as n17
+
+    ratios = {f"{s}/{c}": {"points": [], "grid": []} for s in SETS for c in aero.SMOOTHED}
+    span_err, ce_err = [], []
+    for seed in range(1, n_seeds + 1):
+        out = fitted(seed)
+        for s in SETS:
+            pts = out.qa[f"aero/{s}"]["points"]
+            awa = np.asarray(pts["awa_deg"])
+            grid = np.linspace(awa.min(), awa.max(), 400)
+            m = model(seed, s)
+            at_pts, at_grid, t_pts, t_grid = m.coefficients(awa), m.coefficients(grid), truth(s, awa), truth(s, grid)
+            for c in aero.SMOOTHED:
+                sd = np.std(np.asarray(pts[c]) - t_pts[c])
+                ratios[f"{s}/{c}"]["points"].append(np.sqrt(np.mean((at_pts[c] - t_pts[c]) ** 2)) / sd)
+                ratios[f"{s}/{c}"]["grid"].append(np.sqrt(np.mean((at_grid[c] - t_grid[c]) ** 2)) / sd)
+        up = model(seed, "upwind")
+        span_err.append(up.effective_span_m / n17.S_E_TRUE_M - 1.0)
+        ce_err.append(up.ce / n17.CE_TRUE - 1.0)
+    summary = {}
+    for key, r in ratios.items():
+        summary[key] = {where: {"mean": round(float(np.mean(v)), 3), "max": round(float(np.max(v)), 3),
+                                "fraction_above_half": round(float(np.mean(np.asarray(v) > 0.5)), 3)}
+                        for where, v in r.items()}
+    every = {where: float(np.mean(np.all([np.asarray(r[where]) <= 0.5 for r in ratios.values()], axis=0)))
+             for where in ("points", "grid")}
+    span_err, ce_err = np.asarray(span_err), np.asarray(ce_err)
+    return {"seeds": n_seeds, "rms_over_noise_sd": summary, "fraction_of_seeds_every_curve_within_half": every,
+            "S_E": {"mean_error": round(float(span_err.mean()), 4), "sd": round(float(span_err.std()), 4),
+                    "fraction_within_2pct": round(float(np.mean(np.abs(span_err) <= 0.02)), 3)},
+            "CE": {"mean_error": round(float(ce_err.mean()), 4), "sd": round(float(ce_err.std()), 4),
+                   "fraction_within_3pct": round(float(np.mean(np.abs(ce_err) <= 0.03)), 3)}}
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--accuracy", type=int, metavar="N", help="accuracy over N generated campaigns instead")
+    args = parser.parse_args()
+    print(json.dumps(accuracy(args.accuracy) if args.accuracy else run(), indent=1))
