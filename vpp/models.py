@@ -1,7 +1,7 @@
 """What the VPP consumes: three small protocols and their adapters to a pack.
 
 The equilibrium (:mod:`coefpack.vpp.physics`) only sees these protocols, so a
-test can hand it simple analytic models (:mod:`coefpack.vpp.analytic`) and a
+test can hand it simple analytic models (tests/test_vpp.py) and a
 real run hands it a pack read through the public reader::
 
     from coefpack import load_pack
@@ -27,13 +27,14 @@ validity box, which the optimizer uses as bounds and constraints.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 from typing import Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
 from .boat import Boat
+from coefpack.pipeline.errors import CoefpackError
+
 from .errors import BoatFileError, ModelNeededError
 
 
@@ -74,6 +75,7 @@ class Models:
     rudder: FoilModel
     hull: HullModel
     source: str = "<models>"
+    notes: tuple = ()          # what the VPP could not use from the source (printed by the CLI)
 
     def sail(self, name: str) -> SailModel:
         try:
@@ -103,6 +105,76 @@ def ranges_of(validity) -> dict:
     return {str(n): (float(lo), float(hi)) for n, lo, hi in zip(validity.names, validity.lower, validity.upper)}
 
 
+#: Order of a foil model's inputs in :class:`FoilModel` and its ``halfspaces``.
+FOIL_INPUTS = ("u_mps", "leeway_deg", "pitch_deg", "fly_mm")
+
+
+@dataclass(frozen=True)
+class Halfspaces:
+    """The convex hull of a model's data as ``A s + b <= 0`` in box-scaled inputs ``s = (x - lower) / span``.
+
+    Rows of ``a`` are unit normals in the scaled coordinates (Qhull's
+    ``equations``), so ``-(A s + b)`` is the distance inside each face as a
+    fraction of the box: the VPP uses it as a smooth inequality constraint.
+    """
+
+    lower: np.ndarray
+    span: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+    #: smoothing length of :meth:`margin`, fraction of the box
+    TAU = 0.004
+
+    def inside(self, x) -> np.ndarray:
+        """``-(A s + b)`` for the rows of ``x`` (inputs in :data:`FOIL_INPUTS` order), ``(n, faces)``."""
+        s = (np.atleast_2d(x) - self.lower) / self.span
+        return -(s @ self.a.T + self.b)
+
+    def margin(self, x) -> np.ndarray:
+        """Smooth lower bound of the distance inside the hull, ``(n,)``, fraction of the box.
+
+        ``-TAU log sum exp(-d_i / TAU)`` over the faces' distances ``d_i``: one
+        smooth constraint instead of one per face (SLSQP's cost grows with the
+        number of constraints), never above ``min d_i`` and at most
+        ``TAU log(faces)`` below it.
+        """
+        d = self.inside(x)
+        m = d.min(axis=1)
+        return m - self.TAU * np.log(np.exp(-(d - m[:, None]) / self.TAU).sum(axis=1))
+
+
+def halfspaces_of(validity, names) -> Halfspaces | None:
+    """The reader's convex-hull half-spaces (``validity.hull_equations``) reordered to ``names``; None without."""
+    eq = getattr(validity, "hull_equations", None)
+    if eq is None or np.size(eq) == 0:
+        return None
+    order = [list(validity.names).index(n) for n in names]
+    eq = np.asarray(eq, float)
+    lo, hi = np.asarray(validity.lower, float)[order], np.asarray(validity.upper, float)[order]
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return Halfspaces(lo, span, eq[:, :-1][:, order], eq[:, -1])
+
+
+def twist_rates(aero):
+    """``(dcd_dtwist_per_deg, dvce_dtwist_per_deg, why_missing)`` of an aero reader.
+
+    The rates (seed 000 eq. 9-10) come from the vortex-lattice stage; a pack
+    built without it raises (``ModelMissingError``, a ``KeyError``) or reports
+    ``has_twist_rates = False``. Missing rates give ``(0, 0, reason)`` and the
+    VPP fixes twist at 0; rates that appear in a later pack are used as they are.
+    """
+    if getattr(aero, "has_twist_rates", True) is False:
+        return 0.0, 0.0, f"{getattr(aero, 'name', 'aero')}: the pack has no twist rates (eq. 9-10)"
+    try:
+        rates = float(aero.dcd_dtwist_per_deg), float(aero.dvce_dtwist_per_deg)
+    except (KeyError, LookupError, AttributeError, TypeError, ValueError, CoefpackError) as exc:
+        return 0.0, 0.0, str(exc) or type(exc).__name__
+    if not all(math.isfinite(r) for r in rates):
+        return 0.0, 0.0, f"{getattr(aero, 'name', 'aero')}: twist rates are not finite"
+    return rates[0], rates[1], None
+
+
 def _flat(x):
     return np.asarray(x, dtype=float).ravel()
 
@@ -130,11 +202,8 @@ class PackSails:
         self.a_ref = float(reference_area_m2)
         self.s_g = float(geometric_span_m)
         self.ranges = {"awa_deg": ranges_of(aero.validity)["awa_deg"], "flat": (0.0, 1.0)}
-        self.twist_available = bool(getattr(aero, "has_twist_rates", True))
-        if self.twist_available:
-            self.dvce_dtwist_per_deg = float(aero.dvce_dtwist_per_deg)
-        else:
-            self.dvce_dtwist_per_deg = 0.0
+        self.dcd_dtwist_per_deg, self.dvce_dtwist_per_deg, self.twist_missing = twist_rates(aero)
+        self.twist_available = self.twist_missing is None
         self.effective_span_m = float(aero.effective_span_m)
         self.ce = float(aero.ce)
 
@@ -152,7 +221,8 @@ class PackSails:
             dz = col("dz_ce_m")[:, 0]
         else:  # a reader without the lever: eq. 15-16 from the rate directly
             dz = self.s_g * self.dvce_dtwist_per_deg * tw
-        moment = moment + dz[:, None] * np.cross(s, force)
+        # S x F with S = (0, 0, 1): the moment of the force moved by dz along the mast
+        moment = moment + dz[:, None] * np.stack([-force[:, 1], force[:, 0], np.zeros(len(dz))], -1)
         return force, moment
 
 
@@ -168,6 +238,7 @@ class PackFoil:
         if missing:
             raise ModelNeededError(self.name, f"validity range lacks {', '.join(sorted(missing))}; "
                                    f"cannot serve the VPP")
+        self.halfspaces = halfspaces_of(foil.validity, FOIL_INPUTS)
 
     def forces(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False):
         u, lw, pt, fly = (_flat(v) for v in np.broadcast_arrays(u_mps, leeway_deg, pitch_deg, fly_mm))
@@ -243,7 +314,7 @@ def models_from_pack(pack, boat: Boat) -> Models:
 
     Raises :class:`ModelNeededError` naming the first model the pack lacks.
     """
-    sails = {}
+    sails, notes = {}, []
     for name in boat.sails:
         aero = _get(pack, f"aero/{name}", lambda n=name: pack.aero(n),
                     f"for [sails.{name}] of {boat.path}")
@@ -255,11 +326,11 @@ def models_from_pack(pack, boat: Boat) -> Models:
         # eq. 7 ties CE, S_E and A_ref together: a second check of A_ref.
         a_from_span = model.ce * math.pi * model.effective_span_m**2
         if abs(a_from_span - a_ref) > 0.02 * a_ref:
-            warnings.warn(f"aero/{name}: CE pi S_E^2 = {a_from_span:.3g} m^2 differs from A_ref = "
-                          f"{a_ref:.3g} m^2 (seed 000 eq. 7)", stacklevel=2)
-        if not model.twist_available and boat.bounds["twist_deg"] != (0.0, 0.0):
-            warnings.warn(f"aero/{name}: the pack has no twist rates (eq. 9-10); the VPP sails "
-                          f"this set untwisted (twist_deg = 0)", stacklevel=2)
+            notes.append(f"aero/{name}: CE pi S_E^2 = {a_from_span:.3g} m^2 differs from A_ref = "
+                         f"{a_ref:.3g} m^2 (seed 000 eq. 7)")
+        if not model.twist_available:
+            notes.append(f"aero/{name}: no twist rates in the pack ({model.twist_missing}); "
+                         f"twist fixed at 0 deg for this sail set")
         sails[name] = model
     foils = {}
     for role in ("daggerboard", "rudder"):
@@ -269,4 +340,4 @@ def models_from_pack(pack, boat: Boat) -> Models:
         foils[role] = PackFoil(reader, boat.rho_water_kgm3, key)
     hull = PackHull(_get(pack, "hull", pack.hull, "for the hull resistance"))
     where = getattr(pack, "campaign", None) or str(pack)
-    return Models(sails, foils["daggerboard"], foils["rudder"], hull, source=f"pack {where}")
+    return Models(sails, foils["daggerboard"], foils["rudder"], hull, source=f"pack {where}", notes=tuple(notes))

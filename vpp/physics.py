@@ -107,6 +107,14 @@ def rotations(side: int, heel_deg, leeway_deg):
     return hm @ rx, hm
 
 
+def _cross(a, b):
+    """Row-wise cross product of ``(n, 3)`` (or ``(3,)``) arrays; cheaper than ``np.cross`` for small n."""
+    a = np.broadcast_to(a, np.shape(b)) if np.ndim(a) == 1 else a
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
+
+
 def _apply(m, v):
     """``m @ v`` row by row: ``(n,3,3) x (n,3) -> (n,3)``."""
     return np.einsum("nij,nj->ni", m, v)
@@ -176,7 +184,7 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     f_c, m_c = sail.wrench(awa, aws, v["flat"], v["twist_deg"], extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])
-    m_b = m_b + np.cross(np.asarray(boat.rig_origin_m, float), f_b)
+    m_b = m_b + _cross(np.asarray(boat.rig_origin_m, float), f_b)
     f_sail = _apply(R, f_b)
     m_total = _apply(R, m_b)
     f_total = f_sail.copy()
@@ -186,34 +194,41 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     s_hat = np.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
     s_hat /= np.linalg.norm(s_hat, axis=1, keepdims=True)
     l_hat = np.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
-    d_hat = np.broadcast_to(np.array([-1.0, 0.0, 0.0]), (n, 3))
     out = {}
-    for key, role, which, pitch_var, adds_ra in FOILS:
-        spec = getattr(boat, role)
-        model = getattr(models, role)
-        sy = which * s
-        origin = np.array([spec.origin_m[0], sy * abs(spec.origin_m[1]), spec.origin_m[2]])
-        point = np.array([spec.force_point_m[0], sy * abs(spec.force_point_m[1]), spec.force_point_m[2]])
-        fly_mm = 1000.0 * (v["fly_m"] + _apply(R, np.broadcast_to(origin, (n, 3)))[:, 2])
-        lw = v["leeway_deg"] + (v["rudder_angle_deg"] if adds_ra else 0.0)
-        lift, drag, side_f = model.forces(u, lw, v[pitch_var], fly_mm, extrapolate=extrapolate)
-        f = lift[:, None] * l_hat + drag[:, None] * d_hat + side_f[:, None] * s_hat
-        p = _apply(R, np.broadcast_to(point, (n, 3)))
-        f_total += f
-        m_total += np.cross(p, f)
-        out[f"fly_{key}_mm"] = fly_mm
-        out[f"leeway_{key}_deg"] = lw
-        out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = lift, drag, f[:, 2]
+    # One model call per foil kind: leeward and windward foil are stacked rows.
+    for role, pair in (("daggerboard", FOILS[:2]), ("rudder", FOILS[2:])):
+        spec, model = getattr(boat, role), getattr(models, role)
+        fly_mm, lws, pitches, points = [], [], [], []
+        for key, _, which, pitch_var, adds_ra in pair:
+            sy = which * s
+            origin = np.array([spec.origin_m[0], sy * abs(spec.origin_m[1]), spec.origin_m[2]])
+            points.append(np.array([spec.force_point_m[0], sy * abs(spec.force_point_m[1]),
+                                    spec.force_point_m[2]]))
+            fly_mm.append(1000.0 * (v["fly_m"] + R[:, 2, :] @ origin))
+            lws.append(v["leeway_deg"] + (v["rudder_angle_deg"] if adds_ra else 0.0))
+            pitches.append(v[pitch_var])
+        lift, drag, side_f = model.forces(np.concatenate([u, u]), np.concatenate(lws),
+                                          np.concatenate(pitches), np.concatenate(fly_mm),
+                                          extrapolate=extrapolate)
+        for i, (key, *_rest) in enumerate(pair):
+            rows = slice(i * n, (i + 1) * n)
+            li, di, si = lift[rows], drag[rows], side_f[rows]
+            f = li[:, None] * l_hat + si[:, None] * s_hat
+            f[:, 0] -= di  # drag along -X, the water flow
+            f_total += f
+            m_total += _cross(R @ points[i], f)
+            out[f"fly_{key}_mm"], out[f"leeway_{key}_deg"] = fly_mm[i], lws[i]
+            out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = li, di, f[:, 2]
 
     # --- hull ----------------------------------------------------------------
     r_h = np.array([boat.hull_x_m, s * boat.hull_y_m, 0.0])
-    p_h = _apply(R, np.broadcast_to(r_h, (n, 3)))
+    p_h = R @ r_h
     immersion = -(v["fly_m"] + p_h[:, 2])
     vol = hull_buoyancy(boat, immersion)
     res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
     f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
     f_total += f_h
-    m_total += np.cross(p_h, f_h)
+    m_total += _cross(p_h, f_h)
 
     # --- gravity and residuals -----------------------------------------------
     f_total[:, 2] -= m * g

@@ -1,0 +1,133 @@
+"""``coefpack vpp PACK --boat BOAT.toml --tws-kts ... [--twa-deg ...] [--vmg]``: polars from a pack.
+
+Registered in ``coefpack.pipeline.cli.PLUGINS``. Writes into ``--out``:
+
+* ``polar.parquet`` / ``polar.csv`` -- one row per (TWS, TWA): the fastest
+  feasible sail set, every free variable, residuals, flags (``--twa-deg``);
+* ``vmg.parquet`` / ``vmg.csv`` -- upwind and downwind VMG optima per TWS (``--vmg``);
+* ``polar.png`` (seed 000 Fig. 17), ``vmg.png`` (Fig. 18), ``trim.png`` (Figs. 20-21).
+
+Points run in parallel: a ``ProcessPoolExecutor`` over ``--workers`` (default:
+every core), or a Dask cluster's executor with ``--scheduler ADDRESS``.
+Exit 1 with one line for bad input (pack, boat file, a TWS the pack cannot
+serve); infeasible points do not fail the run, they are marked and counted.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from .errors import VppError
+
+
+def add_parser(subparsers) -> None:
+    """Register ``vpp`` on the ``coefpack`` command."""
+    p = subparsers.add_parser("vpp", help="velocity prediction from a pack: polar, VMG, trim (docs/vpp.md)")
+    p.add_argument("pack", type=Path, help="pack folder or archive")
+    p.add_argument("--boat", type=Path, required=True, help="boat file (TOML, docs/vpp.md)")
+    p.add_argument("--tws-kts", type=float, nargs="+", required=True, metavar="TWS", help="true wind speeds, kts")
+    p.add_argument("--twa-deg", type=float, nargs="*", default=[], metavar="TWA",
+                   help="true wind angles of the speed polar, deg")
+    p.add_argument("--vmg", action="store_true", help="also optimize VMG upwind and downwind (TWA free)")
+    p.add_argument("--out", type=Path, default=Path("vpp-out"), help="output folder (default vpp-out/)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")
+    p.add_argument("--scheduler", default=None, metavar="DASK_ADDRESS",
+                   help="run the points on a Dask distributed cluster (needs dask[distributed])")
+    p.add_argument("--starts", type=int, default=None, help="multistart points (default: the boat file's)")
+    p.add_argument("--seed", type=int, default=None, help="Sobol seed (default: the boat file's)")
+    p.add_argument("--method", choices=("SLSQP", "trust-constr"), default=None,
+                   help="optimizer (default: the boat file's)")
+
+
+def _dask_executor(address: str):
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise VppError("--scheduler needs dask[distributed] (pip install 'coefpack[dask]')") from None
+    try:
+        client = Client(address)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise VppError(f"--scheduler {address}: cannot connect ({exc})") from None
+    return client, client.get_executor()
+
+
+def write_table(records: list[dict], stem: Path) -> list[Path]:
+    """``stem.parquet`` and ``stem.csv`` of the records (columns in record order)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = list(records[0])
+    table = pa.table({c: [r[c] for r in records] for c in cols})
+    pq.write_table(table, stem.with_suffix(".parquet"))
+    with open(stem.with_suffix(".csv"), "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(cols)
+        for r in records:
+            w.writerow([repr(v) if isinstance(v, float) else v for v in (r[c] for c in cols)])
+    return [stem.with_suffix(".parquet"), stem.with_suffix(".csv")]
+
+
+def _summary_line(r: dict) -> str:
+    what = (f"TWA {r['twa_deg']:5.1f}" if r["objective"] == "speed"
+            else f"VMG {'up  ' if r['direction'] > 0 else 'down'} at TWA {r['twa_deg']:5.1f}")
+    if not r["feasible"]:
+        return f"  TWS {r['tws_kts']:4.1f} {what}: INFEASIBLE - {r['message']}"
+    flags = [] if r["converged"] else ["not converged"]
+    if r["limited_by"]:
+        flags.append("at " + r["limited_by"])
+    state = "flying" if r["flying"] else "hull in water"
+    return (f"  TWS {r['tws_kts']:4.1f} {what}: {r['u_kts']:5.2f} kts ({r['speed_ratio']:.2f} TWS), "
+            f"VMG {r['vmg_kts']:6.2f} kts, {state}, {r['sail_set']}" + (f" [{'; '.join(flags)}]" if flags else ""))
+
+
+def run(args) -> int:
+    from coefpack import load_pack
+
+    from . import plots
+    from .boat import load_boat
+    from .models import models_from_pack
+    from .polar import polar
+
+    for name, v in (("--workers", args.workers), ("--starts", args.starts)):
+        if v is not None and v < 1:
+            raise VppError(f"{name} must be at least 1 (got {v})")
+    if not args.twa_deg and not args.vmg:
+        raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
+    bad = [t for t in list(args.tws_kts) + list(args.twa_deg) if not math.isfinite(t)]
+    if bad:
+        raise VppError(f"wind speeds and angles must be finite numbers (got {bad[0]})")
+    boat = load_boat(args.boat)
+    pack = load_pack(args.pack)
+    models = models_from_pack(pack, boat)
+    for note in models.notes:
+        print(f"note: {note}")
+    client, executor = _dask_executor(args.scheduler) if args.scheduler else (None, None)
+    try:
+        records = polar(models, boat, sorted(set(args.tws_kts)), sorted(set(args.twa_deg)), vmg=args.vmg,
+                        executor=executor, workers=args.workers, starts=args.starts, seed=args.seed,
+                        method=args.method)
+    finally:
+        if client is not None:
+            client.close()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    speed = [r for r in records if r["objective"] == "speed"]
+    vmg = [r for r in records if r["objective"] == "vmg"]
+    title = f"{pack.campaign} {pack.version}{' (SYNTHETIC data)' if pack.synthetic else ''}, {boat.name}"
+    written = []
+    if speed:
+        written += write_table(speed, out / "polar")
+        written.append(plots.plot_polar(speed, out / "polar.png", title=f"Velocity polar: {title}"))
+    if vmg:
+        written += write_table(vmg, out / "vmg")
+        written.append(plots.plot_vmg(vmg, out / "vmg.png", title=f"VMG optima: {title}"))
+        written.append(plots.plot_trim(vmg, out / "trim.png", title=f"Trim at the VMG optima: {title}"))
+    for r in records:
+        print(_summary_line(r))
+    n_bad = sum(not r["feasible"] for r in records)
+    n_lim = sum(bool(r["limited_by"]) for r in records)
+    print(f"{len(records)} points: {len(records) - n_bad} feasible, {n_bad} infeasible, "
+          f"{n_lim} at a model validity bound; wrote {', '.join(str(p) for p in written)}")
+    return 0

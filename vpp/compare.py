@@ -1,0 +1,85 @@
+"""What a pack change does on the water: the change in optimal VMG between two packs.
+
+Used by ``coefpack diff A B --boat BOAT.toml``::
+
+    from coefpack.vpp.compare import vmg_change
+    rows = vmg_change("fits/releases/nacra17-demo/1.0.0", "fits/nacra17-demo", "vpp/boats/nacra17.toml",
+                      tws_kts=[6, 9, 12, 15])
+
+Both packs are sailed by the same boat file with the same solver settings and
+Sobol seed, so the difference is the packs' alone.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .boat import Boat, load_boat
+from .models import models_from_pack
+from .polar import polar
+from .solve import KNOT_MPS
+
+
+def _pack(p):
+    if isinstance(p, (str, Path)):
+        from coefpack import load_pack
+
+        return load_pack(p)
+    return p
+
+
+def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, starts=None,
+               seed=None) -> list[dict]:
+    """Optimal VMG upwind and downwind per TWS for two packs, and the change B - A.
+
+    Parameters
+    ----------
+    pack_a, pack_b : Pack or path
+        Loaded packs (``coefpack.load_pack``) or their paths; A is the reference.
+    boat : Boat or path
+        The boat file sailing both.
+    tws_kts : sequence of float
+        True wind speeds, kts.
+    executor, workers, starts, seed : optional
+        As for :func:`coefpack.vpp.polar.run_conditions`.
+
+    Returns
+    -------
+    list of dict
+        One row per TWS and direction (``"upwind"``, ``"downwind"``), in
+        that order: ``tws_kts, direction, vmg_a_kts, vmg_b_kts, change_kts,
+        change_pct`` (VMG as a positive speed towards or away from the wind),
+        the optimal ``twa_a_deg, twa_b_deg`` and boat speeds ``u_a_kts,
+        u_b_kts``, ``flying_a, flying_b``, ``feasible_a, feasible_b`` and
+        ``limited_a, limited_b`` (the model validity bound at the optimum, or
+        ""). With an infeasible side the VMG and change are ``None``.
+
+    Raises
+    ------
+    ModelNeededError, BoatFileError, RangeError
+        A pack lacking a model the VPP needs, a bad boat file, or a TWS either
+        pack cannot serve.
+    """
+    boat = boat if isinstance(boat, Boat) else load_boat(boat)
+    tws = [float(t) for t in tws_kts]
+    runs = []
+    for p in (pack_a, pack_b):
+        models = models_from_pack(_pack(p), boat)
+        recs = polar(models, boat, tws, (), vmg=True, executor=executor, workers=workers, starts=starts,
+                     seed=seed)
+        runs.append({(r["tws_kts"], r["direction"]): r for r in recs})
+    out = []
+    for t in tws:
+        for direction, label in ((1, "upwind"), (-1, "downwind")):
+            a, b = runs[0][(t, direction)], runs[1][(t, direction)]
+            va = direction * a["vmg_mps"] / KNOT_MPS if a["feasible"] else None
+            vb = direction * b["vmg_mps"] / KNOT_MPS if b["feasible"] else None
+            change = vb - va if va is not None and vb is not None else None
+            out.append({
+                "tws_kts": t, "direction": label, "vmg_a_kts": va, "vmg_b_kts": vb, "change_kts": change,
+                "change_pct": 100.0 * change / va if change is not None and va else None,
+                "twa_a_deg": a["twa_deg"], "twa_b_deg": b["twa_deg"], "u_a_kts": a["u_kts"], "u_b_kts": b["u_kts"],
+                "flying_a": a["flying"], "flying_b": b["flying"], "feasible_a": a["feasible"],
+                "feasible_b": b["feasible"], "limited_a": a["limited_by"], "limited_b": b["limited_by"],
+            })
+    return out

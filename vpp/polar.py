@@ -1,0 +1,150 @@
+"""Polars and VMG over many conditions, in parallel through a ``concurrent.futures`` Executor.
+
+Every condition is an independent optimization (:func:`coefpack.vpp.solve.solve`),
+so the points are mapped over an Executor: a ``ProcessPoolExecutor`` over the
+machine's cores by default, or whatever the caller hands in (a Dask
+``Client(address).get_executor()`` from the CLI's ``--scheduler``). Results
+come back in the order of the conditions, so the polar does not depend on the
+executor or the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import Executor, ProcessPoolExecutor
+
+import numpy as np
+
+from . import physics
+from .boat import Boat
+from .errors import RangeError
+from .models import Models
+from .solve import Condition, kts_to_mps, solve
+
+
+def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
+    """Boat-speed conditions: every TWS x TWA with every sail set whose ``twa_deg`` range holds it."""
+    out = []
+    for tws in tws_kts:
+        for twa in twa_deg:
+            sets = [n for n, (lo, hi) in sorted(boat.sails.items()) if lo <= twa <= hi]
+            if not sets:
+                raise RangeError(f"TWA {twa:g} deg: no sail set of {boat.path} covers it "
+                                 f"([sails.*] twa_deg: {boat.sails})")
+            out += [Condition(float(tws), s, twa_deg=float(twa)) for s in sets]
+    return out
+
+
+def vmg_conditions(boat: Boat, tws_kts) -> list[Condition]:
+    """Upwind and downwind VMG conditions per TWS (eq. 25, TWA free within ``[vmg]``)."""
+    out = []
+    for tws in tws_kts:
+        out.append(Condition(float(tws), boat.vmg_upwind_sail_set, twa_range_deg=boat.vmg_upwind_twa_deg,
+                             direction=1))
+        out.append(Condition(float(tws), boat.vmg_downwind_sail_set,
+                             twa_range_deg=boat.vmg_downwind_twa_deg, direction=-1))
+    return out
+
+
+def check_tws(models: Models, boat: Boat, tws_kts) -> None:
+    """Refuse wind speeds the pack's validity ranges cannot serve (:class:`RangeError`).
+
+    Light air: at the lowest boat speed every foil model covers (``u_lo``, the
+    foils are always wet), the best sail drive over every TWA, with the sails
+    at full power, upright and without leeway, must exceed the least drag the
+    four foils can have anywhere in their validity box. Otherwise no
+    equilibrium inside the pack's ranges exists and any number would be an
+    extrapolation. (A necessary condition: a TWS that passes can still give
+    infeasible points, which then say so.)
+    """
+    u_lo = max(boat.bounds["u_mps"][0], models.daggerboard.ranges["u_mps"][0], models.rudder.ranges["u_mps"][0])
+    drag = 0.0
+    for m in (models.daggerboard, models.rudder):
+        r = m.ranges
+        grid = np.meshgrid(*(np.linspace(*r[k], 5) for k in ("leeway_deg", "pitch_deg", "fly_mm")), indexing="ij")
+        _, d, _ = m.forces(np.full(grid[0].size, u_lo), *(g.ravel() for g in grid), extrapolate=True)
+        drag += 2.0 * float(np.min(d))
+    for tws in np.atleast_1d(np.asarray(tws_kts, float)):
+        if not (math.isfinite(tws) and tws > 0):
+            raise RangeError(f"TWS {tws:g} kts: true wind speeds must be positive")
+        best, best_set = -math.inf, None
+        for name in boat.sails:
+            sail = models.sail(name)
+            twa = np.radians(np.arange(1.0, 180.0, 1.0))
+            w = float(kts_to_mps(tws)) * physics.wind_profile_factor(boat, physics.sail_height(boat, models, name))
+            ax, ay = -w * np.cos(twa) - u_lo, w * np.sin(twa)   # apparent wind, starboard tack, upright
+            awa, aws = np.degrees(np.arctan2(ay, -ax)), np.hypot(ax, ay)
+            lo, hi = sail.ranges["awa_deg"]
+            ok = (awa >= lo) & (awa <= hi)
+            if not ok.any():
+                continue
+            f, _ = sail.wrench(awa[ok], aws[ok], np.ones(ok.sum()), np.zeros(ok.sum()))
+            if float(np.max(f[:, 0])) > best:
+                best, best_set = float(np.max(f[:, 0])), name
+        if best < drag:
+            raise RangeError(
+                f"TWS {tws:g} kts is below what the pack can serve: the best sail drive "
+                f"({max(best, 0.0):.0f} N{', ' + best_set if best_set else ''}) at the lowest boat speed the foil "
+                f"models cover ({u_lo:g} m/s, {models.daggerboard.name} and {models.rudder.name} u_mps) is less "
+                f"than the least drag of the four foils there ({drag:.0f} N)")
+
+
+def _solve_task(args):
+    models, boat, cond, starts, seed, method = args
+    return solve(models, boat, cond, starts=starts, seed=seed, method=method)
+
+
+def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor | None = None,
+                   workers: int | None = None, starts: int | None = None, seed: int | None = None,
+                   method: str | None = None) -> list[dict]:
+    """Solve every condition; records in the order of ``conditions``.
+
+    ``executor`` (any ``concurrent.futures.Executor``) is used as given and
+    not shut down; without it a ``ProcessPoolExecutor(workers)`` is made
+    (``workers=1`` solves in this process).
+    """
+    tasks = [(models, boat, c, starts, seed, method) for c in conditions]
+    if executor is not None:
+        return list(executor.map(_solve_task, tasks))
+    workers = workers or os.cpu_count() or 1
+    if workers <= 1 or len(tasks) <= 1:
+        return [_solve_task(t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
+        # one task at a time: light-air points cost several times more than others
+        return list(pool.map(_solve_task, tasks))
+
+
+def best_per_condition(records: list[dict]) -> list[dict]:
+    """One record per (TWS, TWA, objective, direction): the fastest feasible sail set.
+
+    Keys keep their first-seen order; an infeasible record is kept only when no
+    sail set gave a feasible one.
+    """
+    out: dict = {}
+    for r in records:
+        key = (r["tws_kts"], r["twa_deg"] if r["objective"] == "speed" else None, r["objective"], r["direction"])
+        score = (r["feasible"], r["converged"], r["u_mps"] if r["objective"] == "speed" else r["direction"] * r["vmg_mps"])
+        if key not in out or score > out[key][0]:
+            out[key] = (score, r)
+    return [r for _, r in out.values()]
+
+
+def polar(models: Models, boat: Boat, tws_kts, twa_deg=(), *, vmg: bool = False, **kw) -> list[dict]:
+    """The boat-speed polar over ``tws_kts x twa_deg`` and, with ``vmg``, the VMG optima per TWS.
+
+    Checks the wind speeds first (:func:`check_tws`). Keyword arguments go to
+    :func:`run_conditions`. Returns one record per condition (speed records
+    first, TWS-major), each with ``objective`` ``"speed"`` or ``"vmg"``.
+    """
+    tws_kts = [float(t) for t in tws_kts]
+    check_tws(models, boat, tws_kts)
+    conds = speed_conditions(boat, tws_kts, twa_deg) if len(twa_deg) else []
+    if vmg:
+        conds += vmg_conditions(boat, tws_kts)
+    if not conds:
+        raise RangeError("nothing to compute: give true wind angles or ask for VMG")
+    return best_per_condition(run_conditions(models, boat, conds, **kw))
+
+
+__all__ = ["speed_conditions", "vmg_conditions", "check_tws", "run_conditions", "best_per_condition", "polar"]

@@ -1,0 +1,416 @@
+"""Equilibrium and trim optimization of one sailing condition (seed 000 eq. 21-25).
+
+For a true wind speed ``TWS`` and either a fixed true wind angle (objective:
+boat speed) or a TWA range (objective: VMG, eq. 25, TWA free) the optimizer
+looks for the free variables of the reduced eq. 24 (:data:`coefpack.vpp.boat.VARIABLES`)
+that maximize the objective subject to
+
+* the equality constraints of eq. 22, ``sum Fx = sum Fy = sum Fz + m g =
+  sum My = 0`` (``sum Mz`` is reported, not imposed: seed 000's variant);
+* the inequality of eq. 23, heeling moment <= the maximum righting moment;
+* the validity box of every model it evaluates (sail AWA, foil leeway and fly
+  height of each of the four foils, hull speed when the hull is wet and hull
+  buoyancy): the VPP never reports a number extrapolated from a pack;
+* the bounds of the boat file, intersected with the models' ranges.
+
+The optimizer is SciPy's ``SLSQP`` or ``trust-constr`` (the interior-point
+method of the paper) in variables scaled to ``[0, 1]``; constraints are scaled
+by ``m g`` (forces) and ``m g x 1 m`` (moments). Gradients are forward
+differences computed in **one** vectorized call of the force model (all
+perturbed states are rows of one array). Starts are a scrambled Sobol
+sequence (:mod:`scipy.stats.qmc`, seeded from the boat file), stratified
+into the displacement and the flying regime (:func:`start_points`); the best
+*feasible* optimum is kept.
+
+A reported point carries its equilibrium residuals, ``converged`` (the local
+optimizer said so and every constraint holds within the tolerance),
+``feasible``, the number of starts that converged, and ``limited_by``: the
+model validity bound that is active at the optimum, if any (the true optimum
+may lie outside what the pack covers).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+from scipy.stats import qmc
+
+from . import physics
+from .boat import VARIABLES, Boat
+from .errors import RangeError
+from .models import Models
+
+KNOT_MPS = 1852.0 / 3600.0
+#: Free variable that joins the others for VMG optimization (eq. 25).
+TWA = "twa_deg"
+_RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_my_nm")
+
+
+def kts_to_mps(v_kts):
+    """Knots to m/s."""
+    return np.asarray(v_kts, dtype=float) * KNOT_MPS
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One sailing condition to optimize.
+
+    ``twa_deg`` fixed (objective boat speed) or ``None`` with ``twa_range_deg``
+    (objective VMG, ``direction`` +1 upwind, -1 downwind). ``side`` is the tack:
+    +1 wind from starboard, -1 from port.
+    """
+
+    tws_kts: float
+    sail_set: str
+    twa_deg: float | None = None
+    twa_range_deg: tuple | None = None
+    direction: int = 1
+    side: int = 1
+
+
+def _box(models: Models, boat: Boat, cond: Condition):
+    """Bounds ``{name: (lo, hi)}`` of every variable: boat file intersected with the model ranges."""
+    b = dict(boat.bounds)
+
+    def cut(name, rng, why):
+        lo, hi = max(b[name][0], rng[0]), min(b[name][1], rng[1])
+        if lo > hi:
+            raise RangeError(f"{why}: its validity range {rng[0]:g}..{rng[1]:g} does not overlap the "
+                             f"boat file's bounds.{name} {b[name][0]:g}..{b[name][1]:g} ({boat.path})")
+        b[name] = (lo, hi)
+
+    for role in ("daggerboard", "rudder"):
+        m = getattr(models, role)
+        cut("u_mps", m.ranges["u_mps"], f"{m.name} u_mps")
+        # The rudders see leeway + rudder angle: only the boards bound LW itself.
+        if role == "daggerboard":
+            cut("leeway_deg", m.ranges["leeway_deg"], f"{m.name} leeway_deg")
+        for var in ("pitch_board_lee_deg", "pitch_board_wind_deg") if role == "daggerboard" else (
+                "pitch_rudder_lee_deg", "pitch_rudder_wind_deg"):
+            cut(var, m.ranges["pitch_deg"], f"{m.name} pitch_deg")
+    sail = models.sail(cond.sail_set)
+    if "flat" in sail.ranges:
+        cut("flat", sail.ranges["flat"], f"{sail.name} flat")
+    if not sail.twist_available:
+        b["twist_deg"] = (0.0, 0.0)  # no twist rates in the pack: sail untwisted
+    if cond.twa_deg is None:
+        lo, hi = cond.twa_range_deg
+        b[TWA] = (float(lo), float(hi))
+    else:
+        b[TWA] = (float(cond.twa_deg), float(cond.twa_deg))
+    return b
+
+
+class Problem:
+    """The scaled nonlinear program of one condition; evaluations are cached by ``z``.
+
+    ``z`` are the free variables (bounds with lower < upper) scaled to ``[0, 1]``.
+    """
+
+    #: forward-difference step in scaled variables
+    STEP = 1e-7
+
+    def __init__(self, models: Models, boat: Boat, cond: Condition):
+        self.models, self.boat, self.cond = models, boat, cond
+        self.bounds = _box(models, boat, cond)
+        names = (TWA,) + VARIABLES
+        self.free = tuple(n for n in names if self.bounds[n][1] > self.bounds[n][0])
+        self.fixed = {n: self.bounds[n][0] for n in names if n not in self.free}
+        self.lo = np.array([self.bounds[n][0] for n in self.free])
+        self.span = np.array([self.bounds[n][1] - self.bounds[n][0] for n in self.free])
+        self.tws_mps = float(kts_to_mps(cond.tws_kts))
+        self.side = 1 if cond.side >= 0 else -1
+        self.vmg = cond.twa_deg is None
+        self.mg = boat.mass_kg * boat.g_mps2
+        self._cache: dict = {}
+        self.evaluations, self.budget, self.last_z = 0, math.inf, None
+        sail = models.sail(cond.sail_set)
+        self.awa_range = sail.ranges["awa_deg"]
+        self.fly_ranges = {"board": models.daggerboard.ranges["fly_mm"], "rudder": models.rudder.ranges["fly_mm"]}
+        self.rudder_lw_hi = models.rudder.ranges["leeway_deg"][1]
+        self.rudder_lw_lo = models.rudder.ranges["leeway_deg"][0]
+        self.hull_u_hi = models.hull.ranges["u_mps"][1]
+        self.halfspaces = {"board": getattr(models.daggerboard, "halfspaces", None),
+                           "rudder": getattr(models.rudder, "halfspaces", None)}
+        self.hull_v_hi = models.hull.ranges["buoyancy_m3"][1]
+
+    # -- states -----------------------------------------------------------------
+    def states(self, z) -> dict:
+        """Variables (physical units) of the rows of ``z`` (shape ``(k, n_free)``)."""
+        z = np.atleast_2d(np.asarray(z, float))
+        x = {n: np.full(z.shape[0], v) for n, v in self.fixed.items()}
+        phys = self.lo + z * self.span
+        for i, n in enumerate(self.free):
+            x[n] = phys[:, i]
+        return x
+
+    def evaluate_rows(self, z) -> dict:
+        return physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps, self.side,
+                                self.states(z), extrapolate=True)
+
+    def _vectors(self, out, x):
+        """Objective, equality and inequality vectors (scaled) of evaluated rows."""
+        if self.vmg:
+            obj = -self.cond.direction * out["vmg_mps"]
+        else:
+            obj = -x["u_mps"]
+        eq = np.stack([out[k] for k in _RESIDUALS], -1) / self.mg
+        ineq = [(out["righting_moment_max_nm"] - out["heeling_moment_nm"]) / self.mg,
+                (out["awa_deg"] - self.awa_range[0]) / 10.0, (self.awa_range[1] - out["awa_deg"]) / 10.0]
+        for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
+            lo, hi = self.fly_ranges["board" if key.startswith("board") else "rudder"]
+            f = out[f"fly_{key}_mm"]
+            ineq += [(f - lo) / 100.0, (hi - f) / 100.0]
+        for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
+            hs = self.halfspaces["board" if key.startswith("board") else "rudder"]
+            if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
+                pitch = x[f"pitch_{key}_deg"]
+                pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], pitch, out[f"fly_{key}_mm"]], -1)
+                ineq.append(10.0 * hs.margin(pts))
+        lw_r = out["leeway_rudder_lee_deg"]
+        ineq += [(self.rudder_lw_hi - lw_r), (lw_r - self.rudder_lw_lo)]
+        vol = out["buoyancy_m3"]
+        ineq += [(self.hull_v_hi - vol) / self.hull_v_hi,
+                 vol / self.hull_v_hi * (self.hull_u_hi - x["u_mps"])]
+        return obj, eq, np.stack(ineq, -1)
+
+    def _at(self, z):
+        """Objective, constraints and their forward-difference Jacobians at ``z``.
+
+        The point and its ``n`` perturbations are rows of **one** model call, which
+        costs little more than the point alone; SLSQP asks for values and
+        Jacobians at the same points, so both come from this cached call.
+        """
+        key = np.asarray(z, float).tobytes()
+        hit = self._cache.get(key)
+        if hit is None:
+            self.evaluations += 1
+            if self.evaluations > self.budget:
+                raise _OutOfBudget
+            z = np.asarray(z, float)
+            self.last_z = z.copy()
+            rows = np.vstack([z, z + self.STEP * np.eye(z.size)])
+            obj, eq, ineq = self._vectors(self.evaluate_rows(rows), self.states(rows))
+            d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
+            hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit
+
+    def _part(i, doc):  # noqa: N805 - a factory used in the class body only
+        def get(self, z):
+            return self._at(z)[i]
+        get.__doc__ = doc
+        return get
+
+    objective = _part(0, "Scaled objective (minimized).")
+    eq = _part(1, "Scaled equality residuals (eq. 22).")
+    ineq = _part(2, "Scaled inequality margins, >= 0 when satisfied.")
+    objective_grad = _part(3, "Gradient of :meth:`objective`.")
+    eq_jac = _part(4, "Jacobian of :meth:`eq`.")
+    ineq_jac = _part(5, "Jacobian of :meth:`ineq`.")
+    del _part
+
+    def violation(self, z) -> float:
+        """Largest scaled constraint violation at ``z`` (0 when feasible)."""
+        _, e, i, *_ = self._at(z)
+        return float(max(np.max(np.abs(e)), np.max(np.maximum(-i, 0.0))))
+
+
+class _OutOfBudget(Exception):
+    """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
+
+
+def _local(problem: Problem, z0, method: str, maxiter: int, tol: float):
+    """One local solve from ``z0``: ``(z, success, feasible, message)``.
+
+    Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
+    major iterations only, and its line search can spend hundreds of
+    evaluations at an infeasible stationary point).
+    """
+    problem.evaluations, problem.budget = 0, maxiter
+    try:
+        return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
+    except _OutOfBudget:
+        z = np.clip(problem.last_z, 0.0, 1.0)
+        return z, False, problem.violation(z) <= tol, f"stopped after {maxiter} evaluations"
+    finally:
+        problem.budget = math.inf
+
+
+def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):
+    bounds = optimize.Bounds(np.zeros(z0.size), np.ones(z0.size))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # SciPy's bound-clipping and delta_grad chatter
+        if method == "SLSQP":
+            cons = [{"type": "eq", "fun": problem.eq, "jac": problem.eq_jac},
+                    {"type": "ineq", "fun": problem.ineq, "jac": problem.ineq_jac}]
+            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="SLSQP",
+                                    bounds=bounds, constraints=cons,
+                                    options={"maxiter": maxiter, "ftol": 1e-9})
+        else:
+            cons = [optimize.NonlinearConstraint(problem.eq, 0.0, 0.0, jac=problem.eq_jac),
+                    optimize.NonlinearConstraint(problem.ineq, 0.0, np.inf, jac=problem.ineq_jac)]
+            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="trust-constr",
+                                    bounds=bounds, constraints=cons, hess=optimize.BFGS(),
+                                    options={"maxiter": maxiter, "gtol": 1e-8, "xtol": 1e-10})
+    z = np.clip(res.x, 0.0, 1.0)
+    return z, bool(res.success), problem.violation(z) <= tol, str(res.message)
+
+
+def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
+    """Regime-stratified Sobol starts in scaled variables, ``(starts, n_free)``.
+
+    A scrambled Sobol sequence fills the unit box; even-numbered starts are
+    then placed in the displacement regime (fly height between its lower bound
+    and the hull touching the water, boat speed 0.4-1.2 TWS) and odd-numbered
+    ones in the flying regime (fly height above, 0.8-2.2 TWS). Without this,
+    most starts of a box that is mostly "flying" end in the flying regime's
+    near-feasible local minimum in light air, where only the displacement
+    regime has an equilibrium.
+    """
+    n = len(problem.free)
+    sobol = qmc.Sobol(d=n, scramble=True, seed=seed)
+    z = sobol.random_base2(m=max(0, math.ceil(math.log2(max(starts, 1)))))[:starts].copy()
+    tws = problem.tws_mps
+    for name, wet, dry in (("fly_m", (None, 0.0), (0.0, None)), ("u_mps", (0.4 * tws, 1.2 * tws),
+                                                                 (0.8 * tws, 2.2 * tws))):
+        if name not in problem.free:
+            continue
+        i = problem.free.index(name)
+        lo, span = problem.lo[i], problem.span[i]
+        for rows, (a, b) in ((slice(0, None, 2), wet), (slice(1, None, 2), dry)):
+            a = lo if a is None else min(max(a, lo), lo + span)
+            b = lo + span if b is None else min(max(b, lo), lo + span)
+            z[rows, i] = ((a + z[rows, i] * (b - a)) - lo) / span
+    return np.clip(z, 0.0, 1.0)
+
+
+def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
+          seed: int | None = None, method: str | None = None) -> dict:
+    """Optimize one condition from a Sobol multistart; the best feasible optimum.
+
+    Parameters
+    ----------
+    models, boat : Models, Boat
+    cond : Condition
+    starts, seed, method : optional
+        Override the boat file's ``[solver]`` settings.
+
+    Returns
+    -------
+    dict
+        A flat record (:func:`record`): condition, every variable, VMG, AWA,
+        AWS, residuals (N, N m), heeling and righting moments, ``feasible``,
+        ``converged``, ``starts``, ``starts_converged``, ``limited_by``,
+        ``twist_fixed``, ``message``.
+    """
+    problem = Problem(models, boat, cond)
+    starts = boat.solver_starts if starts is None else int(starts)
+    seed = boat.solver_seed if seed is None else int(seed)
+    method = method or boat.solver_method
+    tol = boat.tolerance
+    best, best_key, n_ok = None, None, 0
+    fallback, fallback_v = None, np.inf
+    if not problem.free:
+        raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
+    for z0 in start_points(problem, starts, seed):
+        z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, tol)
+        if feasible:
+            n_ok += success
+            key = (not success, problem.objective(z))
+            if best_key is None or key < best_key:
+                best, best_key = (z, success, msg), key
+        else:
+            v = problem.violation(z)
+            if v < fallback_v:
+                fallback, fallback_v = (z, success, msg), v
+    if best is not None:
+        z, success, msg = best
+        return record(problem, z, feasible=True, converged=success, starts=starts, n_ok=n_ok, message=msg)
+    z, _, msg = fallback
+    return record(problem, z, feasible=False, converged=False, starts=starts, n_ok=0,
+                  message=f"no feasible equilibrium from {starts} starts (least violation "
+                          f"{fallback_v:.2g} of m g); last optimizer message: {msg}")
+
+
+def _limits(problem: Problem, z) -> str:
+    """Model validity bounds active at ``z`` (bounds the boat file does not also impose)."""
+    out = []
+    zz = np.asarray(z, float)
+    for i, name in enumerate(problem.free):
+        if name == TWA:
+            continue
+        lo, hi = problem.bounds[name]
+        blo, bhi = problem.boat.bounds[name]
+        if zz[i] >= 1.0 - 1e-6 and hi < bhi:
+            out.append(f"model validity {name} <= {hi:g}")
+        if zz[i] <= 1e-6 and lo > blo:
+            out.append(f"model validity {name} >= {lo:g}")
+    _, _, ineq, *_ = problem._at(z)
+    wet = float(problem.evaluate_rows(np.atleast_2d(z))["buoyancy_m3"][0]) > 0.0
+    for label, g in zip(_constraint_labels(problem), ineq):
+        if label and g <= 1e-6 and ("while wet" not in label or wet):
+            out.append(label)
+    return "; ".join(dict.fromkeys(out))
+
+
+def _constraint_labels(problem: Problem) -> list:
+    """Names of the inequality constraints of :meth:`Problem._vectors` that are model
+    validity bounds, in order (``""`` for the righting-moment constraint)."""
+    m = problem.models
+    sail = m.sail(problem.cond.sail_set).name
+    out = ["", f"{sail} awa_deg >= {problem.awa_range[0]:g}", f"{sail} awa_deg <= {problem.awa_range[1]:g}"]
+    for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
+        model = m.daggerboard if key.startswith("board") else m.rudder
+        lo, hi = model.ranges["fly_mm"]
+        out += [f"{model.name} fly_mm >= {lo:g} ({key})", f"{model.name} fly_mm <= {hi:g} ({key})"]
+    for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
+        model = m.daggerboard if key.startswith("board") else m.rudder
+        hs = problem.halfspaces["board" if key.startswith("board") else "rudder"]
+        if hs is not None:
+            out.append(f"{model.name} convex hull of the data ({key})")
+    out += [f"{m.rudder.name} leeway_deg <= {problem.rudder_lw_hi:g} (with rudder angle)",
+            f"{m.rudder.name} leeway_deg >= {problem.rudder_lw_lo:g} (with rudder angle)",
+            f"{m.hull.name} buoyancy_m3 <= {problem.hull_v_hi:g}",
+            f"{m.hull.name} u_mps <= {problem.hull_u_hi:g} while wet"]
+    return out
+
+
+def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
+           message: str) -> dict:
+    """The reported point: condition, variables, derived quantities and residuals (floats)."""
+    x = problem.states(z)
+    out = problem.evaluate_rows(np.atleast_2d(z))
+    c = problem.cond
+    rec = {"tws_kts": float(c.tws_kts), "objective": "vmg" if problem.vmg else "speed",
+           "direction": int(c.direction) if problem.vmg else 0, "side": problem.side,
+           "sail_set": c.sail_set}
+    for n in (TWA,) + VARIABLES:
+        rec[n] = float(x[n][0])
+    u = rec["u_mps"]
+    rec["u_kts"] = u / KNOT_MPS
+    rec["vmg_mps"] = float(out["vmg_mps"][0])
+    rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
+    rec["speed_ratio"] = u / float(kts_to_mps(c.tws_kts)) if c.tws_kts > 0 else math.nan
+    for k in ("awa_deg", "aws_mps", "buoyancy_m3", "hull_resistance_n", "heeling_moment_nm",
+              "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm", "fly_rudder_lee_mm",
+              "fly_rudder_wind_mm", "res_fx_n", "res_fy_n", "res_fz_n", "res_my_nm", "res_mz_nm"):
+        rec[k] = float(out[k][0])
+    rec["flying"] = bool(rec["buoyancy_m3"] <= 0.0)
+    rec["twist_fixed"] = bool(problem.bounds["twist_deg"] == (0.0, 0.0)
+                              and not problem.models.sail(c.sail_set).twist_available)
+    rec["feasible"] = bool(feasible)
+    rec["converged"] = bool(converged)
+    rec["max_residual_fraction"] = problem.violation(z)
+    rec["tolerance"] = problem.boat.tolerance
+    rec["starts"] = int(starts)
+    rec["starts_converged"] = int(n_ok)
+    rec["limited_by"] = _limits(problem, z) if feasible else ""
+    rec["message"] = message if not feasible else ""
+    return rec
