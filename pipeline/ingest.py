@@ -174,7 +174,8 @@ def ingest(root: str | Path) -> Campaign:
         rel = config.sailplan.file
         full, data = load(rel)
         if PurePosixPath(rel).suffix.lower() == ".csv":
-            sailplan = Sailplan(rel, _relabel(read_sections(full, data), rel).frame)
+            table = _relabel(read_sections(full, data), rel)
+            sailplan = Sailplan(rel, table.frame, lines=tuple(int(n) for n in table.lines))
         else:
             sailplan = Sailplan(rel, None, mesh_path=str(Path(full).resolve()))
 

@@ -128,6 +128,7 @@ class Sailplan:
     path: str
     sections: pd.DataFrame | None  # columns of the contract, rows foot to head per surface
     mesh_path: str | None = None   # absolute path of an .stl/.obj/.ply to slice instead
+    lines: tuple[int, ...] | None = None  # source line of each row of ``sections``, for errors
 
 
 @dataclass(frozen=True)

@@ -162,3 +162,22 @@ def test_cli_usage_error_exits_2():
     result = run_cli("build")
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
+
+
+def test_bad_sail_plan_geometry_names_the_line(tmp_path, mini_campaign):
+    # Geometry errors are found by the solver, after ingest: the line must survive the hand-over.
+    from coefpack.pipeline.stages.twist import fit_twist_rates
+
+    files = dict(FILES)
+    files["geometry/sailplan.csv"] = (
+        "surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\n"
+        "main,0,0,1.0,-2.5,0.3,1.0\nmain,0,0,5.0,0,0,5.0\nmain,0,0,9.0,-1.0,0.2,9.0\n")
+    root = write_campaign(tmp_path / "bad", files=files)
+    c = ingest(root)
+    assert c.sailplan.lines == (2, 3, 4)
+    with pytest.raises(DataError, match=r"geometry/sailplan.csv, line 3: .*zero chord"):
+        fit_twist_rates(c.sailplan, c.config.boat, c.config.sailplan)
+    before = tree_digest(tmp_path / "fits")
+    result = run_cli("build", str(root), "--out", str(tmp_path / "fits" / "bad"), "--no-cache")
+    assert result.returncode == 1 and "line 3" in result.stderr and "Traceback" not in result.stderr
+    assert tree_digest(tmp_path / "fits") == before

@@ -219,7 +219,7 @@ def load_sections(sailplan: Sailplan):
         # Sliced into horizontal sections, one surface per connected body (panel/mesh.py); later
         # errors name the campaign's file, not the absolute path.
         return replace(sections_from_mesh(sailplan.mesh_path), path=sailplan.path)
-    return geometry.sections_from_frame(sailplan.sections, sailplan.path)
+    return geometry.sections_from_frame(sailplan.sections, sailplan.path, lines=sailplan.lines)
 
 
 def twist_grid(twist_deg, n_twist: int = N_TWIST) -> np.ndarray:
