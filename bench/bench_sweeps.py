@@ -8,8 +8,13 @@
 
 and reports the fit time, the chosen candidates, the time to build the reader
 and the evaluation throughput (points per second) of ``predict`` and
-``jacobian`` on 100,000 points inside the data's hull. Run it with
-``python bench/bench_sweeps.py``; nothing is written.
+``jacobian`` on 100,000 points inside the data's hull. A third case fits the
+demo campaign's sweep (``raw_data/nacra17-demo/bem/sails.csv``, 2,500 points,
+moments moved from the panel-code origin) through ingest, and adds every
+output's chosen candidate with its CV RMSE, the best CV RMSE of each family,
+and the largest error against the generator's function at 20,000 random
+points (relative to the output's range): the figures of docs/sweeps.md. Run
+it with ``python bench/bench_sweeps.py``; nothing is written.
 """
 
 from __future__ import annotations
@@ -17,11 +22,14 @@ from __future__ import annotations
 import itertools
 import json
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from coefpack.pipeline import records
+from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.pack.models.surface import ResponseSurface
 from coefpack.pipeline.stages.sweeps import fit_sweep
 
@@ -52,17 +60,24 @@ def grid_points() -> np.ndarray:
 
 def scattered_points(n: int = 2250) -> np.ndarray:
     from scipy.stats import qmc
-    u = qmc.Sobol(len(INPUTS), scramble=True, seed=1).random(n)
+    with warnings.catch_warnings():  # seed 001's 2,250 is no power of 2; balance is not needed here
+        warnings.simplefilter("ignore", UserWarning)
+        u = qmc.Sobol(len(INPUTS), scramble=True, seed=1).random(n)
     return LOWER + u * (UPPER - LOWER)
 
 
-def _case(X: np.ndarray, name: str) -> dict:
-    Y = panel_like(X)
-    frame = pd.DataFrame(np.column_stack([X, Y]), columns=INPUTS + OUTPUTS)
-    table = records.Table(f"bem/{name}.csv", frame, np.arange(len(frame)) + 2, "sweep")
-    config = records.SweepConfig(name, f"bem/{name}.csv", INPUTS, OUTPUTS,
-                                 moment_point_m=(0.0, 0.0, 0.0), vpp_origin_m=(0.5, 0.0, -0.2),
-                                 reference_area_m2=16.8, reference_length_m=4.1)
+DEMO = Path(__file__).resolve().parents[1] / "raw_data" / "nacra17-demo"
+
+
+def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, object]:
+    """Figures of one fit and its ``StageOutput``; ``table``/``config`` default to ``panel_like(X)``."""
+    if table is None:
+        Y = panel_like(X)
+        frame = pd.DataFrame(np.column_stack([X, Y]), columns=INPUTS + OUTPUTS)
+        table = records.Table(f"bem/{name}.csv", frame, np.arange(len(frame)) + 2, "sweep")
+        config = records.SweepConfig(name, f"bem/{name}.csv", INPUTS, OUTPUTS,
+                                     moment_point_m=(0.0, 0.0, 0.0), vpp_origin_m=(0.5, 0.0, -0.2),
+                                     reference_area_m2=16.8, reference_length_m=4.1)
     t0 = time.perf_counter()
     out = fit_sweep(table, config, seed=0)
     t_fit = time.perf_counter() - t0
@@ -91,13 +106,45 @@ def _case(X: np.ndarray, name: str) -> dict:
         "document_bytes": len(json.dumps(doc, sort_keys=True)),
         "predict_points_per_s": round(N_EVAL / t_pred),
         "jacobian_points_per_s": round(N_EVAL / t_jac),
-    }
+    }, out
+
+
+def _demo() -> dict:
+    from coefpack.synthetic import ac75
+
+    campaign = ingest(DEMO)
+    config = campaign.config.sweeps[0]
+    table = campaign.sweeps[config.name]
+    X = table.frame[list(INPUTS)].to_numpy(dtype=float)
+    figures, out = _case(X, config.name, table, config)
+    qa = out.qa[f"surface/{config.name}"]
+    surf = ResponseSurface.from_dict(out.models[f"surface/{config.name}"])
+    P = surf.validity.lower + np.random.default_rng(3).random((20_000, len(INPUTS))) * (
+        surf.validity.upper - surf.validity.lower)
+    cf, cm = ac75.coefficients_about(ac75.VPP_ORIGIN_M, *P.T)
+    truth = np.column_stack([cf, cm])
+    err = np.abs(surf.evaluate(P) - truth).max(axis=0) / np.ptp(truth, axis=0)
+    per_output = {}
+    for j, (o, v) in enumerate(qa["outputs"].items()):
+        cands = v["candidates"]
+        best = {}
+        for name, sc in cands.items():
+            f = sc["family"]
+            if sc.get("cv_rmse") is not None and (f not in best or sc["cv_rmse"] < best[f][1]):
+                best[f] = (name, sc["cv_rmse"])
+        per_output[o] = {"chosen": v["chosen"], "cv_rmse_chosen": cands[v["chosen"]]["cv_rmse"],
+                         "best_per_family": {f: {"candidate": n, "cv_rmse": r} for f, (n, r) in best.items()},
+                         "max_rel_residual_at_points": v["max_rel_residual"],
+                         "max_err_vs_generator_rel_range": float(err[j])}
+    figures["outputs_detail"] = per_output
+    return figures
 
 
 def run() -> dict:
-    """Fit and evaluate both 2,250-point sweeps; return the measurements."""
-    return {"grid": _case(grid_points(), "bench-grid"),
-            "scattered": _case(scattered_points(), "bench-scattered")}
+    """Fit and evaluate both 2,250-point sweeps and the demo sweep; return the measurements."""
+    return {"grid": _case(grid_points(), "bench-grid")[0],
+            "scattered": _case(scattered_points(), "bench-scattered")[0],
+            "demo": _demo()}
 
 
 if __name__ == "__main__":

@@ -122,3 +122,18 @@ def run_blocked(code: str, blocked: set[str], cwd: Path | None = None) -> subpro
     """Run ``code`` in a fresh interpreter where the ``blocked`` top-level packages cannot be imported."""
     return subprocess.run([sys.executable, "-c", BLOCKER.format(blocked=sorted(blocked)) + code],
                           capture_output=True, text=True, cwd=cwd)
+
+
+@pytest.fixture(scope="session")
+def demo_build(tmp_path_factory) -> Path:
+    """The demo campaign built once per test session, from raw_data/ with an empty cache.
+
+    Every test that needs a real pack shares this build (the sweep stage alone
+    costs a minute of CPU), and because its cache starts empty it is a true
+    rebuild of the committed raw data at the current code.
+    """
+    from coefpack.pipeline.build import build_campaign
+
+    root = tmp_path_factory.mktemp("demo")
+    out, _ = build_campaign(DEMO, out_dir=root / "nacra17-demo", cache_dir=root / "cache")
+    return out

@@ -253,7 +253,12 @@ class Validity:
         out = np.any((s < -self.tolerance) | (s > 1 + self.tolerance), axis=1)
         if self.hull_equations is not None and self.hull_equations.size:
             a, b = self.hull_equations[:, :-1], self.hull_equations[:, -1]
-            out |= np.any(s @ a.T + b > 1e-7, axis=1)
+            # Chunked: a 5-D hull of scattered points has ~10^4 facets, and
+            # (points x facets) at once would need gigabytes for 10^5 points.
+            step = max(1, (1 << 22) // a.shape[0])
+            for start in range(0, s.shape[0], step):
+                sl = slice(start, start + step)
+                out[sl] |= np.any(s[sl] @ a.T + b > 1e-7, axis=1)
         return out
 
     def check(self, points: np.ndarray, extrapolate: bool, model: str) -> np.ndarray:

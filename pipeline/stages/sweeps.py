@@ -28,10 +28,11 @@ moment coefficients they produced. :func:`fit_sweep` turns it into one
 
 4. **Choice per output** (:func:`choose`): the lowest CV RMSE, except that a
    regression which does not reproduce the points must beat the best
-   interpolant by :data:`REGRESSION_MARGIN`, because the contract asks panel
-   surfaces to reproduce their points. ``model`` in ``campaign.toml`` forces
-   a family. Every candidate's CV error and the reason for the choice go to
-   the QA document.
+   interpolant by :data:`REGRESSION_MARGIN` and by more than
+   :data:`REGRESSION_MIN_GAIN` of the output's standard deviation, because
+   the contract asks panel surfaces to reproduce their points. ``model`` in
+   ``campaign.toml`` forces a family. Every candidate's CV error and the
+   reason for the choice go to the QA document.
 
 The three estimators follow scikit-learn's conventions: hyper-parameters and
 what they need to know about the whole data set (grid stations, input box)
@@ -56,6 +57,7 @@ import numpy as np
 import pandas as pd
 from scipy.interpolate import BSpline, NdBSpline, RBFInterpolator, make_interp_spline
 from scipy.spatial import ConvexHull, QhullError
+from threadpoolctl import threadpool_limits
 
 from .. import errors, records
 from ..pack import numerics
@@ -82,9 +84,19 @@ DEFAULT_FOLDS = 5
 #: A regression that does not reproduce the points is chosen over the best
 #: interpolant only if its CV RMSE is below this fraction of the interpolant's.
 #: On noise an interpolant's held-out error is about sqrt(1 + sum w_j**2) ~
-#: 1.2-1.5 times the noise, a regression's about 1.0 times; on smooth data the
-#: two are close, and the contract asks for the points to be reproduced.
-REGRESSION_MARGIN = 0.9
+#: 1.2-1.5 times the noise, a regression's about 1.0-1.05 times, so the ratio
+#: is ~0.85 with a scatter of ~0.05 between data sets of 100-200 points (at
+#: 0.9, one output in eight of such noisy sweeps kept an interpolant). On
+#: smooth data the two are close and the absolute test below decides.
+REGRESSION_MARGIN = 0.95
+#: ... and only if the CV RMSE it gains over the interpolant exceeds this
+#: fraction of the output's standard deviation. Below that the data are
+#: effectively exact (panel-code output, printed to ~6 digits): smoothing
+#: cannot help a VPP, and the contract's "reproduce the points" wins. Without
+#: it a degree-4 polynomial whose bias is 1e-6 of the spread beat the
+#: interpolants of the demo's noise-free cmy and cmz by a hair (2.50e-6 vs
+#: 2.79e-6) and left 1e-5 relative residuals at the points.
+REGRESSION_MIN_GAIN = 1e-4
 #: A fit "reproduces the points" when every residual is within this fraction
 #: of the output's largest magnitude.
 EXACT_RTOL = 1e-9
@@ -418,7 +430,7 @@ class PolynomialSurface:
     an input's stations cannot identify (``max_exponents``: with 3 stations
     ``x**3`` is a combination of ``1, x, x**2``). Terms are selected by
     ``LassoLarsIC`` (BIC) on standardized features, then refitted by ordinary
-    least squares (``LinearRegression``) on the selected terms, so the
+    least squares (numpy ``lstsq``) on the selected terms, so the
     coefficients are unshrunk.
 
     Parameters
@@ -449,7 +461,7 @@ class PolynomialSurface:
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "PolynomialSurface":
         from sklearn.exceptions import ConvergenceWarning
-        from sklearn.linear_model import LassoLarsIC, LinearRegression
+        from sklearn.linear_model import LassoLarsIC
         from sklearn.preprocessing import PolynomialFeatures
 
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
@@ -469,23 +481,29 @@ class PolynomialSurface:
         sd = np.where(sd > 0, sd, 1.0)
         Z = (F - mu) / sd
         # BIC needs the noise variance; the full model's residual variance is
-        # the usual estimate. A floor keeps it positive on exact data, where
-        # BIC then keeps every term that lowers the residual measurably.
+        # the usual estimate (one least-squares solve for every output). A
+        # floor keeps it positive on exact data, where BIC then keeps every
+        # term that lowers the residual measurably.
         design = np.column_stack([np.ones(n), Z])
-        self.selected_, self.models_ = [], []
+        resid = Y - design @ np.linalg.lstsq(design, Y, rcond=None)[0]
+        dof = max(n - design.shape[1], 1)
+        floor = (1e-12 * np.maximum(np.abs(Y).max(axis=0), 1e-300)) ** 2
+        sigma2 = np.maximum(np.einsum("nm,nm->m", resid, resid) / dof, floor)
+        ones_f = np.column_stack([np.ones(n), F])
+        self.selected_ = []
+        # coef_[0] is the constant, coef_[1 + t] multiplies feature t; terms an
+        # output did not select stay exactly 0.
+        self.coef_ = np.zeros((1 + F.shape[1], Y.shape[1]))
         for j in range(Y.shape[1]):
             y = Y[:, j]
-            resid = y - design @ np.linalg.lstsq(design, y, rcond=None)[0]
-            dof = max(n - design.shape[1], 1)
-            floor = (1e-12 * max(np.abs(y).max(), 1e-300)) ** 2
-            sigma2 = max(float(resid @ resid) / dof, floor)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", ConvergenceWarning)
-                lars = LassoLarsIC(criterion="bic", noise_variance=sigma2).fit(Z, y)
+                lars = LassoLarsIC(criterion="bic", noise_variance=float(sigma2[j])).fit(Z, y)
             sel = np.flatnonzero(lars.coef_ != 0)
-            model = LinearRegression().fit(F[:, sel], y) if sel.size else float(y.mean())
+            # Ordinary least squares on the selected terms: unshrunk coefficients.
+            cols = np.r_[0, 1 + sel]
+            self.coef_[cols, j] = np.linalg.lstsq(ones_f[:, cols], y, rcond=None)[0]
             self.selected_.append(sel)
-            self.models_.append(model)
         return self
 
     def _features(self, X: np.ndarray) -> np.ndarray:
@@ -493,11 +511,9 @@ class PolynomialSurface:
         return self.features_.transform(u)[:, self.keep_]
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        """Predictions of the fitted scikit-learn models, shape ``(n, m)``."""
+        """Predictions of the fitted polynomials, shape ``(n, m)``."""
         F = self._features(X)
-        cols = [np.full(F.shape[0], mdl) if isinstance(mdl, float) else mdl.predict(F[:, sel])
-                for sel, mdl in zip(self.selected_, self.models_)]
-        return np.column_stack(cols)
+        return self.coef_[0] + F @ self.coef_[1:]
 
     def to_parts(self, outputs: Sequence[str]) -> list:
         powers = self.features_.powers_[self.keep_]
@@ -506,14 +522,7 @@ class PolynomialSurface:
         # Row 0 is the constant; then every term any output selected, in
         # scikit-learn's order; a term an output did not select has coefficient 0.
         exponents = np.vstack([np.zeros((1, d), dtype=np.int64), powers[used]])
-        coef = np.zeros((exponents.shape[0], len(self.models_)))
-        for j, (sel, mdl) in enumerate(zip(self.selected_, self.models_)):
-            if isinstance(mdl, float):
-                coef[0, j] = mdl
-                continue
-            coef[0, j] = mdl.intercept_
-            for s, c in zip(sel, mdl.coef_):
-                coef[1 + used.index(int(s)), j] = c
+        coef = self.coef_[np.r_[0, 1 + np.asarray(used, dtype=np.int64)]]
         return [{"form": "polynomial", "outputs": list(outputs), "input_offset": self.offset_.tolist(),
                  "input_scale": self.scale_.tolist(), "exponents": exponents.astype(int).tolist(),
                  "coefficients": coef.tolist(),
@@ -540,23 +549,29 @@ class TrendRBFSurface:
     lower, upper : array_like, optional
         The data's box (default from ``X``).
     max_exponents : array_like of int, optional
+    trend : PolynomialSurface, optional
+        A trend already fitted to the same ``X, Y`` with the same settings
+        (cross-validation shares the fold fits of ``polynomial:<degree>``);
+        default: fit one.
     """
 
     family = "rbf"
 
-    def __init__(self, degree: int = 2, kernel: str = "cubic", lower=None, upper=None, max_exponents=None):
+    def __init__(self, degree: int = 2, kernel: str = "cubic", lower=None, upper=None, max_exponents=None,
+                 trend: "PolynomialSurface | None" = None):
         self.degree = degree
         self.kernel = kernel
         self.lower = lower
         self.upper = upper
         self.max_exponents = max_exponents
+        self.trend = trend
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "TrendRBFSurface":
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
         lo = X.min(axis=0) if self.lower is None else np.asarray(self.lower, float)
         hi = X.max(axis=0) if self.upper is None else np.asarray(self.upper, float)
-        self.trend_ = PolynomialSurface(self.degree, (lo + hi) / 2, (hi - lo) / 2,
-                                        self.max_exponents).fit(X, Y)
+        self.trend_ = self.trend if self.trend is not None else \
+            PolynomialSurface(self.degree, (lo + hi) / 2, (hi - lo) / 2, self.max_exponents).fit(X, Y)
         self.rbf_ = RBFSurface(self.kernel, lo, hi - lo).fit(X, Y - self.trend_.predict(X))
         return self
 
@@ -576,8 +591,11 @@ class Candidate:
 
     name: str
     family: str
-    make: object  # () -> estimator
+    make: object  # (**shared) -> estimator
     exact: bool   # interpolates by construction
+    #: Name of the polynomial candidate whose fit this one's trend is (its fold
+    #: fits are passed as ``make(trend=...)`` instead of being refitted).
+    trend: str | None = None
 
 
 @dataclass
@@ -629,7 +647,9 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
                              False))
         if degree >= 2:  # a linear trend is what the RBF tails already have
             out.append(Candidate(f"rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
-                                 lambda g=degree: TrendRBFSurface(g, TREND_KERNEL, lo, hi, max_exp), True))
+                                 lambda g=degree, trend=None: TrendRBFSurface(g, TREND_KERNEL, lo, hi,
+                                                                              max_exp, trend),
+                                 True, trend=f"polynomial:{degree}"))
     # Family order on ties: spline, rbf, polynomial.
     rank = {f: i for i, f in enumerate(FAMILIES)}
     out.sort(key=lambda c: rank[c.family])
@@ -638,22 +658,36 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
     return out, skipped
 
 
-def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np.ndarray) -> np.ndarray:
-    """Held-out predictions of ``candidate`` for every point, shape ``(n, m)``."""
+def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np.ndarray,
+                   fold_fits: dict | None = None) -> np.ndarray:
+    """Held-out predictions of ``candidate`` for every point, shape ``(n, m)``.
+
+    ``fold_fits``, when given, maps ``(candidate name, fold)`` to the
+    estimator fitted without that fold; polynomial fits are stored there and a
+    trend candidate (``candidate.trend``) reuses them instead of refitting.
+    """
     pred = np.empty_like(Y)
     for f in range(int(folds.max()) + 1):
         test = folds == f
-        est = candidate.make().fit(X[~test], Y[~test])
+        shared = None if fold_fits is None or candidate.trend is None else \
+            fold_fits.get((candidate.trend, f))
+        est = (candidate.make(trend=shared) if shared is not None else candidate.make()).fit(X[~test], Y[~test])
+        if fold_fits is not None and candidate.family == "polynomial":
+            fold_fits[(candidate.name, f)] = est
         pred[test] = est.predict(X[test])
     return pred
 
 
 def choose(output: str, scores: Mapping[str, dict], order: Sequence[Candidate], n_folds: int,
-           forced: str | None, exact_of) -> Choice:
+           forced: str | None, exact_of, spread: float = math.inf) -> Choice:
     """Pick the candidate for one output from its CV scores.
 
     ``exact_of(name)`` tells whether a regression candidate reproduces the
     points when fitted to all of them (called only when it matters).
+    ``spread`` is the output's standard deviation over the points (its unit):
+    a regression replaces the best interpolant only when its CV RMSE is below
+    :data:`REGRESSION_MARGIN` times the interpolant's *and* lower by more than
+    :data:`REGRESSION_MIN_GAIN` times ``spread``.
     """
     ranked = sorted((c for c in order if scores[c.name].get("cv_rmse") is not None),
                     key=lambda c: scores[c.name]["cv_rmse"])  # stable: ties keep family order
@@ -678,16 +712,20 @@ def choose(output: str, scores: Mapping[str, dict], order: Sequence[Candidate], 
         return Choice(output, best.name, best.family,
                       f"{best.name} has the lowest {cv} ({rmse:.3g}); no interpolant applies")
     irmse = scores[interp.name]["cv_rmse"]
-    if rmse < REGRESSION_MARGIN * irmse:
+    material = irmse - rmse > REGRESSION_MIN_GAIN * spread
+    if rmse < REGRESSION_MARGIN * irmse and material:
         return Choice(output, best.name, best.family,
                       f"regression {best.name} has the lowest {cv} ({rmse:.3g}), "
                       f"{100 * (1 - rmse / irmse):.0f}% below the best interpolant {interp.name} "
                       f"({irmse:.3g}): held-out points are predicted better by smoothing than by "
                       f"passing through every point, i.e. the points scatter (noise)")
+    why = (f"is not more than {100 * (1 - REGRESSION_MARGIN):.0f}% better" if material or
+           rmse >= REGRESSION_MARGIN * irmse else
+           f"gains only {irmse - rmse:.3g}, less than {REGRESSION_MIN_GAIN:g} of the output's "
+           f"standard deviation ({spread:.3g}): the points are effectively exact")
     return Choice(output, interp.name, interp.family,
                   f"interpolant {interp.name} kept ({cv} {irmse:.3g}): regression {best.name} "
-                  f"({rmse:.3g}) is not more than {100 * (1 - REGRESSION_MARGIN):.0f}% better, and "
-                  f"the contract asks the surface to reproduce the points")
+                  f"({rmse:.3g}) {why}, and the contract asks the surface to reproduce the points")
 
 
 # --------------------------------------------------------------------------- #
@@ -747,7 +785,7 @@ def _merge_duplicates(X, Y, lines, table, outputs):
         if not close.all():
             j = int(np.flatnonzero(~close)[0])
             raise errors.DataError(table.path, f"same inputs as line {lines[f]} but {outputs[j]} = "
-                                   f"{Y[r, j]!r} there is {Y[f, j]!r}; a sweep point must have one "
+                                   f"{float(Y[r, j])!r} there is {float(Y[f, j])!r}; a sweep point must have one "
                                    f"result (remove or correct one of the runs)",
                                    line=int(lines[r]), column=outputs[j])
         merged.append([int(lines[f]), int(lines[r])])
@@ -814,6 +852,16 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
         independently, moments that cannot be transferred, a forced family
         that does not apply.
     """
+    # Single-threaded BLAS: the systems here are small (a few thousand rows),
+    # where OpenBLAS threads gain little, and on a loaded 2-core machine their
+    # spin-waiting made the demo fit 20x slower (233 s against 12 s). One
+    # thread also fixes the summation order, so the pack is byte-identical
+    # whatever the machine's core count.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_sweep(table, config, seed, folds)
+
+
+def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, folds: int) -> records.StageOutput:
     model = f"surface/{config.name}"
     inputs, outputs = tuple(config.inputs), tuple(config.outputs)
     X, Y, lines = _validated_arrays(table, config, model)
@@ -839,10 +887,12 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
         raise errors.FitError(model, f"model = '{config.model}' cannot be fitted to this sweep ({why})")
 
     scores = {o: {} for o in outputs}
-    for c in cands:
+    fold_fits: dict = {}
+    # Polynomials first, so that the trend candidates reuse their fold fits.
+    for c in sorted(cands, key=lambda c: c.family != "polynomial"):
         try:
             with np.errstate(all="ignore"):
-                pred = cross_validate(c, X, Y, fold)
+                pred = cross_validate(c, X, Y, fold, fold_fits)
             err = pred - Y
             ok = np.all(np.isfinite(err), axis=0)
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -878,7 +928,7 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
     choices = []
     for j, o in enumerate(outputs):
         try:
-            ch = choose(o, scores[o], cands, k, config.model, exact_of(j))
+            ch = choose(o, scores[o], cands, k, config.model, exact_of(j), float(Y[:, j].std()))
         except ValueError:
             fails = "; ".join(f"{c}: {s.get('failed')}" for c, s in scores[o].items())
             raise errors.FitError(model, f"no response surface could be fitted to {o} ({fails})") from None
@@ -910,7 +960,8 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
         "parts": parts,
         "fit": {"folds": k, "seed": int(seed), "forced_family": config.model,
                 "selection": {ch.output: ch.candidate for ch in choices},
-                "regression_margin": REGRESSION_MARGIN, "spline_max_degree": SPLINE_MAX_DEGREE,
+                "regression_margin": REGRESSION_MARGIN, "regression_min_gain": REGRESSION_MIN_GAIN,
+                "spline_max_degree": SPLINE_MAX_DEGREE,
                 "rbf_kernels": list(RBF_KERNELS), "polynomial_degrees": list(POLYNOMIAL_DEGREES)},
     }
 

@@ -154,7 +154,24 @@ class _RBFPart:
         # Distances are taken between eps * u and eps * c, as SciPy does, so the
         # two evaluations agree to rounding.
         self.centers_eps = self.centers * self.epsilon
-        self.chunk = max(1, _WORK_FLOATS // (self.centers.shape[0] * (n_inputs + 2)))
+        # For the gradient: sum_c g (eps u - eps c) w = eps u (G @ W) - G @ (eps c * W).
+        self.centers_weights = (self.centers_eps[:, :, None] * self.weights[:, None, :]).reshape(
+            self.centers.shape[0], -1)
+        # Work arrays are (chunk, centres), a few of them at a time.
+        self.chunk = max(1, _WORK_FLOATS // (4 * self.centers.shape[0]))
+
+    def _distances(self, u_eps: np.ndarray) -> np.ndarray:
+        """``|eps u - eps c|`` for every point and centre, shape (points, centres).
+
+        Summed one input at a time over 2-D arrays, in input order, as SciPy
+        sums its squared differences: no (points, centres, inputs) temporary.
+        """
+        r2 = np.zeros((u_eps.shape[0], self.centers_eps.shape[0]))
+        for k in range(u_eps.shape[1]):
+            t = u_eps[:, k, None] - self.centers_eps[None, :, k]
+            t *= t
+            r2 += t
+        return np.sqrt(r2, out=r2)
 
     def evaluate(self, points: np.ndarray, gradient: bool):
         n, d = points.shape
@@ -164,15 +181,17 @@ class _RBFPart:
         for s in range(0, n, self.chunk):
             sl = slice(s, min(s + self.chunk, n))
             u = (points[sl] - self.offset) / self.scale
-            diff = u[:, None, :] * self.epsilon - self.centers_eps[None, :, :]  # (c, N, d)
-            r = np.sqrt(np.einsum("cnd,cnd->cn", diff, diff))
+            u_eps = u * self.epsilon
+            r = self._distances(u_eps)
             uh = (u - self.tail_shift) / self.tail_scale
             mono, dmono = _monomials(uh, self.tail_exponents, gradient)
             values[sl] = self.phi(r) @ self.weights + mono @ self.tail_coefficients
             if gradient:
                 # d/du of the kernel sum, then chain rule through u = (x - offset) / scale.
-                gk = self.g(r)  # (c, N)
-                du = self.epsilon * np.einsum("cn,cnd,nm->cmd", gk, diff, self.weights)
+                gk = self.g(r)  # (chunk, centres)
+                gw = gk @ self.weights  # (chunk, m)
+                gcw = (gk @ self.centers_weights).reshape(-1, d, m)
+                du = self.epsilon * (u_eps[:, None, :] * gw[:, :, None] - gcw.transpose(0, 2, 1))
                 du += np.einsum("ctd,tm->cmd", dmono / self.tail_scale, self.tail_coefficients)
                 jac[sl] = du / self.scale
         return values, jac
@@ -205,6 +224,35 @@ class _PolynomialPart:
 
 
 _PARTS = {cls.form: cls for cls in (_SplinePart, _RBFPart, _PolynomialPart)}
+
+# What two RBF parts must share to be evaluated as one (the distances are the cost).
+_RBF_SHARED = ("kernel", "epsilon", "input_offset", "input_scale", "centers", "tail_exponents",
+               "tail_shift", "tail_scale")
+
+
+def _merge_rbf_parts(parts: Sequence[Mapping]) -> list:
+    """RBF parts on the same centres and scaling joined into one, other parts as they are.
+
+    The stage writes one RBF part per chosen candidate, e.g. the residual
+    interpolants of a degree-2 and a degree-4 trend: same centres, different
+    weights. Joined, the point-to-centre distances are computed once; each
+    output's values are the same sums as before.
+    """
+    out = []
+    for pdoc in parts:
+        if pdoc.get("form") == "rbf":
+            for i, prev in enumerate(out):
+                if prev.get("form") == "rbf" and all(prev[k] == pdoc[k] for k in _RBF_SHARED):
+                    out[i] = dict(prev, outputs=list(prev["outputs"]) + list(pdoc["outputs"]),
+                                  weights=[a + b for a, b in zip(prev["weights"], pdoc["weights"])],
+                                  tail_coefficients=[a + b for a, b in zip(prev["tail_coefficients"],
+                                                                           pdoc["tail_coefficients"])])
+                    break
+            else:
+                out.append(pdoc)
+        else:
+            out.append(pdoc)
+    return out
 
 
 class ResponseSurface:
@@ -277,7 +325,7 @@ class ResponseSurface:
         if list(validity.names) != inputs:
             raise ValueError(f"surface/{doc['name']}: validity inputs differ from the inputs")
         parts = []
-        for pdoc in doc["parts"]:
+        for pdoc in _merge_rbf_parts(doc["parts"]):
             form = pdoc.get("form")
             if form not in _PARTS:
                 raise ValueError(f"surface/{doc['name']}: unknown part form {form!r}")
