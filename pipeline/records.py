@@ -161,6 +161,7 @@ class TwistRates:
     awa_deg: float
     r2_cd: float
     r2_vce: float
+    twist_range_deg: tuple[float, float]  # the twists the rates were fitted over; sailed() refuses others
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ import pandas as pd
 import pytest
 
 from coefpack.pipeline import errors, ingest, qa, records
+from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.pack.models.aero import AeroModel
 from coefpack.pipeline.stages import aero
 from coefpack.synthetic import nacra17 as n17
@@ -426,7 +427,7 @@ def test_missing_twist_rates_are_stated_and_twist_is_refused():
 def test_twist_rates_are_applied_linearly():
     rates = records.TwistRates(dcd_dtwist_per_deg=8.62e-4, dvce_dtwist_per_deg=-2.42e-3,
                                dcd_dtwist_stderr=1e-5, dvce_dtwist_stderr=2e-5, cl_ref=1.3, awa_deg=20.0,
-                               r2_cd=0.999, r2_vce=0.998)
+                               r2_cd=0.999, r2_vce=0.998, twist_range_deg=(0.0, 20.0))
     m = model(1, "upwind", twist=rates)
     assert m.has_twist_rates and m.dcd_dtwist_per_deg == 8.62e-4 and m.dvce_dtwist_per_deg == -2.42e-3
     g = np.array([12.0, 20.0, 33.0])
@@ -491,3 +492,16 @@ def test_the_stage_is_deterministic():
     b = aero.fit_aero(tables(3), BOAT, CONFIG, None)
     dump = lambda o: json.dumps({"m": o.models, "q": o.qa, "n": o.notes}, sort_keys=True, allow_nan=False)
     assert dump(a) == dump(b)
+
+
+def test_sailed_refuses_twist_outside_the_fitted_range():
+    rates = records.TwistRates(dcd_dtwist_per_deg=1e-3, dvce_dtwist_per_deg=-2e-3, dcd_dtwist_stderr=1e-5,
+                               dvce_dtwist_stderr=2e-5, cl_ref=1.5, awa_deg=17.0, r2_cd=0.99, r2_vce=0.99,
+                               twist_range_deg=(0.0, 20.0))
+    m = model(1, "upwind", twist=rates)
+    inside = m.sailed(20.0, 1.0, 20.0)
+    assert inside["cd"] == pytest.approx(m.coefficients(20.0)["cd"] + 20.0 * 1e-3, rel=1e-12)
+    with pytest.raises(numerics.OutOfRangeError, match=r"twist_deg must lie in the fitted range \[0, 20\]"):
+        m.sailed(20.0, 1.0, 25.0)
+    marked = m.sailed(20.0, 1.0, [10.0, 25.0], extrapolate=True)
+    assert marked.extrapolated.tolist() == [False, True]

@@ -143,7 +143,7 @@ _UNITS = {
     "vce": "1 (height of the centre of effort over geometric_span_m)",
     "z_ce_m": "m", "dz_ce_m": "m", "flat": "1", "twist_deg": "deg",
     "effective_span_m": "m", "ce": "1", "span_ratio": "1",
-    "reference_area_m2": "m2", "geometric_span_m": "m",
+    "reference_area_m2": "m^2", "geometric_span_m": "m",
     "dcd_dtwist_per_deg": "1/deg", "dvce_dtwist_per_deg": "1/deg",
 }
 
@@ -979,7 +979,8 @@ def _twist_doc(twist: records.TwistRates | None, reason: str | None) -> dict:
             "dcd_dtwist_stderr": float(twist.dcd_dtwist_stderr),
             "dvce_dtwist_stderr": float(twist.dvce_dtwist_stderr),
             "cl_ref": float(twist.cl_ref), "awa_deg": float(twist.awa_deg),
-            "r2_cd": float(twist.r2_cd), "r2_vce": float(twist.r2_vce)}
+            "r2_cd": float(twist.r2_cd), "r2_vce": float(twist.r2_vce),
+            "twist_range_deg": [float(t) for t in twist.twist_range_deg]}
 
 
 def _qa_doc(s, p, smooth, span, src, grid, curves, vce, cs, profile, depowered, linear) -> dict:

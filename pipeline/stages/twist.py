@@ -580,7 +580,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     rates = TwistRates(
         dcd_dtwist_per_deg=cd_fit["dcd_dtwist_per_deg"], dvce_dtwist_per_deg=vce_fit["dvce_dtwist_per_deg"],
         dcd_dtwist_stderr=cd_fit["stderr_per_deg"], dvce_dtwist_stderr=vce_fit["stderr_per_deg"],
-        cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"])
+        cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
+        twist_range_deg=(float(grid[0]), float(grid[-1])))
     qa = {
         "model": MODEL,
         "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "

@@ -184,7 +184,8 @@ class AeroModel:
         Raises
         ------
         numerics.OutOfRangeError
-            AWA outside the data or ``flat`` outside ``[0, 1]``, unless ``extrapolate``.
+            AWA outside the data, ``flat`` outside ``[0, 1]`` or ``twist_deg`` outside the
+            range the twist rates were fitted over, unless ``extrapolate``.
         errors.ModelMissingError
             Non-zero twist without twist rates in the pack.
         """
@@ -200,6 +201,16 @@ class AeroModel:
         twisted = np.any(tw != 0.0)
         dcd = self.dcd_dtwist_per_deg if twisted else 0.0
         dvce = self.dvce_dtwist_per_deg if twisted else 0.0
+        if twisted and "twist_range_deg" in self._twist:
+            # The rates are straight lines fitted over this range; beyond it they are a guess.
+            lo, hi = self._twist["twist_range_deg"]
+            twist_out = (tw < lo) | (tw > hi)
+            if twist_out.any() and not extrapolate:
+                raise numerics.OutOfRangeError(
+                    f"{self.name}: twist_deg must lie in the fitted range [{lo:g}, {hi:g}] "
+                    f"(got {tw[twist_out].ravel()[0]:g}); pass extrapolate=True to evaluate anyway "
+                    f"(the result is then marked)")
+            mask = mask | twist_out
         wt = self._tunnel(awa)
         out = {k: wt[k] * fl for k in ("cl", "cs", "ml", "md", "ms")}
         # Profile drag kept, induced part CE cl**2 scaled by flat**2; 1 - 1 = 0 exactly,
