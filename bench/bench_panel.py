@@ -12,20 +12,32 @@ flow at awa = 0, the onset at ``AWA_DEG``). AeroSandbox gets sections at
 exactly coefpack's spanwise nodes (``spanwise_resolution=1``) and the same
 cosine chordwise spacing. No image plane (AeroSandbox has none).
 
-Figures (seconds are wall-clock medians of ``REPEAT`` runs):
+Figures (seconds are the minimum of ``REPEAT`` wall-clock runs: the machine is
+shared, and the minimum is the run least disturbed by other jobs):
 
-* ``coefpack.cold_s``: lattice, influence matrix, LU factorization and forces
+* ``coefpack.cold_s``: one cold case through the public path: lattice,
+  solver (wake checks, influence matrix, LU factorization) and forces
   (Kutta-Joukowski on every bound filament, Trefftz drag) for one onset;
-* ``coefpack.warm_first_s``: the second onset angle on the same lattice (the
-  factorization reused; the bound-filament influence matrix is built);
-* ``coefpack.warm_s``: every further onset (back-substitution and forces from
-  the kept matrices only);
-* ``coefpack.lu_s`` and the achieved GFLOP/s of the LU, counted as
-  ``2 n^3 / 3`` flops;
+  nothing is kept between cold runs;
+* ``coefpack.breakdown_s``: the same cold case stage by stage, each stage
+  timed on its own (``lattice``, ``wake_checks``, ``assembly``, ``lu``,
+  ``forces`` = the first ``forces.evaluate`` on a fresh solver, ``total``);
+* ``coefpack.warm_first_s``: the second onset on the same lattice (the
+  factorization reused, forces by direct Biot-Savart), ``warm_matrix_s`` the
+  third (it builds the bound-filament influence matrix, see
+  ``Solver.bound_velocity``) and ``warm_s`` every further onset
+  (back-substitution and forces from the kept matrices only);
+* ``coefpack.lu``: the achieved GFLOP/s of the LU counted as ``2 n^3 / 3``
+  flops, as the solver runs it (one BLAS thread) and with the default BLAS
+  threads, beside ``dgemm``: a 2000 x 2000 matrix product (``2 n^3`` flops)
+  in the same run, one thread and default threads, the machine's practical peak;
 * ``aerosandbox.run_s``: one ``VortexLatticeMethod.run()`` (its meshing,
   influence matrix, dense solve and forces), the unit it offers per solve;
-* ``speedup_cold`` and ``speedup_warm`` (AeroSandbox time / ours) and the lift
-  agreement ``cl_relative_difference``;
+  ``aerosandbox.paired_rounds``: each AeroSandbox run right after a coefpack
+  cold case, both times and their ratio (the same load for both);
+* ``speedup_cold`` (best AeroSandbox run / best coefpack cold case),
+  ``speedup_cold_paired_min`` (the worst paired round), ``speedup_warm``
+  and the lift agreement ``cl_relative_difference``;
 * the twist-rate sweep of the demo rig (5 twists, each trimmed to a lift
   coefficient, at the pipeline's default 10 x 40 lattice with the water-plane image).
 """
@@ -33,16 +45,16 @@ Figures (seconds are wall-clock medians of ``REPEAT`` runs):
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import scipy.linalg as la
+from threadpoolctl import threadpool_limits
 
 from coefpack.panel import forces, geometry
-from coefpack.panel.solver import OnsetFlow, Solver
+from coefpack.panel.solver import OnsetFlow, Solver, check_wakes, factorize
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
@@ -50,6 +62,7 @@ N_CHORD, N_SPAN = 10, 100
 AWA_DEG = 8.0
 JIB_WINDWARD_M = 0.5
 REPEAT = 3
+N_DGEMM = 2000
 
 
 def bench_sections() -> geometry.Sections:
@@ -63,36 +76,89 @@ def bench_sections() -> geometry.Sections:
     return replace(sec, surfaces=tuple(out))
 
 
-def _median_time(fn, repeat=REPEAT):
+def _min_time(fn, repeat=REPEAT):
+    """``(seconds, value)``: the fastest of ``repeat`` runs and the last value."""
     times, value = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
         value = fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), value
+    return min(times), value
+
+
+def dgemm_figures(n: int = N_DGEMM) -> dict:
+    """GFLOP/s of an ``n x n`` matrix product (``2 n^3`` flops), one BLAS thread and default."""
+    a = np.random.default_rng(0).standard_normal((n, n))
+    out = {"n": n}
+    for name, limit in (("one_thread", 1), ("default_threads", None)):
+        with threadpool_limits(limits=limit, user_api="blas"):
+            s, _ = _min_time(lambda: a @ a)
+        out[f"{name}_gflops"] = 2.0 * n ** 3 / s / 1e9
+    return out
+
+
+def coefpack_cold(sections):
+    """One cold case from sections to forces; returns ``(solver, result)``."""
+    lattice = geometry.build_lattice(sections, N_CHORD, N_SPAN)
+    s = Solver(lattice, OnsetFlow(awa_deg=0.0))
+    return s, forces.evaluate(s, OnsetFlow(awa_deg=AWA_DEG))
 
 
 def coefpack_figures(sections) -> dict:
     wake = OnsetFlow(awa_deg=0.0)
+    flow = OnsetFlow(awa_deg=AWA_DEG)
+    cold_s, (solver, result) = _min_time(lambda: coefpack_cold(sections))
+    # Onsets 2, 3, 4.. on the same lattice: direct forces, then the kept bound-filament matrix.
+    other = OnsetFlow(awa_deg=AWA_DEG + 1.0)
+    warm_first_s, _ = _min_time(lambda: forces.evaluate(solver, other), repeat=1)
+    warm_matrix_s, _ = _min_time(lambda: forces.evaluate(solver, other), repeat=1)
+    warm_s, warm = _min_time(lambda: forces.evaluate(solver, other))
 
-    def cold():
-        lattice = geometry.build_lattice(sections, N_CHORD, N_SPAN)
-        s = Solver(lattice, wake)
-        return s, forces.evaluate(s, OnsetFlow(awa_deg=AWA_DEG))
+    lat = solver.lattice
+    lattice_s, _ = _min_time(lambda: geometry.build_lattice(sections, N_CHORD, N_SPAN))
+    checks_s, _ = _min_time(lambda: check_wakes(lat, solver.leg_dir))
+    assembly_s, aic = _min_time(lambda: solver.normal_influence(lat.collocation_m, lat.normal))
 
-    cold_s, (solver, result) = _median_time(cold)
-    # The second onset on a lattice builds the bound-filament influence matrix; later ones reuse it.
-    warm_first_s, _ = _median_time(lambda: forces.evaluate(solver, OnsetFlow(awa_deg=AWA_DEG + 1.0)), repeat=1)
-    warm_s, warm = _median_time(lambda: forces.evaluate(solver, OnsetFlow(awa_deg=AWA_DEG + 1.0)))
-    n = solver.lattice.n_panels
-    assembly_s, _ = _median_time(lambda: solver.normal_influence(solver.lattice.collocation_m,
-                                                                 solver.lattice.normal))
-    lu_s, _ = _median_time(lambda: la.lu_factor(solver.aic, check_finite=False))
-    solve_s, _ = _median_time(lambda: solver.circulation(OnsetFlow(awa_deg=AWA_DEG + 1.0)), repeat=10)
+    def lu_time(factor):
+        """Fastest in-place factorization of fresh copies (the copy is not timed)."""
+        times = []
+        for _ in range(REPEAT):
+            a = aic.copy()
+            t0 = time.perf_counter()
+            factor(a)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    lu_s = lu_time(factorize)
+    with threadpool_limits(limits=None, user_api="blas"):
+        lu_threads_s = lu_time(lambda a: la.lu_factor(a.T, overwrite_a=True, check_finite=False))
+
+    def fresh_forces():
+        s = Solver(lat, wake, check_wake=False)
+        t0 = time.perf_counter()
+        forces.evaluate(s, flow)
+        return time.perf_counter() - t0
+
+    forces_s = min(fresh_forces() for _ in range(REPEAT))
+    solve_s, _ = _min_time(lambda: solver.circulation(other), repeat=10)
+    n = lat.n_panels
     flops = 2.0 * n ** 3 / 3.0
-    return {"n_panels": n, "cold_s": cold_s, "warm_first_s": warm_first_s, "warm_s": warm_s, "assembly_s": assembly_s, "lu_s": lu_s,
-            "back_substitution_s": solve_s, "lu_flops": flops, "lu_gflops": flops / lu_s / 1e9,
-            "cl": result.cl, "cdi": result.cdi, "cl_warm": warm.cl}
+    dgemm = dgemm_figures()
+    stages = {"lattice": lattice_s, "wake_checks": checks_s, "assembly": assembly_s, "lu": lu_s,
+              "forces": forces_s}
+    return {
+        "n_panels": n, "cold_s": cold_s,
+        "breakdown_s": {**stages, "total": sum(stages.values())},
+        "warm_first_s": warm_first_s, "warm_matrix_s": warm_matrix_s, "warm_s": warm_s,
+        "back_substitution_s": solve_s,
+        "lu": {"flops": flops, "one_thread_s": lu_s, "one_thread_gflops": flops / lu_s / 1e9,
+               "default_threads_s": lu_threads_s,
+               "default_threads_gflops": flops / lu_threads_s / 1e9,
+               "fraction_of_dgemm_one_thread": flops / lu_s / 1e9 / dgemm["one_thread_gflops"],
+               "fraction_of_dgemm_best": flops / lu_s / 1e9 / max(dgemm["one_thread_gflops"],
+                                                                  dgemm["default_threads_gflops"])},
+        "dgemm": dgemm, "cl": result.cl, "cdi": result.cdi, "cl_warm": warm.cl,
+    }
 
 
 def aerosandbox_airplane(sections):
@@ -112,6 +178,8 @@ def aerosandbox_airplane(sections):
 
 
 def aerosandbox_figures(sections) -> dict:
+    """One ``VortexLatticeMethod.run()``, alternating with coefpack cold cases so that both
+    see the same load of the shared machine (``paired_rounds``)."""
     try:
         import aerosandbox as asb
     except ImportError as exc:
@@ -124,8 +192,13 @@ def aerosandbox_figures(sections) -> dict:
                                       spanwise_resolution=1, chordwise_resolution=N_CHORD)
         return vlm, vlm.run()
 
-    run_s, (vlm, out) = _median_time(one)
-    return {"version": asb.__version__, "n_panels": int(len(vlm.vortex_strengths)), "run_s": run_s,
+    rounds = []
+    for _ in range(REPEAT):
+        ours_s, _ = _min_time(lambda: coefpack_cold(sections), repeat=1)
+        run_s, (vlm, out) = _min_time(one, repeat=1)
+        rounds.append({"aerosandbox_s": run_s, "coefpack_cold_s": ours_s, "ratio": run_s / ours_s})
+    return {"version": asb.__version__, "n_panels": int(len(vlm.vortex_strengths)),
+            "run_s": min(r["aerosandbox_s"] for r in rounds), "paired_rounds": rounds,
             "cl": float(out["CL"]), "cdi_nearfield": float(out["CD"])}
 
 
@@ -139,7 +212,7 @@ def twist_sweep_figures() -> dict:
                                n_chord=10, n_span=40, cl_target=1.5) for t in twist]
         return [c.result for c in out], sum(c.factorizations for c in out)
 
-    sweep_s, (results, n_fact) = _median_time(sweep, repeat=1)
+    sweep_s, (results, n_fact) = _min_time(sweep, repeat=1)
     cdi = np.array([r.cdi for r in results])
     vce = np.array([r.z_ce_m for r in results]) / 9.86
     return {"twist_deg": twist.tolist(), "seconds": sweep_s, "factorizations": n_fact,
@@ -155,7 +228,9 @@ def run() -> dict:
                        "awa_deg": AWA_DEG, "image_plane": None},
            "coefpack": ours, "aerosandbox": theirs, "twist_sweep": twist_sweep_figures()}
     if "run_s" in theirs:
-        out["speedup_cold"] = theirs["run_s"] / ours["cold_s"]
+        best_cold = min([ours["cold_s"]] + [r["coefpack_cold_s"] for r in theirs["paired_rounds"]])
+        out["speedup_cold"] = theirs["run_s"] / best_cold
+        out["speedup_cold_paired_min"] = min(r["ratio"] for r in theirs["paired_rounds"])
         out["speedup_warm"] = theirs["run_s"] / ours["warm_s"]
         out["cl_relative_difference"] = ours["cl"] / theirs["cl"] - 1.0
     return out

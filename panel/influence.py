@@ -13,30 +13,78 @@ Ring ``(i, j)`` is ``S[i, j] - S[i+1, j] + C[i, j+1] - C[i, j]``; the last row
 has no spanwise filament on the trailing edge, its ring closes through the legs
 ``L[j+1] - L[j]`` instead (the steady wake carries the trailing-edge
 circulation to infinity). The horseshoe legs therefore run on the surface to
-the trailing edge and only then along the free stream.
-
-Every kernel works on all (point, filament) pairs of a block of points at once:
-``r = p - q`` and ``|r|`` are formed once per *node* and shared by the up to
-four filaments meeting there, so no Python loop over panels or pairs exists.
-Callers feed cache-sized blocks of points (:func:`blocks`).
+the trailing edge and only then along the free stream. Each filament is
+evaluated once, shared by the two rings it separates (``_rings`` scatters).
 
 A finite filament ``a -> b`` induces, per unit circulation (right-hand rule),
-``(r1 x r2) (|r1| + |r2|) / (4 pi (|r1||r2| (|r1||r2| + r1.r2) + core^2 |b-a|^2))``
-with ``r1 = p - a`` and ``r2 = p - b`` (the K&P formula rewritten without the
-angle cosines); a semi-infinite one from ``a`` along unit ``d``
-``(d x r) / (4 pi (|r| (|r| - d.r) + core^2))``. The core terms only matter for
-points lying on a filament or its extension (a bound-filament midpoint seeing
-its own filament), where they make the velocity vanish instead of 0/0.
+``(r1 x r2) F`` with ``F = (|r1| + |r2|) / (4 pi (|r1||r2| (|r1||r2| + r1.r2) + core^2 |b-a|^2))``,
+``r1 = p - a`` and ``r2 = p - b`` (the K&P formula rewritten without the angle
+cosines); a semi-infinite one from ``a`` along unit ``d``
+``(d x r) / (4 pi (|r| (|r| - d.r) + core^2))``. The core term only matters for
+points lying on a filament or its extension.
+
+Operation count, which sets the speed of a numpy kernel (each elementwise pass
+over the (points x filaments) block costs about the same):
+
+* ``|r|`` is formed once per *node* (nine passes) and shared by the up to
+  four filaments meeting there;
+* ``|r1||r2| + r1.r2 = ((|r1| + |r2|)^2 - |b-a|^2) / 2`` (law of cosines)
+  needs no components, so ``F = (|r1| + |r2|) / (2 pi (|r1||r2| ((|r1| +
+  |r2|)^2 - |b-a|^2) + 2 core^2 |b-a|^2))``, seven passes; the ``1 / (2 pi)``
+  is folded into the per-filament vectors below;
+* with ``p' = p - o``, ``a' = a - o`` about a common origin ``o``,
+  ``r1 x r2 = p' x (a - b) + a' x b'``: the cross product splits into a part
+  of the point and a part of the filament, so every contraction with it
+  (a normal, a circulation) is a small matrix product (BLAS) instead of
+  elementwise passes. For the induced velocity with known circulations
+  ``g``: ``v(p) = p' x sum_f g_f F_f (a-b)_f + sum_f g_f F_f (a' x b')_f``.
+  Rounding grows by about ``|p'| / |r|`` (1e-13 relative here) except for a
+  point *on* a filament, where ``F`` is of order ``1 / core^2`` and the exact
+  cross product is zero: such pairs (``|r1||r2| + r1.r2`` below
+  ``ON_FILAMENT core^2 |b-a|^2 / (|r1||r2|)``, i.e. closer than about a
+  tenth of the core radius) are set to exactly zero, the limit the core
+  regularization stands for (the direct formula leaves rounding noise of
+  ~1e-5 per unit circulation there).
+
+Callers feed cache-sized blocks of points (:func:`blocks`).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from functools import lru_cache
+
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 FOUR_PI = 4.0 * np.pi
 
 # Entries (points x nodes) per block: ~1e5 doubles = 0.8 MB per temporary stays in cache.
 BLOCK_ENTRIES = 1 << 17
+
+# Pairs with |r1||r2|(|r1||r2| + r1.r2) < ON_FILAMENT core^2 |b-a|^2 are points on the filament.
+ON_FILAMENT = 1e-2
+
+
+def one_blas_thread():
+    """Context in which BLAS runs on one thread.
+
+    The products here are small (a few columns deep) or run on this module's own
+    threads; a threaded OpenBLAS wakes and synchronizes its threads for each,
+    which on a loaded 2-core machine stalls for whole scheduler slices (measured:
+    15-50 ms instead of 0.07 ms for a (100 x 3) @ (3 x 2000) product).
+    """
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
+@lru_cache(maxsize=1)
+def _blas_controller() -> ThreadpoolController:
+    # Finding the loaded BLAS libraries takes ~1 ms per look-up (8 per cold case); numpy's and
+    # scipy's BLAS are both loaded by this module's imports, so one look-up serves the process.
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS before the look-up)
+
+    return ThreadpoolController()
 
 
 def blocks(n_points: int, n_nodes: int):
@@ -46,121 +94,199 @@ def blocks(n_points: int, n_nodes: int):
         yield slice(start, min(n_points, start + step))
 
 
-def _finite(r1, n1, r2, n2, len2, core2):
-    """Unit-circulation velocity of finite filaments from node arrays (see module doc).
+@dataclass(frozen=True, eq=False)
+class System:
+    """One structured filament system and the per-filament data its kernels reuse.
 
-    In-place arithmetic: each product makes one temporary, the rest reuses it
-    (a third less memory traffic than the plain expression).
-    """
-    ax, ay, az = r1
-    bx, by, bz = r2
-    cx = ay * bz
-    cx -= az * by
-    cy = az * bx
-    cy -= ax * bz
-    cz = ax * by
-    cz -= ay * bx
-    nn = n1 * n2
-    den = ax * bx
-    den += ay * by
-    den += az * bz
-    den += nn
-    den *= nn
-    den += core2 * len2
-    den *= FOUR_PI
-    f = n1 + n2
-    f /= den
-    cx *= f
-    cy *= f
-    cz *= f
-    return cx, cy, cz
-
-
-def system_velocity(points_m, q_m, d, core_m):
-    """Velocity (m/s) induced at ``points_m`` by every filament of one system, unit circulation.
-
-    Parameters
+    Attributes
     ----------
-    points_m : (m, 3) array
-        Field points (m).
     q_m : (nc+1, ns+1, 3) array
         Ring corners (m).
     d : (ns+1, 3) array
-        Unit directions of the legs from the trailing-edge nodes ``q_m[-1]``.
-    core_m : float
-        Regularization radius (m).
-
-    Returns
-    -------
-    s, c, l : tuples of three arrays
-        x, y, z components for the spanwise ``(m, nc, ns)``, chordwise
-        ``(m, nc, ns+1)`` filaments and legs ``(m, ns+1)`` (1/m).
+        Unit leg directions from ``q_m[-1]``.
+    sign : float
+        +1 for a surface, -1 for its image (opposite circulation).
+    offset : int
+        Index of the system's first ring in the lattice.
+    origin_m : (3,) array
+        Common origin ``o`` of the split cross product (m).
+    tan_s, mom_s : (nc*ns, 3) arrays
+        ``(a - b) / (2 pi)`` (m) and ``(a - o) x (b - o) / (2 pi)`` (m^2) of the
+        spanwise filaments (the kernel's constant folded in, see the module doc).
+    tan_c, mom_c : (nc*(ns+1), 3) arrays
+        The same for the chordwise filaments.
+    tan_l, mom_l : (ns+1, 3) arrays
+        ``-d / (4 pi)`` and ``(a - o) x d / (4 pi)`` of the legs from ``a = q_m[-1]``
+        (``d x r = p' x (-d) + a' x d``).
+    len2_s, len2_c : (nc, ns) and (nc, ns+1) arrays
+        Squared filament lengths (m^2).
     """
-    r = [points_m[:, k, None, None] - q_m[None, :, :, k] for k in range(3)]
-    n = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    core2 = core_m * core_m
-    ds = np.diff(q_m[:-1], axis=1)
-    dc = np.diff(q_m, axis=0)
-    a = tuple(x[:, :-1, :-1] for x in r)
-    b = tuple(x[:, :-1, 1:] for x in r)
-    s = _finite(a, n[:, :-1, :-1], b, n[:, :-1, 1:], np.einsum("ijk,ijk->ij", ds, ds), core2)
-    a = tuple(x[:, :-1] for x in r)
-    b = tuple(x[:, 1:] for x in r)
-    c = _finite(a, n[:, :-1], b, n[:, 1:], np.einsum("ijk,ijk->ij", dc, dc), core2)
-    rx, ry, rz = (x[:, -1] for x in r)
-    dx, dy, dz = d[:, 0], d[:, 1], d[:, 2]
+
+    q_m: np.ndarray
+    d: np.ndarray
+    sign: float
+    offset: int
+    origin_m: np.ndarray
+    tan_s: np.ndarray
+    mom_s: np.ndarray
+    tan_c: np.ndarray
+    mom_c: np.ndarray
+    tan_l: np.ndarray
+    mom_l: np.ndarray
+    len2_s: np.ndarray
+    len2_c: np.ndarray
+
+    @property
+    def n_nodes(self) -> int:
+        return self.q_m.shape[0] * self.q_m.shape[1]
+
+    @property
+    def n_rings(self) -> int:
+        return (self.q_m.shape[0] - 1) * (self.q_m.shape[1] - 1)
+
+
+def make_system(q_m, d, sign: float, offset: int, origin_m) -> System:
+    """A :class:`System` from ring corners ``q_m`` (m) and unit leg directions ``d``."""
+    q_m = np.ascontiguousarray(q_m, dtype=float)
+    origin_m = np.asarray(origin_m, dtype=float)
+    qo = q_m - origin_m
+
+    def parts(a, b, ao, bo):
+        t = (a - b).reshape(-1, 3) / (2.0 * np.pi)
+        mom = np.cross(ao, bo).reshape(-1, 3) / (2.0 * np.pi)
+        return t, mom, np.einsum("ijk,ijk->ij", a - b, a - b)
+
+    tan_s, mom_s, len2_s = parts(q_m[:-1, :-1], q_m[:-1, 1:], qo[:-1, :-1], qo[:-1, 1:])
+    tan_c, mom_c, len2_c = parts(q_m[:-1], q_m[1:], qo[:-1], qo[1:])
+    d = np.ascontiguousarray(d, dtype=float)
+    return System(q_m=q_m, d=d, sign=float(sign), offset=int(offset), origin_m=origin_m,
+                  tan_s=tan_s, mom_s=mom_s, tan_c=tan_c, mom_c=mom_c, tan_l=-d / FOUR_PI,
+                  mom_l=np.cross(qo[-1], d) / FOUR_PI, len2_s=len2_s, len2_c=len2_c)
+
+
+def _node_distances(points_m, q_m):
+    """``|p - q|`` (m) for every (point, node) pair, ``(m, nc+1, ns+1)``."""
+    s = points_m[:, 0, None, None] - q_m[None, :, :, 0]
+    s *= s
+    t = points_m[:, 1, None, None] - q_m[None, :, :, 1]
+    t *= t
+    s += t
+    np.subtract(points_m[:, 2, None, None], q_m[None, :, :, 2], out=t)
+    t *= t
+    s += t
+    return np.sqrt(s, out=s)
+
+
+def _factor(n1, n2, len2, reg2, zero_on_filament):
+    """``2 pi F`` of finite filaments (1/m^2, see module doc) from ``|r1|``, ``|r2|``,
+    ``|b-a|^2`` and ``reg2 = 2 core^2 |b-a|^2``."""
+    nn = n1 * n2
+    f = n1 + n2
+    t = f * f
+    t -= len2
+    t *= nn
+    on = np.less(t, ON_FILAMENT * reg2) if zero_on_filament else None
+    t += reg2
+    f /= t
+    if on is not None:
+        np.putmask(f, on, 0.0)
+    return f
+
+
+def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
+    """Scalar factors of the spanwise ``(m, nc, ns)`` and chordwise ``(m, nc, ns+1)``
+    filaments (``2 pi F``) and of the legs ``(m, ns+1)`` (``1 / (|r| (|r| - d.r) + core^2)``).
+
+    A leg's ``d.r`` is formed from components (few legs), which keeps ``|r| - d.r``
+    free of cancellation; its ``|r|`` is the trailing-edge row of the node distances.
+    """
+    n = _node_distances(points_m, system.q_m)
+    c2 = 2.0 * core_m * core_m
+    if zero_on_filament:
+        # No point within a core radius of the system's bounding box: none lies on a filament.
+        lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
+        zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
+    f_s = _factor(n[:, :-1, :-1], n[:, :-1, 1:], system.len2_s, c2 * system.len2_s,
+                  zero_on_filament)
+    f_c = _factor(n[:, :-1], n[:, 1:], system.len2_c, c2 * system.len2_c, zero_on_filament)
+    q, d = system.q_m[-1], system.d
+    dr = points_m[:, 0, None] - q[None, :, 0]
+    dr *= d[:, 0]
+    t = points_m[:, 1, None] - q[None, :, 1]
+    t *= d[:, 1]
+    dr += t
+    np.subtract(points_m[:, 2, None], q[None, :, 2], out=t)
+    t *= d[:, 2]
+    dr += t
     nl = n[:, -1]
-    f = 1.0 / (FOUR_PI * (nl * (nl - (dx * rx + dy * ry + dz * rz)) + core2))
-    leg = ((dy * rz - dz * ry) * f, (dz * rx - dx * rz) * f, (dx * ry - dy * rx) * f)
-    return s, c, leg
+    np.subtract(nl, dr, out=t)
+    t *= nl
+    t += core_m * core_m
+    return f_s, f_c, np.reciprocal(t, out=t)
+
+
+def _split(system: System):
+    """``(tan, mom)`` pairs of the spanwise, chordwise filaments and legs."""
+    return ((system.tan_s, system.mom_s), (system.tan_c, system.mom_c),
+            (system.tan_l, system.mom_l))
 
 
 def _rings(ws, wc, wl, out=None, sign=1.0):
     """Ring influence (m, nc * ns) from filament influences of one component (see module doc).
 
-    With ``out`` (an ``(m, nc * ns)`` view) the result times ``sign`` is added to it in place.
+    Each filament enters the two rings it separates. With ``out`` (an
+    ``(m, nc * ns)`` view, e.g. one surface's columns of a larger matrix) the
+    result times ``sign`` is added to it in place, without a temporary.
     """
     m, nc, ns = ws.shape
-    ring = ws.copy()
-    ring[:, :-1] -= ws[:, 1:]
-    ring += wc[:, :, 1:]
-    ring -= wc[:, :, :-1]
-    ring[:, -1] += wl[:, 1:]
-    ring[:, -1] -= wl[:, :-1]
-    ring = ring.reshape(m, nc * ns)
     if out is None:
-        return ring
-    if sign > 0:
-        out += ring
-    else:
-        out -= ring
+        out = np.zeros((m, nc * ns))
+    o = out.view()
+    o.shape = (m, nc, ns)                      # a view: raises rather than copy
+    add, sub = (np.add, np.subtract) if sign > 0 else (np.subtract, np.add)
+    add(o, ws, out=o)
+    sub(o[:, :-1], ws[:, 1:], out=o[:, :-1])
+    add(o, wc[:, :, 1:], out=o)
+    sub(o, wc[:, :, :-1], out=o)
+    add(o[:, -1], wl[:, 1:], out=o[:, -1])
+    sub(o[:, -1], wl[:, :-1], out=o[:, -1])
     return out
 
 
-def ring_normal_influence(points_m, normals, q_m, d, core_m) -> np.ndarray:
-    """Normal velocity at ``points_m`` induced by each ring of one system, unit circulation.
+def add_ring_normal_influence(out, points_m, normals, system: System, core_m) -> None:
+    """Add the normal velocity at ``points_m`` per unit circulation of each ring of one
+    system, times ``system.sign``, to ``out`` (an ``(m, nc * ns)`` view), in place.
 
-    Returns an ``(m, nc * ns)`` array, rings numbered ``i * ns + j``.
+    Rings are numbered ``i * ns + j``. The triple product
+    ``n.(r1 x r2) = (a-b).(n x p') + n.(a' x b')`` (legs alike) is one matrix
+    product per filament family.
     """
-    s, c, leg = system_velocity(points_m, q_m, d, core_m)
-    nrm = [normals[:, k, None, None] for k in range(3)]
-
-    def dot(v, n):
-        out = v[0] * n[0]
-        out += v[1] * n[1]
-        out += v[2] * n[2]
-        return out
-
-    return _rings(dot(s, nrm), dot(c, nrm), dot(leg, [x[:, 0] for x in nrm]))
+    factors = _factors(points_m, system, core_m, False)
+    nrm = np.hstack([np.cross(normals, points_m - system.origin_m), normals])   # (m, 6)
+    for f, (tan, mom) in zip(factors, _split(system)):
+        f *= (nrm @ np.hstack([tan, mom]).T).reshape(f.shape)
+    _rings(*factors, out=out, sign=system.sign)
 
 
-def add_ring_velocity_influence(out, points_m, q_m, d, core_m, sign=1.0) -> None:
-    """Add ``sign`` times the velocity at ``points_m`` per unit circulation of each ring of one
-    system to ``out`` (a ``(3, m, nc * ns)`` view, component first so that each component's
-    rows are contiguous), in place."""
-    s, c, leg = system_velocity(points_m, q_m, d, core_m)
-    for k in range(3):
-        _rings(s[k], c[k], leg[k], out=out[k], sign=sign)
+# Component k of r1 x r2 = p' x t + w is [p'_i, -p'_j, 1] . [t_j, t_i, w_k] with (k, i, j) cyclic.
+_CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+
+
+def add_ring_velocity_influence(out, points_m, system: System, core_m) -> None:
+    """Add the velocity at ``points_m`` per unit circulation of each ring of one system, times
+    ``system.sign``, to ``out`` (a ``(3, m, nc * ns)`` view, component first so that each
+    component's rows are contiguous), in place. Points on a filament get none from it."""
+    m = len(points_m)
+    factors = _factors(points_m, system, core_m, True)
+    p = points_m - system.origin_m
+    for k, i, j in _CYCLIC:
+        pk = np.column_stack([p[:, i], -p[:, j], np.ones(m)])
+        w = []
+        for f, (tan, mom) in zip(factors, _split(system)):
+            c = (pk @ np.column_stack([tan[:, j], tan[:, i], mom[:, k]]).T).reshape(f.shape)
+            c *= f
+            w.append(c)
+        _rings(*w, out=out[k], sign=system.sign)
 
 
 def filament_strengths(gamma_ring):
@@ -179,16 +305,32 @@ def filament_strengths(gamma_ring):
     return s, c, leg
 
 
-def system_induced_velocity(points_m, q_m, d, core_m, strengths) -> np.ndarray:
-    """Velocity (m/s) at ``points_m`` induced by one system with filament circulations ``strengths``.
+def weighted_filaments(system: System, strengths):
+    """``[g tan, g mom]`` of the spanwise and chordwise filaments and of the legs,
+    ``(filaments, 6k)`` each, for circulations ``strengths`` (m^2/s) from
+    :func:`filament_strengths`."""
+    out = []
+    for (tan, mom), g in zip(_split(system), strengths):
+        g = g.reshape(len(tan), 1, -1)
+        out.append(np.concatenate([tan[:, :, None] * g, mom[:, :, None] * g], axis=1)
+                   .reshape(len(tan), -1))
+    return out
 
-    ``strengths`` is the output of :func:`filament_strengths`; returns ``(m, 3, k)``.
+
+def system_induced_sums(points_m, system: System, core_m, weighted) -> np.ndarray:
+    """Sums giving the velocity (m/s) at ``points_m`` induced by one system.
+
+    Returns ``W`` ``(m, 2, 3, k)``: ``sum_f g_f F_f tan_f`` and
+    ``sum_f g_f F_f mom_f`` over all filaments and legs, from ``weighted``
+    (:func:`weighted_filaments`); the velocity is ``p' x W[:, 0] + W[:, 1]``,
+    summed over systems sharing the origin first. Points on a filament get
+    none from it.
     """
-    s, c, leg = system_velocity(points_m, q_m, d, core_m)
-    gs, gc, gl = (x.reshape(-1, x.shape[-1]) for x in strengths)
     m = len(points_m)
-    return np.stack([s[k].reshape(m, -1) @ gs + c[k].reshape(m, -1) @ gc + leg[k] @ gl
-                     for k in range(3)], axis=1)
+    w = 0.0
+    for f, wf in zip(_factors(points_m, system, core_m, True), weighted):
+        w = w + f.reshape(m, -1) @ wf
+    return w.reshape(m, 2, 3, -1)
 
 
 def mirror(points_m, z_m):
@@ -210,18 +352,32 @@ def ray_triangle(origin, direction, a, b, c, t_max=np.inf, eps=1e-12, t_min=1e-9
 
     Returns ``(t, hit)``, both (rays, triangles): the distance along each ray
     and whether it meets the triangle with ``0 < t < t_max``.
+
+    Each Möller–Trumbore quantity is a scalar triple product of ray vectors
+    (``O``, ``D``) and triangle vectors (``a``, ``e1 = b - a``, ``e2 = c - a``):
+    ``det = D.(e2 x e1)``, ``u det = e2.(O x D) - D.(e2 x a)``,
+    ``v det = -e1.(O x D) - D.(a x e1)``, ``t det = O.(e1 x e2) - e2.(a x e1)``,
+    so the (ray, triangle) tables are matrix products (coordinates taken about
+    the triangles' centroid to keep the two terms of each small).
     """
-    e1 = (b - a)[None]
-    e2 = (c - a)[None]
-    dvec = direction[:, None, :]
-    pvec = np.cross(dvec, e2)
-    det = np.einsum("rtc,rtc->rt", e1 * np.ones_like(pvec), pvec)
-    ok = np.abs(det) > eps * np.linalg.norm(e1, axis=2) * np.linalg.norm(e2, axis=2)
+    with one_blas_thread():
+        return _ray_triangle(origin, direction, a, b, c, t_max, eps, t_min)
+
+
+def _ray_triangle(origin, direction, a, b, c, t_max, eps, t_min):
+    e1 = b - a
+    e2 = c - a
+    centre = a.mean(axis=0)
+    o = origin - centre
+    a = a - centre
+    d = direction
+    od = np.cross(o, d)
+    det = d @ np.cross(e2, e1).T
+    ok = np.abs(det) > eps * (np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1))[None]
     inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tvec = origin[:, None, :] - a[None]
-    u = np.einsum("rtc,rtc->rt", tvec, pvec) * inv
-    qvec = np.cross(tvec, e1)
-    v = np.einsum("rtc,rtc->rt", dvec * np.ones_like(qvec), qvec) * inv
-    t = np.einsum("rtc,rtc->rt", e2 * np.ones_like(qvec), qvec) * inv
+    a_e1 = np.cross(a, e1)
+    u = (od @ e2.T - d @ np.cross(e2, a).T) * inv
+    v = (-(od @ e1.T) - d @ a_e1.T) * inv
+    t = (o @ np.cross(e1, e2).T - np.einsum("tc,tc->t", e2, a_e1)[None]) * inv
     hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > t_min) & (t < t_max)
     return t, hit

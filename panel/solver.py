@@ -99,6 +99,10 @@ class OnsetFlow:
         return z, float(self.awa_deg_at(z)), float(self.aws_mps_at(z))
 
 
+# Bound-velocity calls per solver evaluated directly before the influence matrix is kept.
+DIRECT_BOUND_CALLS = 2
+
+
 def _workers() -> int:
     # numpy releases the GIL inside ufuncs, so threads over point blocks scale on the 2+ cores.
     return max(1, min(4, os.cpu_count() or 1))
@@ -124,7 +128,10 @@ class Solver:
     Attributes
     ----------
     lu : tuple
-        ``scipy.linalg.lu_factor`` of the influence matrix, reused by every solve.
+        ``scipy.linalg.lu_factor`` of the *transposed* influence matrix, reused by
+        every solve (``lu_solve(..., trans=1)``). The C-ordered matrix is, read in
+        Fortran order, its own transpose, so LAPACK factorizes it in place without
+        a copy; :attr:`aic` re-assembles the matrix when asked for.
     """
 
     def __init__(self, lattice: Lattice, wake_flow: OnsetFlow, mirror_z_m: float | None = None,
@@ -139,36 +146,54 @@ class Solver:
         self._bound_influence = None
         self._bound_calls = 0
         if check_wake:
-            check_wakes(lattice, self.leg_dir)
-        self.aic = self.normal_influence(lattice.collocation_m, lattice.normal)
-        self.lu = la.lu_factor(self.aic, check_finite=False)
+            with influence.one_blas_thread():
+                check_wakes(lattice, self.leg_dir)
+        self.lu = factorize(self.normal_influence(lattice.collocation_m, lattice.normal))
         diag = np.abs(np.diag(self.lu[0]))
         if not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max():
             raise IllPosedWakeError(lattice.path, "the vortex-lattice system is singular: two "
                                     "surfaces or a surface and its wake coincide")
 
+    @property
+    def aic(self) -> np.ndarray:
+        """Influence matrix (n, n): normal velocity at each collocation point per unit ring
+        circulation. Re-assembled on each access (the factorization overwrote its storage)."""
+        return self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
+
     # ------------------------------------------------------------------ #
     def _filaments(self):
-        """One structured filament system per surface, and one per image (opposite circulation)."""
+        """One structured filament system per surface, and one per image (opposite circulation).
+
+        All systems share one origin (the centroid of the ring corners), so the
+        point parts of the split cross products (see :mod:`.influence`) add up
+        over systems before the single cross product with ``p'``.
+        """
         lat = self.lattice
         per = lat.n_chord * lat.n_span
         systems = []
         n_te = lat.n_span + 1
+        origin = np.concatenate([q.reshape(-1, 3) for q in lat.ring_grid_m]).mean(axis=0)
+        self._origin_m = origin
         for si, q in enumerate(lat.ring_grid_m):
             d = self.leg_dir[si * n_te:(si + 1) * n_te]
-            systems.append((q, d, 1.0, si * per))
+            systems.append(influence.make_system(q, d, 1.0, si * per, origin))
             if self.mirror_z_m is not None:
-                systems.append((influence.mirror(q, self.mirror_z_m), influence.mirror_direction(d),
-                                -1.0, si * per))
+                systems.append(influence.make_system(influence.mirror(q, self.mirror_z_m),
+                                                     influence.mirror_direction(d), -1.0, si * per,
+                                                     origin))
         self._systems = systems
-        self._n_nodes = sum(q.shape[0] * q.shape[1] for q, *_ in systems)
+        self._n_nodes = sum(s.n_nodes for s in systems)
 
     def _map_blocks(self, fn, n_points: int):
+        """``fn`` over cache-sized point blocks, on threads, each BLAS call single-threaded
+        (the small products inside a block do not gain from BLAS threads; nested they would
+        oversubscribe the cores)."""
         chunks = list(influence.blocks(n_points, self._n_nodes))
-        if len(chunks) == 1:
-            return [fn(chunks[0])]
-        with ThreadPoolExecutor(max_workers=_workers()) as pool:
-            return list(pool.map(fn, chunks))
+        with influence.one_blas_thread():
+            if len(chunks) == 1:
+                return [fn(chunks[0])]
+            with ThreadPoolExecutor(max_workers=_workers()) as pool:
+                return list(pool.map(fn, chunks))
 
     def _fill(self, points_m, lead, add):
         """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``.
@@ -192,12 +217,9 @@ class Solver:
         per = self.lattice.n_chord * self.lattice.n_span
 
         def add(out, p, sl, system):
-            q, d, sign, off = system
-            w = influence.ring_normal_influence(p, normals[sl], q, d, self.core_m)
-            if sign > 0:
-                out[:, off:off + per] += w
-            else:
-                out[:, off:off + per] -= w
+            off = system.offset
+            influence.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
+                                                self.core_m)
 
         return self._fill(points_m, (), add)
 
@@ -207,24 +229,28 @@ class Solver:
         per = self.lattice.n_chord * self.lattice.n_span
 
         def add(out, p, sl, system):
-            q, d, sign, off = system
-            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, q, d, self.core_m, sign)
+            off = system.offset
+            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m)
 
         return self._fill(points_m, (3,), add)
 
     def bound_velocity(self, gamma) -> np.ndarray:
         """Induced velocity (m/s) at the midpoints of the bound filaments, (s, 3) or (s, 3, k).
 
-        The first call evaluates Biot-Savart directly. From the second on (a
-        trim, a lift curve, a new onset on the same lattice) the influence
-        matrix of these points (``(3, s, n)``, ~0.2 GB at 2000 panels) is built
-        once and kept, so every further onset costs one matrix product.
+        The first ``DIRECT_BOUND_CALLS`` calls evaluate Biot-Savart directly with
+        the circulations known. From the next on (a sweep of onsets on the same
+        lattice) the influence matrix of these points (``(3, s, n)``, ~0.2 GB at
+        2000 panels) is built once and kept, so every further onset costs one
+        matrix product. Building it costs about four direct calls, and a trim
+        (:func:`coefpack.panel.forces.trim_to_cl`, each wake iteration of
+        :func:`coefpack.panel.forces.run_case`) makes two calls per lattice, so
+        only longer sweeps build it.
         """
         gamma = np.asarray(gamma, dtype=float)
         lat = self.lattice
         mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
         self._bound_calls += 1
-        if self._bound_influence is None and self._bound_calls < 2:
+        if self._bound_influence is None and self._bound_calls <= DIRECT_BOUND_CALLS:
             return self.induced_velocity(mid, gamma)
         if self._bound_influence is None:
             self._bound_influence = self.velocity_influence(mid)
@@ -235,23 +261,26 @@ class Solver:
     def induced_velocity(self, points_m, gamma) -> np.ndarray:
         """Velocity (m/s) induced at ``points_m`` by ring circulations ``gamma`` (n,) or (n, k).
 
-        Returns (m, 3) or (m, 3, k). The images are included.
+        Returns (m, 3) or (m, 3, k). The images are included; a point lying on a
+        filament gets no velocity from that filament.
         """
         lat = self.lattice
         gamma = np.asarray(gamma, dtype=float)
         g2 = gamma.reshape(len(gamma), -1)
         per = lat.n_chord * lat.n_span
-        strengths = []
-        for q, d, sign, off in self._systems:
-            g = sign * g2[off:off + per].reshape(lat.n_chord, lat.n_span, -1)
-            strengths.append(influence.filament_strengths(g))
         points_m = np.asarray(points_m, dtype=float)
+        weighted = []
+        for system in self._systems:
+            off = system.offset
+            g = system.sign * g2[off:off + per].reshape(lat.n_chord, lat.n_span, -1)
+            weighted.append(influence.weighted_filaments(system, influence.filament_strengths(g)))
 
         def block(sl):
-            out = 0.0
-            for (q, d, _, _), st in zip(self._systems, strengths):
-                out = out + influence.system_induced_velocity(points_m[sl], q, d, self.core_m, st)
-            return out
+            p = points_m[sl]
+            w = 0.0
+            for system, wf in zip(self._systems, weighted):
+                w = w + influence.system_induced_sums(p, system, self.core_m, wf)
+            return np.cross((p - self._origin_m)[:, :, None], w[:, 0], axis=1) + w[:, 1]
 
         out = np.concatenate(self._map_blocks(block, len(points_m)), axis=0)
         return out[..., 0] if gamma.ndim == 1 else out
@@ -265,7 +294,22 @@ class Solver:
         lat = self.lattice
         v = flow.velocity(lat.collocation_m) if isinstance(flow, OnsetFlow) else np.asarray(flow)
         rhs = -np.einsum("nc,nc...->n...", lat.normal, v)
-        return la.lu_solve(self.lu, rhs, check_finite=False)
+        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
+
+
+def factorize(aic: np.ndarray):
+    """``scipy.linalg.lu_factor`` of ``aic.T`` in place, one BLAS thread.
+
+    ``aic`` (C-ordered, as assembled row block by row block) is overwritten:
+    its transpose is a Fortran-ordered view, which LAPACK factorizes without a
+    copy. Solve ``aic x = b`` with ``lu_solve(lu, b, trans=1)``.
+
+    OpenBLAS's threaded ``getrf`` at n ~ 2000 on this 2-core machine reaches
+    only a third of the single-threaded rate (its panel steps synchronize the
+    threads; ``bench/bench_panel.py`` records both), so the LU runs on one.
+    """
+    with influence.one_blas_thread():
+        return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
 
 
 # --------------------------------------------------------------------------- #
@@ -307,16 +351,16 @@ def check_wakes(lattice: Lattice, leg_dir: np.ndarray, tolerance: float = 0.25) 
             dx = np.linalg.norm(grid[1:, :-1] - grid[:-1, :-1], axis=2)
             h = tolerance * (0.5 * (dx + np.linalg.norm(grid[1:, 1:] - grid[:-1, 1:], axis=2)))
             h = h.reshape(-1)
-            r = pts[:, None, :] - o[None]                        # (m, strips, 3)
-            gam = np.einsum("msc,sc->ms", r, nrm)
-            inplane = r - gam[..., None] * nrm[None]
+            # r = p - o for every (point, strip); its dot products with the strip vectors are
+            # matrix products (p.v - o.v), the in-plane part r - gam nrm never formed.
+            gam = pts @ nrm.T - np.einsum("sc,sc->s", o, nrm)
             # Solve inplane = alpha e1 + beta e2 (2x2 normal equations per strip).
             g11 = np.einsum("sc,sc->s", e1, e1)
             g12 = np.einsum("sc,sc->s", e1, e2)
             g22 = np.einsum("sc,sc->s", e2, e2)
             det = g11 * g22 - g12 * g12
-            p1 = np.einsum("msc,sc->ms", inplane, e1)
-            p2 = np.einsum("msc,sc->ms", inplane, e2)
+            p1 = pts @ e1.T - np.einsum("sc,sc->s", o, e1) - gam * np.einsum("sc,sc->s", nrm, e1)
+            p2 = pts @ e2.T - np.einsum("sc,sc->s", o, e2) - gam * np.einsum("sc,sc->s", nrm, e2)
             alpha = (g22 * p1 - g12 * p2) / det
             beta = (g11 * p2 - g12 * p1) / det
             hit = (np.abs(gam) < h[:, None]) & (alpha >= 0.0) & (alpha <= 1.0) & (beta > 0.0)
