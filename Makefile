@@ -19,8 +19,8 @@ help:
 	@echo "make fits     build every campaign under raw_data/ into fits/<campaign>/"
 	@echo "make test     run the test suite"
 	@echo "make bench    run the benchmarks, write bench/results.json"
-	@echo "make report   QA report of every build (fits/<campaign>/report.html)"
-	@echo "make release CAMPAIGN=name VERSION=X.Y.Z   release a verified build"
+	@echo "make report   QA report of every build (fits/reports/<campaign>/report.html, qa.json)"
+	@echo "make release CAMPAIGN=name VERSION=X.Y.Z   release a verified build and commit it"
 	@echo "make clean    remove builds and caches (never releases)"
 
 venv: $(STAMP)
@@ -52,6 +52,8 @@ release: $(STAMP)
 	@test -n "$(CAMPAIGN)" -a -n "$(VERSION)" || { echo "usage: make release CAMPAIGN=name VERSION=X.Y.Z"; exit 2; }
 	$(MAKE) fits/$(CAMPAIGN)/manifest.json
 	$(COEFPACK) release fits/$(CAMPAIGN) --version $(VERSION)
+	git add fits/releases/$(CAMPAIGN)/$(VERSION)
+	git commit -m "Release $(CAMPAIGN) $(VERSION)" -- fits/releases/$(CAMPAIGN)/$(VERSION)
 
 clean:
 	rm -rf $(foreach c,$(CAMPAIGNS),fits/$(c)) fits/.cache fits/.*.new-* fits/.*.old-*

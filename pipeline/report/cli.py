@@ -1,0 +1,156 @@
+"""``coefpack report``, ``coefpack release`` and ``coefpack diff``.
+
+Exit status: 0 success (``diff``: the packs are the same), 3 ``diff``: the
+packs differ, 1 an error (bad pack, refused release; one line, no
+traceback), 2 wrong usage.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+SAME, CHANGED = 0, 3
+
+
+def _report(args) -> int:
+    from .report import write_report
+
+    out = write_report(args.pack, args.out)
+    print(f"report {out / 'report.html'} and {out / 'qa.json'}")
+    return 0
+
+
+def _release(args) -> int:
+    from .release import release
+
+    target = release(args.build, args.version, args.releases)
+    print(f"released {target}")
+    return 0
+
+
+def _tws_list(text: str) -> list[float]:
+    import argparse
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of wind speeds in knots")
+    if not values or any(v <= 0 for v in values):
+        raise argparse.ArgumentTypeError(f"'{text}': wind speeds must be positive")
+    return values
+
+
+def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
+    """``coefpack.vpp.compare.vmg_change`` (imported here: the VPP is optional for diff)."""
+    from coefpack.pipeline.errors import CoefpackError
+
+    try:
+        from coefpack.vpp.compare import vmg_change as compare
+    except ImportError as exc:
+        raise CoefpackError(f"--boat needs coefpack.vpp.compare.vmg_change, which this coefpack lacks ({exc})")
+    from coefpack.vpp.boat import load_boat
+
+    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts)
+
+
+def _diff(args) -> int:
+    from coefpack import load_pack
+
+    from ..pack.writer import write_atomic
+    from ..pack.format import canonical_json
+    from .diff import diff_html, diff_packs, text_summary
+    from .report import check_out
+
+    if args.out is not None:
+        check_out(args.out)
+    pa, pb = load_pack(args.a), load_pack(args.b)
+    d = diff_packs(pa, pb, str(args.a), str(args.b))
+    vmg = vmg_change(pa, pb, args.boat, args.tws_kts) if args.boat is not None else None
+    doc = d.to_dict()
+    if vmg is not None:
+        doc["vmg_change"] = _jsonable(vmg)
+    if args.out is not None:
+        write_atomic({"diff.html": diff_html(d, pa, pb, doc.get("vmg_change")).encode("utf-8"),
+                      "diff.json": canonical_json(doc)}, args.out)
+    if args.json:
+        print(json.dumps(doc, indent=1, sort_keys=True))
+    else:
+        print(text_summary(d))
+        if vmg is not None:
+            print(_vmg_text(doc["vmg_change"]))
+        if args.out is not None:
+            print(f"diff report {Path(args.out) / 'diff.html'}")
+    return SAME if d.status == "same" else CHANGED
+
+
+def _vmg_text(rows) -> str:
+    """One line per TWS and direction when the rows have the documented keys; JSON otherwise."""
+    keys = {"tws_kts", "direction", "vmg_a_kts", "vmg_b_kts", "change_kts"}
+    if not (isinstance(rows, list) and rows and all(isinstance(r, dict) and keys <= set(r) for r in rows)):
+        return "vmg change: " + json.dumps(rows, sort_keys=True)
+    lines = []
+    for r in rows:
+        if r["change_kts"] is None:
+            lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: not feasible in one of the packs")
+        else:
+            lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: {r['vmg_a_kts']:.3f} -> {r['vmg_b_kts']:.3f} "
+                         f"kts ({r['change_kts']:+.4f} kts)")
+    return "\n".join(lines)
+
+
+def _jsonable(value):
+    """Numbers, arrays, mappings and dataclasses of the VPP's answer as plain JSON."""
+    import dataclasses
+
+    import numpy as np
+
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and value != value:
+        return None
+    return value
+
+
+def add_parser(subparsers) -> None:
+    p = subparsers.add_parser("report", help="QA report of a build or pack: report.html and qa.json")
+    p.add_argument("pack", type=Path, help="build folder or pack archive (.zip)")
+    p.add_argument("--out", type=Path, help="folder to write (default fits/reports/<campaign>/)")
+    p.set_defaults(func=_report)
+
+    p = subparsers.add_parser("release", help="release a verified build as an immutable version")
+    p.add_argument("build", type=Path, help="build folder (fits/<campaign>)")
+    p.add_argument("--version", required=True, help="X.Y.Z, above the campaign's last release")
+    p.add_argument("--releases", type=Path, default=Path("fits/releases"),
+                   help="releases folder (default fits/releases)")
+    p.set_defaults(func=_release)
+
+    p = subparsers.add_parser("diff", help="what changed between two packs (exit 0 same, 3 changed)")
+    p.add_argument("a", type=Path, help="old pack (folder or .zip)")
+    p.add_argument("b", type=Path, help="new pack (folder or .zip)")
+    p.add_argument("--out", type=Path, help="write diff.html (curves overlaid) and diff.json here")
+    p.add_argument("--json", action="store_true", help="print the diff as JSON")
+    p.add_argument("--boat", type=Path, help="boat file: also report the VMG change (coefpack.vpp.compare)")
+    p.add_argument("--tws-kts", type=_tws_list, default=[8.0, 12.0, 16.0],
+                   help="true wind speeds for --boat, knots, comma separated (default 8,12,16)")
+    p.set_defaults(func=_diff)
+
+
+def run(args) -> int:
+    """Run the subcommand ``args`` was parsed for."""
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from coefpack.pipeline.cli import main
+
+    sys.exit(main())

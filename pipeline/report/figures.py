@@ -1,0 +1,104 @@
+"""Report figures: matplotlib on the Agg canvas, returned as PNG bytes.
+
+No pyplot: every figure is a :class:`matplotlib.figure.Figure` with its own
+Agg canvas, so nothing depends on (or changes) a global backend, and the PNG
+has no timestamp or version metadata (same data, same bytes).
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+DPI = 80
+PANEL_IN = (3.6, 2.7)  # width, height of one panel, inches
+DATA = dict(s=9, color="#1f77b4", alpha=0.7, linewidths=0)
+OUTLIER = dict(s=30, facecolors="none", edgecolors="#d62728", linewidths=1.2)
+FIT = dict(color="#ff7f0e", lw=1.6)
+
+
+def panels(n: int, ncols: int = 3, three_d: bool = False):
+    """A figure of ``n`` panels in rows of ``ncols``; returns ``(fig, axes)`` (unused panels hidden)."""
+    ncols = max(1, min(ncols, n))
+    nrows = -(-n // ncols)
+    fig = Figure(figsize=(PANEL_IN[0] * ncols, PANEL_IN[1] * nrows), layout="constrained")
+    FigureCanvasAgg(fig)
+    if three_d:
+        axes = [fig.add_subplot(nrows, ncols, i + 1, projection="3d") for i in range(n)]
+        return fig, axes
+    grid = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax in grid[n:]:
+        ax.set_visible(False)
+    return fig, list(grid[:n])
+
+
+def png(fig: Figure) -> bytes:
+    """The figure as PNG bytes, without metadata (reproducible)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
+    return buffer.getvalue()
+
+
+def data_and_curve(ax, x, y, x_curve=None, y_curve=None, outliers=None, xlabel="", ylabel="", excluded=None):
+    """Raw points, the fitted curve and the flagged points on one axis.
+
+    ``outliers`` is a boolean mask over the points; ``excluded`` an ``(x, y)``
+    pair of points left out of the fit (drawn as grey crosses).
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ax.scatter(x, y, label="data", **DATA)
+    if x_curve is not None and y_curve is not None:
+        ax.plot(x_curve, y_curve, label="fit", **FIT)
+    if outliers is not None and np.any(outliers):
+        ax.scatter(x[outliers], y[outliers], label="outlier", **OUTLIER)
+    if excluded is not None and len(excluded[0]):
+        ax.scatter(excluded[0], excluded[1], marker="x", color="0.5", s=20, label="excluded")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+
+
+def parity(ax, measured, fitted, name: str, outliers=None) -> None:
+    """Fitted against measured with the 1:1 line."""
+    m, f = np.asarray(measured, float), np.asarray(fitted, float)
+    ax.scatter(m, f, **DATA)
+    if outliers is not None and np.any(outliers):
+        ax.scatter(m[outliers], f[outliers], **OUTLIER)
+    both = np.concatenate([m, f])
+    lo, hi = float(both.min()), float(both.max())
+    ax.plot([lo, hi], [lo, hi], color="0.3", lw=0.8)
+    ax.set_xlabel(f"{name} measured")
+    ax.set_ylabel(f"{name} fitted")
+    ax.set_title(f"parity: {name}", fontsize=9)
+    ax.grid(alpha=0.3)
+
+
+def residuals(ax, x, r, xlabel: str, rlabel: str, outliers=None) -> None:
+    """Residuals against one input, with the zero line."""
+    x, r = np.asarray(x, float), np.asarray(r, float)
+    ax.scatter(x, r, **DATA)
+    if outliers is not None and np.any(outliers):
+        ax.scatter(x[outliers], r[outliers], **OUTLIER)
+    ax.axhline(0.0, color="0.3", lw=0.8)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(rlabel)
+    ax.grid(alpha=0.3)
+
+
+def candidate_bars(ax, names, values, chosen: str, title: str) -> None:
+    """CV error of each candidate (log scale), the chosen one highlighted."""
+    values = np.asarray(values, float)
+    # zero CV error (an exact interpolant of exact data) has no log: draw it at the floor
+    positive = values[values > 0]
+    floor = positive.min() / 10 if positive.size else 1e-300
+    shown = np.where(values > 0, values, floor)
+    colors = ["#ff7f0e" if n == chosen else "#1f77b4" for n in names]
+    ax.barh(np.arange(len(names)), shown, color=colors)
+    ax.set_yticks(np.arange(len(names)), labels=list(names), fontsize=7)
+    ax.set_xscale("log")
+    ax.set_xlabel("CV RMSE")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, axis="x")

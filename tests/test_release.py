@@ -1,0 +1,134 @@
+"""``coefpack release``: immutable, verified, changelogged, reproducible byte for byte."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from coefpack import load_pack
+from coefpack.pipeline.build import Build, build_campaign
+from coefpack.pipeline.errors import CoefpackError, PackError
+from coefpack.pipeline.pack.verify import verify_folder
+from coefpack.pipeline.pack.writer import write_folder
+from coefpack.pipeline.report.html import esc
+from coefpack.pipeline.report.release import CHANGELOG, release
+from coefpack.pipeline.report.report import build_report
+
+from conftest import ROOT, run_cli, tree_digest
+from test_diff import CHANGED_CASE, STAGES, perturb_case
+from test_report import copy_demo
+
+
+@pytest.fixture(scope="session")
+def builds(tmp_path_factory):
+    """Builds of the demo's foils and hull: original, and with one CFD case changed; and their campaigns."""
+    tmp = tmp_path_factory.mktemp("release")
+    raw_a = copy_demo(tmp / "raw-a")
+    raw_b = copy_demo(tmp / "raw-b")
+    perturb_case(raw_b, CHANGED_CASE, "lift_n", 1.5)
+    a, _ = build_campaign(raw_a, out_dir=tmp / "a", stages=STAGES)
+    b, _ = build_campaign(raw_b, out_dir=tmp / "b", stages=STAGES)
+    return {"a": a, "b": b, "raw_b": raw_b}
+
+
+def test_release_content_and_changelog(builds, tmp_path):
+    releases = tmp_path / "releases"
+    first = release(builds["a"], "1.0.0", releases)
+    before = tree_digest(first)
+    second = release(builds["b"], "1.1.0", releases)
+    assert tree_digest(first) == before  # releasing again touches nothing already released
+    for folder, version in ((first, "1.0.0"), (second, "1.1.0")):
+        verify_folder(folder)
+        pack = load_pack(folder)
+        assert pack.version == version
+        assert CHANGELOG in {e["path"] for e in json.loads((folder / "manifest.json").read_text())["files"]}
+    # every fitted file is the build's, byte for byte; only pack.json (version) and the manifest differ
+    build_files, release_files = tree_digest(builds["b"]), tree_digest(second)
+    assert set(release_files) - set(build_files) == {CHANGELOG}
+    assert {k for k in build_files if build_files[k] != release_files[k]} == {"pack.json", "manifest.json"}
+    meta_build = json.loads((builds["b"] / "pack.json").read_text())
+    meta_release = json.loads((second / "pack.json").read_text())
+    assert {k for k in meta_build if meta_build[k] != meta_release[k]} == {"pack_version"}
+
+    assert "First release of this campaign." in (first / CHANGELOG).read_text()
+    log = (second / CHANGELOG).read_text()
+    assert log.startswith("# nacra17-demo 1.1.0\n")
+    assert f"Changes since 1.0.0 (manifest sha256 {load_pack(first).sha256})" in log
+    assert "- foil/rudder" in log and "foil/daggerboard" not in log and "- cfd/rudder.csv" in log
+    doc_a = load_pack(first).document("foil/rudder")["coefficients"]
+    doc_b = load_pack(second).document("foil/rudder")["coefficients"]
+    moved = [n for n in sorted(doc_a) if doc_a[n]["estimate"] != doc_b[n]["estimate"]]
+    assert moved
+    for n in moved:
+        row = f"| foil/rudder | coefficients/{n} | {doc_a[n]['estimate']:.6g} | {doc_b[n]['estimate']:.6g} |"
+        assert row in log
+    for n in set(doc_a) - set(moved):
+        assert f"coefficients/{n} |" not in log
+    page, summary = build_report(load_pack(second))  # the report of a release shows its changelog
+    assert summary["pack_version"] == "1.1.0" and esc(log) in page
+
+
+def test_release_refusals_modify_nothing(builds, tmp_path):
+    releases = tmp_path / "releases"
+    release(builds["a"], "1.2.0", releases)
+    digest = tree_digest(releases)
+
+    def refused(build, version, match, error=CoefpackError):
+        with pytest.raises(error, match=match):
+            release(build, version, releases)
+        assert tree_digest(releases) == digest
+        assert sorted(p.name for p in (releases / "nacra17-demo").iterdir()) == ["1.2.0"]  # no staging left
+
+    refused(builds["b"], "1.2.0", "already released")
+    refused(builds["b"], "1.1.9", "not above the last release 1.2.0")
+    refused(builds["b"], "0.9.0", "not above the last release 1.2.0")
+    refused(builds["b"], "1.3.0-rc1", "not X.Y.Z")
+    refused(builds["b"], "1.3", "not X.Y.Z")
+    refused(releases / "nacra17-demo" / "1.2.0", "1.3.0", "release a build, not a release")
+
+    tampered = tmp_path / "tampered"
+    shutil.copytree(builds["b"], tampered)
+    path = tampered / "models" / "foil-rudder.json"
+    path.write_bytes(path.read_bytes() + b" ")  # one byte more: the manifest no longer matches
+    refused(tampered, "1.3.0", "does not match its SHA-256", PackError)
+
+    # a build whose QA gate failed with on_fail = "error" (build_campaign would not have written it)
+    raw = copy_demo(tmp_path / "raw")
+    toml = raw / "campaign.toml"
+    toml.write_text(toml.read_text() + "\n[qa]\nmin_r2 = 0.99999\n")
+    result = Build(raw, stages=("foils",)).run()
+    assert any(g["status"] == "failed" for g in result.gates)
+    write_folder(result.files, tmp_path / "gated")
+    verify_folder(tmp_path / "gated")  # a sound pack: only its gate refuses it
+    refused(tmp_path / "gated", "1.3.0", "QA gate")
+
+    done = run_cli("release", str(builds["b"]), "--version", "1.0.0", "--releases", str(releases))
+    assert done.returncode == 1 and "not above" in done.stderr and "Traceback" not in done.stderr
+    assert tree_digest(releases) == digest
+
+
+def test_release_is_reproducible_byte_for_byte(builds, tmp_path):
+    """Rebuild from raw data, release into a fresh folder holding the same previous release: same bytes."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    first = release(builds["a"], "1.0.0", one)
+    shutil.copytree(first, two / "nacra17-demo" / "1.0.0")
+    rebuilt, _ = build_campaign(builds["raw_b"], out_dir=tmp_path / "rebuilt", stages=STAGES)
+    a = release(builds["b"], "2.0.0", one)
+    b = release(rebuilt, "2.0.0", two)
+    assert tree_digest(a) == tree_digest(b)
+    assert tree_digest(one) == tree_digest(two)
+
+
+def test_demo_release_reproduces(demo_build, tmp_path):
+    """The committed demo release 1.0.0 is what the code makes of raw_data/ today, byte for byte.
+
+    ``demo_build`` (conftest) rebuilds raw_data/nacra17-demo with an empty stage cache; 1.0.0 is the
+    campaign's first release, so the fresh releases folder holds no earlier one.
+    """
+    committed = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
+    assert committed.is_dir(), (f"{committed} is not committed yet: "
+                                "run `make release CAMPAIGN=nacra17-demo VERSION=1.0.0`")
+    ours = release(demo_build, "1.0.0", tmp_path / "releases")
+    assert tree_digest(ours) == tree_digest(committed)

@@ -1,0 +1,212 @@
+"""``coefpack report``: a self-contained page that renders in a real browser, and numbers that are right."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coefpack import load_pack
+from coefpack.pipeline.build import build_campaign
+from coefpack.pipeline.pack.format import canonical_json
+from coefpack.pipeline.pack.writer import archive_bytes, manifest_for, write_folder
+from coefpack.pipeline.report.report import build_report, write_report
+
+from conftest import DEMO, run_cli
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def copy_demo(dst: Path) -> Path:
+    """A copy of the demo campaign without its ground truth, to build parts of or to change."""
+    root = dst / "nacra17-demo"
+    shutil.copytree(DEMO, root, ignore=shutil.ignore_patterns("truth"))
+    return root
+
+
+@pytest.fixture(scope="session")
+def report_dir(demo_build, tmp_path_factory) -> Path:
+    """The report of the demo campaign (conftest's session build: every stage, raw data, empty cache)."""
+    return write_report(demo_build, tmp_path_factory.mktemp("rendered") / "report")
+
+
+def chromium(*args: str, tmp: Path) -> subprocess.CompletedProcess:
+    assert CHROMIUM.exists(), ("headless Chromium (/usr/bin/chromium, Debian package 'chromium') is needed to "
+                               "check that the report renders; CI installs it")
+    profile = tmp / f"profile-{len(list(tmp.glob('profile-*')))}"
+    return subprocess.run([str(CHROMIUM), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def browser_status(page: Path, tmp: Path) -> dict:
+    """The verdict the page's own script wrote into <body> after load."""
+    dom = chromium("--virtual-time-budget=10000", "--dump-dom", page.resolve().as_uri(), tmp=tmp).stdout
+    body = re.search(r"<body([^>]*)>", dom)
+    assert body, f"no <body> in the dumped DOM: {dom[:300]!r}"
+    return dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1)))
+
+
+def test_report_renders_in_chromium(report_dir, tmp_path):
+    page = report_dir / "report.html"
+    text = page.read_text()
+    n_img = text.count("<img ")
+    summary = json.loads((report_dir / "qa.json").read_text())
+    assert n_img == summary["images"] >= 21
+    status = browser_status(page, tmp_path)
+    assert status == {"report-status": "ok", "images-total": str(n_img), "images-broken": "0",
+                      "script-errors": "0"}
+    shot = tmp_path / "report.png"
+    chromium("--window-size=1200,3000", f"--screenshot={shot}", page.resolve().as_uri(), tmp=tmp_path)
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 10_000
+
+
+def test_browser_check_catches_a_broken_image_and_a_script_error(report_dir, tmp_path):
+    text = (report_dir / "report.html").read_text()
+    broken = re.sub(r'src="data:image/png;base64,[^"]*"', 'src="data:image/png;base64,AAAA"', text, count=1)
+    broken = broken.replace("</body>", "<script>no_such_function();</script></body>")
+    page = tmp_path / "broken.html"
+    page.write_text(broken)
+    status = browser_status(page, tmp_path)
+    assert status["report-status"] == "failed"
+    assert status["images-broken"] == "1" and status["script-errors"] == "1"
+
+
+def test_report_is_self_contained(report_dir):
+    text = (report_dir / "report.html").read_text()
+    refs = re.findall(r'(?:src|href)="([^"]*)"', text)
+    assert refs and all(r.startswith(("data:image/png;base64,", "#")) for r in refs)
+    assert "http://" not in text and "https://" not in text and "<link" not in text
+
+
+def test_every_family_has_its_figures(report_dir):
+    fits = json.loads((report_dir / "qa.json").read_text())["fits"]
+    assert {k: v["renderer"] for k, v in fits.items()} == {
+        "aero/downwind": "aero", "aero/upwind": "aero", "foil/daggerboard": "foil", "foil/rudder": "foil",
+        "hull": "hull", "surface/bem-sails": "surface", "twist": "twist"}
+    titles = {k: " | ".join(v["figures"]) for k, v in fits.items()}
+    assert "Fig. 5-6" in titles["aero/upwind"] and "Fig. 7" in titles["aero/upwind"]
+    assert "Fig. 10-11" in titles["foil/rudder"] and "Fig. 15" in titles["hull"]
+    assert "CV error of every candidate" in titles["surface/bem-sails"]
+    assert all(not v["missing"] for v in fits.values())
+
+
+def test_twist_section_shows_lattice_loading_lines_and_published_rates(demo_build, report_dir):
+    pack = load_pack(demo_build)
+    page = (report_dir / "report.html").read_text()
+    sec = json.loads((report_dir / "qa.json").read_text())["fits"]["twist"]
+    assert sec["renderer"] == "twist" and not sec["missing"]
+    titles = " | ".join(sec["figures"])
+    assert "lattice" in titles and "loading" in titles and "cdi and vce" in titles
+    qa = pack.qa("twist")
+    t = np.array([p["twist_deg"] for p in qa["points"]])
+    vce = np.array([p["vce"] for p in qa["points"]])
+    slope, intercept = np.polyfit(t, vce, 1)  # the line, refitted independently
+    r = vce - (intercept + slope * t)
+    assert sec["metrics"]["vce"]["r2"] == pytest.approx(1 - np.sum(r ** 2) / np.sum((vce - vce.mean()) ** 2),
+                                                        rel=1e-6)
+    published = qa["published_nacra17"]["dvce_dtwist_per_deg"]
+    assert f"{published:.4g}" in page and f"{qa['rates']['dvce_dtwist_per_deg']:.4g}" in page
+
+
+def test_fit_statistics_match_the_raw_data(demo_build, report_dir):
+    """R², RMSE, max error recomputed from the input tables and the pack readers (not the QA documents)."""
+    pack = load_pack(demo_build)
+    fits = json.loads((report_dir / "qa.json").read_text())["fits"]
+    rho = pack.boat["rho_water_kgm3"]
+    t = pack.table("foil-rudder").to_pydict()
+    u, lw, pt, fly = (np.asarray(t[c], float) for c in ("u_mps", "leeway_deg", "pitch_deg", "fly_mm"))
+    measured = np.asarray(t["lift_n"], float) / (0.5 * rho * u ** 2)  # eq. 17
+    fitted = pack.foil("rudder").force_areas(u, lw, pt, fly).al_m2
+    r = measured - fitted
+    m = fits["foil/rudder"]["metrics"]["al_m2"]
+    assert m["n"] == len(u)
+    assert m["r2"] == pytest.approx(1 - np.sum(r ** 2) / np.sum((measured - measured.mean()) ** 2), rel=1e-9)
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(r ** 2)), rel=1e-9)
+    assert m["max_abs_error"] == pytest.approx(np.max(np.abs(r)), rel=1e-9)
+    assert m["cv_rmse"] > m["rmse"]  # held-out error of a least-squares fit exceeds its in-sample error
+
+    h = pack.table("hull").to_pydict()
+    res = np.asarray(h["resistance_n"], float)
+    fit_h = pack.hull().resistance_n(np.asarray(h["u_mps"], float), np.asarray(h["buoyancy_m3"], float))
+    mh = fits["hull"]["metrics"]["resistance_n"]
+    assert mh["max_abs_error"] == pytest.approx(np.max(np.abs(res - fit_h)), abs=1e-9)
+    assert mh["max_abs_error"] < 1e-6 * res.max()  # the spline interpolates the CFD points (Fig. 15)
+
+    outliers = {(o["case_id"], o["quantity"]) for o in fits["foil/daggerboard"]["outliers"]}
+    assert outliers == {(o["case_id"], o["quantity"]) for o in pack.qa("foil/daggerboard")["outliers"]}
+    excluded = {e["case_id"] for e in fits["foil/rudder"]["exclusions"]}
+    assert excluded == {e["case_id"] for e in pack.meta["exclusions"] if e["path"] == "cfd/rudder.csv"}
+
+
+def test_summary_shows_missing_stages_gates_and_synthetic(tmp_path):
+    root = copy_demo(tmp_path / "raw")
+    toml = root / "campaign.toml"
+    toml.write_text(toml.read_text() + '\n[qa]\nmin_r2 = 0.9985\non_fail = "warn"\n')
+    out, result = build_campaign(root, out_dir=tmp_path / "pack", stages=("foils",))
+    page, summary = build_report(load_pack(out))
+    assert summary["synthetic"] is True and "SYNTHETIC DATA" in page
+    assert summary["missing"]["hull"] == "not selected for this build"
+    assert "not selected for this build" in page
+    warned = {(g["model"], g["figure"]) for g in summary["gates"]["warned"]}
+    expected = {(g["model"], g["figure"]) for g in result.gates if g["status"] == "failed"}
+    assert warned == expected != set()
+    for g in summary["gates"]["warned"]:
+        assert g["value"] < 0.9985 and g["gate"] == "min_r2"
+    for model, figure in warned:
+        assert f"{model}: {figure} = " in page  # the message names the fit and the figure
+    assert summary["gates"]["failed"] == [] and summary["gates"]["passed"] > 0
+
+
+def test_unknown_and_incomplete_qa_documents_degrade(demo_build, tmp_path):
+    pack = load_pack(demo_build)
+    files = {k: v for k, v in pack._files.items() if k != "manifest.json"}
+    meta = json.loads(files["pack.json"])
+    aero = json.loads(files["qa/aero-upwind.json"])
+    del aero["drag_polar"]
+    files["qa/aero-upwind.json"] = canonical_json(aero)
+    foil = json.loads(files["qa/foil-rudder.json"])
+    del foil["cases"]
+    files["qa/foil-rudder.json"] = canonical_json(foil)
+    files["qa/mystery.json"] = canonical_json({"sweep": {"x": [0.0, 1.0, 2.0, 3.0], "y": [0.0, 1.0, 4.0, 9.0]},
+                                               "fit": {"r2": 0.5}})
+    meta["qa"].append({"key": "mystery", "file": "qa/mystery.json"})
+    # only three QA documents kept (the others' models stay): faster, and models without QA get listed
+    dropped = [q for q in meta["qa"] if q["key"] not in ("aero/upwind", "foil/rudder", "mystery")]
+    meta["qa"] = [q for q in meta["qa"] if q not in dropped]
+    for q in dropped:
+        del files[q["file"]]
+    files["pack.json"] = canonical_json(meta)
+    files["manifest.json"] = manifest_for(files)
+    write_folder(files, tmp_path / "odd")
+    page, summary = build_report(load_pack(tmp_path / "odd"))
+    fits = summary["fits"]
+    assert sorted(fits) == ["aero/upwind", "foil/rudder", "mystery"]
+    assert "models without a QA document: aero/downwind, foil/daggerboard, hull, surface/bem-sails" in page
+    assert "drag_polar (Fig. 7)" in fits["aero/upwind"]["missing"]
+    assert any("Fig. 5-6" in t for t in fits["aero/upwind"]["figures"])  # the rest is still drawn
+    assert fits["foil/rudder"]["renderer"] == "generic" and "'cases'" in fits["foil/rudder"]["missing"][0]
+    assert fits["mystery"]["renderer"] == "generic" and fits["mystery"]["figures"]
+    assert fits["mystery"]["metrics"]["fit/r2"]["r2"] == 0.5
+    assert "not in this QA document: drag_polar" in page
+
+
+def test_report_cli_reads_an_archive_and_never_writes_into_the_pack(tmp_path):
+    out, result = build_campaign(copy_demo(tmp_path / "raw"), out_dir=tmp_path / "pack", stages=("hull",))
+    archive = tmp_path / "pack.zip"
+    archive.write_bytes(archive_bytes(result.files))
+    done = run_cli("report", str(archive), "--out", str(tmp_path / "rep"))
+    assert done.returncode == 0, done.stderr
+    page, summary = build_report(load_pack(out))  # the folder, in this process: the same bytes
+    assert (tmp_path / "rep" / "report.html").read_text() == page
+    assert (tmp_path / "rep" / "qa.json").read_bytes() == canonical_json(summary)
+    refused = run_cli("report", str(out), "--out", str(out))
+    assert refused.returncode == 1 and "a report cannot go into (or replace) a pack folder" in refused.stderr
+    assert "Traceback" not in refused.stderr
+    load_pack(out)  # still intact
