@@ -1,7 +1,8 @@
 """The ``coefpack`` command.
 
 Exit status: 0 success, 1 bad data or a failed check (the message names the
-file, line and column, no traceback), 2 wrong usage.
+file, line and column, no traceback), 2 wrong usage; ``coefpack diff`` also
+exits 3 when the two packs differ (0 means the same).
 """
 
 from __future__ import annotations

@@ -33,11 +33,18 @@ def fit_statistics(qa_doc: dict) -> tuple[list, list]:
     return r2, outliers
 
 
-def _settings_for(qa_cfg: dict, model: str) -> dict:
+def _settings_for(qa_cfg: dict, model: str, where: str) -> dict:
+    """Gate settings for one statistic: the global ones, then every matching ``[[qa.gate]]`` in
+    file order (a gate matches a model or a family, ``foil`` for ``foil/rudder``, and, with
+    ``figure``, only the statistics at or below that path, ``fit/al_m2`` for ``fit/al_m2/r2``)."""
     settings = {k: qa_cfg[k] for k in ("min_r2", "max_outliers", "on_fail") if k in qa_cfg}
     for gate in qa_cfg.get("gate", []):
-        if gate["model"] == model or model.startswith(gate["model"] + "/"):
-            settings.update({k: v for k, v in gate.items() if k != "model"})
+        if not (gate["model"] == model or model.startswith(gate["model"] + "/")):
+            continue
+        figure = gate.get("figure")
+        if figure is not None and not (where == figure or where.startswith(figure.rstrip("/") + "/")):
+            continue
+        settings.update({k: v for k, v in gate.items() if k not in ("model", "figure")})
     settings.setdefault("on_fail", "error")
     return settings
 
@@ -50,17 +57,18 @@ def apply_gates(cfg, outputs: dict) -> list[dict]:
     verdicts = []
     for label in sorted(outputs):
         for key, doc in sorted(outputs[label].qa.items()):
-            s = _settings_for(qa_cfg, key)
             r2, outliers = fit_statistics(doc)
-            if "min_r2" in s:
-                for where, value in r2:
+            for where, value in r2:
+                s = _settings_for(qa_cfg, key, where)
+                if "min_r2" in s:
                     ok = value >= s["min_r2"]
                     verdicts.append({"model": key, "figure": where, "gate": "min_r2", "limit": s["min_r2"],
                                      "value": value, "status": "passed" if ok else "failed",
                                      "on_fail": s["on_fail"],
                                      "message": f"{key}: {where} = {value:.4f} below min_r2 = {s['min_r2']}"})
-            if "max_outliers" in s:
-                for where, count in outliers:
+            for where, count in outliers:
+                s = _settings_for(qa_cfg, key, where)
+                if "max_outliers" in s:
                     ok = count <= s["max_outliers"]
                     verdicts.append({"model": key, "figure": where, "gate": "max_outliers",
                                      "limit": s["max_outliers"], "value": count,

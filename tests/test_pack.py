@@ -17,7 +17,7 @@ from coefpack.pipeline.pack.format import canonical_json, sha256_hex
 from coefpack.pipeline.pack.verify import verify_folder
 from coefpack.pipeline.pack.writer import archive_bytes, manifest_for
 
-from conftest import CAMPAIGN_TOML, ROOT, run_blocked, run_cli, tree_digest, write_campaign
+from conftest import CAMPAIGN_TOML, DEMO, ROOT, run_blocked, run_cli, tree_digest, write_campaign
 
 BOAT_AND_TABLES = CAMPAIGN_TOML.split("[windtunnel]")[0]
 
@@ -173,3 +173,16 @@ def test_interrupted_install_leaves_previous_pack(tmp_path, small_pack, monkeypa
         writer.write_atomic({"pack.json": b"{}"}, small_pack, verify=fail)
     assert tree_digest(small_pack) == before
     assert not [p for p in small_pack.parent.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def test_a_build_never_replaces_a_release(tmp_path, mini_campaign):
+    from coefpack.pipeline.report.release import release
+
+    build, _ = build_campaign(mini_campaign, out_dir=tmp_path / "b", stages=())
+    released = release(build, "1.0.0", releases_dir=tmp_path / "rel")
+    before = tree_digest(tmp_path / "rel")
+    for target in (released, tmp_path / "fits" / "releases" / "mini" / "2.0.0"):
+        result = run_cli("build", str(mini_campaign), "--out", str(target), "--no-cache")
+        assert result.returncode == 1 and "release" in result.stderr and "Traceback" not in result.stderr
+    assert tree_digest(tmp_path / "rel") == before and not (tmp_path / "fits").exists()
+

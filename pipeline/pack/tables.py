@@ -59,4 +59,7 @@ def content_sha256(table: pa.Table) -> str:
 
 
 def read_parquet(data: bytes) -> pa.Table:
-    return pq.read_table(io.BytesIO(data))
+    # One thread: pyarrow's reader pool, left running at interpreter exit, aborts the process
+    # ("terminate called without an active exception", status 134) in about nine runs of ten
+    # with pyarrow 26 on this platform; our tables are small, so threads buy nothing.
+    return pq.read_table(io.BytesIO(data), use_threads=False)
