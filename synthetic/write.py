@@ -527,6 +527,15 @@ def write_campaign_toml(out: Path) -> None:
         kv("vpp_origin_m", list(ac75.VPP_ORIGIN_M), "point the pack reports them about"),
         kv("reference_area_m2", ac75.REFERENCE_AREA_M2, "AC75 main + jib"),
         kv("reference_length_m", ac75.REFERENCE_LENGTH_M, "normalizes the moment coefficients"),
+        "",
+        "[qa]                               # sign-off gates: a failed one fails the build",
+        kv("min_r2", 0.98, "every R² a fit reports"),
+        f"{'max_outliers = 3':<34} # studentized residuals beyond 3 per fit",
+        "",
+        "[[qa.gate]]                        # the effective-span line is the one the VPP leans on",
+        kv("model", "aero"),
+        kv("figure", "drag_polar/fit"),
+        kv("min_r2", 0.985),
     ]
     _write_text(out / "campaign.toml", "\n".join(lines) + "\n")
 

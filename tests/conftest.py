@@ -137,3 +137,9 @@ def demo_build(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("demo")
     out, _ = build_campaign(DEMO, out_dir=root / "nacra17-demo", cache_dir=root / "cache")
     return out
+
+
+def with_qa(toml_text: str, qa_block: str) -> str:
+    """``toml_text`` with its ``[qa]`` gates (the last sections of the demo's campaign.toml) replaced."""
+    head = toml_text.split("\n[qa]", 1)[0].rstrip("\n")
+    return head + "\n\n" + qa_block.strip("\n") + "\n"

@@ -16,7 +16,7 @@ from coefpack.pipeline.report.html import esc
 from coefpack.pipeline.report.release import CHANGELOG, release
 from coefpack.pipeline.report.report import build_report
 
-from conftest import ROOT, run_cli, tree_digest
+from conftest import ROOT, run_cli, tree_digest, with_qa
 from test_diff import CHANGED_CASE, STAGES, perturb_case
 from test_report import copy_demo
 
@@ -97,7 +97,7 @@ def test_release_refusals_modify_nothing(builds, tmp_path):
     # a build whose QA gate failed with on_fail = "error" (build_campaign would not have written it)
     raw = copy_demo(tmp_path / "raw")
     toml = raw / "campaign.toml"
-    toml.write_text(toml.read_text() + "\n[qa]\nmin_r2 = 0.99999\n")
+    toml.write_text(with_qa(toml.read_text(), "[qa]\nmin_r2 = 0.99999\n"))
     result = Build(raw, stages=("foils",)).run()
     assert any(g["status"] == "failed" for g in result.gates)
     write_folder(result.files, tmp_path / "gated")

@@ -17,7 +17,7 @@ from coefpack.pipeline.pack.format import canonical_json
 from coefpack.pipeline.pack.writer import archive_bytes, manifest_for, write_folder
 from coefpack.pipeline.report.report import build_report, write_report
 
-from conftest import DEMO, run_cli
+from conftest import DEMO, run_cli, with_qa
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -148,7 +148,7 @@ def test_fit_statistics_match_the_raw_data(demo_build, report_dir):
 def test_summary_shows_missing_stages_gates_and_synthetic(tmp_path):
     root = copy_demo(tmp_path / "raw")
     toml = root / "campaign.toml"
-    toml.write_text(toml.read_text() + '\n[qa]\nmin_r2 = 0.9985\non_fail = "warn"\n')
+    toml.write_text(with_qa(toml.read_text(), '[qa]\nmin_r2 = 0.9985\non_fail = "warn"\n'))
     out, result = build_campaign(root, out_dir=tmp_path / "pack", stages=("foils",))
     page, summary = build_report(load_pack(out))
     assert summary["synthetic"] is True and "SYNTHETIC DATA" in page

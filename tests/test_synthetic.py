@@ -62,7 +62,9 @@ def test_csv_files_say_they_are_synthetic():
 # campaign.toml: the contract's example shape
 # --------------------------------------------------------------------------- #
 def test_campaign_toml_shape(config):
-    assert set(config) == {"campaign", "boat", "windtunnel", "foil", "hull", "sailplan", "sweep"}
+    assert set(config) == {"campaign", "boat", "windtunnel", "foil", "hull", "sailplan", "sweep", "qa"}
+    assert config["qa"] == {"min_r2": 0.98, "max_outliers": 3,
+                            "gate": [{"model": "aero", "figure": "drag_polar/fit", "min_r2": 0.985}]}
     assert config["campaign"] == {"name": "nacra17-demo", "title": "Nacra 17 demonstration campaign",
                                   "synthetic": True}
     assert config["boat"] == {"E_m": 2.5, "P_m": 8.7, "I_m": 6.6, "J_m": 1.8, "geometric_span_m": 9.86,
