@@ -169,6 +169,14 @@ class Columns:
             raise DataError(self.raw.path, f"{values[row]:g} must be positive",
                             line=int(self.raw.lines[row]), column=self.find(canonical))
 
+    def require_range(self, canonical: str, values: np.ndarray, lo: float, hi: float, what: str) -> None:
+        """Refuse values outside ``[lo, hi]``, naming the first such cell (``what`` says why the range)."""
+        bad = (values < lo) | (values > hi)
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise DataError(self.raw.path, f"{values[row]:g} is outside [{lo:g}, {hi:g}] ({what})",
+                            line=int(self.raw.lines[row]), column=self.find(canonical))
+
     def extra(self, used: set[str]) -> dict[str, np.ndarray]:
         """Columns the contract does not name: kept as text, ignored by the fits."""
         return {name: self.text(name) for name in self.raw.header if name not in used}

@@ -61,13 +61,15 @@ def read_windtunnel(path: str, data: bytes, rho_air_kgm3: float) -> Table:
     values = _numeric_block(cols, names, required=True)
     values.update(_numeric_block(cols, WT_OPTIONAL, required=False))
     used = _used(cols, names + WT_OPTIONAL) | {"sail_set", "point_id", "rho_kgm3"}
+    # One tack, measured from the bow: a typo here would silently widen the range the VPP trusts.
+    cols.require_range("awa_deg", values["awa_deg"], 0.0, 180.0, "apparent wind angle from the bow")
     if has_forces:
         cols.require_positive("aws_mps", values["aws_mps"])
         rho = cols.numeric("rho_kgm3", required=False)
         if rho is None:
             rho = np.full(len(cols.raw.rows), float(rho_air_kgm3))
         else:
-            cols.require_positive("rho_kgm3", rho)
+            cols.require_range("rho_kgm3", rho, 0.5, 2.0, "air density in kg/m^3")
         values["rho_kgm3"] = rho
     n = len(cols.raw.rows)
     sail_set = cols.text("sail_set") if "sail_set" in cols.raw.header else np.full(n, PurePosixPath(path).stem, dtype=object)
@@ -131,6 +133,8 @@ def read_sections(path: str, data: bytes) -> Table:
 def read_sweep(path: str, data: bytes, inputs, outputs) -> Table:
     cols = Columns(read_csv(path, data))
     values = _numeric_block(cols, tuple(inputs) + tuple(outputs), required=True)
+    if "awa_deg" in values:
+        cols.require_range("awa_deg", values["awa_deg"], 0.0, 180.0, "apparent wind angle from the bow")
     case_id = cols.identifiers("case_id", required=False)
     used = _used(cols, tuple(inputs) + tuple(outputs)) | {"case_id"}
     frame = ({"case_id": case_id} if case_id is not None else {}) | values | cols.extra(used)

@@ -437,7 +437,7 @@ def test_twist_rates_are_applied_linearly():
         np.testing.assert_allclose(out["cd"] - base["cd"], 8.62e-4 * twist, rtol=1e-10)
         np.testing.assert_allclose(out["vce"] - base["vce"], -2.42e-3 * twist, rtol=1e-10)
         np.testing.assert_allclose(out["dz_ce_m"], n17.S_G_M * -2.42e-3 * twist, rtol=1e-12)
-        for k in ("cl", "cs", "ml", "md", "ms"):
+        for k in ("cl", "cs", "ms"):  # md and ml move with the centre of effort (next test)
             assert np.array_equal(out[k], base[k]), k
     # The rates do not change the fitted curves.
     assert np.array_equal(m.coefficients(g)["cd"], model(1, "upwind").coefficients(g)["cd"])
@@ -505,3 +505,31 @@ def test_sailed_refuses_twist_outside_the_fitted_range():
         m.sailed(20.0, 1.0, 25.0)
     marked = m.sailed(20.0, 1.0, [10.0, 25.0], extrapolate=True)
     assert marked.extrapolated.tolist() == [False, True]
+
+
+def test_twist_moment_corrections_move_the_force_up_the_mast():
+    # eq. 15-16: twisting lowers the centre of effort by dz; the moments must equal the
+    # untwisted ones plus dz S x F, computed here in 3-D with the contract's sail axes.
+    rates = records.TwistRates(dcd_dtwist_per_deg=1.5e-3, dvce_dtwist_per_deg=-2e-3, dcd_dtwist_stderr=1e-5,
+                               dvce_dtwist_stderr=2e-5, cl_ref=1.5, awa_deg=17.0, r2_cd=0.99, r2_vce=0.99,
+                               twist_range_deg=(0.0, 20.0))
+    m = model(1, "upwind", twist=rates)
+    awa = np.array([15.0, 22.0, 35.0])
+    flat, tw = 0.8, 12.0
+    plain, twisted = m.sailed(awa, flat, 0.0), m.sailed(awa, flat, tw)
+    a = np.radians(awa)
+    d = np.stack([-np.cos(a), np.sin(a), 0 * a], -1)   # docs/raw-data.md: drag along the apparent wind
+    l = np.stack([np.sin(a), np.cos(a), 0 * a], -1)    # lift to leeward and forward
+    s = np.array([0.0, 0.0, 1.0])                      # up the mast
+    root_a = np.sqrt(m.reference_area_m2)
+
+    def vec(c, prefix):
+        return c[prefix + "d"][:, None] * d + c[prefix + "l"][:, None] * l + c[prefix + "s"][:, None] * s
+
+    dz = m.geometric_span_m * rates.dvce_dtwist_per_deg * tw
+    expected = vec(plain, "m") + dz / root_a * np.cross(s, vec(twisted, "c"))
+    np.testing.assert_allclose(vec(twisted, "m"), expected, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(twisted["dz_ce_m"], dz)
+    # md / cl moves exactly as vce does
+    np.testing.assert_allclose((twisted["md"] - plain["md"]) / twisted["cl"] * root_a / m.geometric_span_m,
+                               twisted["vce"] - plain["vce"], rtol=1e-12)

@@ -77,6 +77,16 @@ CSV_ERRORS = [
     ("duplicate header", "cfd/hull.csv", "case_id,u_mps,u_mps,buoyancy_m3,resistance_n\nh1,1,1,1,1\n", 1, "u_mps",
      "column appears twice"),
     ("sweep output missing", "bem/sails.csv", "awa_deg,m_tv,cfx\n20,0,0.3\n", 1, None, "'cmx' is missing"),
+    ("awa beyond 180", "windtunnel/upwind.csv", FILES["windtunnel/upwind.csv"].replace("p3,20,", "p3,200,"), 5,
+     "awa_deg", "200 is outside [0, 180]"),
+    ("negative awa", "windtunnel/upwind.csv", FILES["windtunnel/upwind.csv"].replace("p2,15,", "p2,-15,"), 4,
+     "awa_deg", "-15 is outside [0, 180]"),
+    ("awa in a sweep", "bem/sails.csv", "awa_deg,m_tv,cfx,cmx\n20,0,0.3,0.5\n-20,1,0.35,0.55\n", 3, "awa_deg",
+     "outside [0, 180]"),
+    ("water density for air", "windtunnel/upwind.csv",
+     FILES["windtunnel/upwind.csv"].replace("point_id,awa_deg,aws_mps,", "point_id,awa_deg,rho_kgm3,aws_mps,")
+     .replace("p1,10,", "p1,10,1.2,").replace("p2,15,", "p2,15,1000,").replace("p3,20,", "p3,20,1.2,"), 4,
+     "rho_kgm3", "1000 is outside [0.5, 2] (air density in kg/m^3)"),
 ]
 
 

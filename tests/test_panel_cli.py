@@ -103,3 +103,16 @@ def test_usage_error_exits_2(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["panel", str(CSV), "--awa-deg", "25", "--no-mirror", "--mirror-z-m", "1"])
     assert exc.value.code == 2
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--awa-deg", "nan"], "--awa-deg: must be finite, not nan"),
+    (["--awa-deg", "400"], "--awa-deg: must lie in [0, 180], not 400"),
+    (["--awa-deg", "25", "--cl", "inf"], "--cl: must be finite, not inf"),
+    (["--awa-deg", "25", "--twist-deg", "nan"], "--twist-deg: must be finite, not nan"),
+])
+def test_non_finite_or_out_of_range_arguments_are_usage_errors(capsys, argv, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["panel", str(CSV), *argv])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and message in err and "Traceback" not in err

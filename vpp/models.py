@@ -216,13 +216,9 @@ class PackSails:
         q = 0.5 * self.rho * aws**2
         col = lambda k: np.asarray(c[k], dtype=float).ravel()[:, None]  # noqa: E731
         force = (q * self.a_ref)[:, None] * (col("cd") * d + col("cl") * l_ + col("cs") * s)
+        # The reader's moments already hold eq. 15-16, the lowering of the centre of effort by twist
+        # (pipeline/pack/models/aero.py); adding dz_ce_m x F here again would count it twice.
         moment = (q * self.a_ref**1.5)[:, None] * (col("md") * d + col("ml") * l_ + col("ms") * s)
-        if "dz_ce_m" in c:
-            dz = col("dz_ce_m")[:, 0]
-        else:  # a reader without the lever: eq. 15-16 from the rate directly
-            dz = self.s_g * self.dvce_dtwist_per_deg * tw
-        # S x F with S = (0, 0, 1): the moment of the force moved by dz along the mast
-        moment = moment + dz[:, None] * np.stack([-force[:, 1], force[:, 0], np.zeros(len(dz))], -1)
         return force, moment
 
 

@@ -16,10 +16,13 @@ formulas. In short, at apparent wind angle ``AWA`` (deg):
       cd                  -> cd - CE cl**2 (1 - flat**2) + dcd/dtwist * twist
       vce                 -> vce + dvce/dtwist * twist
       dz_ce_m             =  S_G * dvce/dtwist * twist     (lever of eq. 15-16)
+      md                  -> md + cl dz_ce_m / sqrt(A_ref)  (cl, cd as sailed)
+      ml                  -> ml - cd dz_ce_m / sqrt(A_ref)
 
-  The moments are the flat-scaled tunnel moments; the lowering of the centre
-  of effort by twist enters the VPP through eq. 15-16 (``dz_ce_m``) in the
-  boat axes, so it is not also added to ``md``/``ml`` here.
+  The moment corrections are eq. 15-16 in the sail axes: the force moved by
+  ``dz_ce_m`` up the mast adds ``dz S x F`` (``S x D = -L``, ``S x L = D``),
+  so ``md / cl`` follows ``vce``. A consumer takes the moments as they are and
+  must not add the lever again; ``dz_ce_m`` is returned for plots and checks.
 """
 
 from __future__ import annotations
@@ -217,8 +220,15 @@ class AeroModel:
         # so flat = 1 returns the tunnel drag bit for bit.
         out["cd"] = wt["cd"] - self.ce * wt["cl"] ** 2 * (1.0 - fl ** 2)
         out["vce"] = wt["vce"]
+        dz = self.geometric_span_m * dvce * tw
         if twisted:
             out["cd"] = out["cd"] + dcd * tw
             out["vce"] = out["vce"] + dvce * tw
-        out["dz_ce_m"] = self.geometric_span_m * dvce * tw
+            # The moment corrections of eq. 15-16: the force moved by dz up the mast (S) adds
+            # dz S x F; in the sail axes S x D = -L and S x L = D, so md gains cl dz and ml
+            # loses cd dz (per sqrt(A_ref), the moments' extra length). md / cl then follows vce.
+            lever = dz / np.sqrt(self.reference_area_m2)
+            out["md"] = out["md"] + out["cl"] * lever
+            out["ml"] = out["ml"] - out["cd"] * lever
+        out["dz_ce_m"] = dz
         return numerics.Evaluation(out, mask)
