@@ -305,3 +305,24 @@ def test_dask_scheduler_gives_the_same_polar(demo_path, tmp_path):
         assert main(args + ["--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address]) == 0
     assert main(args + ["--out", str(tmp_path / "local"), "--workers", "1"]) == 0
     assert (tmp_path / "dask" / "polar.csv").read_bytes() == (tmp_path / "local" / "polar.csv").read_bytes()
+
+
+@pytest.mark.parametrize("side", [1, -1])
+def test_apparent_wind_is_the_vector_triangle_in_the_plane_normal_to_the_mast(side):
+    # Hand-computed eq. 14: boat at U along X, true wind from TWA off the heading (no leeway here),
+    # resolved in the heeled body frame; AWA and AWS taken normal to the mast (cross part x cos heel).
+    from coefpack.vpp import physics
+    from coefpack.vpp.boat import VARIABLES
+
+    boat, models = analytic_boat(), analytic_models(drive_n=200.0, side_n=100.0, height_m=5.0, k=5.0)
+    twa = np.array([40.0, 90.0, 140.0, 40.0])
+    u = np.array([3.0, 6.0, 9.0, 3.0])
+    heel = np.array([0.0, 0.0, 0.0, 20.0])
+    x = {k: np.zeros(4) for k in VARIABLES} | {"twa_deg": twa, "u_mps": u, "heel_deg": heel,
+                                               "flat": np.ones(4)}
+    out = physics.evaluate(models, boat, "upwind", 5.0, side, x)
+    w = out["tws_sail_mps"]
+    along = w * np.cos(np.radians(twa)) + u            # head wind component seen on board
+    cross = w * np.sin(np.radians(twa)) * np.cos(np.radians(heel))
+    np.testing.assert_allclose(out["awa_deg"], np.degrees(np.arctan2(cross, along)), rtol=1e-12)
+    np.testing.assert_allclose(out["aws_mps"], np.hypot(cross, along), rtol=1e-12)
