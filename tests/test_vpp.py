@@ -326,3 +326,18 @@ def test_apparent_wind_is_the_vector_triangle_in_the_plane_normal_to_the_mast(si
     cross = w * np.sin(np.radians(twa)) * np.cos(np.radians(heel))
     np.testing.assert_allclose(out["awa_deg"], np.degrees(np.arctan2(cross, along)), rtol=1e-12)
     np.testing.assert_allclose(out["aws_mps"], np.hypot(cross, along), rtol=1e-12)
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["--tws-kts", "10", "--twa-deg", "0"], "--twa-deg: must lie in (0, 180], not 0"),
+    (["--tws-kts", "10", "--twa-deg", "nan"], "--twa-deg: must lie in (0, 180], not nan"),
+    (["--tws-kts", "-3", "--vmg"], "--tws-kts: must lie in (0, 100], not -3"),
+])
+def test_head_to_wind_calm_and_non_finite_arguments_are_usage_errors(capsys, tmp_path, argv, message):
+    from coefpack.pipeline.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["vpp", str(tmp_path), "--boat", str(default_boat_path()), "--out", str(tmp_path / "o"), *argv])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()

@@ -22,14 +22,31 @@ from pathlib import Path
 from .errors import VppError
 
 
+def _angle_or_speed(lo: float, hi: float, lo_open: bool):
+    """argparse type: a finite float in ``(lo, hi]`` (``lo_open``) or ``[lo, hi]``; a usage error otherwise."""
+    import argparse
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, not {text}") from None
+        if not math.isfinite(value) or value > hi or value < lo or (lo_open and value == lo):
+            raise argparse.ArgumentTypeError(f"must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}], not {text}")
+        return value
+    return parse
+
+
 def add_parser(subparsers) -> None:
     """Register ``vpp`` on the ``coefpack`` command."""
     p = subparsers.add_parser("vpp", help="velocity prediction from a pack: polar, VMG, trim (docs/vpp.md)")
     p.add_argument("pack", type=Path, help="pack folder or archive")
     p.add_argument("--boat", type=Path, required=True, help="boat file (TOML, docs/vpp.md)")
-    p.add_argument("--tws-kts", type=float, nargs="+", required=True, metavar="TWS", help="true wind speeds, kts")
-    p.add_argument("--twa-deg", type=float, nargs="*", default=[], metavar="TWA",
-                   help="true wind angles of the speed polar, deg")
+    # Head to wind (TWA 0) has no equilibrium with drive from the sails; a calm has no polar.
+    p.add_argument("--tws-kts", type=_angle_or_speed(0.0, 100.0, True), nargs="+", required=True, metavar="TWS",
+                   help="true wind speeds, kts")
+    p.add_argument("--twa-deg", type=_angle_or_speed(0.0, 180.0, True), nargs="*", default=[], metavar="TWA",
+                   help="true wind angles of the speed polar, deg, in (0, 180]")
     p.add_argument("--vmg", action="store_true", help="also optimize VMG upwind and downwind (TWA free)")
     p.add_argument("--out", type=Path, default=Path("vpp-out"), help="output folder (default vpp-out/)")
     p.add_argument("--workers", type=int, default=None, help="worker processes (default: every core)")

@@ -58,7 +58,8 @@ def plot_polar(records, path, title: str = "") -> Path:
         ax.plot(th[lim], u[lim], "x", color=c, ms=5)
     ax.set_xlabel("TWA (deg); boat speed (kts) radial")
     ax.set_title(title or "Velocity polar (o flying, s hull in water, x at a model's validity bound)", fontsize=9)
-    ax.legend(loc="lower left", bbox_to_anchor=(0.85, 0.0), fontsize=8, title="TWS")
+    if ax.get_legend_handles_labels()[0]:  # nothing feasible: nothing to label
+        ax.legend(loc="lower left", bbox_to_anchor=(0.85, 0.0), fontsize=8, title="TWS")
     return _save(fig, Path(path))
 
 
