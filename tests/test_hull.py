@@ -216,3 +216,26 @@ def test_reader_still_evaluates_packs_of_the_plain_drag_area_form():
     doc["normalization"]["kind"] = "cubic-of-something"
     with pytest.raises(ValueError, match="unknown normalization 'cubic-of-something'"):
         HullModel.from_dict(doc)
+
+
+def test_extrapolation_continues_the_normalized_resistance_linearly():
+    # Far beyond the grid the cubic's end polynomials ran away (3e114 N at 40 m/s); the reader now
+    # continues ln(R/q) linearly from the nearest grid point: finite, marked, with matching gradients.
+    from coefpack import load_pack
+    from conftest import ROOT
+
+    hull = load_pack(ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0").hull()
+    lo, hi = hull.validity.lower, hull.validity.upper
+    u_top, v_top = hi
+    r = hull.resistance_n([u_top, 1.5 * u_top, 4 * u_top], v_top, extrapolate=True)
+    assert r.extrapolated.tolist() == [False, True, True] and np.all(np.isfinite(r))
+    assert r[1] < 10 * r[0] and r[2] < 1e3 * r[0]
+    v = hull.resistance_n(0.5 * (lo[0] + hi[0]), [v_top, 2 * v_top, 4 * v_top], extrapolate=True)
+    assert np.all(np.diff(v) > 0)  # still rising with buoyancy beyond the data
+    g = hull.resistance_gradient(1.5 * u_top, 2 * v_top, extrapolate=True)
+    h = 1e-6
+    fd_u = (hull.resistance_n(1.5 * u_top + h, 2 * v_top, extrapolate=True)
+            - hull.resistance_n(1.5 * u_top - h, 2 * v_top, extrapolate=True)) / (2 * h)
+    fd_v = (hull.resistance_n(1.5 * u_top, 2 * v_top + h, extrapolate=True)
+            - hull.resistance_n(1.5 * u_top, 2 * v_top - h, extrapolate=True)) / (2 * h)
+    np.testing.assert_allclose([g.dr_du_n_per_mps, g.dr_dbuoyancy_n_per_m3], [fd_u, fd_v], rtol=1e-5)

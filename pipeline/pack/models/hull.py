@@ -86,10 +86,21 @@ class HullModel:
         else:
             w, dw_dV = V ** self.buoyancy_exponent, self.buoyancy_exponent * V ** (self.buoyancy_exponent - 1.0)
         xy = np.column_stack([u, w])
-        if not gradient:
+        # Beyond the grid (only with extrapolate=True) the cubic's end polynomials run away
+        # (3e114 N at 4x the top speed); continue the normalized quantity linearly from the
+        # nearest grid point instead: a power law in V, an exponential trend in u.
+        lo = np.array([k[0] for k in self.spline.knots])
+        hi = np.array([k[-1] for k in self.spline.knots])
+        inside = np.clip(xy, lo, hi)
+        beyond = np.any(inside != xy)
+        if not gradient and not beyond:
             Q = self.spline.evaluate(xy)[:, 0]
             return (q_dyn * self._drag_area(Q),), shape, mask
-        q, J = self.spline.evaluate(xy, gradient=True)
+        q, J = self.spline.evaluate(inside, gradient=True)
+        if beyond:
+            q = q + np.einsum("nk,nk->n", J[:, 0, :], xy - inside)[:, None]
+        if not gradient:
+            return (q_dyn * self._drag_area(q[:, 0]),), shape, mask
         Q = self._drag_area(q[:, 0])
         R = q_dyn * Q
         # dQ/dq: Q for the log form, 1 for the plain drag area.
@@ -112,8 +123,8 @@ class HullModel:
             Buoyancy (displaced volume) carried by the hull, m^3.
         extrapolate : bool
             Outside the CFD grid raise :class:`numerics.OutOfRangeError`
-            (default) or evaluate the continued end polynomials and mark the
-            points.
+            (default) or continue the normalized resistance linearly from the
+            nearest grid point and mark the points.
 
         Returns
         -------
