@@ -15,11 +15,11 @@ image), else to the contract's water plane ``z = 0``.
 from __future__ import annotations
 
 import argparse
-import math
 import json
 import tomllib
 from pathlib import Path
 
+from coefpack.pipeline.cli import finite_float
 from coefpack.pipeline.errors import DataError
 
 DEFAULT_MIRROR_Z_M = 0.0  # docs/raw-data.md: z is measured up from the water plane
@@ -32,32 +32,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _finite(lo: float | None = None, hi: float | None = None):
-    """An argparse type: a finite float, optionally inside ``[lo, hi]`` (a usage error otherwise)."""
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, not {text}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, not {text}")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise argparse.ArgumentTypeError(f"must lie in [{lo:g}, {hi:g}], not {text}")
-        return value
-    return parse
-
-
 def add_parser(subparsers) -> None:
     """Register ``coefpack panel`` (called by coefpack.pipeline.cli)."""
     p = subparsers.add_parser("panel", help="vortex-lattice run on a sail plan (sections CSV or mesh)")
     p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
-    p.add_argument("--awa-deg", type=_finite(0.0, 180.0), required=True,
+    p.add_argument("--awa-deg", type=finite_float(0.0, 180.0), required=True,
                    help="apparent wind angle (deg); with --cl the starting guess")
-    p.add_argument("--cl", type=_finite(), dest="cl_target", help="solve the onset angle for this lift coefficient")
-    p.add_argument("--twist-deg", type=_finite(), default=0.0,
+    p.add_argument("--cl", type=finite_float(), dest="cl_target", help="solve the onset angle for this lift coefficient")
+    p.add_argument("--twist-deg", type=finite_float(), default=0.0,
                    help="twist every surface linearly, 0 at the foot to this much less incidence at the head")
     mirror = p.add_mutually_exclusive_group()
-    mirror.add_argument("--mirror-z-m", type=_finite(), help="height (m) of the image plane")
+    mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
     mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
     p.add_argument("--n-chord", type=_positive_int, default=10, help="panels chordwise per surface (10)")
     p.add_argument("--n-span", type=_positive_int, default=40, help="panels spanwise per surface (40)")

@@ -117,40 +117,37 @@ def _repeats(awa_list, rule):
     return np.asarray([a for a in awa_list for _ in range(rule(a))], dtype=float)
 
 
-def upwind_points():
-    """Coefficient-level samples of the upwind set plus tunnel conditions."""
-    rng = rng_for("upwind")
-    nz = NOISE["upwind"]
-    awa = _repeats(UPWIND_AWA, lambda a: 5 if a <= 25.0 else 4)
+def _sail_samples(name: str, awa_grid, repeats, rng) -> dict:
+    """Coefficient-level samples of one sail set: hand trims scatter cl and vce, the balance
+    adds noise to the drag, side force and moments. Draws in a fixed order (reproducible)."""
+    nz = NOISE[name]
+    awa = _repeats(awa_grid, repeats)
     n = awa.size
-    cl = n17.upwind_cl(awa) + rng.normal(0.0, nz["cl_trim"], n)
-    cd = n17.upwind_cd(awa, cl) + rng.normal(0.0, nz["cd_meas"], n)
-    cs = n17.upwind_cs(cl) + rng.normal(0.0, nz["cs_meas"], n)
-    vce = n17.upwind_vce(awa) + rng.normal(0.0, nz["vce_trim"], n)
-    md, ml, ms = n17.sail_moment_coefficients(awa, cd, cl, cs, vce * n17.S_G_M, n17.UPWIND["x_ce_m"])
-    md = md + rng.normal(0.0, nz["m_meas"], n)
-    ml = ml + rng.normal(0.0, nz["m_meas"], n)
-    ms = ms + rng.normal(0.0, nz["m_meas"], n)
-    aws = TUNNEL["aws_mps"] + rng.normal(0.0, TUNNEL["aws_std_mps"], n)
-    rho = (TUNNEL["rho_start_kgm3"] + TUNNEL["rho_drift_kgm3"] * np.arange(n) / max(n - 1, 1)
-           + rng.normal(0.0, TUNNEL["rho_std_kgm3"], n))
-    return {"awa": awa, "cl": cl, "cd": cd, "cs": cs, "md": md, "ml": ml, "ms": ms, "aws": aws, "rho": rho}
-
-
-def downwind_points():
-    rng = rng_for("downwind")
-    nz = NOISE["downwind"]
-    awa = _repeats(DOWNWIND_AWA, lambda a: 6 if 70.0 <= a <= 120.0 else 5)
-    n = awa.size
-    cl = n17.downwind_cl(awa) + rng.normal(0.0, nz["cl_trim"], n)
-    cd = n17.downwind_cd(awa, cl) + rng.normal(0.0, nz["cd_meas"], n)
-    cs = n17.downwind_cs(cl) + rng.normal(0.0, nz["cs_meas"], n)
-    vce = n17.downwind_vce(awa) + rng.normal(0.0, nz["vce_trim"], n)
-    md, ml, ms = n17.sail_moment_coefficients(awa, cd, cl, cs, vce * n17.S_G_M, n17.DOWNWIND["x_ce_m"])
+    cl = getattr(n17, f"{name}_cl")(awa) + rng.normal(0.0, nz["cl_trim"], n)
+    cd = getattr(n17, f"{name}_cd")(awa, cl) + rng.normal(0.0, nz["cd_meas"], n)
+    cs = getattr(n17, f"{name}_cs")(cl) + rng.normal(0.0, nz["cs_meas"], n)
+    vce = getattr(n17, f"{name}_vce")(awa) + rng.normal(0.0, nz["vce_trim"], n)
+    x_ce_m = getattr(n17, name.upper())["x_ce_m"]
+    md, ml, ms = n17.sail_moment_coefficients(awa, cd, cl, cs, vce * n17.S_G_M, x_ce_m)
     md = md + rng.normal(0.0, nz["m_meas"], n)
     ml = ml + rng.normal(0.0, nz["m_meas"], n)
     ms = ms + rng.normal(0.0, nz["m_meas"], n)
     return {"awa": awa, "cl": cl, "cd": cd, "cs": cs, "md": md, "ml": ml, "ms": ms}
+
+
+def upwind_points():
+    """Coefficient-level samples of the upwind set plus tunnel conditions."""
+    rng = rng_for("upwind")
+    out = _sail_samples("upwind", UPWIND_AWA, lambda a: 5 if a <= 25.0 else 4, rng)
+    n = out["awa"].size
+    aws = TUNNEL["aws_mps"] + rng.normal(0.0, TUNNEL["aws_std_mps"], n)
+    rho = (TUNNEL["rho_start_kgm3"] + TUNNEL["rho_drift_kgm3"] * np.arange(n) / max(n - 1, 1)
+           + rng.normal(0.0, TUNNEL["rho_std_kgm3"], n))
+    return out | {"aws": aws, "rho": rho}
+
+
+def downwind_points():
+    return _sail_samples("downwind", DOWNWIND_AWA, lambda a: 6 if 70.0 <= a <= 120.0 else 5, rng_for("downwind"))
 
 
 def write_windtunnel(out: Path) -> None:

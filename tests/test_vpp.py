@@ -330,7 +330,7 @@ def test_apparent_wind_is_the_vector_triangle_in_the_plane_normal_to_the_mast(si
 
 @pytest.mark.parametrize("argv,message", [
     (["--tws-kts", "10", "--twa-deg", "0"], "--twa-deg: must lie in (0, 180], not 0"),
-    (["--tws-kts", "10", "--twa-deg", "nan"], "--twa-deg: must lie in (0, 180], not nan"),
+    (["--tws-kts", "10", "--twa-deg", "nan"], "--twa-deg: must be finite, not nan"),
     (["--tws-kts", "-3", "--vmg"], "--tws-kts: must lie in (0, 100], not -3"),
 ])
 def test_head_to_wind_calm_and_non_finite_arguments_are_usage_errors(capsys, tmp_path, argv, message):

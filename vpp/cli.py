@@ -16,25 +16,11 @@ serve); infeasible points do not fail the run, they are marked and counted.
 from __future__ import annotations
 
 import csv
-import math
 from pathlib import Path
 
+from coefpack.pipeline.cli import finite_float
+
 from .errors import VppError
-
-
-def _angle_or_speed(lo: float, hi: float, lo_open: bool):
-    """argparse type: a finite float in ``(lo, hi]`` (``lo_open``) or ``[lo, hi]``; a usage error otherwise."""
-    import argparse
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, not {text}") from None
-        if not math.isfinite(value) or value > hi or value < lo or (lo_open and value == lo):
-            raise argparse.ArgumentTypeError(f"must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}], not {text}")
-        return value
-    return parse
 
 
 def add_parser(subparsers) -> None:
@@ -43,9 +29,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("pack", type=Path, help="pack folder or archive")
     p.add_argument("--boat", type=Path, required=True, help="boat file (TOML, docs/vpp.md)")
     # Head to wind (TWA 0) has no equilibrium with drive from the sails; a calm has no polar.
-    p.add_argument("--tws-kts", type=_angle_or_speed(0.0, 100.0, True), nargs="+", required=True, metavar="TWS",
+    p.add_argument("--tws-kts", type=finite_float(0.0, 100.0, lo_open=True), nargs="+", required=True, metavar="TWS",
                    help="true wind speeds, kts")
-    p.add_argument("--twa-deg", type=_angle_or_speed(0.0, 180.0, True), nargs="*", default=[], metavar="TWA",
+    p.add_argument("--twa-deg", type=finite_float(0.0, 180.0, lo_open=True), nargs="*", default=[], metavar="TWA",
                    help="true wind angles of the speed polar, deg, in (0, 180]")
     p.add_argument("--vmg", action="store_true", help="also optimize VMG upwind and downwind (TWA free)")
     p.add_argument("--out", type=Path, default=Path("vpp-out"), help="output folder (default vpp-out/)")
@@ -112,9 +98,6 @@ def run(args) -> int:
             raise VppError(f"{name} must be at least 1 (got {v})")
     if not args.twa_deg and not args.vmg:
         raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
-    bad = [t for t in list(args.tws_kts) + list(args.twa_deg) if not math.isfinite(t)]
-    if bad:
-        raise VppError(f"wind speeds and angles must be finite numbers (got {bad[0]})")
     boat = load_boat(args.boat)
     pack = load_pack(args.pack)
     models = models_from_pack(pack, boat)
