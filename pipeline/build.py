@@ -251,7 +251,7 @@ class Build:
             "format_version": FORMAT_VERSION,
             "pack_version": UNRELEASED_VERSION,
             "campaign": {"name": cfg.name, "title": cfg.title, "synthetic": cfg.synthetic},
-            "boat": {**asdict(cfg.boat), "reference_area_m2": cfg.boat.reference_area_m2},
+            "boat": cfg.boat.to_pack_dict(),
             "units": dict(sorted(units.items())),
             "models": [models[k][0] for k in sorted(models)],
             "qa": [qa[k][0] for k in sorted(qa)],

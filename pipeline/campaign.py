@@ -19,10 +19,12 @@ from pathlib import Path, PurePosixPath
 import jsonschema
 
 from .errors import DataError
-from .records import (BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailplanConfig,
+from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailplanConfig,
                       SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
+# The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
+RIG_SECTIONS = ("windtunnel", "sailplan")
 
 
 @lru_cache(maxsize=1)
@@ -136,11 +138,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
                             "below the upper", line=line(*keys))
         return lo, hi
 
-    c, b = doc["campaign"], doc["boat"]
-    boat = BoatConfig(E_m=b["E_m"], P_m=b["P_m"], I_m=b["I_m"], J_m=b["J_m"],
-                      geometric_span_m=b["geometric_span_m"],
-                      rho_air_kgm3=b.get("rho_air_kgm3", 1.25),
-                      rho_water_kgm3=b.get("rho_water_kgm3", 1000.0))
+    c = doc["campaign"]
+    boat = _boat(doc, source, text)
 
     windtunnel = None
     if "windtunnel" in doc:
@@ -185,6 +184,22 @@ def load_campaign_config(root: Path) -> CampaignConfig:
     return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,
                           windtunnel=windtunnel, foils=foils, hull=hull, sailplan=sailplan,
                           sweeps=tuple(sweeps), qa=doc.get("qa", {}))
+
+
+def _boat(doc: dict, source: str, text: str) -> BoatConfig:
+    """``[boat]``, optional: the rig all or nothing, and required by the sail stages."""
+    b = doc.get("boat", {})
+    given = [k for k in RIG_KEYS if k in b]
+    if given and len(given) != len(RIG_KEYS):
+        absent = [k for k in RIG_KEYS if k not in b]
+        raise DataError(source, f"[boat] gives {', '.join(given)} but not {', '.join(absent)}: "
+                        "the rig is given whole or not at all", line=_line_of_key(text, ("boat",)))
+    for section in RIG_SECTIONS:
+        if section in doc and not given:
+            raise DataError(source, f"[{section}] needs the rig in [boat] ({', '.join(RIG_KEYS)})",
+                            line=_line_of_key(text, (section,)))
+    densities = {k: b[k] for k in ("rho_air_kgm3", "rho_water_kgm3") if k in b}
+    return BoatConfig(**{k: b[k] for k in given}, **densities)
 
 
 def _unique(names: list[str], section: str, source: str, text: str) -> None:

@@ -8,7 +8,7 @@ point a user at the offending line.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -17,22 +17,43 @@ import pandas as pd
 # --------------------------------------------------------------------------- #
 # campaign.toml
 # --------------------------------------------------------------------------- #
+RIG_KEYS = ("E_m", "P_m", "I_m", "J_m", "geometric_span_m")
+
+
 @dataclass(frozen=True)
 class BoatConfig:
-    """``[boat]``: rig dimensions (seed 000 eq. 5) and fluid densities, SI."""
+    """``[boat]``: rig dimensions (seed 000 eq. 5) and fluid densities, SI.
 
-    E_m: float
-    P_m: float
-    I_m: float
-    J_m: float
-    geometric_span_m: float
+    The rig (:data:`RIG_KEYS`) is given all together or not at all: only the
+    sail stages need it, so a campaign of hull, foil or sweep data alone has
+    none (``has_rig`` is false) and keeps the default densities.
+    """
+
+    E_m: float | None = None
+    P_m: float | None = None
+    I_m: float | None = None
+    J_m: float | None = None
+    geometric_span_m: float | None = None
     rho_air_kgm3: float = 1.25
     rho_water_kgm3: float = 1000.0
 
     @property
-    def reference_area_m2(self) -> float:
-        """Full-scale reference sail area ``A_ref = 0.5 (E P + I J)`` (seed 000 eq. 5)."""
+    def has_rig(self) -> bool:
+        return self.E_m is not None
+
+    @property
+    def reference_area_m2(self) -> float | None:
+        """Full-scale reference sail area ``A_ref = 0.5 (E P + I J)`` (seed 000 eq. 5); ``None`` without a rig."""
+        if not self.has_rig:
+            return None
         return 0.5 * (self.E_m * self.P_m + self.I_m * self.J_m)
+
+    def to_pack_dict(self) -> dict:
+        """The pack's ``boat`` object: the keys the campaign gave (no nulls) and ``reference_area_m2``."""
+        doc = {k: v for k, v in asdict(self).items() if v is not None}
+        if self.has_rig:
+            doc["reference_area_m2"] = self.reference_area_m2
+        return doc
 
 
 @dataclass(frozen=True)
@@ -80,7 +101,7 @@ class CampaignConfig:
     name: str
     title: str
     synthetic: bool
-    boat: BoatConfig
+    boat: BoatConfig = field(default_factory=BoatConfig)
     windtunnel: WindtunnelConfig | None = None
     foils: tuple[FoilConfig, ...] = ()
     hull: HullConfig | None = None

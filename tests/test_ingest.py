@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from coefpack import load_pack
+from coefpack.pipeline.build import build_campaign
 from coefpack.pipeline.errors import DataError
 from coefpack.pipeline.ingest import ingest
 
-from conftest import CAMPAIGN_TOML, FILES, run_cli, tree_digest, write_campaign
+from conftest import CAMPAIGN_TOML, FILES, ROOT, run_cli, tree_digest, write_campaign
 
 BOAT_ONLY = CAMPAIGN_TOML.split("[windtunnel]")[0]
 
@@ -191,3 +194,28 @@ def test_bad_sail_plan_geometry_names_the_line(tmp_path, mini_campaign):
     result = run_cli("build", str(root), "--out", str(tmp_path / "fits" / "bad"), "--no-cache")
     assert result.returncode == 1 and "line 3" in result.stderr and "Traceback" not in result.stderr
     assert tree_digest(tmp_path / "fits") == before
+
+
+def test_campaign_of_one_stage_needs_no_boat(tmp_path):
+    """Issue 12 item 1: a hull-only campaign builds a pack of the hull alone; the rig is whole or absent."""
+    demo = ROOT / "raw_data" / "nacra17-demo"
+    folder = tmp_path / "hull-only"
+    (folder / "cfd").mkdir(parents=True)
+    shutil.copy(demo / "cfd" / "hull.csv", folder / "cfd" / "hull.csv")
+    head = '[campaign]\nname = "hull-only"\ntitle = "Hull only"\nsynthetic = true\n\n'
+    (folder / "campaign.toml").write_text(head + '[hull]\nfile = "cfd/hull.csv"\n')
+    c = ingest(folder)
+    assert not c.config.boat.has_rig and c.config.boat.reference_area_m2 is None
+    assert c.config.boat.rho_water_kgm3 == 1000.0
+    out, result = build_campaign(folder, out_dir=tmp_path / "pack")
+    pack = load_pack(out)
+    assert pack.models == ["hull"] and "reference_area_m2" not in pack.boat
+    assert set(pack.missing) >= {"aero", "twist", "foil", "surface"}
+
+    (folder / "campaign.toml").write_text(head + '[boat]\nE_m = 2.5\n\n[hull]\nfile = "cfd/hull.csv"\n')
+    with pytest.raises(DataError, match=r"line 6.*\[boat\] gives E_m but not P_m"):
+        ingest(folder)
+    (folder / "campaign.toml").write_text(head + '[windtunnel]\nfiles = ["cfd/hull.csv"]\nmodel_scale = 1.0\n'
+                                          'linear_awa_deg = [10.0, 25.0]\n')
+    with pytest.raises(DataError, match=r"line 6.*\[windtunnel\] needs the rig in \[boat\]"):
+        ingest(folder)
