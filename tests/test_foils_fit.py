@@ -10,7 +10,7 @@ import pytest
 from coefpack.pipeline import errors, ingest, records
 from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.pack.models.foil import FoilModel
-from coefpack.pipeline.stages import foils
+from coefpack.pipeline.stages import foil_regression, foils
 
 from coefpack.synthetic import nacra17 as n17
 from conftest import DEMO
@@ -173,7 +173,7 @@ def test_drag_nonnegativity_is_imposed_and_reported():
     assert cons and all(k["active"] for k in cons)
     assert doc["coefficients"]["AD0"]["bound_active"]
     beta = [doc["coefficients"][n]["estimate"] for n in foils.QUANTITIES[2].bracket]
-    qmin, _ = foils.quadratic_box_min(np.array(beta), (0.0, 4.5), (-2.0, 4.0))
+    qmin, _ = foil_regression.quadratic_box_min(np.array(beta), (0.0, 4.5), (-2.0, 4.0))
     assert qmin > -1e-9
     model = FoilModel.from_dict(doc)
     lw, pt = np.meshgrid(np.linspace(0, 4.5, 46), np.linspace(-2, 4, 61))
@@ -189,9 +189,9 @@ def test_quadratic_box_min_is_exact():
     lw, pt = np.meshgrid(np.linspace(-1, 3, 401), np.linspace(-2, 5, 401))
     for _ in range(30):
         beta = rng.normal(size=6)
-        X = foils.design_matrix(lw.ravel(), pt.ravel(), foils.QUANTITIES[2].terms)
+        X = foil_regression.design_matrix(lw.ravel(), pt.ravel(), foils.QUANTITIES[2].terms)
         brute = float(np.min(X @ beta))
-        exact, where = foils.quadratic_box_min(beta, (-1.0, 3.0), (-2.0, 5.0))
+        exact, where = foil_regression.quadratic_box_min(beta, (-1.0, 3.0), (-2.0, 5.0))
         assert exact <= brute + 1e-12
         assert exact == pytest.approx(brute, abs=1e-3 * max(1.0, abs(brute)))
         assert -1 <= where[0] <= 3 and -2 <= where[1] <= 5
