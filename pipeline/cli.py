@@ -21,7 +21,7 @@ log = logging.getLogger("coefpack")
 
 # Subcommands that live beside their subject (panel/, vpp/, the report) register
 # themselves through add_parser(subparsers); run(args) -> int does the work.
-PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli")
+PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design")
 
 
 def _build(args) -> int:

@@ -261,6 +261,24 @@ def foil_cases(name: str) -> dict:
             "lift": lift, "drag": drag, "side": side, "converged": converged}
 
 
+def foil_runs(name: str, cases: np.ndarray, *, seed: int) -> dict:
+    """New CFD runs of the demo foil ``name`` at ``cases`` (rows of u_mps, leeway_deg, pitch_deg, fly_mm).
+
+    The truth of the campaign (eq. 18-20 plus its model-form terms, no heel)
+    with the campaign's CFD noise, from a stream of its own (``seed``): what
+    the CFD team would send back for cases a design asked for.
+    """
+    rng = np.random.default_rng([n17.SEED, STREAM[name], 1000 + int(seed)])
+    u, lw, pt, fly = np.asarray(cases, dtype=float).T
+    al, ad, as_ = n17.foil_force_areas_true(n17.FOIL_PARAMS[name], n17.FOIL_FORM[name], u, lw, pt, fly, 0.0)
+    q = 0.5 * n17.RHO_WATER * u**2
+    out = {"case_id": [f"new-{i + 1:04d}" for i in range(u.size)], "u_mps": u, "leeway_deg": lw,
+           "pitch_deg": pt, "fly_mm": fly}
+    for column, area in (("lift_n", al), ("drag_n", ad), ("side_n", as_)):
+        out[column] = area * q * (1 + rng.normal(0.0, FOIL_NOISE["rel_std"], u.size))
+    return out
+
+
 def write_foil(out: Path, name: str) -> dict:
     c = foil_cases(name)
     rows = [(c["case_id"][i], c["u"][i], c["leeway"][i], c["pitch"][i], c["fly"][i], c["heel"][i],

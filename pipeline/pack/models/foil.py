@@ -60,6 +60,27 @@ class ForceAreaGradient(NamedTuple):
     d_dfly_m2_per_mm: np.ndarray
 
 
+class ForceAreasWithStd(NamedTuple):
+    """Force areas and their standard deviations from the regression's parameter covariance, m^2.
+
+    The standard deviation is that of the fitted mean (the regression's
+    uncertainty, first-order delta method), not of a new CFD run: it shrinks
+    as cases are added, which is what a design of new runs is judged by.
+    """
+
+    al_m2: np.ndarray
+    ad_m2: np.ndarray
+    as_m2: np.ndarray
+    al_m2_std: np.ndarray
+    ad_m2_std: np.ndarray
+    as_m2_std: np.ndarray
+
+    @property
+    def extrapolated(self) -> np.ndarray:
+        mask = getattr(self.al_m2, "extrapolated", None)
+        return np.zeros(np.shape(self.al_m2), dtype=bool) if mask is None else mask
+
+
 class _Term(NamedTuple):
     bracket: np.ndarray    # coefficient per term
     lw_pow: np.ndarray
@@ -94,6 +115,10 @@ class FoilModel:
         self.rho_water_kgm3 = float(ref["rho_water_kgm3"])
         self.coefficients: dict = {k: dict(v) for k, v in doc["coefficients"].items()}
         self.fit: dict = {k: dict(q["fit"]) for k, q in doc["quantities"].items()}
+        # Parameter covariance of each force area's regression (bracket terms, fly factor, speed
+        # exponent; the stage's s^2 (J^T W J)^-1): what with_std and covariance() propagate.
+        self._covariance = {k: (tuple(q["covariance_order"]), np.asarray(q["covariance"], dtype=float))
+                            for k, q in doc["quantities"].items()}
         self._terms = {}
         for key in _KEYS:
             q = doc["quantities"][key]
@@ -142,7 +167,8 @@ class FoilModel:
             bracket += c * lw_p[a] * pt_p[b]
         return bracket, 1.0 - t.f * fly / self.fly_ref_mm, np.exp(t.e * log_u)
 
-    def force_areas(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
+    def force_areas(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False,
+                    with_std: bool = False) -> ForceAreas | ForceAreasWithStd:
         """Lift, drag and spanwise force areas (eq. 18-20), m^2.
 
         Parameters
@@ -156,21 +182,64 @@ class FoilModel:
         extrapolate : bool
             Outside the validity range raise :class:`numerics.OutOfRangeError`
             (default) or evaluate and mark the points.
+        with_std : bool
+            Also return the standard deviation of each area from the
+            regression's parameter covariance (:meth:`covariance`).
 
         Returns
         -------
-        ForceAreas
-            ``(al_m2, ad_m2, as_m2)`` in the broadcast shape of the inputs;
-            FlaggedArrays with ``extrapolated`` when ``extrapolate=True``.
+        ForceAreas or ForceAreasWithStd
+            ``(al_m2, ad_m2, as_m2)`` (and ``al_m2_std, ad_m2_std, as_m2_std``)
+            in the broadcast shape of the inputs; FlaggedArrays with
+            ``extrapolated`` when ``extrapolate=True``.
         """
         pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
         parts = self._parts(pts)
-        out = []
+        values, stds = [], []
         for key in _KEYS:
             b, ff, sp = self._area(key, parts)
-            v = (b * ff * sp).reshape(shape)
-            out.append(numerics.FlaggedArray(v, mask.reshape(shape)) if extrapolate else v)
-        return ForceAreas(*out)
+            values.append(b * ff * sp)
+            if with_std:
+                J = self._parameter_jacobian(key, parts)
+                cov = self._covariance[key][1]
+                stds.append(np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", J, cov, J), 0.0)))
+        out = [(numerics.FlaggedArray(v.reshape(shape), mask.reshape(shape)) if extrapolate else v.reshape(shape))
+               for v in values + stds]
+        return ForceAreasWithStd(*out) if with_std else ForceAreas(*out)
+
+    def covariance(self, quantity: str) -> tuple[tuple[str, ...], np.ndarray]:
+        """Parameter names and covariance matrix of one force area's regression (eq. 18, 19 or 20).
+
+        The order is the bracket coefficients, then the fly factor and the
+        speed exponent (``coefficients[name]["stderr"]`` is the square root
+        of the diagonal). Parameters of one force area are correlated; the
+        three areas were fitted separately and are independent of each other.
+        """
+        if quantity not in _KEYS:
+            raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
+        names, cov = self._covariance[quantity]
+        return names, cov.copy()
+
+    def _parameter_jacobian(self, key: str, parts) -> np.ndarray:
+        """d area / d (bracket coefficients..., f, e) per point, in the covariance's order."""
+        t = self._terms[key]
+        lw_p, pt_p, fly, log_u = parts
+        b, ff, sp = self._area(key, parts)
+        cols = [lw_p[a] * pt_p[c] * ff * sp for a, c in zip(t.lw_pow, t.pitch_pow)]
+        cols += [-fly / self.fly_ref_mm * sp * b, log_u * b * ff * sp]
+        return np.stack(cols, axis=-1)
+
+    def parameter_jacobian(self, quantity: str, u_mps, leeway_deg, pitch_deg, fly_mm, *,
+                           extrapolate: bool = False) -> np.ndarray:
+        """d area / d parameter, shape ``(n_points, n_parameters)`` in :meth:`covariance`'s order.
+
+        What a design of new runs needs: a run at these inputs adds
+        ``J^T J / sigma^2`` to the regression's information.
+        """
+        if quantity not in _KEYS:
+            raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
+        pts, _, _ = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
+        return self._parameter_jacobian(quantity, self._parts(pts))
 
     def forces_n(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
         """Lift, drag and spanwise forces ``0.5 rho u^2 A`` (eq. 17), N, as a ForceAreas tuple."""
