@@ -1,6 +1,10 @@
 """Run every benchmark and record the figures with a description of the machine.
 
-    python bench/run.py --out bench/results.json      (what `make bench` does)
+    python bench/run.py          (what `make bench` does)
+
+The figures belong to the machine that made them, so they are written to
+``bench/results/<machine>.json`` (the CPU model, BLAS kernel and core count
+in the name), never to one file that reads as if it held for every machine.
 
 Each ``bench/bench_<area>.py`` has ``run() -> dict`` of JSON-able figures.
 The build itself is timed here: `make fits` from clean (a fresh output and
@@ -58,6 +62,15 @@ def machine() -> dict:
             "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE")}
 
 
+def machine_slug(desc: dict) -> str:
+    """A file name that says which machine: CPU model, BLAS kernel, cores (``intel-xeon-processor-skylakex-2c``)."""
+    import re
+
+    kernel = next((b.get("architecture") for b in desc.get("blas", []) if b.get("architecture")), "")
+    words = re.sub(r"\(r\)|\(tm\)|cpu|@.*$", " ", f"{desc['cpu']} {kernel}".lower())
+    return "-".join(re.findall(r"[a-z0-9.]+", words)) + f"-{desc['cores']}c"
+
+
 def _median_seconds(fn, repeat: int) -> float:
     times = []
     for _ in range(repeat):
@@ -92,11 +105,14 @@ def bench_build() -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results.json")
+    parser.add_argument("--out", type=Path, help="results file (default bench/results/<machine>.json)")
     parser.add_argument("--only", nargs="*", help="run only these areas (build, panel, aero, ...)")
     args = parser.parse_args()
 
     results = {"machine": machine(), "results": {}}
+    if args.out is None:
+        args.out = ROOT / "bench" / "results" / f"{machine_slug(results['machine'])}.json"
+        args.out.parent.mkdir(exist_ok=True)
     areas = {"build": bench_build}
     for path in sorted((ROOT / "bench").glob("bench_*.py")):
         spec = importlib.util.spec_from_file_location(path.stem, path)
