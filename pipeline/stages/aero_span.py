@@ -1,0 +1,217 @@
+"""Effective span and induced-drag factor from the drag polar (seed 000 sec. 4.3, eq. 6-8).
+
+Part of the aero stage (:mod:`coefpack.pipeline.stages.aero`); docs/aero.md sec. 3.
+
+Effective span (sec. 4.3, eq. 6-8)
+    A straight line ``cd = cd0 + k cl**2`` over the points inside
+    ``linear_awa_deg``. Scatter in the measured ``cl`` is of two kinds. Balance
+    noise in ``cl`` alone is an error in the regressor: it attenuates the
+    ordinary least-squares slope by ``var(x) / (var(x) + var(noise))``
+    (1.5 % on the demo's noise level, overstating ``S_E`` by 0.8 %). Trim
+    variation moves the point along its polar, the drag follows, and OLS on
+    the measured ``cl**2`` is then right. The estimator used holds in both
+    cases (a control function, the regression form of two-stage least
+    squares with AWA as the instrument)::
+
+        cd = cd0 + k cl_s**2 + k_t (cl**2 - cl_s**2)
+
+    with ``cl_s`` the smoothed lift at the measured angle (AWA is set by the
+    tunnel, not by the trimmer). ``k`` comes from the AWA-driven variation of
+    the lift only; ``k_t`` absorbs the drag's response to the trim scatter,
+    and ``trim_share = k_t / k`` says which kind of scatter the data hold
+    (1: trim, 0: balance noise). Deming regression would need the ratio of
+    the noise variances, which is not known and differs between the cases.
+    The standard error of ``k`` is the delete-one jackknife of the whole
+    estimator (smoother and line). Then ``S_E = sqrt(A_ref / (pi k))``
+    (eq. 6), ``CE = A_ref / (pi S_E**2) = k`` (eq. 7), ``S_E / S_G`` (eq. 8);
+    their errors by first-order propagation, ``se(S_E) = S_E se(k) / (2 k)``.
+    Linearity is reported as the slope of ``cl`` over AWA in the range and
+    its R**2, next to the R**2 of the drag line. A set with fewer than
+    ``MIN_SPAN_POINTS`` points (or fewer than three distinct angles) in the
+    range uses the span of the set with the most points there (seed 000
+    applies one ``S_E`` to all angles), and the model document names it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coefpack.pipeline import errors
+
+MIN_SPAN_POINTS = 5      # points in linear_awa_deg needed for an own effective-span fit
+MAX_SPAN_REL_STDERR = 0.5  # slope of cd over cl**2 with a larger relative error is not a measurement
+
+
+@dataclass(frozen=True)
+class SpanFit:
+    """Straight line ``cd = intercept + slope cl**2`` in the linear range, and eq. 6-8.
+
+    ``trim_share`` is the coefficient of the control term (see
+    :func:`fit_effective_span`) over the slope: near 1 when the scatter in
+    ``cl`` is trim variation that the drag follows along its polar, near 0
+    when it is balance noise in ``cl`` alone. ``ols_measured_slope`` is the
+    naive slope of ``cd`` on the measured ``cl**2``, kept for comparison.
+    """
+
+    slope: float
+    slope_stderr: float
+    intercept: float
+    intercept_stderr: float
+    r2: float
+    n_points: int
+    cl2_range: tuple
+    effective_span_m: float
+    effective_span_stderr_m: float
+    ce: float
+    ce_stderr: float
+    span_ratio: float
+    span_ratio_stderr: float
+    cl_slope_per_deg: float
+    cl_slope_stderr_per_deg: float
+    cl_r2: float
+    trim_share: float
+    trim_share_stderr: float
+    ols_measured_slope: float
+    residual_std: float
+    slope_stderr_ols: float
+    used: np.ndarray = field(repr=False, default=None)  # mask over the points given
+
+    def to_dict(self) -> dict:
+        return {k: (list(map(float, v)) if isinstance(v, tuple) else
+                    int(v) if k == "n_points" else float(v))
+                for k, v in self.__dict__.items() if k != "used"}
+
+
+def _ols(x: np.ndarray, y: np.ndarray):
+    """OLS ``y = x @ beta``: ``(beta, covariance, r2, residual std)``; ``x`` holds a constant column."""
+    n, p = x.shape
+    beta, *_ = np.linalg.lstsq(x, y, rcond=None)
+    res = y - x @ beta
+    s2 = float(res @ res) / max(n - p, 1)
+    cov = s2 * np.linalg.pinv(x.T @ x)
+    syy = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(res @ res) / syy if syy > 0 else 0.0
+    return beta, cov, r2, math.sqrt(s2)
+
+
+def _line(x: np.ndarray, y: np.ndarray):
+    """OLS ``y = a + b x``: ``(b, se_b, a, se_a, r2)``."""
+    beta, cov, r2, _ = _ols(np.column_stack([np.ones_like(x), x]), y)
+    return float(beta[1]), math.sqrt(cov[1, 1]), float(beta[0]), math.sqrt(cov[0, 0]), r2
+
+
+def span_points(awa_deg, linear_awa_deg) -> np.ndarray:
+    """Mask of the points inside ``linear_awa_deg`` (bounds included)."""
+    a = np.asarray(awa_deg, float)
+    lo, hi = sorted(map(float, linear_awa_deg))
+    return (a >= lo) & (a <= hi)
+
+
+def has_span_points(awa_deg, linear_awa_deg) -> bool:
+    """Whether a set has enough points in the linear range for its own span fit."""
+    a = np.asarray(awa_deg, float)[span_points(awa_deg, linear_awa_deg)]
+    return a.size >= MIN_SPAN_POINTS and np.unique(a).size >= 3
+
+
+def _jackknife_slopes(x_loo: np.ndarray, v_loo: np.ndarray, y: np.ndarray, control: bool) -> np.ndarray:
+    """Slope of each delete-one fit: row ``i`` of ``x_loo``/``v_loo`` is the regressor with point ``i`` out."""
+    m = x_loo.shape[0]
+    keep = 1.0 - np.eye(m)                                   # weight 0 for the deleted point
+    cols = [np.ones_like(x_loo), x_loo] + ([v_loo] if control else [])
+    xs = np.stack(cols, axis=-1)                             # (m, m, k)
+    xtx = np.einsum("ij,ijk,ijl->ikl", keep, xs, xs)
+    xty = np.einsum("ij,ijk,j->ik", keep, xs, y)
+    return np.linalg.solve(xtx, xty[..., None])[:, 1, 0]
+
+
+def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, reference_area_m2: float,
+                       geometric_span_m: float, model: str = "aero", cl_loo=None) -> SpanFit:
+    """Effective span from the drag over lift-squared line (seed 000 eq. 6-8).
+
+    Parameters
+    ----------
+    awa_deg : array_like
+        Angles of the (outlier-free, reference-trim) points, deg.
+    cl : array_like
+        Measured lift coefficients: the control term ``cl**2 - cl_s**2`` and
+        the linearity check ``dcl/dAWA``.
+    cl_smoothed : array_like
+        Smoothed lift ``cl_s`` at the same angles: the regressor of the slope
+        (see the module docstring: balance noise in the measured ``cl`` would
+        attenuate it).
+    cd : array_like
+        Measured drag coefficients: the response.
+    linear_awa_deg : (float, float)
+        AWA range of linear lift, deg.
+    reference_area_m2, geometric_span_m : float
+        ``A_ref`` (m^2) and ``S_G`` (m), full scale.
+    cl_loo : ndarray, optional
+        Smoothed lift at every point given with each point inside the range
+        left out in turn, shape ``(n_inside, n)`` (:meth:`SmoothFit.leave_one_out`).
+        With it the slope's standard error is the delete-one jackknife of the
+        whole estimator (smoother and line), which also holds when the scatter
+        is balance noise in ``cl`` (then the OLS error ignores the error of the
+        smoothed regressor and is 25 % too small); without it, the OLS error.
+
+    Returns
+    -------
+    SpanFit
+
+    Raises
+    ------
+    errors.FitError
+        Too few points in the range, no spread in ``cl**2``, a non-positive
+        slope, or a slope not determined to ``MAX_SPAN_REL_STDERR``.
+    """
+    a = np.asarray(awa_deg, float)
+    inside = span_points(a, linear_awa_deg)
+    lo, hi = sorted(map(float, linear_awa_deg))
+    if not has_span_points(a, linear_awa_deg):
+        raise errors.FitError(model, f"effective span: {int(inside.sum())} point(s) at "
+                                     f"{np.unique(a[inside]).size} angle(s) in linear_awa_deg "
+                                     f"[{lo:g}, {hi:g}]; at least {MIN_SPAN_POINTS} points at 3 angles needed")
+    x = np.asarray(cl_smoothed, float)[inside] ** 2
+    v = np.asarray(cl, float)[inside] ** 2 - x
+    y = np.asarray(cd, float)[inside]
+    spread = float(np.ptp(x))
+    if spread <= 1e-6 * max(1.0, float(np.max(np.abs(x)))):
+        raise errors.FitError(model, f"effective span: no spread in cl**2 over linear_awa_deg "
+                                     f"[{lo:g}, {hi:g}] (cl**2 = {x.mean():.4g} throughout): "
+                                     f"the slope of cd over cl**2 is undetermined")
+    # Control function: the drag's response to the trim scatter in cl (v) is estimated
+    # alongside, so the slope comes from the AWA-driven variation of cl alone (x) and the
+    # residual is only the balance noise of cd. Without scatter in cl there is nothing to control.
+    control = float(np.ptp(v)) > 1e-9 * max(1.0, float(np.max(x)))
+    design = np.column_stack([np.ones_like(x), x, v] if control else [np.ones_like(x), x])
+    beta, cov, r2, res_std = _ols(design, y)
+    slope, se_k = float(beta[1]), math.sqrt(cov[1, 1])
+    se_ols = se_k
+    icpt, se_a = float(beta[0]), math.sqrt(cov[0, 0])
+    share = float(beta[2]) / slope if control and slope > 0 else 0.0
+    share_se = math.sqrt(cov[2, 2]) / abs(slope) if control and slope != 0 else 0.0
+    naive, *_ = _line(np.asarray(cl, float)[inside] ** 2, y)
+    if cl_loo is not None:
+        loo = np.asarray(cl_loo, float)[:, inside]
+        x_loo = loo ** 2
+        v_loo = np.asarray(cl, float)[inside][None, :] ** 2 - x_loo
+        jack = _jackknife_slopes(x_loo, v_loo, y, control)
+        m = jack.size
+        se_k = math.sqrt((m - 1) / m * float(np.sum((jack - jack.mean()) ** 2)))
+    if slope <= 0:
+        raise errors.FitError(model, f"effective span: the slope of cd over cl**2 in linear_awa_deg "
+                                     f"[{lo:g}, {hi:g}] is {slope:.4g} <= 0 (drag must grow with lift); "
+                                     f"check the drag sign and the range")
+    if se_k > MAX_SPAN_REL_STDERR * slope:
+        raise errors.FitError(model, f"effective span: slope of cd over cl**2 = {slope:.4g} +- {se_k:.2g} "
+                                     f"is not determined (relative error above {MAX_SPAN_REL_STDERR:g}); "
+                                     f"too little spread in cl**2 over [{lo:g}, {hi:g}]")
+    span = math.sqrt(reference_area_m2 / (math.pi * slope))      # eq. 6
+    span_se = span * se_k / (2.0 * slope)                          # d S_E / d k = -S_E / (2 k)
+    ce = reference_area_m2 / (math.pi * span ** 2)                 # eq. 7 (= slope)
+    cls, cls_se, _, _, cl_r2 = _line(a[inside], np.asarray(cl, float)[inside])
+    return SpanFit(slope, se_k, icpt, se_a, r2, int(inside.sum()), (float(x.min()), float(x.max())),
+                   span, span_se, ce, se_k, span / geometric_span_m, span_se / geometric_span_m,
+                   cls, cls_se, cl_r2, share, share_se, float(naive), res_std, se_ols, inside)
