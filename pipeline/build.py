@@ -120,18 +120,21 @@ class Build:
         twist_holder: dict = {}
         if cfg.sailplan is None:
             result.missing.append({"stage": "twist", "reason": "no [sailplan] in campaign.toml"})
+        elif not cfg.sailplan.sail_sets:
+            result.missing.append({"stage": "twist", "reason": "no [[sailplan.sail_set]] in campaign.toml says "
+                                                                "which sails of the sail plan make a sail set"})
         elif available("twist"):
             def twist_task():
-                from .stages.twist import fit_twist_rates
+                from .stages.twist import fit_sail_set_rates
 
                 def compute():
-                    rates, qa = fit_twist_rates(campaign.sailplan, cfg.boat, cfg.sailplan)
-                    return {"rates": asdict(rates), "qa": qa}
+                    rates, qa = fit_sail_set_rates(campaign.sailplan, cfg.boat, cfg.sailplan)
+                    return {"rates": {k: asdict(v) for k, v in rates.items()}, "qa": qa}
                 doc = self._run(result, "twist", "coefpack.pipeline.stages.twist",
                                 {"sailplan": raw[cfg.sailplan.file]},
                                 {"boat": boat, "sailplan": asdict(cfg.sailplan)}, compute)
-                twist_holder["rates"] = TwistRates(**doc["rates"])
-                result.outputs["twist"] = StageOutput(qa={"twist": doc["qa"]})
+                twist_holder["rates"] = {k: TwistRates(**v) for k, v in doc["rates"].items()}
+                result.outputs["twist"] = StageOutput(qa={f"twist/{k}": v for k, v in doc["qa"].items()})
             tasks.append(("twist", twist_task))
 
         if cfg.windtunnel is None:
@@ -148,7 +151,8 @@ class Build:
                 doc = self._run(result, "aero", "coefpack.pipeline.stages.aero",
                                 {"files": {f: raw[f] for f in cfg.windtunnel.files}},
                                 {"boat": boat, "windtunnel": asdict(cfg.windtunnel),
-                                 "twist": asdict(rates) if rates else None, "twist_missing": reason},
+                                 "twist": {k: asdict(v) for k, v in rates.items()} if rates else None,
+                                 "twist_missing": reason},
                                 lambda: _output_to_json(fit_aero(campaign.windtunnel, cfg.boat, cfg.windtunnel, rates,
                                                                  twist_missing_reason=reason)))
                 result.outputs["aero"] = _output_from_json(doc)

@@ -19,8 +19,8 @@ from pathlib import Path, PurePosixPath
 import jsonschema
 
 from .errors import DataError
-from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailplanConfig,
-                      SweepConfig, WindtunnelConfig)
+from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailConfig, SailplanConfig,
+                      SailSetConfig, SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
 # The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
@@ -147,8 +147,13 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         files = tuple(rel(f, "windtunnel", "files") for f in w["files"])
         if len(set(files)) != len(files):
             raise DataError(source, "'windtunnel.files' names a file twice", line=line("windtunnel", "files"))
+        sails = tuple(SailConfig(name=v["name"], area_m2=float(v["area_m2"]), z_ce_m=v.get("z_ce_m"),
+                                 x_ce_m=v.get("x_ce_m")) for v in w.get("sail", []))
+        _unique([v.name for v in sails], "windtunnel.sail", source, text)
         windtunnel = WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
-                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"))
+                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"),
+                                      noise_free=bool(w.get("noise_free", False)),
+                                      effective_span_m=w.get("effective_span_m"), sails=sails)
 
     foils = tuple(FoilConfig(name=f["name"], file=rel(f["file"], "foil", "file")) for f in doc.get("foil", []))
     _unique([f.name for f in foils], "foil", source, text)
@@ -162,8 +167,11 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         if PurePosixPath(file).suffix.lower() not in (".csv", ".stl", ".obj", ".ply"):
             raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
                             ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
+        sail_sets = tuple(SailSetConfig(name=v["name"], surfaces=tuple(v["surfaces"]), cl_ref=v.get("cl_ref"))
+                          for v in s.get("sail_set", []))
+        _unique([v.name for v in sail_sets], "sailplan.sail_set", source, text)
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                                  mirror_z_m=s.get("mirror_z_m"))
+                                  mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
 
     sweeps = []
     for s in doc.get("sweep", []):

@@ -57,10 +57,23 @@ class BoatConfig:
 
 
 @dataclass(frozen=True)
+class SailConfig:
+    """``[[windtunnel.sail]]``: one sail of a per-sail coefficient table (tabulated form)."""
+
+    name: str
+    area_m2: float
+    z_ce_m: float | None = None  # centre of effort above the balance origin (moments from it when absent)
+    x_ce_m: float | None = None  # ... and forward of it, m
+
+
+@dataclass(frozen=True)
 class WindtunnelConfig:
     files: tuple[str, ...]
     model_scale: float
     linear_awa_deg: tuple[float, float]
+    noise_free: bool = False               # published tables: fitted exactly (docs/aero.md sec. 7)
+    effective_span_m: float | None = None  # S_E when no set has enough points in linear_awa_deg
+    sails: tuple[SailConfig, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -79,6 +92,16 @@ class SailplanConfig:
     file: str
     twist_deg: tuple[float, float]
     mirror_z_m: float | None = None
+    sail_sets: tuple["SailSetConfig", ...] = ()  # which surfaces make each sail set (its own twist rates)
+
+
+@dataclass(frozen=True)
+class SailSetConfig:
+    """``[[sailplan.sail_set]]``: the sail-plan surfaces of one wind-tunnel sail set and its reference lift."""
+
+    name: str
+    surfaces: tuple[str, ...]
+    cl_ref: float | None = None  # None: the twist stage's default (CL_REF)
 
 
 @dataclass(frozen=True)
@@ -183,6 +206,9 @@ class TwistRates:
     r2_cd: float
     r2_vce: float
     twist_range_deg: tuple[float, float]  # the twists the rates were fitted over; sailed() refuses others
+    sail_set: str = ""                    # the wind-tunnel sail set whose sails were in the lattice
+    surfaces: tuple[str, ...] = ()        # those sails (sail-plan surface names)
+    cl_range: tuple[float, float] = ()    # lifts the rates hold for (cl_ref -+ the sensitivity step)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import tempfile
+from dataclasses import replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -76,7 +77,9 @@ def fitted(seed: int) -> records.StageOutput:
 
 
 def model(seed: int, sail_set: str, twist=None) -> AeroModel:
-    out = fitted(seed) if twist is None else aero.fit_aero(tables(seed), BOAT, CONFIG, twist)
+    # Rates are per sail set; a wide lift range lets them hold over the whole upwind AWA range.
+    rates = None if twist is None else {sail_set: replace(twist, sail_set=sail_set, cl_range=(0.0, 3.0))}
+    out = fitted(seed) if twist is None else aero.fit_aero(tables(seed), BOAT, CONFIG, rates)
     # Through JSON, as a pack stores it.
     return AeroModel.from_dict(json.loads(json.dumps(out.models[f"aero/{sail_set}"])))
 
@@ -501,7 +504,7 @@ def test_sailed_refuses_twist_outside_the_fitted_range():
     m = model(1, "upwind", twist=rates)
     inside = m.sailed(20.0, 1.0, 20.0)
     assert inside["cd"] == pytest.approx(m.coefficients(20.0)["cd"] + 20.0 * 1e-3, rel=1e-12)
-    with pytest.raises(numerics.OutOfRangeError, match=r"twist_deg must lie in the fitted range \[0, 20\]"):
+    with pytest.raises(numerics.OutOfRangeError, match=r"a non-zero twist needs twist_deg in \[0, 20\]"):
         m.sailed(20.0, 1.0, 25.0)
     marked = m.sailed(20.0, 1.0, [10.0, 25.0], extrapolate=True)
     assert marked.extrapolated.tolist() == [False, True]
@@ -533,3 +536,36 @@ def test_twist_moment_corrections_move_the_force_up_the_mast():
     # md / cl moves exactly as vce does
     np.testing.assert_allclose((twisted["md"] - plain["md"]) / twisted["cl"] * root_a / m.geometric_span_m,
                                twisted["vce"] - plain["vce"], rtol=1e-12)
+
+
+def test_twist_awa_range_is_where_the_lift_is_in_band_and_never_past_the_beam():
+    """Analytic lift curves: the range is the band crossing of cl(AWA), cut at 90 deg."""
+    grid = np.arange(0.0, 150.0001, 0.25)
+    rising = grid / 20.0                                    # cl = 1.3 at 26 deg, 1.7 at 34 deg
+    assert aero.twist_awa_range(grid, rising, (1.3, 1.7)) == (26.0, 34.0)
+    flat_top = np.full_like(grid, 1.5)                     # in band everywhere: capped at the beam
+    assert aero.twist_awa_range(grid, flat_top, (1.3, 1.7)) == (0.0, 90.0)
+    # two separate crossings (rise and fall of a peak): the run nearest the band centre
+    peak = 2.0 - np.abs(grid - 60.0) / 20.0                # 1.5 at 50 and 70 deg
+    lo, hi = aero.twist_awa_range(grid, peak, (1.45, 1.55))
+    assert (lo, hi) == (49.0, 51.0)
+    assert aero.twist_awa_range(grid, np.zeros_like(grid), (1.3, 1.7)) is None
+
+
+def test_the_depowering_strings_are_what_the_reader_computes():
+    """Issue 17: each ``depowering`` expression of the pack, evaluated, equals ``sailed()``."""
+    rates = records.TwistRates(dcd_dtwist_per_deg=1.2e-3, dvce_dtwist_per_deg=-2.1e-3, dcd_dtwist_stderr=1e-5,
+                               dvce_dtwist_stderr=2e-5, cl_ref=1.5, awa_deg=17.0, r2_cd=0.99, r2_vce=0.99,
+                               twist_range_deg=(0.0, 20.0))
+    m = model(1, "upwind", twist=rates)
+    awa, flat, tw = np.array([12.0, 25.0, 40.0]), 0.7, 8.0
+    env = dict(m.coefficients(awa), flat=flat, twist_deg=tw, ce=m.ce, sqrt=np.sqrt,
+               dcd_dtwist_per_deg=m.dcd_dtwist_per_deg, dvce_dtwist_per_deg=m.dvce_dtwist_per_deg,
+               geometric_span_m=m.geometric_span_m, reference_area_m2=m.reference_area_m2)
+    strings = m._doc["depowering"]
+    got = m.sailed(awa, flat, tw)
+    env.update(cl_sailed=got["cl"], cd_sailed=got["cd"], dz_ce_m=got["dz_ce_m"])
+    keys = [k for k in strings if k != "note"]
+    assert set(keys) == set(aero.SMOOTHED) | {"cs", "vce", "dz_ce_m"}
+    for k in keys:
+        np.testing.assert_allclose(eval(strings[k], {}, env), got[k], rtol=1e-13, atol=1e-15, err_msg=k)

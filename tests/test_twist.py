@@ -18,7 +18,8 @@ import scipy.stats
 
 from coefpack import load_pack
 from coefpack.pipeline.build import build_campaign
-from coefpack.pipeline.errors import DataError, FitError
+from coefpack.pipeline.errors import DataError, FitError, ModelMissingError
+from coefpack.pipeline.pack.numerics import OutOfRangeError
 from coefpack.pipeline.records import BoatConfig, Sailplan, SailplanConfig
 from coefpack.pipeline.stages import twist
 
@@ -302,8 +303,9 @@ def demo_pack(tmp_path_factory):
 def test_demo_build_puts_the_rates_into_the_aero_model(demo_pack):
     pack, result = demo_pack
     assert "twist" not in pack.missing
-    qa = pack.qa("twist")
+    qa = pack.qa("twist/upwind")   # one QA document per [[sailplan.sail_set]]
     aero = pack.aero("upwind")
+    assert qa["sail_set"] == "upwind" and aero.twist_rates["surfaces"] == ["main", "jib"]
     assert math.isfinite(aero.dcd_dtwist_per_deg) and math.isfinite(aero.dvce_dtwist_per_deg)
     assert aero.dcd_dtwist_per_deg == qa["rates"]["dcd_dtwist_per_deg"]
     assert aero.dvce_dtwist_per_deg == qa["rates"]["dvce_dtwist_per_deg"]
@@ -320,3 +322,64 @@ def test_demo_build_puts_the_rates_into_the_aero_model(demo_pack):
     # the lift is held, so the trimmed onset must open as the sails twist off
     awa = [p["awa_deg"] for p in qa["points"]]
     assert np.all(np.diff(awa) > 0)
+
+
+def test_demo_rates_belong_to_the_upwind_set_only(demo_pack):
+    """The demo sail plan has main and jib only: the downwind (gennaker) set gets no rates, and says why."""
+    pack, _ = demo_pack
+    down = pack.aero("downwind")
+    assert not down.has_twist_rates and down.twist_validity is None
+    assert "no [[sailplan.sail_set]] is named 'downwind'" in down._doc["twist"]["missing_reason"]
+    with pytest.raises(ModelMissingError, match="downwind"):
+        down.sailed(120.0, 1.0, 5.0)
+    assert down.sailed(120.0, 1.0, 0.0)["cd"] == down.coefficients(120.0)["cd"]
+
+
+def test_demo_rates_hold_where_the_tunnel_lift_is_the_reference_lift(demo_pack):
+    """twist_validity: the AWA where the set's own smoothed lift lies in cl_ref -+ 0.2, never past the beam."""
+    pack, _ = demo_pack
+    aero = pack.aero("upwind")
+    v = aero.twist_validity
+    assert v["cl"] == pytest.approx((twist.CL_REF - 0.2, twist.CL_REF + 0.2))
+    assert v["twist_deg"] == (0.0, 20.0)
+    lo, hi = v["awa_deg"]
+    assert hi <= 90.0
+    inside = np.linspace(lo, hi, 41)
+    cl = aero.coefficients(inside)["cl"]
+    assert np.all((cl >= v["cl"][0] - 1e-12) & (cl <= v["cl"][1] + 1e-12))
+    # just outside the range the lift has left the band (or the data end)
+    if lo - 0.25 >= aero.validity.lower[0]:
+        assert not v["cl"][0] <= aero.coefficients(lo - 0.25)["cl"] <= v["cl"][1]
+    # a twist outside the AWA range is refused, evaluated and marked with extrapolate=True
+    with pytest.raises(OutOfRangeError, match="awa_deg"):
+        aero.sailed([lo - 1.0, hi], 1.0, 5.0)
+    r = aero.sailed([lo - 1.0, hi], 1.0, 5.0, extrapolate=True)
+    assert r.extrapolated.tolist() == [True, False]
+    # twist 0 is fine anywhere in the data; the drag increment is the set's own rate times twist
+    assert aero.sailed(lo - 1.0, 1.0, 0.0)["cd"] == aero.coefficients(lo - 1.0)["cd"]
+    d = aero.sailed(hi, 1.0, 5.0)["cd"] - aero.coefficients(hi)["cd"]
+    assert d == pytest.approx(5.0 * aero.dcd_dtwist_per_deg, rel=1e-12)
+
+
+def test_a_sail_set_is_solved_with_its_own_sails_only():
+    """Rates of a set naming one surface are those of a sail plan that holds that surface alone."""
+    from dataclasses import replace
+
+    from coefpack.pipeline.ingest import ingest
+    from coefpack.pipeline.records import SailSetConfig
+
+    c = ingest(DEMO)
+    cfg = replace(c.config.sailplan, sail_sets=(SailSetConfig("main-only", ("main",), 1.2),))
+    rates, qa = twist.fit_sail_set_rates(c.sailplan, c.config.boat, cfg, n_twist=4, **COARSE)
+    assert list(rates) == ["main-only"] and rates["main-only"].surfaces == ("main",)
+    keep = c.sailplan.sections["surface"].to_numpy() == "main"
+    alone = Sailplan(c.sailplan.path, c.sailplan.sections[keep].reset_index(drop=True),
+                     lines=tuple(np.asarray(c.sailplan.lines)[keep]))
+    ref, _ = twist.fit_twist_rates(alone, c.config.boat, c.config.sailplan, cl_ref=1.2, n_twist=4, **COARSE)
+    assert rates["main-only"].dcd_dtwist_per_deg == ref.dcd_dtwist_per_deg
+    assert rates["main-only"].dvce_dtwist_per_deg == ref.dvce_dtwist_per_deg
+    assert rates["main-only"].cl_ref == 1.2 and qa["main-only"]["cl_ref"] == 1.2
+    assert [s["name"] for s in qa["main-only"]["lattice"]["surfaces"]] == ["main"]
+    bad = replace(cfg, sail_sets=(SailSetConfig("downwind", ("main", "gennaker")),))
+    with pytest.raises(DataError, match="gennaker"):
+        twist.fit_sail_set_rates(c.sailplan, c.config.boat, bad, n_twist=4, **COARSE)

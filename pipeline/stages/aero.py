@@ -43,12 +43,17 @@ Depowering (eq. 11-13)
         cd_sailed = cd_p + CE (flat cl)**2 + dcd/dtwist twist
                   = cd_wt - CE cl**2 (1 - flat**2) + dcd/dtwist twist
 
-    so ``flat = 1, twist = 0`` returns ``cd_wt`` exactly, and the drag removed
+    Twist rates are each sail set's own (the lattice of that set's sails at its
+    reference lift) and hold only over the tunnel AWA where the set carries
+    that lift (:func:`twist_awa_range`), never past the beam.
+
+    So ``flat = 1, twist = 0`` returns ``cd_wt`` exactly, and the drag removed
     by flattening is ``CE cl**2 (1 - flat**2)``. Lift, ``cs`` and the three
     moments scale with ``flat`` (eq. 11, 13 and the text after them), which
     leaves ``vce`` unchanged by ``flat``; twist lowers it by eq. 10. The
     moment shift of the lowered centre of effort (eq. 15-16) is applied by
-    the VPP in the boat axes with the lever ``S_G dvce/dtwist twist``: the paper
+    the reader (``sailed``, the ``md``/``ml`` lines of :data:`DEPOWERING`) in the
+    sail axes with the lever ``S_G dvce/dtwist twist``: the paper
     writes ``S_E`` there but defines it as "the distance from the main headboard
     to the water surface", which is ``S_G``, the length ``vce`` is normalized
     by; the effective span would under-correct by ``1 - S_E/S_G`` (28 %).
@@ -263,8 +268,24 @@ DEFAULT_TWIST_MISSING = ("the vortex-lattice stage did not run or gave no twist 
                          "(no [sailplan] section in campaign.toml, or its fit failed)")
 
 
+#: What the reader's ``sailed(awa, flat, twist_deg)`` computes, in its order (tunnel values on the
+#: right-hand side; ``cl, cd`` in the moment lines are the sailed ones). Twist terms only where the
+#: rates hold (``twist.validity``), else twist 0 is required or the point is flagged.
+DEPOWERING = {
+    "cl": "cl * flat", "cs": "cs * flat", "ms": "ms * flat",
+    "cd": "cd - ce * cl**2 * (1 - flat**2) + dcd_dtwist_per_deg * twist_deg",
+    "vce": "vce + dvce_dtwist_per_deg * twist_deg",
+    "dz_ce_m": "geometric_span_m * dvce_dtwist_per_deg * twist_deg",
+    "md": "md * flat + cl_sailed * dz_ce_m / sqrt(reference_area_m2)",
+    "ml": "ml * flat - cd_sailed * dz_ce_m / sqrt(reference_area_m2)",
+    "note": "python expressions of the tunnel curves at the AWA; cl_sailed, cd_sailed are the lines above; "
+            "cd acts along the apparent wind (the sail's own drag axis); dz_ce_m is the lever of eq. 15-16; "
+            "the twist terms count only inside twist.validity (else twist_deg must be 0)",
+}
+
+
 def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
-             config: records.WindtunnelConfig, twist: records.TwistRates | None,
+             config: records.WindtunnelConfig, twist: dict | None,
              twist_missing_reason: str | None = None) -> records.StageOutput:
     """The aero stage: wind-tunnel tables to one model and one QA document per sail set.
 
@@ -277,9 +298,10 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
         Rig dimensions (``A_ref``, ``S_G``) and default air density.
     config : records.WindtunnelConfig
         ``model_scale`` and ``linear_awa_deg``.
-    twist : records.TwistRates or None
-        Twist rates from the vortex-lattice stage (eq. 9-10); ``None`` stores
-        them as missing, with ``twist_missing_reason``.
+    twist : dict of str to records.TwistRates, or None
+        Twist rates from the vortex-lattice stage (eq. 9-10) per sail set, each
+        from that set's own sails; a set without an entry, and every set when
+        ``None`` (then with ``twist_missing_reason``), stores them as missing.
     twist_missing_reason : str, optional
         Why the rates are missing (stored in the pack, raised by the reader).
 
@@ -382,7 +404,7 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                 "linear_awa_deg": [lo, hi],
                 "fit": span.to_dict(),
             },
-            "twist": _twist_doc(twist, twist_missing_reason),
+            "twist": _twist_doc(s, twist, twist_missing_reason, grid, curves["cl"]),
             "settings": {"degree": DEGREE, "knots": "every distinct AWA (quantiles above max_segments)",
                          "penalty": "integral of the squared second derivative",
                          "max_segments": MAX_SEGMENTS, "smoothing_parameter": "REML",
@@ -393,13 +415,7 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                                            "(AWA as instrument); jackknife standard error",
                          "min_span_points": MIN_SPAN_POINTS},
             "smoothing": {c: smooth[c].summary() for c in SMOOTHED},
-            "depowering": {
-                "cl": "cl * flat", "cs": "cs * flat", "ml": "ml * flat", "md": "md * flat",
-                "ms": "ms * flat",
-                "cd": "cd - ce * cl**2 * (1 - flat**2) + dcd_dtwist_per_deg * twist_deg",
-                "vce": "vce + dvce_dtwist_per_deg * twist_deg",
-                "dz_ce_m": "geometric_span_m * dvce_dtwist_per_deg * twist_deg (eq. 15-16 lever)",
-            },
+            "depowering": DEPOWERING,
         }
         models[key] = doc
         qa[key] = _qa_doc(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
@@ -410,17 +426,66 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
     return records.StageOutput(models=models, qa=qa, notes=tuple(notes))
 
 
-def _twist_doc(twist: records.TwistRates | None, reason: str | None) -> dict:
+MAX_TWIST_AWA_DEG = 90.0  # beyond the beam the drag axis points forward: an added drag would be drive
+
+
+def twist_awa_range(awa_deg, cl, cl_range) -> tuple[float, float] | None:
+    """AWA range (deg) where a sail set's tunnel lift lies in the lift range its twist rates hold for.
+
+    The rates are computed in the lattice at constant lift ``cl_ref`` (docs/twist.md) and
+    checked at ``cl_ref -+ 0.2`` (``cl_range``), so they describe the set where it carries
+    that lift. The range is the run of consecutive grid angles with ``cl`` inside
+    ``cl_range`` that holds the angle closest to ``cl_ref``, capped at
+    :data:`MAX_TWIST_AWA_DEG` (past the beam the tunnel's drag axis points forward and
+    the drag increment of eq. 9 would act as drive). ``None`` when no angle qualifies.
+    """
+    a = np.asarray(awa_deg, float)
+    c = np.asarray(cl, float)
+    lo, hi = (float(v) for v in cl_range)
+    ok = (c >= lo) & (c <= hi) & (a <= MAX_TWIST_AWA_DEG)
+    if not ok.any():
+        return None
+    best = int(np.argmin(np.where(ok, np.abs(c - 0.5 * (lo + hi)), np.inf)))
+    start = best
+    while start > 0 and ok[start - 1]:
+        start -= 1
+    end = best
+    while end < a.size - 1 and ok[end + 1]:
+        end += 1
+    return float(a[start]), float(a[end])
+
+
+def _twist_doc(sail_set: str, twist: dict | None, reason: str | None, grid, cl) -> dict:
+    """The ``twist`` object of one set's model document: its own rates and where they hold, or why none."""
     if twist is None:
         return {"available": False, "missing_reason": reason or DEFAULT_TWIST_MISSING}
-    return {"available": True,
-            "dcd_dtwist_per_deg": float(twist.dcd_dtwist_per_deg),
-            "dvce_dtwist_per_deg": float(twist.dvce_dtwist_per_deg),
-            "dcd_dtwist_stderr": float(twist.dcd_dtwist_stderr),
-            "dvce_dtwist_stderr": float(twist.dvce_dtwist_stderr),
-            "cl_ref": float(twist.cl_ref), "awa_deg": float(twist.awa_deg),
-            "r2_cd": float(twist.r2_cd), "r2_vce": float(twist.r2_vce),
-            "twist_range_deg": [float(t) for t in twist.twist_range_deg]}
+    rates = twist.get(sail_set)
+    if rates is None:
+        named = ", ".join(f"'{k}' ({' + '.join(v.surfaces)})" for k, v in sorted(twist.items()))
+        return {"available": False,
+                "missing_reason": f"no [[sailplan.sail_set]] is named '{sail_set}': the vortex lattice was solved "
+                                  f"for {named} only, so this set's own sails (a gennaker, say) are not in the "
+                                  "sail plan; rates of other sails at another trim do not apply to it"}
+    cl_range = tuple(float(v) for v in rates.cl_range) or (float(rates.cl_ref),) * 2
+    awa = twist_awa_range(grid, cl, cl_range)
+    if awa is None:
+        return {"available": False,
+                "missing_reason": f"the tunnel lift of '{sail_set}' never lies in [{cl_range[0]:g}, "
+                                  f"{cl_range[1]:g}] below AWA {MAX_TWIST_AWA_DEG:g} deg, the lift its twist "
+                                  f"rates (cl_ref {rates.cl_ref:g}) hold for"}
+    return {"available": True, "sail_set": sail_set, "surfaces": list(rates.surfaces),
+            "dcd_dtwist_per_deg": float(rates.dcd_dtwist_per_deg),
+            "dvce_dtwist_per_deg": float(rates.dvce_dtwist_per_deg),
+            "dcd_dtwist_stderr": float(rates.dcd_dtwist_stderr),
+            "dvce_dtwist_stderr": float(rates.dvce_dtwist_stderr),
+            "cl_ref": float(rates.cl_ref), "awa_deg": float(rates.awa_deg),
+            "r2_cd": float(rates.r2_cd), "r2_vce": float(rates.r2_vce),
+            "twist_range_deg": [float(t) for t in rates.twist_range_deg],
+            "validity": {"awa_deg": list(awa), "cl": list(cl_range),
+                         "twist_deg": [float(t) for t in rates.twist_range_deg],
+                         "meaning": "the reader applies the rates only at these tunnel AWA (where this set's "
+                                    "smoothed lift lies in the cl range, at most 90 deg) and twists; "
+                                    "awa_deg of the rates is the lattice's inviscid trim angle, not a tunnel AWA"}}
 
 
 def _qa_doc(s, p, smooth, span, src, grid, curves, vce, cs, profile, depowered, linear) -> dict:

@@ -528,9 +528,43 @@ def _point_row(point: TwistPoint, geometric_span_m: float) -> dict:
 # --------------------------------------------------------------------------- #
 # Stage
 # --------------------------------------------------------------------------- #
+def select_surfaces(sections, surfaces, *, sail_set: str = ""):
+    """The sail plan reduced to the named ``surfaces`` (a sail set's own sails), in the plan's order.
+
+    Raises
+    ------
+    DataError
+        A name that is not a surface of the sail plan (named against ``campaign.toml``).
+    """
+    names = [s.name for s in sections.surfaces]
+    unknown = [n for n in surfaces if n not in names]
+    if unknown:
+        raise DataError("campaign.toml", f"[[sailplan.sail_set]] '{sail_set}' names surface(s) "
+                        f"{', '.join(unknown)} that {sections.path} does not hold (it has {', '.join(names)})")
+    return replace(sections, surfaces=tuple(s for s in sections.surfaces if s.name in surfaces))
+
+
+def fit_sail_set_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig, **options
+                       ) -> tuple[dict, dict]:
+    """Twist rates of every ``[[sailplan.sail_set]]``, each from that set's own sails at its own ``cl_ref``.
+
+    Returns
+    -------
+    (dict, dict)
+        Sail set name to :class:`records.TwistRates`, and to its QA document.
+        Empty when the campaign names no sail set.
+    """
+    rates, qa = {}, {}
+    for sail_set in config.sail_sets:
+        rates[sail_set.name], qa[sail_set.name] = fit_twist_rates(
+            sailplan, boat, config, cl_ref=CL_REF if sail_set.cl_ref is None else float(sail_set.cl_ref),
+            surfaces=sail_set.surfaces, sail_set=sail_set.name, **options)
+    return rates, qa
+
+
 def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig, *,
                     cl_ref: float = CL_REF, n_twist: int = N_TWIST, n_chord: int = N_CHORD,
-                    n_span: int = N_SPAN) -> tuple[TwistRates, dict]:
+                    n_span: int = N_SPAN, surfaces=None, sail_set: str = "") -> tuple[TwistRates, dict]:
     """``dcd/dtwist`` and ``dvce/dtwist`` (per degree) of the campaign's sail plan (eq. 9-10).
 
     Parameters
@@ -549,6 +583,10 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         Number of twists over the range.
     n_chord, n_span : int
         Panels per surface.
+    surfaces : sequence of str, optional
+        The surfaces in the lattice (a sail set's own sails); default all.
+    sail_set : str
+        The sail set the rates are for (stored with them).
 
     Returns
     -------
@@ -568,6 +606,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     a_ref = float(boat.reference_area_m2)
     grid = twist_grid(config.twist_deg, n_twist)
     sections = load_sections(sailplan)
+    if surfaces is not None:
+        sections = select_surfaces(sections, surfaces, sail_set=sail_set)
     points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
                                  n_chord=n_chord, n_span=n_span)
@@ -581,7 +621,9 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         dcd_dtwist_per_deg=cd_fit["dcd_dtwist_per_deg"], dvce_dtwist_per_deg=vce_fit["dvce_dtwist_per_deg"],
         dcd_dtwist_stderr=cd_fit["stderr_per_deg"], dvce_dtwist_stderr=vce_fit["stderr_per_deg"],
         cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
-        twist_range_deg=(float(grid[0]), float(grid[-1])))
+        twist_range_deg=(float(grid[0]), float(grid[-1])), sail_set=sail_set,
+        surfaces=tuple(s.name for s in sections.surfaces),
+        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY))
     qa = {
         "model": MODEL,
         "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
@@ -594,6 +636,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         "ratio_to_published": {
             "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
             "dvce_dtwist": rates.dvce_dtwist_per_deg / PUBLISHED_NACRA17["dvce_dtwist_per_deg"]},
+        "sail_set": sail_set,
+        "cl_range": list(rates.cl_range),
         "cl_ref": float(cl_ref),
         "cl_ref_reason": "fully powered upwind trim, where the crew depowers by twisting: the top of the "
                          "wind-tunnel upwind lift curve, end of the linear range (seed 000 sec. 4.3, 10-25 deg "

@@ -13,7 +13,7 @@ formulas. In short, at apparent wind angle ``AWA`` (deg):
   square of the lift carried::
 
       cl, cs, ml, md, ms  -> value * flat
-      cd                  -> cd - CE cl**2 (1 - flat**2) + dcd/dtwist * twist
+      cd                  -> cd - CE cl**2 (1 - flat**2) + dcd/dtwist * twist  (sail drag axis)
       vce                 -> vce + dvce/dtwist * twist
       dz_ce_m             =  S_G * dvce/dtwist * twist     (lever of eq. 15-16)
       md                  -> md + cl dz_ce_m / sqrt(A_ref)  (cl, cd as sailed)
@@ -23,6 +23,8 @@ formulas. In short, at apparent wind angle ``AWA`` (deg):
   ``dz_ce_m`` up the mast adds ``dz S x F`` (``S x D = -L``, ``S x L = D``),
   so ``md / cl`` follows ``vce``. A consumer takes the moments as they are and
   must not add the lever again; ``dz_ce_m`` is returned for plots and checks.
+  The twist terms are the set's own rates and hold only inside
+  ``twist_validity`` (AWA, twist and lift ranges); elsewhere twist must be 0.
 """
 
 from __future__ import annotations
@@ -109,6 +111,27 @@ class AeroModel:
         return float(self._twist[key])
 
     @property
+    def twist_validity(self) -> dict | None:
+        """Where this set's twist rates hold, or ``None`` when the pack has no rates for it.
+
+        ``{"awa_deg": (lo, hi), "twist_deg": (lo, hi), "cl": (lo, hi)}``: the tunnel AWA
+        (deg) where the set carries the lift the rates were computed at (``cl``, on
+        ``A_ref``; at most 90 deg, past which an added drag would be drive) and the twist
+        range they were fitted over. :meth:`sailed` refuses a non-zero twist outside
+        these ranges (``OutOfRangeError``) unless ``extrapolate=True``, which evaluates
+        and marks the points; a consumer holds twist at 0 outside them. Packs written
+        before the rates carried a range (release 1.0.0) give the model's whole AWA range.
+        """
+        if not self.has_twist_rates:
+            return None
+        v = self._twist.get("validity")
+        if v is None:
+            lo, hi = self._twist.get("twist_range_deg", (-np.inf, np.inf))
+            return {"awa_deg": (float(self.validity.lower[0]), float(self.validity.upper[0])),
+                    "twist_deg": (float(lo), float(hi)), "cl": (float(self._twist["cl_ref"]),) * 2}
+        return {k: tuple(float(x) for x in v[k]) for k in ("awa_deg", "twist_deg", "cl")}
+
+    @property
     def dcd_dtwist_per_deg(self) -> float:
         """``dcd/dtwist`` (eq. 9), 1/deg. Raises ``ModelMissingError`` when absent."""
         return self._rate("dcd_dtwist_per_deg")
@@ -135,6 +158,23 @@ class AeroModel:
         if not np.any(t != 0):
             return np.zeros_like(t)
         return self.geometric_span_m * self.dvce_dtwist_per_deg * t
+
+    def _check_twist(self, awa: np.ndarray, tw: np.ndarray, extrapolate: bool) -> np.ndarray:
+        """Mask of twisted points outside :attr:`twist_validity`; raises there unless ``extrapolate``."""
+        v = self.twist_validity
+        twisted = tw != 0.0
+        out = np.zeros(tw.shape, bool)
+        # The rates are straight lines of one set's lattice at one lift; beyond these ranges a guess.
+        for name, values in (("twist_deg", tw), ("awa_deg", awa)):
+            lo, hi = v[name]
+            bad = twisted & ((values < lo) | (values > hi))
+            if bad.any() and not extrapolate:
+                raise numerics.OutOfRangeError(
+                    f"{self.name}: a non-zero twist needs {name} in [{lo:g}, {hi:g}], where the twist rates "
+                    f"hold (got {values[bad].ravel()[0]:g}; see twist_validity); pass extrapolate=True to "
+                    f"evaluate anyway (the result is then marked)")
+            out |= bad
+        return out
 
     # ------------------------------------------------------------ evaluation
     def _tunnel(self, awa: np.ndarray) -> dict:
@@ -187,8 +227,8 @@ class AeroModel:
         Raises
         ------
         numerics.OutOfRangeError
-            AWA outside the data, ``flat`` outside ``[0, 1]`` or ``twist_deg`` outside the
-            range the twist rates were fitted over, unless ``extrapolate``.
+            AWA outside the data, ``flat`` outside ``[0, 1]``, or a non-zero ``twist_deg``
+            outside :attr:`twist_validity` (its twist or its AWA range), unless ``extrapolate``.
         errors.ModelMissingError
             Non-zero twist without twist rates in the pack.
         """
@@ -204,16 +244,8 @@ class AeroModel:
         twisted = np.any(tw != 0.0)
         dcd = self.dcd_dtwist_per_deg if twisted else 0.0
         dvce = self.dvce_dtwist_per_deg if twisted else 0.0
-        if twisted and "twist_range_deg" in self._twist:
-            # The rates are straight lines fitted over this range; beyond it they are a guess.
-            lo, hi = self._twist["twist_range_deg"]
-            twist_out = (tw < lo) | (tw > hi)
-            if twist_out.any() and not extrapolate:
-                raise numerics.OutOfRangeError(
-                    f"{self.name}: twist_deg must lie in the fitted range [{lo:g}, {hi:g}] "
-                    f"(got {tw[twist_out].ravel()[0]:g}); pass extrapolate=True to evaluate anyway "
-                    f"(the result is then marked)")
-            mask = mask | twist_out
+        if twisted:
+            mask = mask | self._check_twist(awa, tw, extrapolate)
         wt = self._tunnel(awa)
         out = {k: wt[k] * fl for k in ("cl", "cs", "ml", "md", "ms")}
         # Profile drag kept, induced part CE cl**2 scaled by flat**2; 1 - 1 = 0 exactly,
