@@ -153,7 +153,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         windtunnel = WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
                                       linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"),
                                       noise_free=bool(w.get("noise_free", False)),
-                                      effective_span_m=w.get("effective_span_m"), sails=sails)
+                                      effective_span_m=w.get("effective_span_m"), sails=sails,
+                                      drag_in_table=w.get("drag_in_table", "total"))
 
     foils = tuple(FoilConfig(name=f["name"], file=rel(f["file"], "foil", "file")) for f in doc.get("foil", []))
     _unique([f.name for f in foils], "foil", source, text)

@@ -21,6 +21,8 @@ from .records import Campaign, Exclusion, Sailplan, Table
 WT_FORCES = ("awa_deg", "aws_mps", "fd_n", "fl_n", "fs_n", "md_nm", "ml_nm", "ms_nm")
 WT_COEFFICIENTS = ("awa_deg", "cl", "cd", "cs", "md", "ml", "ms")
 WT_OPTIONAL = ("twist_deg", "flat")
+WT_TABLE = ("awa_deg", "cl", "cd")               # published tables: moments, cs and a sail column optional
+WT_TABLE_OPTIONAL = ("cs", "md", "ml", "ms")
 FOIL_REQUIRED = ("u_mps", "leeway_deg", "pitch_deg", "fly_mm", "lift_n", "drag_n", "side_n")
 FOIL_OPTIONAL = ("heel_deg",)
 HULL_REQUIRED = ("u_mps", "buoyancy_m3", "resistance_n")
@@ -50,6 +52,8 @@ def read_windtunnel(path: str, data: bytes, rho_air_kgm3: float) -> Table:
     cols = Columns(read_csv(path, data))
     has_forces = all(cols.has(n) for n in WT_FORCES)
     has_coefs = all(cols.has(n) for n in WT_COEFFICIENTS)
+    if not (has_forces or has_coefs) and all(cols.has(n) for n in WT_TABLE):
+        return _read_table_form(path, cols)
     if not (has_forces or has_coefs):
         missing_f = [n for n in WT_FORCES if not cols.has(n)]
         missing_c = [n for n in WT_COEFFICIENTS if not cols.has(n)]
@@ -85,6 +89,27 @@ def read_windtunnel(path: str, data: bytes, rho_air_kgm3: float) -> Table:
     frame.update(cols.extra(used))
     kind = "windtunnel-forces" if has_forces else "windtunnel-coefficients"
     return Table(path, _frame(frame), cols.raw.lines, kind)
+
+
+def _read_table_form(path: str, cols: Columns) -> Table:
+    """A published coefficient table (``awa_deg, cl, cd``; ``sail`` per sail, moments optional)."""
+    values = _numeric_block(cols, WT_TABLE, required=True)
+    values.update(_numeric_block(cols, WT_TABLE_OPTIONAL, required=False))
+    cols.require_range("awa_deg", values["awa_deg"], 0.0, 180.0, "apparent wind angle from the bow")
+    n = len(cols.raw.rows)
+    frame = {"sail_set": cols.text("sail_set") if "sail_set" in cols.raw.header
+             else np.full(n, PurePosixPath(path).stem, dtype=object)}
+    for name in ("sail_set", "sail"):
+        if name in cols.raw.header:
+            text = cols.text(name)
+            empty = np.flatnonzero(text == "")
+            if empty.size:
+                raise DataError(path, f"empty {name}", line=int(cols.raw.lines[empty[0]]), column=name)
+            frame[name] = text
+    frame.update(values)
+    used = _used(cols, WT_TABLE + WT_TABLE_OPTIONAL) | {"sail_set", "sail"}
+    frame.update(cols.extra(used))
+    return Table(path, _frame(frame), cols.raw.lines, "windtunnel-table")
 
 
 def read_foil(path: str, data: bytes) -> tuple[Table, list[Exclusion]]:

@@ -71,9 +71,10 @@ class WindtunnelConfig:
     files: tuple[str, ...]
     model_scale: float
     linear_awa_deg: tuple[float, float]
-    noise_free: bool = False               # published tables: fitted exactly (docs/aero.md sec. 7)
+    noise_free: bool = False               # published tables: fitted exactly (docs/aero.md sec. 9)
     effective_span_m: float | None = None  # S_E when no set has enough points in linear_awa_deg
     sails: tuple[SailConfig, ...] = ()
+    drag_in_table: str = "total"           # "profile": a table's cd without induced drag (ORC), CE cl**2 added
 
 
 @dataclass(frozen=True)

@@ -69,16 +69,15 @@ import pandas as pd
 from coefpack.pipeline import errors, records
 from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.stages.aero_smoothing import (  # noqa: F401  (the stage's public names)
-    DEGREE, GRID_STEP_DEG, HUBER_C, MAX_SEGMENTS, OUTLIER_Z, SmoothFit, curvature_penalty, design_matrix,
+    COEFFICIENTS, SMOOTHED, DEGREE, GRID_STEP_DEG, HUBER_C, MAX_SEGMENTS, OUTLIER_Z, SmoothFit, curvature_penalty, design_matrix,
     reml_fit, smooth_coefficient, spline_knots)
+from coefpack.pipeline.stages.aero_qa import jsonable as _jsonable, qa_document
 from coefpack.pipeline.stages.aero_span import (  # noqa: F401
     MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points)
 
 # --------------------------------------------------------------------------- #
 # Settings (recorded in every model document)
 # --------------------------------------------------------------------------- #
-SMOOTHED = ("cl", "cd", "ml", "md", "ms")
-COEFFICIENTS = ("cl", "cd", "cs", "ml", "md", "ms")
 FORCE_COLUMNS = ("awa_deg", "aws_mps", "fd_n", "fl_n", "fs_n", "md_nm", "ml_nm", "ms_nm")
 
 _UNITS = {
@@ -260,10 +259,6 @@ def depower(coef: dict, ce: float, flat, twist_deg, dcd_dtwist_per_deg: float = 
 # --------------------------------------------------------------------------- #
 # The stage
 # --------------------------------------------------------------------------- #
-def _jsonable(a) -> list:
-    return [float(v) for v in np.asarray(a, float).ravel()]
-
-
 DEFAULT_TWIST_MISSING = ("the vortex-lattice stage did not run or gave no twist rates "
                          "(no [sailplan] section in campaign.toml, or its fit failed)")
 
@@ -318,6 +313,14 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
     errors.DataError
         Bad rows (see :func:`reduce_forces`).
     """
+    if config.noise_free:  # published tables: fitted exactly, never smoothed (aero_table.py)
+        from coefpack.pipeline.stages.aero_table import fit_tabulated
+
+        return fit_tabulated(tuple(t for t in tables if len(t.frame)), boat, config, twist, twist_missing_reason)
+    if any(t.kind == "windtunnel-table" for t in tables):
+        t = next(t for t in tables if t.kind == "windtunnel-table")
+        raise errors.DataError(t.path, "a table without cs, md, ml, ms (or per sail) is fitted exactly only as a "
+                               "published table: set [windtunnel] noise_free = true, or give all six coefficients")
     frames = [reduce_forces(t, boat, config.model_scale) for t in tables if len(t.frame)]
     if not frames:
         raise errors.FitError("aero", "no wind-tunnel points")
@@ -418,7 +421,7 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
             "depowering": DEPOWERING,
         }
         models[key] = doc
-        qa[key] = _qa_doc(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
+        qa[key] = qa_document(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
                           pts[(pts["sail_set"].to_numpy() == s) & ~reference], (lo, hi))
         if np.min(profile) < 0:
             notes.append(f"{key}: cd - CE cl**2 is negative (min {np.min(profile):.3g}) somewhere in "
@@ -486,51 +489,3 @@ def _twist_doc(sail_set: str, twist: dict | None, reason: str | None, grid, cl) 
                          "meaning": "the reader applies the rates only at these tunnel AWA (where this set's "
                                     "smoothed lift lies in the cl range, at most 90 deg) and twists; "
                                     "awa_deg of the rates is the lattice's inviscid trim angle, not a tunnel AWA"}}
-
-
-def _qa_doc(s, p, smooth, span, src, grid, curves, vce, cs, profile, depowered, linear) -> dict:
-    outliers = []
-    for c in SMOOTHED:
-        f = smooth[c]
-        for i in np.flatnonzero(f.outlier):
-            outliers.append({"coefficient": c, "file": str(p["file"][i]), "line": int(p["line"][i]),
-                             "awa_deg": float(p["awa_deg"][i]), "value": float(p[c][i]),
-                             "fitted": float(f.fitted[i]), "residual": float(f.residuals[i]),
-                             "z": float(f.z[i])})
-    outliers.sort(key=lambda o: (o["file"], o["line"], o["coefficient"]))
-    cl_s = smooth["cl"].fitted
-    return {
-        "kind": "aero-qa",
-        "sail_set": s,
-        "points": {"file": [str(v) for v in p["file"]], "line": [int(v) for v in p["line"]],
-                   "awa_deg": _jsonable(p["awa_deg"]),
-                   **{c: _jsonable(p[c]) for c in COEFFICIENTS},
-                   "outlier": {c: [bool(v) for v in smooth[c].outlier] for c in SMOOTHED}},
-        "curves": {"awa_deg": _jsonable(grid), **{c: _jsonable(curves[c]) for c in SMOOTHED},
-                   "cs": [cs["value"]] * grid.size, "vce": _jsonable(vce),
-                   "profile_cd": _jsonable(profile)},
-        "residual_std": {c: float(smooth[c].residual_std) for c in SMOOTHED},
-        "robust_std": {c: float(smooth[c].robust_std) for c in SMOOTHED},
-        "cs": cs,
-        "outliers": outliers,
-        "drag_polar": {
-            "linear_awa_deg": list(linear),
-            "source_sail_set": src,
-            "cl2_measured": _jsonable(p["cl"].to_numpy() ** 2),
-            "cl2_smoothed": _jsonable(cl_s ** 2),
-            "cd": _jsonable(p["cd"]),
-            "in_linear_range": [bool(v) for v in span_points(p["awa_deg"], linear)],
-            "line": {"slope": span.slope, "intercept": span.intercept, "cl2_range": list(span.cl2_range)},
-            "fit": span.to_dict(),
-            # Gated like every "r2": a range that is not linear in AWA is not the range of eq. 6.
-            "linearity": {"cl_slope_per_deg": span.cl_slope_per_deg,
-                          "cl_slope_stderr_per_deg": span.cl_slope_stderr_per_deg, "r2": span.cl_r2},
-        },
-        "depowered_points": {"file": [str(v) for v in depowered["file"]],
-                             "line": [int(v) for v in depowered["line"]],
-                             "awa_deg": _jsonable(depowered["awa_deg"]),
-                             "flat": _jsonable(depowered["flat"]),
-                             "twist_deg": _jsonable(depowered["twist_deg"]),
-                             **{c: _jsonable(depowered[c]) for c in COEFFICIENTS},
-                             "note": "not the reference trim (flat = 1, twist = 0): left out of the fits"},
-    }

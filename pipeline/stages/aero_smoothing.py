@@ -48,6 +48,8 @@ OUTLIER_Z = 4.0          # rejection rule; 3.5 flagged 0.37 honest points per cu
 MIN_ANGLES = 4           # distinct AWA values needed to smooth a curve
 LOG10_LAMBDA = np.arange(-6.0, 8.0001, 0.1)  # REML search grid, relative to tr(B'WB)/tr(P)
 GRID_STEP_DEG = 0.25     # QA curves and the cd > 0 constraint grid
+SMOOTHED = ("cl", "cd", "ml", "md", "ms")            # smoothed over AWA (cs is a mean, sec. 4.2)
+COEFFICIENTS = ("cl", "cd", "cs", "ml", "md", "ms")
 
 
 def spline_knots(x, degree: int = 3, max_segments: int = 30) -> np.ndarray:
