@@ -275,6 +275,12 @@ def render_aero(pack, key: str, qa: dict) -> Section:
                                      "max_abs_error": None}
     if model_doc is not None and not twist.get("available"):
         sec.p(f"twist rates: {twist.get('missing_reason', 'absent')}", "missing")
+    elif isinstance(twist.get("validity"), dict):
+        v = twist["validity"]
+        sec.p(f"twist rates of this set's own sails ({' + '.join(twist.get('surfaces', []))}) hold for AWA "
+              f"{v['awa_deg']} deg, twist {v['twist_deg']} deg, cl {v['cl']}; twist is 0 elsewhere")
+    if isinstance(_get(model_doc, "effective_span", "source"), str):
+        sec.p(f"effective span: {model_doc['effective_span']['source']}")
 
     sec.h("Outliers (rejected by the robust smoother)")
     sec.outliers = list(qa.get("outliers", []))

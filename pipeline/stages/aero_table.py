@@ -342,7 +342,8 @@ def fit_tabulated_set(p: pd.DataFrame, sail_set: str, boat: records.BoatConfig,
     }
     if profile:
         doc["settings"]["cd"] = "table cd (profile) + CE cl**2 (induced, eq. 1 and 7)"
-    qa = _table_qa(sail_set, sails, splines, span, grid, curves, vce["vce"], x, cd_p, on_table, cl)
+    inside = on_table & (x >= rng[0]) & (x <= rng[1])
+    qa = _table_qa(sail_set, sails, splines, span, grid, curves, vce["vce"], x, cd_p, inside, cl)
     return doc, qa, notes
 
 
@@ -359,9 +360,12 @@ def _table_qa(sail_set, sails, splines, span, grid, curves, vce, x, cd_p, on_tab
                                 c: float(np.max(np.abs(fit[c] - s.rows[c].to_numpy()))) for c in ("cl", "cd")}}
     doc = {"kind": "aero-qa", "sail_set": sail_set, "method": "tabulated (noise-free): exact PCHIP",
            "sails": per_sail,
-           "combined_points": {"awa_deg": aero._jsonable(x[on_table]), "cl": aero._jsonable(cl.v[on_table]),
-                               "cd_table": aero._jsonable(cd_p.v[on_table]),
-                               "cl_pack": aero._jsonable(_evaluate(splines["cl"], x[on_table]))},
+           # The set's values at the table angles (each sail's value, or its PCHIP where only the other
+           # sail has a point there), combined by area: what the report plots as the set's points.
+           "points": {"awa_deg": aero._jsonable(x[on_table]), "cl": aero._jsonable(cl.v[on_table]),
+                      "cd": aero._jsonable(_evaluate(splines["cd"], x[on_table])),
+                      "cd_table": aero._jsonable(cd_p.v[on_table]),
+                      "note": "sails combined by area at every table angle inside the validity range"},
            "curves": {"awa_deg": aero._jsonable(grid), **{c: aero._jsonable(curves[c]) for c in aero.SMOOTHED},
                       "vce": aero._jsonable(vce), "profile_cd": aero._jsonable(curves["cd"] - span["ce"] * curves["cl"] ** 2)},
            "effective_span": {k: v for k, v in span.items() if k != "fit"},
