@@ -80,7 +80,7 @@ def accuracy(n_seeds: int) -> dict:
     from coefpack.synthetic import nacra17 as n17
 
     ratios = {f"{s}/{c}": {"points": [], "grid": []} for s in SETS for c in aero.SMOOTHED}
-    span_err, ce_err = [], []
+    span_err, ce_err, span_z, ce_z = [], [], [], []
     for seed in range(1, n_seeds + 1):
         out = fitted(seed)
         for s in SETS:
@@ -96,6 +96,9 @@ def accuracy(n_seeds: int) -> dict:
         up = model(seed, "upwind")
         span_err.append(up.effective_span_m / n17.S_E_TRUE_M - 1.0)
         ce_err.append(up.ce / n17.CE_TRUE - 1.0)
+        # error over the stated standard error: the coverage of the pack's intervals
+        span_z.append((up.effective_span_m - n17.S_E_TRUE_M) / up.effective_span_stderr_m)
+        ce_z.append((up.ce - n17.CE_TRUE) / up.ce_stderr)
     summary = {}
     for key, r in ratios.items():
         summary[key] = {where: {"mean": round(float(np.mean(v)), 3), "max": round(float(np.max(v)), 3),
@@ -103,12 +106,22 @@ def accuracy(n_seeds: int) -> dict:
                         for where, v in r.items()}
     every = {where: float(np.mean(np.all([np.asarray(r[where]) <= 0.5 for r in ratios.values()], axis=0)))
              for where in ("points", "grid")}
-    span_err, ce_err = np.asarray(span_err), np.asarray(ce_err)
+    cd_goal = {where: float(np.mean(np.asarray(ratios["upwind/cd"][where]) <= 0.3)) for where in ("points", "grid")}
     return {"seeds": n_seeds, "rms_over_noise_sd": summary, "fraction_of_seeds_every_curve_within_half": every,
-            "S_E": {"mean_error": round(float(span_err.mean()), 4), "sd": round(float(span_err.std()), 4),
-                    "fraction_within_2pct": round(float(np.mean(np.abs(span_err) <= 0.02)), 3)},
-            "CE": {"mean_error": round(float(ce_err.mean()), 4), "sd": round(float(ce_err.std()), 4),
-                   "fraction_within_3pct": round(float(np.mean(np.abs(ce_err) <= 0.03)), 3)}}
+            "fraction_of_seeds_upwind_cd_within_0.3": cd_goal,
+            "S_E": _error_summary(span_err, span_z, goal=0.01),
+            "CE": _error_summary(ce_err, ce_z, goal=0.02)}
+
+
+def _error_summary(rel_err, z, *, goal: float) -> dict:
+    """Distribution of relative errors, the share within ``goal``, and the coverage of the stated intervals."""
+    e, z = np.asarray(rel_err), np.abs(np.asarray(z))
+    q = np.quantile(np.abs(e), [0.5, 0.9, 1.0])
+    return {"mean_error": round(float(e.mean()), 4), "sd": round(float(e.std(ddof=1)), 4),
+            "abs_error_median_p90_max": [round(float(v), 4) for v in q],
+            f"fraction_within_{goal:.0%}": round(float(np.mean(np.abs(e) <= goal)), 3),
+            "coverage_1se": round(float(np.mean(z <= 1.0)), 3), "coverage_95pct": round(float(np.mean(z <= 1.96)), 3),
+            "rms_error_over_stated_se": round(float(np.sqrt(np.mean(z ** 2))), 3)}
 
 
 if __name__ == "__main__":
