@@ -47,20 +47,22 @@ def _used(cols: Columns, names) -> set[str]:
     return {cols.find(n, required=False) for n in names} - {None}
 
 
-def read_windtunnel(path: str, data: bytes, rho_air_kgm3: float) -> Table:
-    """A wind-tunnel file, in the forces form or the coefficients form."""
+def read_windtunnel(path: str, data: bytes, rho_air_kgm3: float, noise_free: bool = False) -> Table:
+    """A wind-tunnel file, in the forces form or the coefficients form (or, ``noise_free``, the table form)."""
     cols = Columns(read_csv(path, data))
     has_forces = all(cols.has(n) for n in WT_FORCES)
     has_coefs = all(cols.has(n) for n in WT_COEFFICIENTS)
-    if not (has_forces or has_coefs) and all(cols.has(n) for n in WT_TABLE):
+    if noise_free and not has_forces and all(cols.has(n) for n in WT_TABLE):
         return _read_table_form(path, cols)
     if not (has_forces or has_coefs):
         missing_f = [n for n in WT_FORCES if not cols.has(n)]
         missing_c = [n for n in WT_COEFFICIENTS if not cols.has(n)]
         form, missing = (("forces", missing_f) if len(missing_f) <= len(missing_c) else
                          ("coefficients", missing_c))
+        table = ("; a published table of awa_deg, cl, cd is read with [windtunnel] noise_free = true"
+                 if form == "coefficients" and all(cols.has(n) for n in WT_TABLE) else "")
         raise DataError(path, f"neither the forces nor the coefficients form: the {form} form lacks "
-                        f"{', '.join(missing)}", line=cols.raw.header_line)
+                        f"{', '.join(missing)}{table}", line=cols.raw.header_line)
     names = WT_FORCES if has_forces else WT_COEFFICIENTS
     values = _numeric_block(cols, names, required=True)
     values.update(_numeric_block(cols, WT_OPTIONAL, required=False))
@@ -187,7 +189,8 @@ def ingest(root: str | Path) -> Campaign:
 
     windtunnel = ()
     if config.windtunnel is not None:
-        windtunnel = tuple(_relabel(read_windtunnel(*load(f), config.boat.rho_air_kgm3), f)
+        windtunnel = tuple(_relabel(read_windtunnel(*load(f), config.boat.rho_air_kgm3,
+                                                    noise_free=config.windtunnel.noise_free), f)
                            for f in config.windtunnel.files)
 
     foils, exclusions = {}, []

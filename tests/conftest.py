@@ -45,6 +45,10 @@ file = "geometry/sailplan.csv"
 twist_deg = [0.0, 20.0]
 mirror_z_m = 0.0
 
+[[sailplan.sail_set]]
+name = "upwind"
+surfaces = ["main"]
+
 [[sweep]]
 name = "bem-sails"
 file = "bem/sails.csv"

@@ -75,7 +75,8 @@ def test_campaign_toml_shape(config):
     assert [f["name"] for f in config["foil"]] == ["daggerboard", "rudder"]
     assert all(set(f) == {"name", "file"} for f in config["foil"])
     assert set(config["hull"]) == {"file"}
-    assert config["sailplan"] == {"file": "geometry/sailplan.csv", "twist_deg": [0.0, 20.0], "mirror_z_m": 0.0}
+    assert config["sailplan"] == {"file": "geometry/sailplan.csv", "twist_deg": [0.0, 20.0], "mirror_z_m": 0.0,
+                                  "sail_set": [{"name": "upwind", "surfaces": ["main", "jib"]}]}
     (sw,) = config["sweep"]
     assert set(sw) == {"name", "file", "inputs", "outputs", "moment_point_m", "vpp_origin_m",
                        "reference_area_m2", "reference_length_m"}

@@ -317,10 +317,6 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
         from coefpack.pipeline.stages.aero_table import fit_tabulated
 
         return fit_tabulated(tuple(t for t in tables if len(t.frame)), boat, config, twist, twist_missing_reason)
-    if any(t.kind == "windtunnel-table" for t in tables):
-        t = next(t for t in tables if t.kind == "windtunnel-table")
-        raise errors.DataError(t.path, "a table without cs, md, ml, ms (or per sail) is fitted exactly only as a "
-                               "published table: set [windtunnel] noise_free = true, or give all six coefficients")
     frames = [reduce_forces(t, boat, config.model_scale) for t in tables if len(t.frame)]
     if not frames:
         raise errors.FitError("aero", "no wind-tunnel points")
