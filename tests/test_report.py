@@ -89,7 +89,7 @@ def test_every_family_has_its_figures(report_dir):
     fits = json.loads((report_dir / "qa.json").read_text())["fits"]
     assert {k: v["renderer"] for k, v in fits.items()} == {
         "aero/downwind": "aero", "aero/upwind": "aero", "foil/daggerboard": "foil", "foil/rudder": "foil",
-        "hull": "hull", "surface/bem-sails": "surface", "twist": "twist"}
+        "hull": "hull", "surface/bem-sails": "surface", "twist/upwind": "twist"}
     titles = {k: " | ".join(v["figures"]) for k, v in fits.items()}
     assert "Fig. 5-6" in titles["aero/upwind"] and "Fig. 7" in titles["aero/upwind"]
     assert "Fig. 10-11" in titles["foil/rudder"] and "Fig. 15" in titles["hull"]
@@ -100,11 +100,11 @@ def test_every_family_has_its_figures(report_dir):
 def test_twist_section_shows_lattice_loading_lines_and_published_rates(demo_build, report_dir):
     pack = load_pack(demo_build)
     page = (report_dir / "report.html").read_text()
-    sec = json.loads((report_dir / "qa.json").read_text())["fits"]["twist"]
+    sec = json.loads((report_dir / "qa.json").read_text())["fits"]["twist/upwind"]   # one per sail set
     assert sec["renderer"] == "twist" and not sec["missing"]
     titles = " | ".join(sec["figures"])
     assert "lattice" in titles and "loading" in titles and "cdi and vce" in titles
-    qa = pack.qa("twist")
+    qa = pack.qa("twist/upwind")
     t = np.array([p["twist_deg"] for p in qa["points"]])
     vce = np.array([p["vce"] for p in qa["points"]])
     slope, intercept = np.polyfit(t, vce, 1)  # the line, refitted independently
