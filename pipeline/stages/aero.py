@@ -321,45 +321,13 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
     if not frames:
         raise errors.FitError("aero", "no wind-tunnel points")
     pts = pd.concat(frames, ignore_index=True)
-    area, s_g = boat.reference_area_m2, boat.geometric_span_m
     reference = (pts["flat"].to_numpy() == 1.0) & (pts["twist_deg"].to_numpy() == 0.0)
     sets = sorted(pts["sail_set"].unique())
-    notes = []
-
-    fits = {}
-    for s in sets:
-        model = f"aero/{s}"
-        sel = (pts["sail_set"].to_numpy() == s) & reference
-        p = pts[sel].reset_index(drop=True)
-        if len(p) == 0:
-            raise errors.FitError(model, "no point at the reference trim (flat = 1, twist = 0)")
-        a = p["awa_deg"].to_numpy()
-        smooth = {c: smooth_coefficient(a, p[c].to_numpy(), lower_bound=0.0 if c == "cd" else None,
-                                        name=c, model=model) for c in SMOOTHED}
-        fits[s] = (p, smooth)
-
-    # Effective span: own fit where the set has the points, else the set with most of them.
-    spans, own = {}, {}
-    for s in sets:
-        p, smooth = fits[s]
-        clean = ~(smooth["cl"].outlier | smooth["cd"].outlier)
-        a = p["awa_deg"].to_numpy()[clean]
-        if has_span_points(a, config.linear_awa_deg):
-            own[s] = int(span_points(a, config.linear_awa_deg).sum())
-            rows = np.flatnonzero(clean)[span_points(a, config.linear_awa_deg)]
-            spans[s] = fit_effective_span(a, p["cl"].to_numpy()[clean], smooth["cl"](a),
-                                          p["cd"].to_numpy()[clean], linear_awa_deg=config.linear_awa_deg,
-                                          reference_area_m2=area, geometric_span_m=s_g, model=f"aero/{s}",
-                                          cl_loo=smooth["cl"].leave_one_out(rows)[:, clean])
+    fits = {s: _smooth_set(pts[(pts["sail_set"].to_numpy() == s) & reference].reset_index(drop=True), s)
+            for s in sets}
+    spans, donor = _span_fits(fits, config, boat)
     lo, hi = sorted(map(float, config.linear_awa_deg))
-    if not own:
-        counts = ", ".join(f"{s}: {int(span_points(fits[s][0]['awa_deg'], config.linear_awa_deg).sum())}"
-                           for s in sets)
-        raise errors.FitError("aero", f"effective span: no sail set has at least {MIN_SPAN_POINTS} points "
-                                      f"at 3 angles in linear_awa_deg [{lo:g}, {hi:g}] ({counts})")
-    donor = sorted(own, key=lambda s: (-own[s], s))[0]
-
-    models, qa = {}, {}
+    models, qa, notes = {}, {}, []
     for s in sets:
         key = f"aero/{s}"
         p, smooth = fits[s]
@@ -370,8 +338,8 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                          f"[{lo:g}, {hi:g}]; uses the effective span of sail set '{src}'")
         a = p["awa_deg"].to_numpy()
         rng = (float(a.min()), float(a.max()))
-        vce = fit_vce(smooth["cl"], smooth["md"], rng, reference_area_m2=area, geometric_span_m=s_g,
-                      model=key)
+        vce = fit_vce(smooth["cl"], smooth["md"], rng, reference_area_m2=boat.reference_area_m2,
+                      geometric_span_m=boat.geometric_span_m, model=key)
         cs_values = p["cs"].to_numpy()
         cs = {"value": float(cs_values.mean()),
               "stderr": float(cs_values.std(ddof=1) / math.sqrt(cs_values.size)) if cs_values.size > 1 else 0.0,
@@ -381,48 +349,86 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
         # Drag left when the induced part is removed: negative means CE overstates the
         # induced drag at that angle (flattening there would remove more drag than there is).
         profile = curves["cd"] - span.ce * curves["cl"] ** 2
-        validity = numerics.Validity(("awa_deg",), [rng[0]], [rng[1]])
-        doc = {
-            "kind": "aero",
-            "name": s,
-            "sail_set": s,
-            "units": dict(sorted(_UNITS.items())),
-            "validity": validity.to_dict(),
-            "curves": {c: smooth[c].spline.to_dict() for c in SMOOTHED},
-            "cs": cs,
-            "vce": {"definition": "vce = scale * md / cl", "scale": vce["scale"]},
-            "reference_area_m2": float(area),
-            "geometric_span_m": float(s_g),
-            "model_scale": float(config.model_scale),
-            "effective_span": {
-                "effective_span_m": span.effective_span_m,
-                "effective_span_stderr_m": span.effective_span_stderr_m,
-                "ce": span.ce, "ce_stderr": span.ce_stderr,
-                "span_ratio": span.span_ratio, "span_ratio_stderr": span.span_ratio_stderr,
-                "source_sail_set": src,
-                "linear_awa_deg": [lo, hi],
-                "fit": span.to_dict(),
-            },
-            "twist": _twist_doc(s, twist, twist_missing_reason, grid, curves["cl"]),
-            "settings": {"degree": DEGREE, "knots": "every distinct AWA (quantiles above max_segments)",
-                         "penalty": "integral of the squared second derivative",
-                         "max_segments": MAX_SEGMENTS, "smoothing_parameter": "REML",
-                         "robust_loss": f"Huber c={HUBER_C}",
-                         "outlier_rule": f"|standardized residual| > {OUTLIER_Z} robust std: rejected",
-                         "constraints": {"cd": ">= 0"},
-                         "span_estimator": "cd = cd0 + k cl_s**2 + k_t (cl**2 - cl_s**2), cl_s smoothed "
-                                           "(AWA as instrument); jackknife standard error",
-                         "min_span_points": MIN_SPAN_POINTS},
-            "smoothing": {c: smooth[c].summary() for c in SMOOTHED},
-            "depowering": DEPOWERING,
-        }
-        models[key] = doc
+        models[key] = model_document(
+            s, rng, {c: smooth[c].spline for c in SMOOTHED}, cs, vce["scale"], boat, config,
+            effective_span={"effective_span_m": span.effective_span_m,
+                            "effective_span_stderr_m": span.effective_span_stderr_m,
+                            "ce": span.ce, "ce_stderr": span.ce_stderr,
+                            "span_ratio": span.span_ratio, "span_ratio_stderr": span.span_ratio_stderr,
+                            "source_sail_set": src, "linear_awa_deg": [lo, hi], "fit": span.to_dict()},
+            twist=_twist_doc(s, twist, twist_missing_reason, grid, curves["cl"]), settings=SMOOTHING_SETTINGS,
+            smoothing={c: smooth[c].summary() for c in SMOOTHED})
         qa[key] = qa_document(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
-                          pts[(pts["sail_set"].to_numpy() == s) & ~reference], (lo, hi))
+                              pts[(pts["sail_set"].to_numpy() == s) & ~reference], (lo, hi))
         if np.min(profile) < 0:
             notes.append(f"{key}: cd - CE cl**2 is negative (min {np.min(profile):.3g}) somewhere in "
                          f"[{rng[0]:g}, {rng[1]:g}] deg: full flattening would remove more drag than measured")
     return records.StageOutput(models=models, qa=qa, notes=tuple(notes))
+
+
+SMOOTHING_SETTINGS = {
+    "degree": DEGREE, "knots": "every distinct AWA (quantiles above max_segments)",
+    "penalty": "integral of the squared second derivative", "max_segments": MAX_SEGMENTS,
+    "smoothing_parameter": "REML", "robust_loss": f"Huber c={HUBER_C}",
+    "outlier_rule": f"|standardized residual| > {OUTLIER_Z} robust std: rejected", "constraints": {"cd": ">= 0"},
+    "span_estimator": "cd = cd0 + k cl_s**2 + k_t (cl**2 - cl_s**2), cl_s smoothed (AWA as instrument); "
+                      "jackknife standard error",
+    "min_span_points": MIN_SPAN_POINTS,
+}
+
+
+def _smooth_set(p: pd.DataFrame, s: str):
+    """The reference-trim points of one set and their five smoothed curves (sec. 4.2)."""
+    model = f"aero/{s}"
+    if len(p) == 0:
+        raise errors.FitError(model, "no point at the reference trim (flat = 1, twist = 0)")
+    a = p["awa_deg"].to_numpy()
+    return p, {c: smooth_coefficient(a, p[c].to_numpy(), lower_bound=0.0 if c == "cd" else None, name=c,
+                                     model=model) for c in SMOOTHED}
+
+
+def _span_fits(fits: dict, config: records.WindtunnelConfig, boat: records.BoatConfig):
+    """Own span fit of every set with the points (outliers of cl or cd left out), and the donor set.
+
+    A set without the points borrows the span of the set with the most points in the range
+    (seed 000 applies one ``S_E`` to all angles).
+    """
+    spans, own = {}, {}
+    for s, (p, smooth) in fits.items():
+        clean = ~(smooth["cl"].outlier | smooth["cd"].outlier)
+        a = p["awa_deg"].to_numpy()[clean]
+        if has_span_points(a, config.linear_awa_deg):
+            own[s] = int(span_points(a, config.linear_awa_deg).sum())
+            rows = np.flatnonzero(clean)[span_points(a, config.linear_awa_deg)]
+            spans[s] = fit_effective_span(a, p["cl"].to_numpy()[clean], smooth["cl"](a),
+                                          p["cd"].to_numpy()[clean], linear_awa_deg=config.linear_awa_deg,
+                                          reference_area_m2=boat.reference_area_m2,
+                                          geometric_span_m=boat.geometric_span_m, model=f"aero/{s}",
+                                          cl_loo=smooth["cl"].leave_one_out(rows)[:, clean])
+    if not own:
+        lo, hi = sorted(map(float, config.linear_awa_deg))
+        counts = ", ".join(f"{s}: {int(span_points(p['awa_deg'], config.linear_awa_deg).sum())}"
+                           for s, (p, _) in fits.items())
+        raise errors.FitError("aero", f"effective span: no sail set has at least {MIN_SPAN_POINTS} points "
+                                      f"at 3 angles in linear_awa_deg [{lo:g}, {hi:g}] ({counts})")
+    return spans, sorted(own, key=lambda s: (-own[s], s))[0]
+
+
+def model_document(sail_set: str, awa_range, splines: dict, cs: dict, vce_scale_value: float,
+                   boat: records.BoatConfig, config: records.WindtunnelConfig, *, effective_span: dict,
+                   twist: dict, settings: dict, **extra) -> dict:
+    """The ``aero`` model document the reader loads (smoothed and tabulated sets alike)."""
+    return {
+        "kind": "aero", "name": sail_set, "sail_set": sail_set,
+        "units": dict(sorted(_UNITS.items())),
+        "validity": numerics.Validity(("awa_deg",), [awa_range[0]], [awa_range[1]]).to_dict(),
+        "curves": {c: splines[c].to_dict() for c in SMOOTHED},
+        "cs": cs, "vce": {"definition": "vce = scale * md / cl", "scale": vce_scale_value},
+        "reference_area_m2": float(boat.reference_area_m2), "geometric_span_m": float(boat.geometric_span_m),
+        "model_scale": float(config.model_scale),
+        "effective_span": effective_span, "twist": twist, "settings": settings,
+        "depowering": DEPOWERING, **extra,
+    }
 
 
 MAX_TWIST_AWA_DEG = 90.0  # beyond the beam the drag axis points forward: an added drag would be drive

@@ -323,23 +323,16 @@ def fit_tabulated_set(p: pd.DataFrame, sail_set: str, boat: records.BoatConfig,
     if rng != (float(x[0]), float(x[-1])):
         notes.append(f"{model}: valid over AWA [{rng[0]:g}, {rng[1]:g}] deg, where the tabulated lift is positive "
                      f"(the sails share [{x[0]:g}, {x[-1]:g}]; vce = md / cl needs lift)")
-    doc = {
-        "kind": "aero", "name": sail_set, "sail_set": sail_set,
-        "units": dict(sorted(aero._UNITS.items())),
-        "validity": numerics.Validity(("awa_deg",), [rng[0]], [rng[1]]).to_dict(),
-        "curves": {c: splines[c].to_dict() for c in aero.SMOOTHED},
-        "cs": cs, "vce": {"definition": "vce = scale * md / cl", "scale": vce["scale"]},
-        "reference_area_m2": float(area), "geometric_span_m": float(s_g), "model_scale": float(config.model_scale),
-        "effective_span": {**{k: v for k, v in span.items() if k != "fit"}, "source_sail_set": sail_set},
-        "twist": aero._twist_doc(sail_set, twist, twist_missing_reason, grid, curves["cl"]),
-        "settings": {"fit": "tabulated, noise-free: PCHIP per sail (Fritsch & Carlson 1980), no smoothing and "
-                            "no outlier rejection; sails combined by area, c = sum c_i A_i / A_ref",
-                     "storage": "cubic Hermite as a B-spline with double knots (exact)",
-                     "refine_deg": REFINE_DEG, "drag_in_table": config.drag_in_table, "moments": moments_how,
-                     "sails": [{"name": s.name, "area_fraction": s.weight, "z_ce_m": s.z_ce_m, "x_ce_m": s.x_ce_m}
-                               for s in sails]},
-        "depowering": aero.DEPOWERING,
-    }
+    settings = {"fit": "tabulated, noise-free: PCHIP per sail (Fritsch & Carlson 1980), no smoothing and "
+                       "no outlier rejection; sails combined by area, c = sum c_i A_i / A_ref",
+                "storage": "cubic Hermite as a B-spline with double knots (exact)",
+                "refine_deg": REFINE_DEG, "drag_in_table": config.drag_in_table, "moments": moments_how,
+                "sails": [{"name": s.name, "area_fraction": s.weight, "z_ce_m": s.z_ce_m, "x_ce_m": s.x_ce_m}
+                          for s in sails]}
+    doc = aero.model_document(
+        sail_set, rng, splines, cs, vce["scale"], boat, config,
+        effective_span={**{k: v for k, v in span.items() if k != "fit"}, "source_sail_set": sail_set},
+        twist=aero._twist_doc(sail_set, twist, twist_missing_reason, grid, curves["cl"]), settings=settings)
     if profile:
         doc["settings"]["cd"] = "table cd (profile) + CE cl**2 (induced, eq. 1 and 7)"
     inside = on_table & (x >= rng[0]) & (x <= rng[1])
