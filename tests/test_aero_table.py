@@ -208,3 +208,24 @@ def test_orc_curves_do_not_overshoot_between_table_points(orc):
                 lo, hi = lo + share[s] * ends.min(), hi + share[s] * ends.max()
             y = m.coefficients(np.linspace(a0, a1, 101))["cl"]
             assert np.all(y >= lo - 1e-12) and np.all(y <= hi + 1e-12), (sail_set, a0, a1)
+
+
+def test_campaign_keys_of_sails_and_sail_sets_are_checked(tmp_path):
+    """Two sails of one name, an unknown key, and two sail sets of one name: errors naming campaign.toml."""
+    from coefpack.pipeline.campaign import load_campaign_config
+
+    sail = '[[windtunnel.sail]]\nname = "main"\narea_m2 = 10.0\n'
+    root = campaign(tmp_path / "a", "awa_deg,cl,cd\n5,0.5,0.02\n20,1.2,0.05\n", "noise_free = true\n", sail + sail)
+    with pytest.raises(DataError, match=r"two \[\[windtunnel.sail\]\] sections are named 'main'") as exc:
+        load_campaign_config(root)
+    assert exc.value.path.endswith("campaign.toml") and exc.value.line is not None
+    root = campaign(tmp_path / "b", "awa_deg,cl,cd\n5,0.5,0.02\n", "", sail.replace("area_m2", "area_m3"))
+    with pytest.raises(DataError, match="area_m3"):
+        load_campaign_config(root)
+    twice = '\n[sailplan]\nfile = "geometry/s.csv"\ntwist_deg = [0.0, 10.0]\n' + \
+        '[[sailplan.sail_set]]\nname = "up"\nsurfaces = ["main"]\n' * 2
+    root = campaign(tmp_path / "c", "awa_deg,cl,cd\n5,0.5,0.02\n", "", twice)
+    (root / "geometry").mkdir()
+    (root / "geometry" / "s.csv").write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\n")
+    with pytest.raises(DataError, match=r"two \[\[sailplan.sail_set\]\] sections are named 'up'"):
+        load_campaign_config(root)
