@@ -383,3 +383,9 @@ def test_a_sail_set_is_solved_with_its_own_sails_only():
     bad = replace(cfg, sail_sets=(SailSetConfig("downwind", ("main", "gennaker")),))
     with pytest.raises(DataError, match="gennaker"):
         twist.fit_sail_set_rates(c.sailplan, c.config.boat, bad, n_twist=4, **COARSE)
+
+
+def test_the_aero_default_lift_band_is_the_twist_stage_sensitivity_step():
+    from coefpack.pipeline.stages import aero
+
+    assert aero.DEFAULT_CL_HALF_BAND == twist.CL_SENSITIVITY

@@ -432,6 +432,7 @@ def model_document(sail_set: str, awa_range, splines: dict, cs: dict, vce_scale_
 
 
 MAX_TWIST_AWA_DEG = 90.0  # beyond the beam the drag axis points forward: an added drag would be drive
+DEFAULT_CL_HALF_BAND = 0.2  # = twist.CL_SENSITIVITY, the lift band around cl_ref the twist QA checks
 
 
 def twist_awa_range(awa_deg, cl, cl_range) -> tuple[float, float] | None:
@@ -471,7 +472,9 @@ def _twist_doc(sail_set: str, twist: dict | None, reason: str | None, grid, cl) 
                 "missing_reason": f"no [[sailplan.sail_set]] is named '{sail_set}': the vortex lattice was solved "
                                   f"for {named} only, so this set's own sails (a gennaker, say) are not in the "
                                   "sail plan; rates of other sails at another trim do not apply to it"}
-    cl_range = tuple(float(v) for v in rates.cl_range) or (float(rates.cl_ref),) * 2
+    # Rates made before they carried their lift range: the band the twist stage checks (CL_SENSITIVITY).
+    cl_range = (tuple(float(v) for v in rates.cl_range)
+                or (float(rates.cl_ref) - DEFAULT_CL_HALF_BAND, float(rates.cl_ref) + DEFAULT_CL_HALF_BAND))
     awa = twist_awa_range(grid, cl, cl_range)
     if awa is None:
         return {"available": False,
