@@ -183,7 +183,9 @@ def render_aero(pack, key: str, qa: dict) -> Section:
         ax.set_title("vce (from the smoothed md / cl)", fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
-    sec.figure(fig, f"{key}: coefficients over AWA, raw points and smoothed curves (seed 000 Fig. 5-6)")
+    what = ("table points (sails combined by area) and the exact PCHIP curves"
+            if str(qa.get("method", "")).startswith("tabulated") else "raw points and smoothed curves")
+    sec.figure(fig, f"{key}: coefficients over AWA, {what} (seed 000 Fig. 5-6)")
     if not dep.get("awa_deg"):
         sec.p("no depowered points (flat < 1 or twist > 0): every point is at the reference trim")
 
