@@ -19,17 +19,10 @@ import json
 import tomllib
 from pathlib import Path
 
-from coefpack.pipeline.cli import finite_float
-from coefpack.pipeline.errors import DataError
+from coefpack.cli_args import finite_float, positive_int
+from coefpack.errors import DataError
 
 DEFAULT_MIRROR_Z_M = 0.0  # docs/raw-data.md: z is measured up from the water plane
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, not {text}")
-    return value
 
 
 def add_parser(subparsers) -> None:
@@ -44,8 +37,8 @@ def add_parser(subparsers) -> None:
     mirror = p.add_mutually_exclusive_group()
     mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
     mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
-    p.add_argument("--n-chord", type=_positive_int, default=10, help="panels chordwise per surface (10)")
-    p.add_argument("--n-span", type=_positive_int, default=40, help="panels spanwise per surface (40)")
+    p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
+    p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
     p.add_argument("--export-mesh", type=Path, metavar="FILE",
                    help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")

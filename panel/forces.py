@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize as opt
 
-from coefpack.pipeline.errors import FitError
+from coefpack.errors import FitError
 
 from .geometry import Lattice, Sections, build_lattice, span_collocation_fraction
 from .solver import OnsetFlow, Solver

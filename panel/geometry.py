@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
-from coefpack.pipeline.errors import DataError
+from coefpack.errors import DataError
 
 SECTION_COLUMNS = ("surface", "x_le_m", "y_le_m", "z_le_m", "x_te_m", "y_te_m", "z_te_m")
 # Chords shorter than this are "zero" (m); a sail section is never below a few cm.

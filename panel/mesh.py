@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coefpack.pipeline.errors import DataError
+from coefpack.errors import DataError
 
 from .geometry import Lattice, Sections, make_surface
 

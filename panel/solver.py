@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as la
 
-from coefpack.pipeline.errors import DataError
+from coefpack.errors import DataError
 
 from . import influence
 from .geometry import Lattice

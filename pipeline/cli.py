@@ -11,9 +11,10 @@ import argparse
 import importlib
 import json
 import logging
-import math
 import sys
 from pathlib import Path
+
+from coefpack.cli_args import finite_float  # noqa: F401  (re-exported: older plugins import it from here)
 
 from .errors import CoefpackError
 
@@ -106,23 +107,6 @@ def _archive(args) -> int:
         raise
     print(f"wrote {out} ({len(data)} bytes)")
     return 0
-
-
-def finite_float(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
-    """An argparse type for the subcommands: a finite float, optionally inside ``[lo, hi]``
-    (``(lo, hi]`` with ``lo_open``); anything else is a usage error (exit 2, one line)."""
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, not {text}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, not {text}")
-        below = lo is not None and (value < lo or (lo_open and value == lo))
-        if below or (hi is not None and value > hi):
-            raise argparse.ArgumentTypeError(f"must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}], not {text}")
-        return value
-    return parse
 
 
 class _Parser(argparse.ArgumentParser):

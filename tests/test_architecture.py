@@ -1,0 +1,108 @@
+"""The forbidden arrows of docs/architecture.md, read from the source (AST), lazy imports included.
+
+Each test lists the offending ``file:line -> module`` so a new arrow is found at once.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# Repository folder -> import name (pyproject.toml [tool.setuptools] package-dir).
+PACKAGES = {"coefpack": "coefpack", "pipeline": "coefpack.pipeline", "panel": "coefpack.panel",
+            "vpp": "coefpack.vpp", "synthetic": "coefpack.synthetic"}
+GROUND_FLOOR = ("coefpack/errors.py", "coefpack/cli_args.py", "coefpack/_shadow.py")
+READER = ("pipeline/pack/reader.py", "pipeline/pack/numerics.py", "pipeline/pack/models/*.py")
+FITTING_LIBRARIES = ("scipy", "sklearn", "pandas", "cvxpy", "trimesh", "pyarrow")
+
+
+def _outside_functions(tree):
+    """Every node not inside a function body (``if``/``try`` blocks at module level included)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            todo.extend(ast.iter_child_nodes(node))
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    parts[0] = PACKAGES[parts[0]]
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def imports(path: Path, *, module_level_only: bool = False, as_module: str | None = None):
+    """``(line, absolute module)`` of every import in ``path``; bare folder names
+    (``import pipeline``) are mapped to their import name too, so they cannot slip past."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    name = as_module or module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    for node in (_outside_functions(tree) if module_level_only else ast.walk(tree)):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                yield node.lineno, ".".join(base + ([node.module] if node.module else []))
+            else:
+                yield node.lineno, node.module or ""
+
+
+def offending(files, forbidden, *, module_level_only: bool = False, as_module: str | None = None):
+    out = []
+    for path in files:
+        for line, mod in imports(path, module_level_only=module_level_only, as_module=as_module):
+            if any(mod == f or mod.startswith(f + ".") for f in forbidden):
+                out.append(f"{path.name if as_module else path.relative_to(ROOT)}:{line} -> {mod}")
+    return out
+
+
+def files(*patterns):
+    found = sorted({p for pattern in patterns for p in ROOT.glob(pattern)})
+    assert found, f"no files match {patterns}"
+    return found
+
+
+def test_module_names_follow_the_package_map():
+    assert module_name(ROOT / "panel" / "solver.py") == "coefpack.panel.solver"
+    assert module_name(ROOT / "pipeline" / "pack" / "__init__.py") == "coefpack.pipeline.pack"
+
+
+def test_the_scan_sees_lazy_and_relative_imports(tmp_path):
+    # A probe read as a module of panel/: a relative import two levels up, inside a function.
+    probe = tmp_path / "probe.py"
+    probe.write_text("def f():\n    from ..pipeline import build\n    import pipeline.cli\n", encoding="utf-8")
+    found = offending([probe], ("coefpack.pipeline", "pipeline"), as_module="coefpack.panel.probe")
+    assert found == ["probe.py:2 -> coefpack.pipeline", "probe.py:3 -> pipeline.cli"]
+
+
+def test_panel_imports_nothing_from_the_pipeline():
+    assert offending(files("panel/**/*.py"), ("coefpack.pipeline", "pipeline")) == []
+
+
+@pytest.mark.parametrize("path", GROUND_FLOOR)
+def test_ground_floor_imports_no_part_of_coefpack(path):
+    parts = ("coefpack.pipeline", "coefpack.panel", "coefpack.vpp", "coefpack.synthetic",
+             "pipeline", "panel", "vpp", "synthetic")
+    assert offending(files(path), parts) == []
+
+
+def test_module_level_scan_skips_function_bodies_only(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("try:\n    import pandas\nexcept ImportError:\n    pass\n"
+                     "def f():\n    import scipy\n", encoding="utf-8")
+    found = offending([probe], FITTING_LIBRARIES, module_level_only=True,
+                      as_module="coefpack.pipeline.pack.probe")
+    assert found == ["probe.py:2 -> pandas"]
+
+
+def test_pack_reader_imports_no_fitting_library_at_module_level():
+    assert offending(files(*READER), FITTING_LIBRARIES, module_level_only=True) == []
