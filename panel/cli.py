@@ -39,6 +39,10 @@ def add_parser(subparsers) -> None:
     mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
     p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
     p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
+    p.add_argument("--wake", choices=("onset", "body"), default="onset",
+                   help="trailing legs along the onset flow (default) or aft along the body axis (AVL, AeroSandbox)")
+    p.add_argument("--forces", choices=("all", "spanwise"), default="all",
+                   help="book the forces of all bound filaments (default) or of the spanwise ones only (AVL, AeroSandbox)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
     p.add_argument("--export-mesh", type=Path, metavar="FILE",
                    help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
@@ -57,7 +61,7 @@ def campaign_mirror_z_m(sections_file: Path):
     return None if value is None else float(value)
 
 
-def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float) -> str:
+def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float, conventions: str) -> str:
     lines = [
         f"awa_deg            {result.awa_deg:.4f}" + ("" if result.awa_deg == awa_start_deg
                                                      else f"   (solved; start {awa_start_deg:g})"),
@@ -69,7 +73,7 @@ def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float) -> str:
     ]
     lines += [f"lift_share[{name}]".ljust(19) + f"{share:.4f}" for name, share in result.lift_share.items()]
     lines.append(f"panels {result.n_panels}, twist {twist_deg:g} deg, image plane "
-                 + ("none" if mirror_z_m is None else f"z = {mirror_z_m:g} m"))
+                 + ("none" if mirror_z_m is None else f"z = {mirror_z_m:g} m") + f", {conventions}")
     return "\n".join(lines)
 
 
@@ -90,7 +94,8 @@ def run(args) -> int:
     else:
         mirror_z_m = campaign_mirror_z_m(args.sections_file)
     case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
-                           n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target)
+                           n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target,
+                           wake=args.wake, forces=args.forces)
     result = case.result
     if args.export_mesh is not None:
         mesh.export_mesh(case.solver.lattice, args.export_mesh, case.solver.leg_dir)
@@ -98,8 +103,10 @@ def run(args) -> int:
         out = {"sections_file": str(args.sections_file), "twist_deg": args.twist_deg,
                "mirror_z_m": mirror_z_m, "n_chord": args.n_chord, "n_span": args.n_span,
                "cl_target": args.cl_target, "awa_start_deg": args.awa_deg,
+               "wake": args.wake, "forces": args.forces,
                "factorizations": case.factorizations, **result.to_dict()}
         print(json.dumps(out, indent=1, sort_keys=True))
     else:
-        print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg))
+        print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg,
+                      f"wake {args.wake}, forces {args.forces}"))
     return 0

@@ -80,6 +80,9 @@ def _span_m(solver: Solver) -> float:
 def segment_forces(solver: Solver, gamma, flow: OnsetFlow) -> np.ndarray:
     """Kutta–Joukowski force (N) on every bound filament: ``rho g (V_onset + v_induced) x l``.
 
+    Filaments the solver's ``forces`` convention does not book get zero
+    (``solver.force_weight``).
+
     The local velocity includes the induced velocity of every other filament
     and image (a filament's own is zero by the core regularization), as in
     Katz & Plotkin sec. 12.3; this resolves the force on the interacting sails.
@@ -87,7 +90,7 @@ def segment_forces(solver: Solver, gamma, flow: OnsetFlow) -> np.ndarray:
     lat = solver.lattice
     mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
     vel = flow.velocity(mid) + solver.bound_velocity(gamma)
-    g = lat.seg_incidence @ gamma
+    g = (lat.seg_incidence @ gamma) * solver.force_weight
     return flow.rho_kgm3 * g[:, None] * np.cross(vel, lat.seg_b_m - lat.seg_a_m)
 
 
@@ -192,7 +195,7 @@ def lift_curve(solver: Solver, flow: OnsetFlow, reference_area_m2: float | None 
     u_a = flow.velocity(mid)
     u = np.stack([u_a, np.cross(u_a, Z)], axis=-1)
     w = u + solver.bound_velocity(gam)                               # (s, 3, 2)
-    g = lat.seg_incidence @ gam                                      # (s, 2)
+    g = (lat.seg_incidence @ gam) * solver.force_weight[:, None]     # (s, 2)
     dl = lat.seg_b_m - lat.seg_a_m
     # f[i][j] = sum rho g_i (W_j x dl)
     f = np.array([[flow.rho_kgm3 * np.sum(g[:, i, None] * np.cross(w[:, :, j], dl), axis=0)
@@ -249,26 +252,30 @@ class Case:
 def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float | None = None,
              n_chord: int = 10, n_span: int = 40, cl_target: float | None = None,
              reference_area_m2: float | None = None, wake_tolerance_deg: float = 0.01,
-             max_wake_iterations: int = 6, interpolation: str = "linear") -> Case:
+             max_wake_iterations: int = 6, interpolation: str = "linear", wake: str = "onset",
+             forces: str = "all") -> Case:
     """Build, solve and reduce one case; with ``cl_target``, trim the onset angle to it.
 
-    The trailing legs follow the free stream of the onset being solved. A trim
-    changes the onset angle, so after each trim (done on the reused
-    factorization) the lattice is re-built with legs along the trimmed onset
-    until the angle moves by less than ``wake_tolerance_deg``.
+    With ``wake="onset"`` the trailing legs follow the free stream of the onset
+    being solved. A trim changes the onset angle, so after each trim (done on
+    the reused factorization) the lattice is re-built with legs along the
+    trimmed onset until the angle moves by less than ``wake_tolerance_deg``.
+    With ``wake="body"`` the legs run aft whatever the onset: one factorization.
+    ``forces`` chooses the filaments whose forces are booked (see
+    :class:`coefpack.panel.solver.Solver`).
     """
     lattice = sections if isinstance(sections, Lattice) else build_lattice(
         sections, n_chord, n_span, interpolation)
     wake_flow = flow
     n_fact = 0
     for _ in range(max_wake_iterations):
-        solver = Solver(lattice, wake_flow, mirror_z_m)
+        solver = Solver(lattice, wake_flow, mirror_z_m, wake=wake, forces=forces)
         n_fact += 1
         if cl_target is None:
             break
         delta = solve_delta_for_cl(lift_curve(solver, wake_flow, reference_area_m2), cl_target)
         wake_flow = wake_flow.rotated(delta)
-        if abs(delta) < wake_tolerance_deg:
+        if abs(delta) < wake_tolerance_deg or wake == "body":
             break
     else:
         raise FitError("panel/trim", "the wake direction did not settle while trimming to "

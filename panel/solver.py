@@ -99,6 +99,31 @@ class OnsetFlow:
         return z, float(self.awa_deg_at(z)), float(self.aws_mps_at(z))
 
 
+# Where the semi-infinite trailing legs run from the trailing-edge nodes (issue 18 item 1).
+# "onset": along the local onset flow (a free wake aligned with the stream, our default);
+# "body": along the boat's -x axis, aft (AVL 3.32 and AeroSandbox's VortexLatticeMethod with
+# align_trailing_vortices_with_wind=False: the legs follow the geometry, not the wind).
+BODY_AFT = np.array([-1.0, 0.0, 0.0])
+WAKE_CONVENTIONS = {
+    "onset": lambda flow, te_m: flow.direction(te_m),
+    "body": lambda flow, te_m: np.tile(BODY_AFT, (len(te_m), 1)),
+}
+# Which bound filaments' Kutta-Joukowski forces are booked into lift, z_ce, loading and the
+# per-surface shares. "all": spanwise and chordwise (Katz & Plotkin sec. 12.3, our default);
+# "spanwise": the rings' spanwise (bound) legs only, as AVL and AeroSandbox book them.
+FORCE_CONVENTIONS = {
+    "all": lambda lattice: np.ones(len(lattice.seg_spanwise)),
+    "spanwise": lambda lattice: lattice.seg_spanwise.astype(float),
+}
+
+
+def convention(table: dict, name: str, what: str):
+    """Look ``name`` up in a convention table; a ValueError names the choices."""
+    if name not in table:
+        raise ValueError(f"{what} must be one of {sorted(table)}, not {name!r}")
+    return table[name]
+
+
 # Bound-velocity calls per solver evaluated directly before the influence matrix is kept.
 DIRECT_BOUND_CALLS = 2
 
@@ -124,6 +149,12 @@ class Solver:
     check_wake : bool
         Refuse wakes that lie on or pass through another surface
         (:class:`IllPosedWakeError`).
+    wake : {"onset", "body"}
+        Legs along ``wake_flow``'s local direction, or along the body axis aft
+        (``WAKE_CONVENTIONS``; the peers' convention is "body").
+    forces : {"all", "spanwise"}
+        Filaments whose forces :func:`coefpack.panel.forces.evaluate` books
+        (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
 
     Attributes
     ----------
@@ -135,11 +166,13 @@ class Solver:
     """
 
     def __init__(self, lattice: Lattice, wake_flow: OnsetFlow, mirror_z_m: float | None = None,
-                 *, check_wake: bool = True):
+                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all"):
         self.lattice = lattice
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
-        self.leg_dir = wake_flow.direction(lattice.te_m)
+        self.wake, self.forces = wake, forces
+        self.leg_dir = convention(WAKE_CONVENTIONS, wake, "wake")(wake_flow, lattice.te_m)
+        self.force_weight = convention(FORCE_CONVENTIONS, forces, "forces")(lattice)
         # Far below any panel size: only regularizes points lying on a filament.
         self.core_m = 1e-7 * lattice.reference_length_m
         self._filaments()

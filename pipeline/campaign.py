@@ -164,7 +164,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
                             ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                                  mirror_z_m=s.get("mirror_z_m"))
+                                  mirror_z_m=s.get("mirror_z_m"),
+                                  wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
 
     sweeps = []
     for s in doc.get("sweep", []):

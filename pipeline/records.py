@@ -58,6 +58,8 @@ class SailplanConfig:
     file: str
     twist_deg: tuple[float, float]
     mirror_z_m: float | None = None
+    wake: str = "onset"      # trailing legs: "onset" (along the wind) or "body" (aft), docs/panel.md
+    forces: str = "all"      # forces booked: "all" bound filaments or "spanwise" only, docs/panel.md
 
 
 @dataclass(frozen=True)

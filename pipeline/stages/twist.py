@@ -279,7 +279,8 @@ def lift_weighted_twist_fraction(case, sections) -> float:
 
 def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
                 mirror_z_m: float | None, rho_kgm3: float, n_chord: int = N_CHORD,
-                n_span: int = N_SPAN) -> tuple[list[TwistPoint], int]:
+                n_span: int = N_SPAN, conventions: dict | None = None
+                ) -> tuple[list[TwistPoint], int]:
     """Twist, trim to ``cl_ref`` and solve at every twist of ``twist_deg``.
 
     Parameters
@@ -298,6 +299,9 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
         Air density (kg/m^3); coefficients do not depend on it.
     n_chord, n_span : int
         Panels per surface.
+    conventions : dict, optional
+        The lattice's ``wake`` and ``forces`` conventions (:class:`coefpack.panel.solver.Solver`,
+        docs/panel.md); default the solver's.
 
     Returns
     -------
@@ -330,7 +334,7 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
         try:
             case = forces.run_case(lattice, OnsetFlow(awa_deg=float(guess), rho_kgm3=rho_kgm3),
                                    mirror_z_m=mirror_z_m, cl_target=cl_ref,
-                                   reference_area_m2=reference_area_m2)
+                                   reference_area_m2=reference_area_m2, **(conventions or {}))
         except IllPosedWakeError as exc:
             raise DataError(exc.path, f"twist stage, twist {t:g} deg trimmed to cl_ref = {cl_ref:g}: "
                             f"{exc.reason}", line=exc.line, column=exc.column) from exc
@@ -570,7 +574,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     sections = load_sections(sailplan)
     points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
-                                 n_chord=n_chord, n_span=n_span)
+                                 n_chord=n_chord, n_span=n_span,
+                                 conventions={"wake": config.wake, "forces": config.forces})
     rows = [_point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
