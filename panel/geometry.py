@@ -449,6 +449,16 @@ class Lattice:
             out.append(q)
         return tuple(out)
 
+    def panel_aspect_ratio(self) -> float:
+        """Largest ratio of a panel's chordwise length to its spanwise width (flat grid edges)."""
+        worst = 0.0
+        for grid in self.grid_m:
+            length = np.linalg.norm(np.diff(grid, axis=0), axis=2)          # (nc, ns+1)
+            width = np.linalg.norm(np.diff(grid, axis=1), axis=2)           # (nc+1, ns)
+            ratio = 0.5 * (length[:, 1:] + length[:, :-1]) / (0.5 * (width[1:] + width[:-1]))
+            worst = max(worst, float(ratio.max()))
+        return worst
+
     @property
     def reference_length_m(self) -> float:
         """Overall size of the lattice (m), the scale of tolerances."""
@@ -468,6 +478,26 @@ def surface_grid(surface: Surface, xi, eta, interpolation: str = "linear"):
     norm_c = np.linalg.norm(chord_vec, axis=1)
     lift = (4.0 * xi[:, None] * (1.0 - xi[:, None]) * (camber * norm_c)[None])
     return flat + lift[..., None] * n_c[None], flat, le, chord_vec, camber, n_c
+
+
+def ring_collocation(q_m, xi) -> np.ndarray:
+    """Three-quarter-chord points (nc, ns+1, 3) of every panel, placed on its ring's straight sides.
+
+    The chord fraction is the panel's three-quarter point ``xi_i + 0.75 dxi_i``, but the
+    point lies on the straight line between the ring's corners (quarter chords of panels
+    ``i`` and ``i + 1``, the trailing edge for the last row), not on the cambered surface.
+    On a cambered sail the surface sags from those lines by about ``f dx^2 / c``; a point
+    that far off the plane of two chordwise filaments only a narrow strip apart sees their
+    velocity almost in-plane, so a spanwise saw-tooth of circulation costs no normal
+    velocity and the system turns near-singular: at 5 x 200 panels the demo main's foot
+    strips carried circulations of +-275 m^2/s and cl 1249 (issue 18; the boundary
+    condition belongs on the vortex sheet the rings stand for). On a flat panel this is the
+    same point as before.
+    """
+    dxi = np.diff(xi)
+    quarter = np.append(xi[:-1] + 0.25 * dxi, 1.0)                  # chord fraction of q rows
+    t = (xi[:-1] + 0.75 * dxi - quarter[:-1]) / np.diff(quarter)     # along each ring side
+    return q_m[:-1] + t[:, None, None] * (q_m[1:] - q_m[:-1])
 
 
 def collocation_normals(flat, xi, chord_vec, camber, n_c, span_fraction) -> np.ndarray:
@@ -586,7 +616,7 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         # placement: the elliptic loading is then reproduced almost exactly and the span
         # efficiency converges like 1/n^2 instead of 1/n (the arithmetic middle puts the tip
         # control point too far inboard of a tip strip that carries almost no load).
-        p34 = grid[:-1] + 0.75 * (grid[1:] - grid[:-1])
+        p34 = ring_collocation(q, xi)
         f = span_collocation_fraction(n_span)[None, :, None]
         coll.append((p34[:, :-1] + f * (p34[:, 1:] - p34[:, :-1])).reshape(-1, 3))
         normals.append(collocation_normals(flat, xi, chord_vec, camber, n_c,

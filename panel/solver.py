@@ -181,11 +181,10 @@ class Solver:
         if check_wake:
             with influence.one_blas_thread():
                 check_wakes(lattice, self.leg_dir)
-        self.lu = factorize(self.normal_influence(lattice.collocation_m, lattice.normal))
-        diag = np.abs(np.diag(self.lu[0]))
-        if not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max():
-            raise IllPosedWakeError(lattice.path, "the vortex-lattice system is singular: two "
-                                    "surfaces or a surface and its wake coincide")
+        aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
+        self.lu = factorize(aic)
+        check_conditioning(lattice, self.lu, norm)
 
     @property
     def aic(self) -> np.ndarray:
@@ -343,6 +342,36 @@ def factorize(aic: np.ndarray):
     """
     with influence.one_blas_thread():
         return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
+
+
+# A healthy lattice's condition number grows like n_span^2 on the cosine spacing (demo rig on
+# the image plane: 9e2 at 10 x 40, 6e4 at 5 x 400 per sail); a spurious near-singular mode (the
+# saw-tooth of issue 18: 1.6e8 at 5 x 200 with the collocation on the cambered surface) lies
+# orders of magnitude above.
+MAX_CONDITION = 1e7
+
+
+class IllConditionedLatticeError(DataError):
+    """A lattice whose linear system is (nearly) singular: no accurate numbers can be had."""
+
+
+def check_conditioning(lattice: Lattice, lu, norm: float) -> None:
+    """Refuse a factorized system whose condition number (LAPACK ``gecon`` estimate, one
+    norm of the factorized ``A^T``) exceeds ``MAX_CONDITION``, naming the likely cause."""
+    diag = np.abs(np.diag(lu[0]))
+    if not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max():
+        raise IllPosedWakeError(lattice.path, "the vortex-lattice system is singular: two "
+                                "surfaces or a surface and its wake coincide")
+    rcond = float(la.lapack.dgecon(lu[0], norm, norm="1")[0])
+    if rcond * MAX_CONDITION >= 1.0:
+        return
+    aspect = lattice.panel_aspect_ratio()
+    raise IllConditionedLatticeError(
+        lattice.path, f"the vortex-lattice system is ill-conditioned (condition number about "
+        f"{1.0 / rcond:.2g}, limit {MAX_CONDITION:.0e}) on {lattice.n_chord} x {lattice.n_span} "
+        f"panels per surface, panels up to {aspect:.3g} times longer than wide: the lattice "
+        "cannot resolve the loading accurately; use fewer spanwise or more chordwise panels, or "
+        "move the surfaces apart")
 
 
 # --------------------------------------------------------------------------- #
