@@ -21,7 +21,7 @@ import scipy.optimize as opt
 from coefpack.errors import FitError
 
 from .geometry import Lattice, Sections, build_lattice, span_collocation_fraction
-from .solver import OnsetFlow, Solver
+from .solver import BODY_AFT, OnsetFlow, Solver, check_wake_geometry
 
 Z = np.array([0.0, 0.0, 1.0])
 
@@ -101,8 +101,13 @@ def trefftz_drag_n(solver: Solver, gamma, d, rho_kgm3: float) -> float:
     included); with ``w`` the velocity they induce at the middle of each strip's
     wake trace, ``D = -rho/2 sum Gamma_strip (w . (d x s)) |s|`` with ``s`` the
     trace of the strip's trailing edge. Traces are projected along ``d``: exact
-    for a uniform onset; with twisted flow it ignores the skew of the wake.
+    for a uniform onset; with twisted flow it ignores the skew of the wake. A
+    body-axis wake (``solver.wake == "body"``) is cut by the plane normal to its
+    legs instead, and the drag is the force along them (AVL's and AeroSandbox's
+    Trefftz plane ``x = const``).
     """
+    if solver.wake == "body":
+        d = BODY_AFT
     lat = solver.lattice
     legs = lat.leg_incidence @ gamma
     p = lat.te_m - np.outer(lat.te_m @ d, d)
@@ -215,17 +220,42 @@ def lift_curve(solver: Solver, flow: OnsetFlow, reference_area_m2: float | None 
     return cl
 
 
-def solve_delta_for_cl(cl_of_delta, cl_target: float, span_deg: float = 40.0) -> float:
-    """Smallest rotation ``delta_deg`` (deg) with ``cl(delta) = cl_target``."""
-    grid = np.arange(-span_deg, span_deg + 1e-9, 1.0)
+def solve_delta_for_cl(cl_of_delta, cl_target: float, step_deg: float = 1.0, admissible=None) -> float:
+    """Rotation ``delta_deg`` (deg) nearest zero with ``cl(delta) = cl_target``.
+
+    ``cl(delta)`` is scanned over the whole circle (where ``admissible(delta)``
+    holds, when given), so a root is found from any start; a target out of
+    reach raises :class:`FitError` with the range of cl the lattice reaches.
+    """
+    if not np.isfinite(cl_target):
+        raise FitError("panel/trim", f"the target lift coefficient must be finite, not {cl_target:g}")
+    grid = np.arange(-180.0, 180.0 + 1e-9, step_deg)
+    ok = np.ones(len(grid), bool) if admissible is None else np.array([bool(admissible(x)) for x in grid])
     vals = np.array([cl_of_delta(x) for x in grid]) - cl_target
-    sign = np.flatnonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))
+    sign = np.flatnonzero((np.sign(vals[:-1]) != np.sign(vals[1:])) & ok[:-1] & ok[1:])
     if sign.size == 0:
-        raise FitError("panel/trim", f"no onset angle within +-{span_deg:g} deg of the start gives "
-                       f"cl = {cl_target:g} (cl ranges {vals.min() + cl_target:.3g} .. "
-                       f"{vals.max() + cl_target:.3g})")
-    k = sign[np.argmin(np.abs(grid[sign] + 0.5))]
+        v = np.where(ok, vals, np.nan)
+        lo, hi = int(np.nanargmin(v)), int(np.nanargmax(v))
+        raise FitError("panel/trim", f"no onset angle gives cl = {cl_target:g}: this lattice reaches cl "
+                       f"{vals[lo] + cl_target:.4g} .. {vals[hi] + cl_target:.4g} (at {grid[lo]:+.0f} and "
+                       f"{grid[hi]:+.0f} deg from the start" + (", onsets from ahead of the trailing edges"
+                                                                 if admissible is not None else "") + ")")
+    k = sign[np.argmin(np.abs(grid[sign] + 0.5 * step_deg))]
     return float(opt.brentq(lambda x: cl_of_delta(x) - cl_target, grid[k], grid[k + 1], xtol=1e-10))
+
+
+def onset_from_ahead(lattice: Lattice, flow: OnsetFlow):
+    """``delta -> bool``: the onset rotated by ``delta`` meets every strip within 90 deg of its
+    chord (leading to trailing edge), the range where legs along it run aft
+    (:func:`coefpack.panel.solver.check_legs_run_aft`)."""
+    chords = np.concatenate([(g[-1] - g[0])[:-1] + (g[-1] - g[0])[1:] for g in lattice.grid_m])
+    z = np.concatenate([0.5 * (g[-1, :-1, 2] + g[-1, 1:, 2]) for g in lattice.grid_m])
+
+    def admissible(delta_deg: float) -> bool:
+        d = flow.rotated(delta_deg).direction(np.column_stack([np.zeros_like(z), np.zeros_like(z), z]))
+        return bool(np.all(np.einsum("kc,kc->k", chords, d) > 0.0))
+
+    return admissible
 
 
 def trim_to_cl(solver: Solver, flow: OnsetFlow, cl_target: float,
@@ -266,19 +296,47 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
     """
     lattice = sections if isinstance(sections, Lattice) else build_lattice(
         sections, n_chord, n_span, interpolation)
+    if cl_target is not None and not np.isfinite(cl_target):
+        raise FitError("panel/trim", f"the target lift coefficient must be finite, not {cl_target:g}")
     wake_flow = flow
     n_fact = 0
-    for _ in range(max_wake_iterations):
-        solver = Solver(lattice, wake_flow, mirror_z_m, wake=wake, forces=forces)
+    history = []      # (leg offset, trim rotation from it) of each pass, deg
+    for k in range(max_wake_iterations):
+        # A trim's first pass only guesses the wake: its legs are checked once they follow the
+        # trimmed onset (a start abaft the beam would otherwise refuse a rig that trims well).
+        guess = k == 0 and cl_target is not None and wake == "onset"
+        solver = Solver(lattice, wake_flow, mirror_z_m, wake=wake, forces=forces, check_wake=not guess)
         n_fact += 1
         if cl_target is None:
             break
-        delta = solve_delta_for_cl(lift_curve(solver, wake_flow, reference_area_m2), cl_target)
-        wake_flow = wake_flow.rotated(delta)
+        delta = solve_delta_for_cl(lift_curve(solver, wake_flow, reference_area_m2), cl_target,
+                                   admissible=onset_from_ahead(lattice, wake_flow))
         if abs(delta) < wake_tolerance_deg or wake == "body":
+            wake_flow = wake_flow.rotated(delta)
+            if guess:
+                check_wake_geometry(lattice, solver.leg_dir)
             break
+        history.append((wake_flow.offset_deg, delta))
+        wake_flow = wake_flow.rotated(_wake_step_deg(history))
     else:
-        raise FitError("panel/trim", "the wake direction did not settle while trimming to "
-                       f"cl = {cl_target:g}")
+        raise FitError("panel/trim", f"the wake direction did not settle while trimming to cl = {cl_target:g}: "
+                       f"after {max_wake_iterations} passes re-aligning the legs still turns the trimmed "
+                       f"onset by {history[-1][1]:.3g} deg (tolerance {wake_tolerance_deg:g}); near the "
+                       "lattice's largest cl the trim angle is very sensitive to the wake, so aim lower")
     result = evaluate(solver, wake_flow, reference_area_m2=reference_area_m2)
     return Case(result=result, solver=solver, flow=wake_flow, factorizations=n_fact)
+
+
+def _wake_step_deg(history) -> float:
+    """Next rotation of the legs: the trim's own rotation, or, from the second pass on, the
+    secant step on ``delta(offset) = 0`` when it is no longer than twice the trim's. Where
+    ``delta`` falls slowly with the offset (high cl, the trim barely moved by the legs) the
+    plain fixed-point step crawls and the secant converges in a few passes."""
+    offset, delta = history[-1]
+    if len(history) < 2:
+        return delta
+    offset0, delta0 = history[-2]
+    if delta == delta0:
+        return delta
+    secant = -delta * (offset - offset0) / (delta - delta0)
+    return secant if abs(secant) <= 2.0 * abs(delta) else delta

@@ -154,11 +154,21 @@ def make_surface(name, le_m, te_m, camber, path, lines=()) -> Surface:
     if len(le_m) < 2:
         raise DataError(path, f"surface '{name}' has {len(le_m)} section(s); a lifting surface "
                         "needs at least two (foot and head)", line=line(0) if len(le_m) else None)
+    for label, values in (("leading edge", le_m), ("trailing edge", te_m), ("camber", camber)):
+        bad = np.flatnonzero(~np.all(np.isfinite(values.reshape(len(values), -1)), axis=1))
+        if bad.size:
+            raise DataError(path, f"surface '{name}': section {bad[0] + 1} has a non-finite {label}",
+                            line=line(int(bad[0])))
     chord_vec = te_m - le_m
     chord = np.linalg.norm(chord_vec, axis=1)
-    for k in np.flatnonzero(chord < MIN_CHORD_M):
+    # A pointed head or foot (an elliptic tip) is a section of zero chord at an end; it takes
+    # its neighbour's chord direction. Inside the surface a zero chord would pinch it in two.
+    for k in np.flatnonzero(chord[1:-1] < MIN_CHORD_M) + 1:
         raise DataError(path, f"surface '{name}': section {k + 1} has zero chord "
-                        f"({chord[k]:.3g} m between leading and trailing edge)", line=line(k))
+                        f"({chord[k]:.3g} m between leading and trailing edge); only the foot or "
+                        "the head may end in a point", line=line(k))
+    if len(chord) and np.all(chord < MIN_CHORD_M):
+        raise DataError(path, f"surface '{name}' has no section with a chord", line=line(0))
     dz = np.diff(le_m[:, 2])
     for k in np.flatnonzero(dz <= 0.0):
         raise DataError(path, f"surface '{name}': sections must be ordered foot to head "
@@ -168,7 +178,14 @@ def make_surface(name, le_m, te_m, camber, path, lines=()) -> Surface:
     for k in np.flatnonzero(np.abs(camber) >= 0.5):
         raise DataError(path, f"surface '{name}': camber {camber[k]:.3g} is not a camber ratio "
                         "(|camber| < 0.5 expected)", line=line(k), column="camber")
-    return Surface(name=str(name), le_m=le_m, chord_m=chord, direction=chord_vec / chord[:, None],
+    pointed = chord < MIN_CHORD_M
+    direction = chord_vec / np.where(pointed, 1.0, chord)[:, None]
+    if pointed[0]:
+        direction[0] = direction[1]
+    if pointed[-1]:
+        direction[-1] = direction[-2]
+    chord = np.where(pointed, 0.0, chord)
+    return Surface(name=str(name), le_m=le_m, chord_m=chord, direction=direction,
                    camber=camber, lines=tuple(lines))
 
 
@@ -333,24 +350,28 @@ def stations(surface: Surface, eta, interpolation: str = "linear"):
     height, and a twist (a rotation about each leading edge) leaves it alone,
     so a twisted sail keeps the lattice stations of the untwisted one.
     """
-    qc = surface.le_m + 0.25 * surface.chord_m[:, None] * surface.direction
     z = surface.le_m[:, 2]
     s = (z - z[0]) / (z[-1] - z[0])
     k = np.clip(np.searchsorted(s, eta, side="right") - 1, 0, len(s) - 2)
     t = (eta - s[k]) / (s[k + 1] - s[k])
     le = surface.le_m[k] + t[:, None] * (surface.le_m[k + 1] - surface.le_m[k])
+    u = _slerp(surface.direction[k], surface.direction[k + 1], t)
     if interpolation == "linear":
         chord = surface.chord_m[k] + t * (surface.chord_m[k + 1] - surface.chord_m[k])
-        u = _slerp(surface.direction[k], surface.direction[k + 1], t)
         chord_vec = chord[:, None] * u
     elif interpolation == "ruled":
         te = surface.te_m
         chord_vec = te[k] + t[:, None] * (te[k + 1] - te[k]) - le
+        norm = np.linalg.norm(chord_vec, axis=1, keepdims=True)
+        u = np.where(norm > MIN_CHORD_M, chord_vec / np.maximum(norm, MIN_CHORD_M), u)
     else:
         raise ValueError(f"interpolation must be 'linear' or 'ruled', not {interpolation!r}")
     camber = surface.camber[k] + t * (surface.camber[k + 1] - surface.camber[k])
-    span_dir = qc[k + 1] - qc[k]
-    n_c = np.cross(chord_vec, span_dir)
+    # The camber lies in the section's horizontal plane, to the side of ``chord x luff``:
+    # sections are horizontal slices, and a normal tilted with the quarter-chord line (as
+    # ``chord x luff`` itself is on a tapered sail) would dip the foot below its own height.
+    # From the unit chord direction, so that a pointed tip (zero chord) keeps a camber normal.
+    n_c = np.cross(u, [0.0, 0.0, 1.0])
     n_c /= np.linalg.norm(n_c, axis=1, keepdims=True)
     return le, chord_vec, camber, n_c
 

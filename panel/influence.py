@@ -206,9 +206,12 @@ def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
         # No point within a core radius of the system's bounding box: none lies on a filament.
         lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
         zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
-    f_s = _factor(n[:, :-1, :-1], n[:, :-1, 1:], system.len2_s, c2 * system.len2_s,
+    # The floor keeps a filament of zero length (the nodes of a pointed tip) at F = 0 for a
+    # point on its node, instead of 0 / 0; its vectors are zero, so it adds nothing anyway.
+    f_s = _factor(n[:, :-1, :-1], n[:, :-1, 1:], system.len2_s, c2 * np.maximum(system.len2_s, 1e-300),
                   zero_on_filament)
-    f_c = _factor(n[:, :-1], n[:, 1:], system.len2_c, c2 * system.len2_c, zero_on_filament)
+    f_c = _factor(n[:, :-1], n[:, 1:], system.len2_c, c2 * np.maximum(system.len2_c, 1e-300),
+                  zero_on_filament)
     q, d = system.q_m[-1], system.d
     dr = points_m[:, 0, None] - q[None, :, 0]
     dr *= d[:, 0]

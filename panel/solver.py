@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as la
 
-from coefpack.errors import DataError
+from coefpack.errors import CoefpackError, DataError
 
 from . import influence
 from .geometry import Lattice
@@ -30,6 +30,22 @@ from .geometry import Lattice
 class IllPosedWakeError(DataError):
     """A wake that runs along (or through) another surface: a linear vortex lattice cannot
     represent it, so no numbers are returned."""
+
+
+class OnsetError(CoefpackError, ValueError):
+    """An onset flow no lattice can be solved in: a non-finite angle, speed or density, a
+    speed or density that is not positive."""
+
+
+def _check_onset(awa_deg, aws_mps, where: str) -> None:
+    awa, aws = np.asarray(awa_deg, dtype=float), np.asarray(aws_mps, dtype=float)
+    if not np.all(np.isfinite(awa)):
+        raise OnsetError(f"onset flow{where}: the apparent wind angle must be finite, not {awa.ravel()[0]:g}"
+                         if awa.size == 1 else f"onset flow{where}: non-finite apparent wind angle")
+    if not (np.all(np.isfinite(aws)) and np.all(aws > 0.0)):
+        bad = aws[~(np.isfinite(aws) & (aws > 0.0))].ravel()[0]
+        raise OnsetError(f"onset flow{where}: the apparent wind speed must be finite and above 0 m/s, "
+                         f"not {bad:g}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +78,15 @@ class OnsetFlow:
     rho_kgm3: float = 1.25
     z_ref_m: float | None = None
 
+    def __post_init__(self):
+        _check_onset(0.0 if callable(self.awa_deg) else self.awa_deg,
+                     1.0 if callable(self.aws_mps) else self.aws_mps, "")
+        for name in ("offset_deg", "rho_kgm3") + (() if self.z_ref_m is None else ("z_ref_m",)):
+            value = float(getattr(self, name))
+            if not np.isfinite(value) or (name == "rho_kgm3" and value <= 0.0):
+                raise OnsetError(f"onset flow: {name} must be finite{' and above 0' if name == 'rho_kgm3' else ''}, "
+                                 f"not {value:g}")
+
     @property
     def uniform(self) -> bool:
         return not (callable(self.awa_deg) or callable(self.aws_mps))
@@ -77,10 +102,13 @@ class OnsetFlow:
         return np.asarray(v, dtype=float)
 
     def velocity(self, points_m) -> np.ndarray:
-        """Onset velocity (m/s) at ``points_m`` (..., 3)."""
+        """Onset velocity (m/s) at ``points_m`` (..., 3); a profile that gives a non-finite
+        angle or a speed not above zero anywhere raises :class:`OnsetError`."""
         z = np.asarray(points_m)[..., 2]
-        a = np.radians(self.awa_deg_at(z))
-        v = self.aws_mps_at(z)
+        a, v = self.awa_deg_at(z), self.aws_mps_at(z)
+        if not self.uniform:
+            _check_onset(a, v, " profile")
+        a = np.radians(a)
         return np.stack([-np.cos(a) * v, np.sin(a) * v, np.zeros_like(a)], axis=-1)
 
     def direction(self, points_m) -> np.ndarray:
@@ -178,9 +206,10 @@ class Solver:
         self._filaments()
         self._bound_influence = None
         self._bound_calls = 0
+        if self.mirror_z_m is not None:
+            check_above_image(lattice, self.mirror_z_m)
         if check_wake:
-            with influence.one_blas_thread():
-                check_wakes(lattice, self.leg_dir)
+            check_wake_geometry(lattice, self.leg_dir)
         aic = self.normal_influence(lattice.collocation_m, lattice.normal)
         norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
         self.lu = factorize(aic)
@@ -372,6 +401,52 @@ def check_conditioning(lattice: Lattice, lu, norm: float) -> None:
         f"panels per surface, panels up to {aspect:.3g} times longer than wide: the lattice "
         "cannot resolve the loading accurately; use fewer spanwise or more chordwise panels, or "
         "move the surfaces apart")
+
+
+def check_above_image(lattice: Lattice, mirror_z_m: float) -> None:
+    """Refuse a surface reaching below the image plane: it would overlap its own image (a
+    foot 1 mm below the water gave cl 1.62 instead of 1.30, one 0.5 m below z_ce = -62 m)."""
+    tol = 1e-9 * lattice.reference_length_m
+    for si, grid in enumerate(lattice.grid_m):
+        low = float(grid[..., 2].min())
+        if low < mirror_z_m - tol:
+            raise DataError(lattice.path, f"surface '{lattice.names[si]}' reaches z = {low:.4g} m, below "
+                            f"the image plane z = {mirror_z_m:g} m: a surface must lie above its mirror "
+                            "image (raise the foot, or lower the image plane)", line=_te_line(lattice, si))
+
+
+def check_wake_geometry(lattice: Lattice, leg_dir: np.ndarray) -> None:
+    """Every wake check: legs running aft (:func:`check_legs_run_aft`), no wake along or
+    through another surface (:func:`check_wakes`)."""
+    check_legs_run_aft(lattice, leg_dir)
+    with influence.one_blas_thread():
+        check_wakes(lattice, leg_dir)
+
+
+# Largest angle (deg) between a trailing leg and its strip's chord (leading to trailing
+# edge) before the wake is refused: beyond 90 deg the legs run forward, back over the sail.
+MAX_LEG_ANGLE_DEG = 90.0
+
+
+def check_legs_run_aft(lattice: Lattice, leg_dir: np.ndarray) -> None:
+    """Refuse legs that leave a trailing edge forwards, back over their own sail (onsets
+    from abaft the beam with the wake along the onset: ``awa`` past about 90 deg less the
+    sail's incidence). A lattice with a prescribed wake cannot represent that flow (it
+    printed cl 4.1 at awa 150 deg); the limit is stated in the message."""
+    n_te = lattice.n_span + 1
+    for si, grid in enumerate(lattice.grid_m):
+        chord = grid[-1] - grid[0]
+        chord /= np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-300)
+        cos = np.einsum("kc,kc->k", chord, leg_dir[si * n_te:(si + 1) * n_te])
+        angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        k = int(np.argmax(angle))
+        if angle[k] > MAX_LEG_ANGLE_DEG:
+            raise IllPosedWakeError(
+                lattice.path, f"the wake of '{lattice.names[si]}' would leave its trailing edge "
+                f"{angle[k]:.1f} deg off the chord at z = {grid[-1, k, 2]:.3g} m, running forward over "
+                f"the sail; a prescribed-wake lattice needs it within {MAX_LEG_ANGLE_DEG:g} deg "
+                "(onset from ahead of the trailing edges; downwind the flow separates and a lattice "
+                "does not apply)", line=_te_line(lattice, si))
 
 
 # --------------------------------------------------------------------------- #

@@ -88,12 +88,17 @@ def test_mesh_input_and_export(capsys, tmp_path):
     (["{bad}", "--awa-deg", "25"], "ordered foot to head"),
     ([str(CSV), "--awa-deg", "25", "--cl", "40"], "no onset angle"),
     ([str(CSV), "--awa-deg", "10"], "wake of 'jib' lies in the plane of 'main'"),
+    ([str(CSV), "--awa-deg", "150"], "running forward over the sail"),
+    (["{below}", "--awa-deg", "25"], "below the image plane z = 0 m"),
 ])
 def test_bad_input_exits_1_with_one_line(capsys, tmp_path, argv, message):
     bad = tmp_path / "bad.csv"
     bad.write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\nmain,0,0,5,-2,0,5\nmain,0,0,1,-1,0,1\n",
                    encoding="utf-8")
-    argv = [str(bad) if a == "{bad}" else a for a in argv]
+    below = tmp_path / "below.csv"
+    below.write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\nmain,0,0,-0.001,-2,0,-0.001\n"
+                     "main,0,0,5,-1,0,5\n", encoding="utf-8")
+    argv = [{"{bad}": str(bad), "{below}": str(below)}.get(a, a) for a in argv]
     assert main(["panel", *argv, *SMALL]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]

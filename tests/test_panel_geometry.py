@@ -97,7 +97,7 @@ def test_sections_in_millimetres_are_converted(tmp_path):
 
 @pytest.mark.parametrize("rows, line, message", [
     (["main,0,0,1,-2,0,1,0", "main,0,0,5,-1,0,5,0", "main,0,0,3,-1,0,3,0"], 5, "ordered foot to head"),
-    (["main,0,0,1,-2,0,1,0", "main,0,0,5,0,0,5,0"], 4, "zero chord"),
+    (["main,0,0,1,-2,0,1,0", "main,0,0,3,0,0,3,0", "main,0,0,5,-1,0,5,0"], 4, "zero chord"),
     (["main,0,0,1,-2,0,1,0", "jib,1,0,1,0,0,1,0", "jib,1,0,4,0.5,0,4,0"], 3, "at least two"),
     (["main,0,0,1,-2,0,1,0", "main,0,0,5,-1,0,5,abc"], 4, "not a number"),
     (["main,0,0,1,-2,0,1,0", "main,0,0,5,-1,0,5,0.7"], 4, "not a camber ratio"),
