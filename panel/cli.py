@@ -1,4 +1,5 @@
-"""``coefpack panel``: ad-hoc vortex-lattice runs on a sail plan (sections CSV or mesh).
+"""``coefpack panel``: ad-hoc vortex-lattice runs on a sail plan (sections CSV or mesh);
+``coefpack sweep``: a lattice sweep over a trim grid into a sweep file (:mod:`coefpack.panel.sweep`).
 
     coefpack panel raw_data/nacra17-demo/geometry/sailplan.csv --awa-deg 25
     coefpack panel sailplan.stl --awa-deg 20 --cl 1.2 --twist-deg 10 --json --export-mesh rig.ply
@@ -26,7 +27,8 @@ DEFAULT_MIRROR_Z_M = 0.0  # docs/raw-data.md: z is measured up from the water pl
 
 
 def add_parser(subparsers) -> None:
-    """Register ``coefpack panel`` (called by coefpack.pipeline.cli)."""
+    """Register ``coefpack panel`` and ``coefpack sweep`` (called by coefpack.pipeline.cli)."""
+    add_sweep_parser(subparsers)
     p = subparsers.add_parser("panel", help="vortex-lattice run on a sail plan (sections CSV or mesh)")
     p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
     p.add_argument("--awa-deg", type=finite_float(0.0, 180.0), required=True,
@@ -46,6 +48,75 @@ def add_parser(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
     p.add_argument("--export-mesh", type=Path, metavar="FILE",
                    help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
+
+
+def _grid(text: str):
+    from .sweep import parse_grid
+
+    try:
+        return parse_grid(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_sweep_parser(subparsers) -> None:
+    """Register ``coefpack sweep`` (docs/panel.md, panel/sweep.py)."""
+    p = subparsers.add_parser("sweep", help="vortex-lattice sweep over a trim grid into a [[sweep]] file")
+    p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
+    p.add_argument("--grid", type=_grid, nargs="+", required=True, metavar="NAME=lo:hi:n",
+                   help="awa_deg (onsets, one factorization per geometry) and twist_deg (geometries)")
+    p.add_argument("--out", type=Path, required=True, help="sweep file to write or resume (bem/NAME.csv)")
+    mirror = p.add_mutually_exclusive_group()
+    mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
+    mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
+    p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
+    p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
+    p.add_argument("--wake", choices=("onset", "body"), default="onset",
+                   help="legs frozen along the middle onset of the grid (default) or along the body axis")
+    p.add_argument("--forces", choices=("all", "spanwise"), default="all", help="filaments whose forces count")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=positive_int, help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
+    p.set_defaults(func=run_sweep)
+
+
+def run_sweep(args) -> int:
+    """``coefpack sweep``: data errors propagate as CoefpackError (exit 1, one line)."""
+    import hashlib
+    import sys
+
+    from .sweep import SweepSpec, run_sweep as sweep
+
+    if not args.sections_file.is_file():
+        raise DataError(str(args.sections_file), "no such file")
+    grid = dict(args.grid)
+    if "awa_deg" not in grid:
+        raise DataError("--grid", "awa_deg is required (the onsets of every geometry)")
+    bad = [v for v in grid["awa_deg"] if not 0.0 <= v <= 180.0]
+    if bad:
+        raise DataError("--grid", f"awa_deg must lie in [0, 180], not {bad[0]:g}")
+    mirror_z_m = None if args.no_mirror else (
+        args.mirror_z_m if args.mirror_z_m is not None else campaign_mirror_z_m(args.sections_file))
+    spec = SweepSpec(sections_file=str(args.sections_file),
+                     sections_sha256=hashlib.sha256(args.sections_file.read_bytes()).hexdigest(),
+                     awa_deg=grid["awa_deg"],
+                     twist_deg=grid.get("twist_deg", (0.0,)), mirror_z_m=mirror_z_m, n_chord=args.n_chord,
+                     n_span=args.n_span, wake=args.wake, forces=args.forces)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    client = None
+    if args.scheduler:
+        from distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        summary = sweep(spec, args.out, executor=client.get_executor() if client else None,
+                        workers=args.workers, progress=sys.stderr.isatty())
+    finally:
+        if client is not None:
+            client.close()
+    print(f"wrote {args.out} ({summary['cases']} cases: {summary['computed']} computed, "
+          f"{summary['resumed']} resumed)")
+    return 0
 
 
 def campaign_mirror_z_m(sections_file: Path):
