@@ -46,7 +46,9 @@ def ref(name, group, key):
 
 def test_reference_file_records_its_source():
     assert REFERENCE["aerosandbox_version"] == "4.2.10"
+    # Both codes' panel corners coincide: exactly on flat sails, to 11 um on the cambered one.
     assert all(r["node_mismatch_m"] < 1e-6 for c in CASES.values() if c["camber"] == 0.0 for r in c["runs"])
+    assert all(r["node_mismatch_m"] < 2e-5 for c in CASES.values() for r in c["runs"])
 
 
 def test_untwisted_sail_on_the_image_plane_matches_aerosandbox_under_its_conventions():
