@@ -1,0 +1,44 @@
+"""The demo rig under each lattice convention (docs/panel.md, issue 18 items 1 and 7).
+
+    .venv/bin/python bench/panel_conventions.py
+
+Prints cl, cdi, z_ce and the lift shares at awa 25 deg (10 x 40 per sail, image plane
+z = 0), and the twist stage's rates (dcd/dtwist, dvce/dtwist at cl_ref) under every
+combination of ``wake`` and ``forces``; a combination the lattice refuses prints why.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import replace
+from pathlib import Path
+
+from coefpack.errors import CoefpackError
+from coefpack.panel import forces, geometry
+from coefpack.panel.solver import OnsetFlow
+from coefpack.pipeline.ingest import ingest
+from coefpack.pipeline.stages.twist import fit_twist_rates
+
+ROOT = Path(__file__).resolve().parents[1]
+CAMPAIGN = ROOT / "raw_data" / "nacra17-demo"
+
+
+def main() -> None:
+    sections = geometry.read_sections_csv(CAMPAIGN / "geometry" / "sailplan.csv")
+    campaign = ingest(CAMPAIGN)
+    for wake, booking in itertools.product(("onset", "body"), ("all", "spanwise")):
+        label = f"wake {wake:5s} forces {booking:8s}"
+        try:
+            r = forces.run_case(sections, OnsetFlow(awa_deg=25.0), mirror_z_m=0.0, wake=wake, forces=booking).result
+            config = replace(campaign.config.sailplan, wake=wake, forces=booking)
+            rates, _ = fit_twist_rates(campaign.sailplan, campaign.config.boat, config)
+        except CoefpackError as exc:
+            print(f"{label} refused: {exc}")
+            continue
+        print(f"{label} cl {r.cl:.5f} cdi {r.cdi:.6f} z_ce {r.z_ce_m:.4f} m jib share {r.lift_share['jib']:.4f} | "
+              f"cl_ref {rates.cl_ref:.4g} awa {rates.awa_deg:.3f} dcd/dT {rates.dcd_dtwist_per_deg:.4e} "
+              f"dvce/dT {rates.dvce_dtwist_per_deg:.4e}")
+
+
+if __name__ == "__main__":
+    main()
