@@ -36,18 +36,31 @@ def add_parser(subparsers) -> None:
     p.add_argument("--cl", type=finite_float(), dest="cl_target", help="solve the onset angle for this lift coefficient")
     p.add_argument("--twist-deg", type=finite_float(), default=0.0,
                    help="twist every surface linearly, 0 at the foot to this much less incidence at the head")
+    _lattice_arguments(p, "trailing legs along the onset flow (default) or aft along the body axis (AVL, "
+                          "AeroSandbox)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
+    p.add_argument("--export-mesh", type=Path, metavar="FILE",
+                   help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
+
+
+def _lattice_arguments(p, wake_help: str) -> None:
+    """Image plane, lattice size and conventions: the same for ``panel`` and ``sweep``."""
     mirror = p.add_mutually_exclusive_group()
     mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
     mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
     p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
     p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
-    p.add_argument("--wake", choices=("onset", "body"), default="onset",
-                   help="trailing legs along the onset flow (default) or aft along the body axis (AVL, AeroSandbox)")
+    p.add_argument("--wake", choices=("onset", "body"), default="onset", help=wake_help)
     p.add_argument("--forces", choices=("all", "spanwise"), default="all",
-                   help="book the forces of all bound filaments (default) or of the spanwise ones only (AVL, AeroSandbox)")
-    p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
-    p.add_argument("--export-mesh", type=Path, metavar="FILE",
-                   help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
+                   help="book the forces of all bound filaments (default) or of the spanwise ones only "
+                        "(AVL, AeroSandbox)")
+
+
+def _mirror_z_m(args):
+    """The image plane of a run: none, the option's, or the campaign's (module docstring)."""
+    if args.no_mirror:
+        return None
+    return args.mirror_z_m if args.mirror_z_m is not None else campaign_mirror_z_m(args.sections_file)
 
 
 def _grid(text: str):
@@ -66,14 +79,7 @@ def add_sweep_parser(subparsers) -> None:
     p.add_argument("--grid", type=_grid, nargs="+", required=True, metavar="NAME=lo:hi:n",
                    help="awa_deg (onsets, one factorization per geometry) and twist_deg (geometries)")
     p.add_argument("--out", type=Path, required=True, help="sweep file to write or resume (bem/NAME.csv)")
-    mirror = p.add_mutually_exclusive_group()
-    mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
-    mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
-    p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
-    p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
-    p.add_argument("--wake", choices=("onset", "body"), default="onset",
-                   help="legs frozen along the middle onset of the grid (default) or along the body axis")
-    p.add_argument("--forces", choices=("all", "spanwise"), default="all", help="filaments whose forces count")
+    _lattice_arguments(p, "legs frozen along the middle onset of the grid (default) or along the body axis")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=positive_int, help="local worker processes (default: one per core)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
@@ -95,8 +101,7 @@ def run_sweep(args) -> int:
     bad = [v for v in grid["awa_deg"] if not 0.0 <= v <= 180.0]
     if bad:
         raise DataError("--grid", f"awa_deg must lie in [0, 180], not {bad[0]:g}")
-    mirror_z_m = None if args.no_mirror else (
-        args.mirror_z_m if args.mirror_z_m is not None else campaign_mirror_z_m(args.sections_file))
+    mirror_z_m = _mirror_z_m(args)
     spec = SweepSpec(sections_file=str(args.sections_file),
                      sections_sha256=hashlib.sha256(args.sections_file.read_bytes()).hexdigest(),
                      awa_deg=grid["awa_deg"],
@@ -158,12 +163,7 @@ def run(args) -> int:
     sections = mesh.read_sections(args.sections_file)
     if args.twist_deg:
         sections = geometry.twisted(sections, args.twist_deg)
-    if args.no_mirror:
-        mirror_z_m = None
-    elif args.mirror_z_m is not None:
-        mirror_z_m = args.mirror_z_m
-    else:
-        mirror_z_m = campaign_mirror_z_m(args.sections_file)
+    mirror_z_m = _mirror_z_m(args)
     case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
                            n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target,
                            wake=args.wake, forces=args.forces)
