@@ -117,3 +117,26 @@ def test_richardson_recovers_a_known_limit_and_refuses_erratic_sequences():
         convergence.richardson(1.0, 1.1, 1.05)
     settled = convergence.richardson(1.0, 1.002, 1.0025)
     assert settled.value == 1.0025 and settled.error_estimate == pytest.approx(5e-4)
+
+
+@pytest.mark.parametrize("name", ["rect_ar6", "rect_ar12"])
+def test_flat_wings_under_the_peers_conventions_match_aerosandbox_closer(name):
+    # tests/data/panel_reference.json (bench/asb_reference.py): alpha 5 deg, no image. Under
+    # the peers' conventions our 16 x 64 lattice lands within 0.1 % of AeroSandbox's
+    # extrapolated cl (0.2-0.25 % under ours) and 0.1 % of its Trefftz cdi.
+    from coefpack.panel import geometry
+
+    wings = json.loads((ROOT / "tests" / "data" / "panel_reference.json").read_text(encoding="utf-8"))
+    case = next(c for c in wings["cases"] if c["name"] == name)
+    sections = geometry.wing_sections(case["span_m"], case["root_chord_m"], case["tip_chord_m"],
+                                      case["washout_deg"])
+    area = case["span_m"] * case["root_chord_m"]
+
+    def solve(**conventions):
+        return forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), n_chord=16, n_span=64,
+                               reference_area_m2=area, **conventions).result
+
+    peers, default = solve(**PEERS), solve()
+    assert peers.cl == pytest.approx(case["cl"]["value"], rel=1e-3)
+    assert peers.cdi == pytest.approx(case["cdi"]["value"], rel=1e-3)
+    assert abs(peers.cl / case["cl"]["value"] - 1.0) < abs(default.cl / case["cl"]["value"] - 1.0)
