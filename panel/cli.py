@@ -10,7 +10,8 @@ and the apparent wind angle actually used (with ``--cl`` it is solved for,
 ``--awa-deg`` being the start). The image plane defaults to the campaign's
 ``[sailplan] mirror_z_m`` when the file sits in a campaign folder
 (``<campaign>/geometry/...`` next to ``campaign.toml``; no key there means no
-image), else to the contract's water plane ``z = 0``.
+image), else to the contract's water plane ``z = 0``; ``--wake`` and ``--forces``
+default to that ``[sailplan]``'s ``wake`` and ``forces``, else ``onset`` and ``all``.
 """
 
 from __future__ import annotations
@@ -50,10 +51,10 @@ def _lattice_arguments(p, wake_help: str) -> None:
     mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
     p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
     p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
-    p.add_argument("--wake", choices=("onset", "body"), default="onset", help=wake_help)
-    p.add_argument("--forces", choices=("all", "spanwise"), default="all",
+    p.add_argument("--wake", choices=("onset", "body"), help=wake_help + "; default the campaign's [sailplan] wake")
+    p.add_argument("--forces", choices=("all", "spanwise"),
                    help="book the forces of all bound filaments (default) or of the spanwise ones only "
-                        "(AVL, AeroSandbox)")
+                        "(AVL, AeroSandbox); default the campaign's [sailplan] forces")
 
 
 def _mirror_z_m(args):
@@ -106,7 +107,7 @@ def run_sweep(args) -> int:
                      sections_sha256=hashlib.sha256(args.sections_file.read_bytes()).hexdigest(),
                      awa_deg=grid["awa_deg"],
                      twist_deg=grid.get("twist_deg", (0.0,)), mirror_z_m=mirror_z_m, n_chord=args.n_chord,
-                     n_span=args.n_span, wake=args.wake, forces=args.forces)
+                     n_span=args.n_span, **_conventions(args))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     client = None
     if args.scheduler:
@@ -124,17 +125,39 @@ def run_sweep(args) -> int:
     return 0
 
 
-def campaign_mirror_z_m(sections_file: Path):
-    """The image-plane height for ``sections_file`` (see the module docstring); None for no image."""
+def campaign_sailplan(sections_file: Path) -> dict | None:
+    """The ``[sailplan]`` table of the campaign ``sections_file`` sits in (``{}`` if it has
+    none), or None when the file is not in a campaign folder (module docstring)."""
     toml = Path(sections_file).resolve().parent.parent / "campaign.toml"
     if not toml.is_file():
-        return DEFAULT_MIRROR_Z_M
+        return None
     try:
         data = tomllib.loads(toml.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise DataError(str(toml), f"cannot read the campaign file: {exc}") from None
-    value = data.get("sailplan", {}).get("mirror_z_m")
+    return data.get("sailplan", {})
+
+
+def campaign_mirror_z_m(sections_file: Path):
+    """The image-plane height for ``sections_file`` (see the module docstring); None for no image."""
+    sailplan = campaign_sailplan(sections_file)
+    if sailplan is None:
+        return DEFAULT_MIRROR_Z_M
+    value = sailplan.get("mirror_z_m")
     return None if value is None else float(value)
+
+
+def _conventions(args) -> dict:
+    """``wake`` and ``forces``: the options', else the campaign's ``[sailplan]``, else the solver's."""
+    sailplan = campaign_sailplan(args.sections_file) or {}
+    out = {}
+    for key, default, allowed in (("wake", "onset", ("onset", "body")), ("forces", "all", ("all", "spanwise"))):
+        value = getattr(args, key) or sailplan.get(key, default)
+        if value not in allowed:
+            raise DataError(str(Path(args.sections_file).resolve().parent.parent / "campaign.toml"),
+                            f"[sailplan] {key} = {value!r}: expected one of {', '.join(allowed)}")
+        out[key] = value
+    return out
 
 
 def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float, conventions: str) -> str:
@@ -164,9 +187,10 @@ def run(args) -> int:
     if args.twist_deg:
         sections = geometry.twisted(sections, args.twist_deg)
     mirror_z_m = _mirror_z_m(args)
+    conventions = _conventions(args)
     case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
                            n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target,
-                           wake=args.wake, forces=args.forces)
+                           **conventions)
     result = case.result
     if args.export_mesh is not None:
         mesh.export_mesh(case.solver.lattice, args.export_mesh, case.solver.leg_dir)
@@ -174,10 +198,10 @@ def run(args) -> int:
         out = {"sections_file": str(args.sections_file), "twist_deg": args.twist_deg,
                "mirror_z_m": mirror_z_m, "n_chord": args.n_chord, "n_span": args.n_span,
                "cl_target": args.cl_target, "awa_start_deg": args.awa_deg,
-               "wake": args.wake, "forces": args.forces,
+               **conventions,
                "factorizations": case.factorizations, **result.to_dict()}
         print(json.dumps(out, indent=1, sort_keys=True))
     else:
         print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg,
-                      f"wake {args.wake}, forces {args.forces}"))
+                      f"wake {conventions['wake']}, forces {conventions['forces']}"))
     return 0

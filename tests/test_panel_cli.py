@@ -121,3 +121,22 @@ def test_non_finite_or_out_of_range_arguments_are_usage_errors(capsys, argv, mes
         main(["panel", str(CSV), *argv])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
+    main_only = tmp_path / "main.csv"
+    main_only.write_text("".join(ln for ln in CSV.read_text(encoding="utf-8").splitlines(keepends=True)
+                                 if not ln.startswith("jib")), encoding="utf-8")
+    default = run_json(capsys, str(main_only), "--awa-deg", "25")
+    peers = run_json(capsys, str(main_only), "--awa-deg", "25", "--wake", "body", "--forces", "spanwise")
+    assert (default["wake"], default["forces"], peers["wake"], peers["forces"]) == ("onset", "all", "body", "spanwise")
+    lib = forces.run_case(geometry.read_sections_csv(main_only), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
+                          n_chord=3, n_span=8, wake="body", forces="spanwise").result
+    assert peers["cl"] == pytest.approx(lib.cl, rel=1e-12) and peers["cl"] != default["cl"]
+    camp = tmp_path / "camp"
+    (camp / "geometry").mkdir(parents=True)
+    shutil.copy(main_only, camp / "geometry" / "sailplan.csv")
+    (camp / "campaign.toml").write_text("[sailplan]\nmirror_z_m = 0.0\nwake = 'body'\nforces = 'spanwise'\n",
+                                        encoding="utf-8")
+    from_campaign = run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")
+    assert from_campaign["cl"] == peers["cl"] and from_campaign["wake"] == "body"
