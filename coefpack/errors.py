@@ -37,6 +37,10 @@ class DataError(CoefpackError):
             where += f", column '{column}'"
         super().__init__(f"{where}: {message}")
 
+    def __reduce__(self):
+        # Rebuilt from its parts, so the error crosses process boundaries (a sweep's workers).
+        return self.__class__, (self.path, self.reason, self.line, self.column)
+
 
 class FitError(CoefpackError):
     """A fit that cannot be made from the data given (ill-posed, too few points ...).
@@ -45,8 +49,11 @@ class FitError(CoefpackError):
     """
 
     def __init__(self, model: str, message: str):
-        self.model = model
+        self.model, self.reason = model, message
         super().__init__(f"{model}: {message}")
+
+    def __reduce__(self):
+        return self.__class__, (self.model, self.reason)
 
 
 class PackError(CoefpackError):

@@ -121,3 +121,24 @@ def test_the_sweep_file_is_a_raw_data_sweep_the_stage_fits(local_run):
     # The lattice's cl over (awa, twist) is smooth: the chosen surface predicts held-out points
     # to 2 % of the range (cross-validated, 5 folds).
     assert qa["outputs"]["cl"]["candidates"][qa["outputs"]["cl"]["chosen"]]["cv_nrmse"] < 0.02
+
+
+def test_errors_cross_process_boundaries_intact():
+    import pickle
+
+    from coefpack.errors import DataError, FitError
+    from coefpack.panel.wake import IllPosedWakeError
+
+    for err in (DataError("a.csv", "bad", 3, "x"), IllPosedWakeError("s.csv", "wake", line=4), FitError("m", "no")):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err) and back.__dict__ == err.__dict__
+
+
+def test_a_geometry_the_lattice_refuses_stops_the_sweep_in_one_line(capsys, tmp_path):
+    out = tmp_path / "bad.csv"
+    # Legs frozen along awa 10 deg: the demo jib's wake lies in the main's plane.
+    code = main(["sweep", str(DEMO_CSV), "--grid", "awa_deg=5:15:3", "twist_deg=0:10:2", "--n-chord", "3",
+                 "--n-span", "8", "--out", str(out), "--workers", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "wake of 'jib' lies in the plane of 'main'" in err[0]
+    assert not out.exists()
