@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 import tomllib
+from dataclasses import replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path, PurePosixPath
@@ -164,8 +165,9 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
                             ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                                  mirror_z_m=s.get("mirror_z_m"),
-                                  wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
+                                  mirror_z_m=s.get("mirror_z_m"))
+
+        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
 
     sweeps = []
     for s in doc.get("sweep", []):

@@ -58,8 +58,11 @@ class SailplanConfig:
     file: str
     twist_deg: tuple[float, float]
     mirror_z_m: float | None = None
-    wake: str = "onset"      # trailing legs: "onset" (along the wind) or "body" (aft), docs/panel.md
-    forces: str = "all"      # forces booked: "all" bound filaments or "spanwise" only, docs/panel.md
+
+    # The lattice's conventions (docs/panel.md): trailing legs "onset" (along the wind) or
+    # "body" (aft); forces booked on "all" bound filaments or the "spanwise" ones only.
+    wake: str = "onset"
+    forces: str = "all"
 
 
 @dataclass(frozen=True)
