@@ -57,12 +57,11 @@ class HullConfig:
 class SailplanConfig:
     file: str
     twist_deg: tuple[float, float]
+    # The lattice's conventions (docs/panel.md), keyword-only: trailing legs "onset" (along the
+    # wind) or "body" (aft); forces booked on "all" bound filaments or the "spanwise" ones only.
+    wake: str = field(default="onset", kw_only=True)
+    forces: str = field(default="all", kw_only=True)
     mirror_z_m: float | None = None
-
-    # The lattice's conventions (docs/panel.md): trailing legs "onset" (along the wind) or
-    # "body" (aft); forces booked on "all" bound filaments or the "spanwise" ones only.
-    wake: str = "onset"
-    forces: str = "all"
 
 
 @dataclass(frozen=True)
