@@ -97,6 +97,8 @@ def run_sweep(args) -> int:
     if not args.sections_file.is_file():
         raise DataError(str(args.sections_file), "no such file")
     grid = dict(args.grid)
+    if len(grid) != len(args.grid):
+        raise DataError("--grid", "a control is given twice")
     if "awa_deg" not in grid:
         raise DataError("--grid", "awa_deg is required (the onsets of every geometry)")
     bad = [v for v in grid["awa_deg"] if not 0.0 <= v <= 180.0]

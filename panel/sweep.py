@@ -96,7 +96,7 @@ def solve_geometry(sections, spec: SweepSpec, twist_deg: float) -> list:
     from threadpoolctl import threadpool_limits
 
     from . import forces, geometry
-    from .solver import OnsetFlow, Solver
+    from .solver import IllPosedWakeError, OnsetFlow, Solver
 
     with threadpool_limits(limits=1, user_api="blas"):
         lattice = geometry.build_lattice(geometry.twisted(sections, twist_deg), spec.n_chord, spec.n_span)
@@ -104,8 +104,13 @@ def solve_geometry(sections, spec: SweepSpec, twist_deg: float) -> list:
                         wake=spec.wake, forces=spec.forces)
         area = reference_area_m2(sections, spec)
         mid = 0.5 * (lattice.seg_a_m + lattice.seg_b_m)
+        from_ahead = forces.onset_from_ahead(lattice, OnsetFlow(awa_deg=0.0))
         rows = []
         for awa in spec.awa_deg:
+            if not from_ahead(awa):
+                raise IllPosedWakeError(lattice.path, f"awa {awa:g} deg (twist {twist_deg:g} deg) meets a sail "
+                                        "more than 90 deg off its chord, from abaft its trailing edge: the flow "
+                                        "separates there and a prescribed-wake lattice does not apply")
             flow = OnsetFlow(awa_deg=awa)
             r = forces.evaluate(solver, flow, reference_area_m2=area)
             f_seg = forces.segment_forces(solver, r.gamma, flow)

@@ -142,3 +142,12 @@ def test_a_geometry_the_lattice_refuses_stops_the_sweep_in_one_line(capsys, tmp_
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and "wake of 'jib' lies in the plane of 'main'" in err[0]
     assert not out.exists()
+
+
+def test_onsets_from_abaft_the_sails_are_refused(capsys, tmp_path):
+    out = tmp_path / "downwind.csv"
+    code = main(["sweep", str(DEMO_CSV), "--grid", "awa_deg=30:110:3", "--n-chord", "3", "--n-span", "8",
+                 "--out", str(out), "--workers", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 1 and len(err) == 1 and "awa 110 deg (twist 0 deg) meets a sail more than 90 deg" in err[0]
+    assert not out.exists()
