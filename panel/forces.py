@@ -94,28 +94,40 @@ def segment_forces(solver: Solver, gamma, flow: OnsetFlow) -> np.ndarray:
     return flow.rho_kgm3 * g[:, None] * np.cross(vel, lat.seg_b_m - lat.seg_a_m)
 
 
+def _traces(points_m, leg_dir, d) -> np.ndarray:
+    """Where the legs from ``points_m`` along ``leg_dir`` cut the plane through the origin
+    normal to ``d`` (m); a leg within 60 deg of the plane is projected along ``d`` instead."""
+    along = leg_dir @ d
+    steep = along >= 0.5
+    direction = np.where(steep[:, None], leg_dir, d)
+    return points_m - ((points_m @ d) / np.where(steep, along, 1.0))[:, None] * direction
+
+
 def trefftz_drag_n(solver: Solver, gamma, d, rho_kgm3: float) -> float:
     """Induced drag (N) in the Trefftz plane normal to ``d``.
 
     The trailing legs cut the plane in 2-D point vortices (their images
     included); with ``w`` the velocity they induce at the middle of each strip's
     wake trace, ``D = -rho/2 sum Gamma_strip (w . (d x s)) |s|`` with ``s`` the
-    trace of the strip's trailing edge. Traces are projected along ``d``: exact
-    for a uniform onset; with twisted flow it ignores the skew of the wake. A
-    body-axis wake (``solver.wake == "body"``) is cut by the plane normal to its
-    legs instead, and the drag is the force along them (AVL's and AeroSandbox's
-    Trefftz plane ``x = const``).
+    trace of the strip's trailing edge. The traces are where the legs cut the
+    plane through the origin normal to ``d``, followed along each leg (along
+    ``d`` itself for a leg within 60 deg of the plane); for legs along ``d``
+    (uniform onset) that is the projection along ``d``. The 2-D point-vortex
+    field ignores the remaining skew of legs not normal to the plane (twisted
+    flow). A body-axis wake (``solver.wake == "body"``) is cut by the plane
+    normal to its legs, and the drag is the force along them (AVL's and
+    AeroSandbox's Trefftz plane ``x = const``).
     """
     if solver.wake == "body":
         d = BODY_AFT
     lat = solver.lattice
     legs = lat.leg_incidence @ gamma
-    p = lat.te_m - np.outer(lat.te_m @ d, d)
+    p = _traces(lat.te_m, solver.leg_dir, d)
     pts, strengths = p, legs
     if solver.mirror_z_m is not None:
         img = lat.te_m.copy()
         img[:, 2] = 2.0 * solver.mirror_z_m - img[:, 2]
-        pi = img - np.outer(img @ d, d)
+        pi = _traces(img, solver.leg_dir * [1.0, 1.0, -1.0], d)
         pts, strengths = np.concatenate([p, pi]), np.concatenate([legs, -legs])
     n0, n1 = lat.te_strip_nodes[:, 0], lat.te_strip_nodes[:, 1]
     # Evaluate where the collocation points sit spanwise (cosine mid-angle of the strip): on

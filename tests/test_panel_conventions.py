@@ -97,3 +97,22 @@ def test_campaign_sailplan_takes_the_conventions(tmp_path):
     assert (cfg.sailplan.wake, cfg.sailplan.forces) == ("onset", "all")
     with pytest.raises(DataError, match="campaign.toml, line .*wake"):
         load_campaign_config(_campaign_with_sailplan(tmp_path / "c", 'wake = "free"'))
+
+
+def test_trefftz_traces_follow_the_legs_to_a_far_plane(main_sail):
+    # Legs along the awa 25 deg onset, drag evaluated for a flow at 28 deg (a re-trim on a kept
+    # factorization): where the legs cut a plane 1 km downstream, normal to the flow, is the
+    # trace used, up to the same drift of every leg (which a 2-D vortex system ignores).
+    lat = geometry.build_lattice(main_sail, 3, 8)
+    legs = Solver(lat, OnsetFlow(awa_deg=25.0), 0.0).leg_dir
+    d = OnsetFlow(awa_deg=28.0).direction(np.zeros(3))
+    far = 1000.0
+    t = (far - lat.te_m @ d) / (legs @ d)
+    cut = lat.te_m + t[:, None] * legs
+    drift = far * legs[0] / (legs[0] @ d)
+    expected = cut - drift - np.outer((cut - drift) @ d, d)          # in the plane through the origin
+    got = forces._traces(lat.te_m, legs, d)
+    assert np.allclose(got - np.outer(got @ d, d), expected, atol=1e-9)
+    # The old projection along d misses the skew by up to (te . d) tan(3 deg) across the span.
+    along_d = lat.te_m - np.outer(lat.te_m @ d, d)
+    assert np.abs(along_d - expected).max() > 1e-3
