@@ -1,4 +1,5 @@
-"""``coefpack panel``: ad-hoc vortex-lattice runs on a sail plan (sections CSV or mesh).
+"""``coefpack panel``: ad-hoc vortex-lattice runs on a sail plan (sections CSV or mesh);
+``coefpack sweep``: a lattice sweep over a trim grid into a sweep file (:mod:`coefpack.panel.sweep`).
 
     coefpack panel raw_data/nacra17-demo/geometry/sailplan.csv --awa-deg 25
     coefpack panel sailplan.stl --awa-deg 20 --cl 1.2 --twist-deg 10 --json --export-mesh rig.ply
@@ -9,7 +10,8 @@ and the apparent wind angle actually used (with ``--cl`` it is solved for,
 ``--awa-deg`` being the start). The image plane defaults to the campaign's
 ``[sailplan] mirror_z_m`` when the file sits in a campaign folder
 (``<campaign>/geometry/...`` next to ``campaign.toml``; no key there means no
-image), else to the contract's water plane ``z = 0``.
+image), else to the contract's water plane ``z = 0``; ``--wake`` and ``--forces``
+default to that ``[sailplan]``'s ``wake`` and ``forces``, else ``onset`` and ``all``.
 """
 
 from __future__ import annotations
@@ -19,21 +21,15 @@ import json
 import tomllib
 from pathlib import Path
 
-from coefpack.pipeline.cli import finite_float
-from coefpack.pipeline.errors import DataError
+from coefpack.cli_args import finite_float, positive_int
+from coefpack.errors import DataError
 
 DEFAULT_MIRROR_Z_M = 0.0  # docs/raw-data.md: z is measured up from the water plane
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, not {text}")
-    return value
-
-
 def add_parser(subparsers) -> None:
-    """Register ``coefpack panel`` (called by coefpack.pipeline.cli)."""
+    """Register ``coefpack panel`` and ``coefpack sweep`` (called by coefpack.pipeline.cli)."""
+    add_sweep_parser(subparsers)
     p = subparsers.add_parser("panel", help="vortex-lattice run on a sail plan (sections CSV or mesh)")
     p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
     p.add_argument("--awa-deg", type=finite_float(0.0, 180.0), required=True,
@@ -41,30 +37,132 @@ def add_parser(subparsers) -> None:
     p.add_argument("--cl", type=finite_float(), dest="cl_target", help="solve the onset angle for this lift coefficient")
     p.add_argument("--twist-deg", type=finite_float(), default=0.0,
                    help="twist every surface linearly, 0 at the foot to this much less incidence at the head")
-    mirror = p.add_mutually_exclusive_group()
-    mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
-    mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
-    p.add_argument("--n-chord", type=_positive_int, default=10, help="panels chordwise per surface (10)")
-    p.add_argument("--n-span", type=_positive_int, default=40, help="panels spanwise per surface (40)")
+    _lattice_arguments(p, "trailing legs along the onset flow (default) or aft along the body axis (AVL, "
+                          "AeroSandbox)")
     p.add_argument("--json", action="store_true", help="print the result as JSON (with the loading)")
     p.add_argument("--export-mesh", type=Path, metavar="FILE",
                    help="write the lattice and its wake as a mesh (.ply, .stl, .obj, .glb)")
 
 
-def campaign_mirror_z_m(sections_file: Path):
-    """The image-plane height for ``sections_file`` (see the module docstring); None for no image."""
+def _lattice_arguments(p, wake_help: str) -> None:
+    """Image plane, lattice size and conventions: the same for ``panel`` and ``sweep``."""
+    mirror = p.add_mutually_exclusive_group()
+    mirror.add_argument("--mirror-z-m", type=finite_float(), help="height (m) of the image plane")
+    mirror.add_argument("--no-mirror", action="store_true", help="no image plane")
+    p.add_argument("--n-chord", type=positive_int, default=10, help="panels chordwise per surface (10)")
+    p.add_argument("--n-span", type=positive_int, default=40, help="panels spanwise per surface (40)")
+    p.add_argument("--wake", choices=("onset", "body"), help=wake_help + "; default the campaign's [sailplan] wake")
+    p.add_argument("--forces", choices=("all", "spanwise"),
+                   help="book the forces of all bound filaments (default) or of the spanwise ones only "
+                        "(AVL, AeroSandbox); default the campaign's [sailplan] forces")
+
+
+def _mirror_z_m(args):
+    """The image plane of a run: none, the option's, or the campaign's (module docstring)."""
+    if args.no_mirror:
+        return None
+    return args.mirror_z_m if args.mirror_z_m is not None else campaign_mirror_z_m(args.sections_file)
+
+
+def _grid(text: str):
+    from .sweep import parse_grid
+
+    try:
+        return parse_grid(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_sweep_parser(subparsers) -> None:
+    """Register ``coefpack sweep`` (docs/panel.md, panel/sweep.py)."""
+    p = subparsers.add_parser("sweep", help="vortex-lattice sweep over a trim grid into a [[sweep]] file")
+    p.add_argument("sections_file", type=Path, help="geometry/sailplan.csv or a .stl/.obj/.ply mesh")
+    p.add_argument("--grid", type=_grid, nargs="+", required=True, metavar="NAME=lo:hi:n",
+                   help="awa_deg (onsets, one factorization per geometry) and twist_deg (geometries)")
+    p.add_argument("--out", type=Path, required=True, help="sweep file to write or resume (bem/NAME.csv)")
+    _lattice_arguments(p, "legs frozen along the middle onset of the grid (default) or along the body axis")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=positive_int, help="local worker processes (default: one per core)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786")
+    p.set_defaults(func=run_sweep)
+
+
+def run_sweep(args) -> int:
+    """``coefpack sweep``: data errors propagate as CoefpackError (exit 1, one line)."""
+    import hashlib
+    import sys
+
+    from .sweep import SweepSpec, run_sweep as sweep
+
+    if not args.sections_file.is_file():
+        raise DataError(str(args.sections_file), "no such file")
+    grid = dict(args.grid)
+    if len(grid) != len(args.grid):
+        raise DataError("--grid", "a control is given twice")
+    if "awa_deg" not in grid:
+        raise DataError("--grid", "awa_deg is required (the onsets of every geometry)")
+    bad = [v for v in grid["awa_deg"] if not 0.0 <= v <= 180.0]
+    if bad:
+        raise DataError("--grid", f"awa_deg must lie in [0, 180], not {bad[0]:g}")
+    mirror_z_m = _mirror_z_m(args)
+    spec = SweepSpec(sections_file=str(args.sections_file),
+                     sections_sha256=hashlib.sha256(args.sections_file.read_bytes()).hexdigest(),
+                     awa_deg=grid["awa_deg"],
+                     twist_deg=grid.get("twist_deg", (0.0,)), mirror_z_m=mirror_z_m, n_chord=args.n_chord,
+                     n_span=args.n_span, **_conventions(args))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    client = None
+    if args.scheduler:
+        from distributed import Client
+
+        client = Client(args.scheduler)
+    try:
+        summary = sweep(spec, args.out, executor=client.get_executor() if client else None,
+                        workers=args.workers, progress=sys.stderr.isatty())
+    finally:
+        if client is not None:
+            client.close()
+    print(f"wrote {args.out} ({summary['cases']} cases: {summary['computed']} computed, "
+          f"{summary['resumed']} resumed)")
+    return 0
+
+
+def campaign_sailplan(sections_file: Path) -> dict | None:
+    """The ``[sailplan]`` table of the campaign ``sections_file`` sits in (``{}`` if it has
+    none), or None when the file is not in a campaign folder (module docstring)."""
     toml = Path(sections_file).resolve().parent.parent / "campaign.toml"
     if not toml.is_file():
-        return DEFAULT_MIRROR_Z_M
+        return None
     try:
         data = tomllib.loads(toml.read_text(encoding="utf-8"))
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise DataError(str(toml), f"cannot read the campaign file: {exc}") from None
-    value = data.get("sailplan", {}).get("mirror_z_m")
+    return data.get("sailplan", {})
+
+
+def campaign_mirror_z_m(sections_file: Path):
+    """The image-plane height for ``sections_file`` (see the module docstring); None for no image."""
+    sailplan = campaign_sailplan(sections_file)
+    if sailplan is None:
+        return DEFAULT_MIRROR_Z_M
+    value = sailplan.get("mirror_z_m")
     return None if value is None else float(value)
 
 
-def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float) -> str:
+def _conventions(args) -> dict:
+    """``wake`` and ``forces``: the options', else the campaign's ``[sailplan]``, else the solver's."""
+    sailplan = campaign_sailplan(args.sections_file) or {}
+    out = {}
+    for key, default, allowed in (("wake", "onset", ("onset", "body")), ("forces", "all", ("all", "spanwise"))):
+        value = getattr(args, key) or sailplan.get(key, default)
+        if value not in allowed:
+            raise DataError(str(Path(args.sections_file).resolve().parent.parent / "campaign.toml"),
+                            f"[sailplan] {key} = {value!r}: expected one of {', '.join(allowed)}")
+        out[key] = value
+    return out
+
+
+def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float, conventions: str) -> str:
     lines = [
         f"awa_deg            {result.awa_deg:.4f}" + ("" if result.awa_deg == awa_start_deg
                                                      else f"   (solved; start {awa_start_deg:g})"),
@@ -76,7 +174,7 @@ def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float) -> str:
     ]
     lines += [f"lift_share[{name}]".ljust(19) + f"{share:.4f}" for name, share in result.lift_share.items()]
     lines.append(f"panels {result.n_panels}, twist {twist_deg:g} deg, image plane "
-                 + ("none" if mirror_z_m is None else f"z = {mirror_z_m:g} m"))
+                 + ("none" if mirror_z_m is None else f"z = {mirror_z_m:g} m") + f", {conventions}")
     return "\n".join(lines)
 
 
@@ -90,14 +188,11 @@ def run(args) -> int:
     sections = mesh.read_sections(args.sections_file)
     if args.twist_deg:
         sections = geometry.twisted(sections, args.twist_deg)
-    if args.no_mirror:
-        mirror_z_m = None
-    elif args.mirror_z_m is not None:
-        mirror_z_m = args.mirror_z_m
-    else:
-        mirror_z_m = campaign_mirror_z_m(args.sections_file)
+    mirror_z_m = _mirror_z_m(args)
+    conventions = _conventions(args)
     case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
-                           n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target)
+                           n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target,
+                           **conventions)
     result = case.result
     if args.export_mesh is not None:
         mesh.export_mesh(case.solver.lattice, args.export_mesh, case.solver.leg_dir)
@@ -105,8 +200,10 @@ def run(args) -> int:
         out = {"sections_file": str(args.sections_file), "twist_deg": args.twist_deg,
                "mirror_z_m": mirror_z_m, "n_chord": args.n_chord, "n_span": args.n_span,
                "cl_target": args.cl_target, "awa_start_deg": args.awa_deg,
+               **conventions,
                "factorizations": case.factorizations, **result.to_dict()}
         print(json.dumps(out, indent=1, sort_keys=True))
     else:
-        print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg))
+        print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg,
+                      f"wake {conventions['wake']}, forces {conventions['forces']}"))
     return 0

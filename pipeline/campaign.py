@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 import tomllib
+from dataclasses import replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path, PurePosixPath
@@ -173,6 +174,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         _unique([v.name for v in sail_sets], "sailplan.sail_set", source, text)
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
                                   mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
+
+        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
 
     sweeps = []
     for s in doc.get("sweep", []):
