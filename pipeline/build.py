@@ -284,42 +284,25 @@ def _settings(cfg) -> dict:
     return doc
 
 
-def _refuse_release_target(out: Path) -> None:
-    """A build never replaces a release: releases are immutable (docs/qa.md)."""
-    import json
-
-    from .pack.format import UNRELEASED_VERSION
-
-    parts = out.resolve().parts
-    if any(a == "fits" and b == "releases" for a, b in zip(parts, parts[1:])):
-        raise CoefpackError(f"{out}: is inside fits/releases/; builds go elsewhere and "
-                            f"'coefpack release' makes releases")
-    meta = out / "pack.json"
-    if meta.is_file():
-        try:
-            version = json.loads(meta.read_bytes()).get("pack_version")
-        except ValueError:
-            return  # not a pack we can read: the atomic write replaces a broken build
-        if version != UNRELEASED_VERSION:
-            raise CoefpackError(f"{out}: holds release {version} of a pack; releases are never overwritten")
-
-
 def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, stages=None) -> tuple[Path, BuildResult]:
     """Build ``campaign_dir`` and install the pack atomically at ``out_dir``.
 
     Returns the pack folder and the build result. On any error nothing is
     written to ``out_dir``.
     """
+    from .campaign import load_campaign_config
+    from .outputs import check_target
     from .pack.verify import verify_folder
     from .pack.writer import write_atomic
 
-    if out_dir is not None:
-        _refuse_release_target(Path(out_dir))  # before hours of fitting, not after
+    # The target is checked before hours of fitting, and again just before the write.
+    default = out_dir is None
+    out = Path("fits") / load_campaign_config(Path(campaign_dir)).name if default else Path(out_dir)
+    check_target(out, "pack", make_parents=default)
     result = Build(campaign_dir, cache_dir=cache_dir, progress=progress, stages=stages).run()
     failed = [g for g in result.gates if g["status"] == "failed" and g["on_fail"] == "error"]
     if failed:
         raise CoefpackError("QA gate failed: " + "; ".join(g["message"] for g in failed))
-    out = Path(out_dir) if out_dir is not None else Path("fits") / result.campaign.config.name
-    _refuse_release_target(out)
+    check_target(out, "pack", make_parents=default)
     write_atomic(result.files, out, verify=verify_folder)
     return out, result

@@ -84,27 +84,15 @@ def _show(args) -> int:
 
 
 def _archive(args) -> int:
-    import os
-    import tempfile
-
+    from .outputs import check_target
     from .pack.reader import _read_files, load_pack
-    from .pack.writer import archive_bytes
+    from .pack.writer import archive_bytes, write_file_atomic
 
+    check_target(args.out, "archive")
     load_pack(args.pack)  # verifies the manifest: only an intact pack is archived
     data = archive_bytes(_read_files(args.pack))
-    out = args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Write beside the target and rename, so a failure never leaves half a file.
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.new-", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        load_pack(tmp)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    print(f"wrote {out} ({len(data)} bytes)")
+    write_file_atomic(data, args.out, verify=load_pack)
+    print(f"wrote {args.out} ({len(data)} bytes)")
     return 0
 
 

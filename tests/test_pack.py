@@ -26,6 +26,7 @@ BOAT_AND_TABLES = CAMPAIGN_TOML.split("[windtunnel]")[0]
 def small_pack(tmp_path) -> Path:
     """A pack with metadata and provenance but no fitted models (stage-independent)."""
     root = write_campaign(tmp_path / "raw" / "mini", toml=BOAT_AND_TABLES, files={})
+    (tmp_path / "fits").mkdir()  # the output guard makes no folders for a path it is given
     out, _ = build_campaign(root, out_dir=tmp_path / "fits" / "mini")
     return out
 

@@ -1,21 +1,46 @@
-"""Writing packs: assemble every file in memory, then put them on disk atomically.
+"""Writing packs: assemble every file in memory, then put them on disk durably and atomically.
 
-Nothing touches the target until the whole pack exists and has been verified
-in a temporary sibling folder; the old pack is replaced by two renames, so at
-every instant the target is either the complete old pack or the complete new
-one, and a failed or interrupted build leaves the previous one intact.
+Nothing touches the target until the whole pack exists, has been verified and
+is on disk (every file and folder fsynced) in a hidden sibling folder
+``.NAME.new-*``. The replace then runs under a lock per output path (an
+``fcntl.flock`` on the sibling ``.NAME.lock``), so two writers of one path
+take turns:
+
+* where Linux offers it, ``renameat2(RENAME_EXCHANGE)`` swaps the new folder
+  and the old one in one step: a reader sees the complete old pack or the
+  complete new one, never nothing;
+* elsewhere two renames (target -> ``.NAME.old-*``, new -> target); a process
+  killed between them leaves no pack at the target for a moment, and the next
+  write to that path (or :func:`recover`) renames the old pack back first.
+
+Leftovers of killed runs (``.NAME.new-*``, ``.NAME.old-*``) are removed by the
+next write to the same path. Files are created ``0666`` and folders ``0777``
+less the user's umask (``0644``/``0755`` with the usual ``022``), not the
+private modes of ``mkstemp``/``mkdtemp``. docs/reproducibility.md says what
+was measured.
 """
 
 from __future__ import annotations
 
+import ctypes
+import errno
+import fcntl
 import os
 import shutil
 import tempfile
+import time
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 
+from ..errors import CoefpackError
+from ..outputs import file_mode, folder_mode
 from .format import MANIFEST, METADATA, canonical_json, sha256_hex
 from .tables import content_sha256, parquet_bytes, read_parquet
+
+LOCK_WAIT_S = 60.0   # a second writer waits this long for the first, then refuses
+_RENAME_EXCHANGE = 2  # linux/fs.h
+_AT_FDCWD = -100
 
 
 def manifest_for(files: dict[str, bytes]) -> bytes:
@@ -54,37 +79,175 @@ def assemble(metadata: dict, models: dict, qa: dict, tables: dict) -> dict[str, 
 
 
 def write_folder(files: dict[str, bytes], folder: Path) -> None:
+    """Write ``files`` below ``folder`` with the umask's modes, each file and folder fsynced."""
+    folders = {folder}
     for path, data in sorted(files.items()):
         target = folder / path
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_bytes(data)
+        folders.update(p for p in target.parents if p == folder or folder in p.parents)
+        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, file_mode())
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    for d in sorted(folders, key=lambda p: -len(p.parts)):  # deepest first: each holds its entries
+        os.chmod(d, folder_mode())
+        fsync_folder(d)
+
+
+def fsync_folder(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def output_lock(target: Path, wait_s: float = LOCK_WAIT_S):
+    """Hold the lock of output path ``target`` (``flock`` on the sibling ``.NAME.lock``).
+
+    A second writer polls for ``wait_s`` seconds, then refuses with one line. The holder removes
+    the lock file before releasing it, so a waiter that locked the removed file checks that its
+    file is still the one at the path and otherwise starts again on the new one.
+    """
+    lock_path = target.parent / f".{target.name}.lock"
+    deadline = time.monotonic() + wait_s
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, file_mode())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            if time.monotonic() >= deadline:
+                raise CoefpackError(f"{target}: another coefpack process is writing it (lock {lock_path} "
+                                    f"held for {wait_s:g} s); try again when it is done") from None
+            time.sleep(0.05)
+            continue
+        try:
+            current = os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            current = None
+        if current == os.fstat(fd).st_ino:
+            break
+        os.close(fd)  # we locked a file its holder had just removed
+    try:
+        yield
+    finally:
+        os.unlink(lock_path)
+        os.close(fd)  # closing releases the flock
+
+
+def _siblings(target: Path, tag: str) -> list[Path]:
+    prefix = f".{target.name}.{tag}-"
+    return sorted((p for p in target.parent.iterdir() if p.name.startswith(prefix)),
+                  key=lambda p: p.stat().st_mtime_ns)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
+def recover(target: Path) -> None:
+    """Undo a replace killed between its two renames, and remove the leftovers of killed runs.
+
+    Call with the lock held. When ``target`` is missing, the newest ``.NAME.old-*`` is the last
+    complete pack that was there (it got its name by a rename of the target) and is renamed back.
+    """
+    target = Path(target)
+    olds = _siblings(target, "old")
+    if olds and not (target.exists() or target.is_symlink()):
+        os.rename(olds.pop(), target)
+        fsync_folder(target.parent)
+    for leftover in olds + _siblings(target, "new"):
+        _remove(leftover)
+
+
+def _libc_renameat2():
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_renameat2 = _libc_renameat2()
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``); False where unsupported."""
+    if _renameat2 is None:
+        return False
+    if _renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False  # kernel or file system without exchange: the caller renames twice
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def install(staging: Path, target: Path) -> None:
+    """Put the finished ``staging`` (file or folder) at ``target``; call with the lock held."""
+    if not (target.exists() or target.is_symlink()):
+        os.rename(staging, target)
+    elif exchange(staging, target):
+        _remove(staging)  # now the old one
+    else:
+        old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+        os.rmdir(old)
+        os.rename(target, old)
+        os.rename(staging, target)
+        fsync_folder(target.parent)
+        _remove(old)
+    fsync_folder(target.parent)
 
 
 def write_atomic(files: dict[str, bytes], target: str | Path, verify=None) -> None:
-    """Replace ``target`` by a pack of ``files``, all or nothing.
+    """Replace the folder ``target`` by one holding ``files``, all or nothing, durably.
 
     ``verify(folder)`` is called on the finished temporary copy before it
     replaces the target (the reader's own check, so a pack that would not load
-    is never installed).
+    is never installed). The caller has checked the target (``coefpack.pipeline.outputs``).
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
-    try:
-        write_folder(files, staging)
-        if verify is not None:
-            verify(staging)
-        old = None
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-            os.rmdir(old)
-            os.replace(target, old)
-        os.replace(staging, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    with output_lock(target):
+        recover(target)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
+        try:
+            write_folder(files, staging)
+            if verify is not None:
+                verify(staging)
+            install(staging, target)
+        except BaseException:
+            _remove(staging)
+            raise
+
+
+def write_file_atomic(data: bytes, target: str | Path, verify=None) -> None:
+    """Replace the file ``target`` by ``data``, all or nothing, durably (the lock and leftovers as folders)."""
+    target = Path(target)
+    with output_lock(target):
+        recover(target)
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.new-", dir=target.parent)
+        staging = Path(tmp)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fchmod(f.fileno(), file_mode())
+                os.fsync(f.fileno())
+            if verify is not None:
+                verify(staging)
+            install(staging, target)
+        except BaseException:
+            _remove(staging)
+            raise
 
 
 # Fixed metadata so that the same files give the same archive bytes.

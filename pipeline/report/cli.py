@@ -60,11 +60,11 @@ def _diff(args) -> int:
 
     from ..pack.writer import write_atomic
     from ..pack.format import canonical_json
+    from ..outputs import check_target
     from .diff import diff_html, diff_packs, text_summary
-    from .report import check_out
 
     if args.out is not None:
-        check_out(args.out)
+        check_target(args.out, "diff")
     pa, pb = load_pack(args.a), load_pack(args.b)
     d = diff_packs(pa, pb, str(args.a), str(args.b))
     vmg = vmg_change(pa, pb, args.boat, args.tws_kts) if args.boat is not None else None

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import CoefpackError
 from ..pack.format import MANIFEST, METADATA, SEMVER, canonical_json, parse_semver
-from ..pack.writer import manifest_for, write_folder
+from ..pack.writer import fsync_folder, manifest_for, write_folder
 
 CHANGELOG = "CHANGELOG.md"
 
@@ -132,6 +132,9 @@ def release(build, version: str, releases_dir="fits/releases") -> Path:
 
     from ..pack.verify import verify_folder
 
+    from ..outputs import check_releases_dir
+
+    check_releases_dir(releases_dir)
     build = Path(build)
     if not build.is_dir():
         raise CoefpackError(f"{build}: not a build folder")
@@ -145,12 +148,12 @@ def release(build, version: str, releases_dir="fits/releases") -> Path:
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{version}.new-", dir=root))
     try:
-        write_folder(files, staging)
+        write_folder(files, staging)  # fsynced, modes from the umask
         verify_folder(staging)
-        os.chmod(staging, 0o755)
         if target.exists():  # appeared meanwhile: still never overwrite
             raise CoefpackError(f"{target}: exists; releases are never overwritten")
         os.rename(staging, target)
+        fsync_folder(root)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

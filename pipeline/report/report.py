@@ -139,16 +139,6 @@ def default_out(pack) -> Path:
     return Path("fits") / "reports" / pack.campaign
 
 
-def check_out(out: Path) -> None:
-    """Refuse to replace a pack (a build or a release) by a report folder."""
-    from ..errors import CoefpackError
-    from ..pack.format import MANIFEST, METADATA
-
-    if (out / MANIFEST).exists() or (out / METADATA).exists():
-        raise CoefpackError(f"{out}: holds a pack; a report cannot go into (or replace) a pack folder, whose "
-                            "manifest refuses extra files; choose another --out")
-
-
 def write_report(pack_path, out_dir=None) -> Path:
     """Render the report of the pack at ``pack_path`` into ``out_dir`` atomically; return the folder.
 
@@ -157,11 +147,13 @@ def write_report(pack_path, out_dir=None) -> Path:
     """
     from coefpack import load_pack
 
+    from ..outputs import check_target
+
+    if out_dir is not None:
+        check_target(out_dir, "report")  # before reading the pack: a wrong --out fails at once
     pack = load_pack(pack_path)
-    out = Path(out_dir) if out_dir is not None else default_out(pack)
-    check_out(out)
+    out = check_target(default_out(pack) if out_dir is None else out_dir, "report", make_parents=out_dir is None)
     page, summary = build_report(pack)
     write_atomic({REPORT_HTML: page.encode("utf-8"), REPORT_JSON: canonical_json(summary)}, out)
-    out.chmod(0o755)  # the staging folder was private; a report is for reading
     return out
 
