@@ -208,15 +208,16 @@ def install(staging: Path, target: Path) -> None:
     fsync_folder(target.parent)
 
 
-def write_atomic(files: dict[str, bytes], target: str | Path, verify=None) -> None:
+def write_atomic(files: dict[str, bytes], target: str | Path, verify=None, lock_wait_s: float = LOCK_WAIT_S) -> None:
     """Replace the folder ``target`` by one holding ``files``, all or nothing, durably.
 
     ``verify(folder)`` is called on the finished temporary copy before it
     replaces the target (the reader's own check, so a pack that would not load
     is never installed). The caller has checked the target (``coefpack.pipeline.outputs``).
+    A second writer of the same path waits ``lock_wait_s`` seconds for the lock, then refuses.
     """
     target = Path(target)
-    with output_lock(target):
+    with output_lock(target, wait_s=lock_wait_s):
         recover(target)
         staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
         try:
