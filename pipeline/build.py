@@ -21,6 +21,7 @@ from .errors import CoefpackError
 from .ingest import ingest
 from .pack.format import FORMAT_VERSION, UNRELEASED_VERSION, model_file, qa_file
 from .records import Campaign, StageOutput, TwistRates
+from .reproducibility import platform_id
 from .units import UNITS, split_unit
 
 log = logging.getLogger("coefpack.build")
@@ -266,6 +267,7 @@ class Build:
                 "code_sha256": code_sha256("coefpack.pipeline.build"),
                 "packages": package_versions(),
                 "python": ".".join(platform.python_version_tuple()[:2]),
+                "platform": platform_id(),  # where the bytes come from (docs/reproducibility.md)
                 "settings": {"seed": 0, "campaign": _settings(cfg)},
             },
         }

@@ -142,6 +142,8 @@ def _existing_reason(path: Path, kind: OutputKind) -> str | None:
         return f"it is a file, not {kind.description}"
     if path.is_dir() and not any(path.iterdir()):
         return None  # an empty folder: nothing to lose
+    if kind.name != "pack" and ((path / MANIFEST).exists() or (path / METADATA).exists()):
+        return f"it holds a pack; {kind.description} never replaces a pack"
     if not kind.recognise(path):
         if kind.name == "pack" and (_read_json(path / METADATA) or {}).get("pack_version") not in (
                 None, UNRELEASED_VERSION):

@@ -79,7 +79,7 @@ def test_one_changed_cfd_case_names_the_coefficients_it_moved(packs):
         assert c.delta == pytest.approx(delta, rel=1e-12)
         assert c.sigmas == pytest.approx(delta / math.hypot(doc_a[n]["stderr"], doc_b[n]["stderr"]), rel=1e-12)
     surfaces = {s.output: s for s in d.surfaces if s.model == "foil/rudder"}
-    assert surfaces["ad_m2"].max_abs_change == 0 and surfaces["as_m2"].max_abs_change == 0
+    assert "ad_m2" not in surfaces and "as_m2" not in surfaces  # unmoved outputs are not listed
     al = surfaces["al_m2"]
     assert al.max_abs_change > 0
     at = [np.array([al.at[k]]) for k in ("u_mps", "leeway_deg", "pitch_deg", "fly_mm")]
@@ -106,7 +106,7 @@ def test_diff_cli_exit_status_json_and_html(packs, tmp_path):
     assert run_cli("diff", str(a)).returncode == 2
     before = tree_digest(a)
     into_pack = run_cli("diff", str(a), str(b), "--out", str(a))
-    assert into_pack.returncode == 1 and "holds a pack" in into_pack.stderr
+    assert into_pack.returncode == 1 and "holds a pack" in into_pack.stderr and into_pack.stderr.count("\n") == 1
     assert tree_digest(a) == before
 
 
@@ -136,3 +136,29 @@ def _items(doc, key=""):
 
 def _leaves(doc):
     return [v for _, v in _items(doc)]
+
+
+def test_numerical_noise_is_same_and_a_real_change_is_not(packs, tmp_path):
+    """A model number moved by 1e-13 relative (other BLAS kernels) is noise under the policy; --rtol 0 sees it."""
+    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.pack.writer import manifest_for, write_folder
+    from coefpack.pipeline.reproducibility import RTOL
+
+    a, b = packs
+    files = _read_files(a)
+    doc = json.loads(files["models/foil-rudder.json"])
+    name = sorted(doc["coefficients"])[0]
+    doc["coefficients"][name]["estimate"] *= 1 + 1e-13
+    files["models/foil-rudder.json"] = json.dumps(doc, sort_keys=True, indent=1).encode() + b"\n"
+    files.pop("manifest.json")
+    files["manifest.json"] = manifest_for(files)
+    write_folder(files, tmp_path / "noisy")
+    done = run_cli("diff", str(a), str(tmp_path / "noisy"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.startswith("same within numerical noise (largest relative change 1e-13)"), done.stdout
+    strict = run_cli("diff", str(a), str(tmp_path / "noisy"), "--rtol", "0", "--atol", "0")
+    assert strict.returncode == 3 and f"coefficients/{name}" in strict.stdout
+    assert 1e-13 < RTOL
+    changed = run_cli("diff", str(a), str(b))  # one raw CFD value changed: beyond any noise
+    assert changed.returncode == 3 and changed.stdout.startswith("changed")
+    assert run_cli("diff", str(a), str(b), "--rtol", "nan").returncode == 2

@@ -121,14 +121,68 @@ def test_release_is_reproducible_byte_for_byte(builds, tmp_path):
     assert tree_digest(one) == tree_digest(two)
 
 
-def test_demo_release_reproduces(demo_build, tmp_path):
-    """The committed demo release 1.0.0 is what the code makes of raw_data/ today, byte for byte.
+def newest_releases() -> list[tuple[str, str, list[str]]]:
+    """``(campaign, newest version, older versions)`` of every campaign under fits/releases/."""
+    from coefpack.pipeline.report.release import releases_of
 
-    ``demo_build`` (conftest) rebuilds raw_data/nacra17-demo with an empty stage cache; 1.0.0 is the
-    campaign's first release, so the fresh releases folder holds no earlier one.
+    root = ROOT / "fits" / "releases"
+    out = []
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        versions = releases_of(root, folder.name)
+        if versions:
+            out.append((folder.name, versions[-1], versions[:-1]))
+    return out
+
+
+def test_demo_release_reproduces(demo_build, tmp_path):
+    """The newest release of every campaign is what the code makes of raw_data/ today.
+
+    Values within the reproducibility tolerance everywhere (docs/reproducibility.md; provenance's code
+    hash and platform excluded), and byte for byte where the release was made on this platform.
+    ``demo_build`` (conftest) rebuilds raw_data/nacra17-demo with an empty stage cache.
     """
-    committed = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
-    assert committed.is_dir(), (f"{committed} is not committed yet: "
-                                "run `make release CAMPAIGN=nacra17-demo VERSION=1.0.0`")
-    ours = release(demo_build, "1.0.0", tmp_path / "releases")
-    assert tree_digest(ours) == tree_digest(committed)
+    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.reproducibility import compare_packs, platform_id
+
+    releases = newest_releases()
+    assert releases, "no release under fits/releases/: run `make release CAMPAIGN=nacra17-demo VERSION=1.0.0`"
+    for campaign, version, older in releases:
+        committed = ROOT / "fits" / "releases" / campaign / version
+        raw = ROOT / "raw_data" / campaign
+        assert (raw / "campaign.toml").is_file(), f"{committed} has no campaign {raw} to rebuild it from"
+        build = demo_build if campaign == "nacra17-demo" else build_campaign(
+            raw, out_dir=tmp_path / campaign, cache_dir=tmp_path / "cache")[0]
+        comparison = compare_packs(_read_files(build), _read_files(committed))
+        assert comparison.same, f"{campaign} {version}: {comparison.differences[:5]}"
+        if load_pack(committed).provenance.get("platform") != platform_id():
+            continue  # another machine made these bytes (or did not say which): values are the contract
+        releases_dir = tmp_path / "releases" / campaign
+        for v in older:
+            shutil.copytree(committed.parent / v, releases_dir / campaign / v)
+        ours = release(build, version, releases_dir)
+        assert tree_digest(ours) == tree_digest(committed)
+
+
+def test_rebuild_on_other_blas_kernels_is_numerically_equivalent(builds, tmp_path):
+    """The foils and hull rebuilt with OpenBLAS forced to other kernels: same within the policy's tolerance.
+
+    This machine's kernels are those the committed release was made with; other CPU families are
+    emulated with OPENBLAS_CORETYPE (the kernels OpenBLAS would pick there).
+    """
+    import os
+    import subprocess
+    import sys
+
+    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.reproducibility import compare_packs
+
+    raw = copy_demo(tmp_path / "raw")
+    code = ("import sys; from coefpack.pipeline.build import build_campaign; "
+            f"build_campaign(sys.argv[1], out_dir=sys.argv[2], stages={STAGES!r})")
+    for core in ("Haswell", "Sandybridge"):
+        env = {**os.environ, "OPENBLAS_CORETYPE": core}
+        done = subprocess.run([sys.executable, "-c", code, str(raw), str(tmp_path / core)], env=env,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        comparison = compare_packs(_read_files(builds["a"]), _read_files(tmp_path / core))
+        assert comparison.same, (core, comparison.differences[:5])

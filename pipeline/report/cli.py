@@ -25,9 +25,27 @@ def _report(args) -> int:
 def _release(args) -> int:
     from .release import release
 
-    target = release(args.build, args.version, args.releases)
+    target = release(args.build, args.version, args.releases, tolerance=_tolerance(args))
     print(f"released {target}")
     return 0
+
+
+def _tolerance(args):
+    from ..reproducibility import Tolerance
+
+    return Tolerance(rtol=args.rtol, atol=args.atol)
+
+
+def _add_tolerance(p) -> None:
+    """``--rtol``/``--atol``: numbers closer than ``atol + rtol * max(|a|, |b|)`` are numerical noise."""
+    from coefpack.pipeline.cli import finite_float
+
+    from ..reproducibility import ATOL, RTOL
+
+    p.add_argument("--rtol", type=finite_float(0.0, 1.0), default=RTOL,
+                   help=f"relative tolerance for numerical noise (default {RTOL:g}, docs/reproducibility.md)")
+    p.add_argument("--atol", type=finite_float(0.0, 1e300), default=ATOL,
+                   help=f"absolute tolerance, SI units (default {ATOL:g})")
 
 
 def _tws_list(text: str) -> list[float]:
@@ -66,7 +84,7 @@ def _diff(args) -> int:
     if args.out is not None:
         check_target(args.out, "diff")
     pa, pb = load_pack(args.a), load_pack(args.b)
-    d = diff_packs(pa, pb, str(args.a), str(args.b))
+    d = diff_packs(pa, pb, str(args.a), str(args.b), tolerance=_tolerance(args))
     vmg = vmg_change(pa, pb, args.boat, args.tws_kts) if args.boat is not None else None
     doc = d.to_dict()
     if vmg is not None:
@@ -132,6 +150,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--version", required=True, help="X.Y.Z, above the campaign's last release")
     p.add_argument("--releases", type=Path, default=Path("fits/releases"),
                    help="releases folder (default fits/releases)")
+    _add_tolerance(p)
     p.set_defaults(func=_release)
 
     p = subparsers.add_parser("diff", help="what changed between two packs (exit 0 same, 3 changed)")
@@ -142,6 +161,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--boat", type=Path, help="boat file: also report the VMG change (coefpack.vpp.compare)")
     p.add_argument("--tws-kts", type=_tws_list, default=[8.0, 12.0, 16.0],
                    help="true wind speeds for --boat, knots, comma separated (default 8,12,16)")
+    _add_tolerance(p)
     p.set_defaults(func=_diff)
 
 

@@ -1,15 +1,19 @@
 """What changed between two packs: coefficients (in standard errors) and surfaces.
 
-Two packs are the **same** when they hold the same models with identical
-model documents (provenance, version and QA documents may differ); otherwise
-they have **changed**. For every model present in both:
+Two packs are the **same** when they hold the same models with model
+documents equal within the reproducibility tolerance
+(:mod:`coefpack.pipeline.reproducibility`; provenance, version and QA
+documents may differ); otherwise they have **changed**. For every model
+present in both whose document changed beyond the tolerance:
 
-* every scalar coefficient that moved, with ``delta = b - a`` and, where the
-  documents give standard errors, ``sigmas = delta / sqrt(se_a² + se_b²)``;
+* every scalar coefficient that moved beyond it, with ``delta = b - a`` and,
+  where the documents give non-zero standard errors,
+  ``sigmas = delta / sqrt(se_a² + se_b²)``;
 * every output surface evaluated by the pack readers on a grid over the
-  intersection of the two validity ranges: the largest ``|b - a|``, where it
-  is, and that change over the fit's residual standard deviation (``scale``)
-  where the QA document gives one.
+  intersection of the two validity ranges that moved beyond the tolerance:
+  the largest ``|b - a|``, where it is, and that change over the fit's
+  residual standard deviation (``scale``) where the QA document gives one
+  above the tolerance's ``atol`` (a zero-up-to-rounding scale is no yardstick).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ..reproducibility import POLICY, Tolerance, compare_values
 from .html import Raw, esc, img, table
 
 GRID_POINTS = 4000  # evaluation points per model (spread over its inputs)
@@ -88,13 +93,23 @@ class PackDiff:
     surfaces: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     raw_files_changed: list = field(default_factory=list)
+    tolerance: Tolerance = POLICY
+    largest_relative: float = 0.0   # largest relative change of a model number within the tolerance
 
     @property
     def status(self) -> str:
         return "changed" if self.added or self.removed or self.changed else "same"
 
+    @property
+    def verdict(self) -> str:
+        """``same``, ``same within numerical noise (largest relative change 3e-16)`` or ``changed``."""
+        if self.status == "same" and self.largest_relative > 0:
+            return f"same within numerical noise (largest relative change {self.largest_relative:.1g})"
+        return self.status
+
     def to_dict(self) -> dict:
-        return {"status": self.status, "a": self.a, "b": self.b, "added": self.added, "removed": self.removed,
+        return {"status": self.status, "verdict": self.verdict, "largest_relative_change": self.largest_relative,
+                "tolerance": {"rtol": self.tolerance.rtol, "atol": self.tolerance.atol}, "a": self.a, "b": self.b, "added": self.added, "removed": self.removed,
                 "changed": self.changed, "unchanged": self.unchanged,
                 "coefficients": [c.to_dict() for c in self.coefficients],
                 "surfaces": [s.to_dict() for s in self.surfaces if s.max_abs_change > 0],
@@ -143,12 +158,13 @@ def coefficients_of(doc, path: str = "") -> dict[str, tuple[float, float | None]
     return out
 
 
-def coefficient_changes(key: str, doc_a: dict, doc_b: dict) -> list[CoefficientChange]:
+def coefficient_changes(key: str, doc_a: dict, doc_b: dict, tolerance: Tolerance = POLICY) -> list[CoefficientChange]:
+    """Coefficients present in one document only, or moved beyond ``tolerance``."""
     ca, cb = coefficients_of(doc_a), coefficients_of(doc_b)
     changes = []
     for name in sorted(set(ca) | set(cb)):
         (a, sa), (b, sb) = ca.get(name, (None, None)), cb.get(name, (None, None))
-        if a != b:
+        if a is None or b is None or not tolerance.close(a, b):
             changes.append(CoefficientChange(key, name, a, b, sa, sb))
     return changes
 
@@ -228,7 +244,8 @@ def common_box(pa, key: str, pb):
     return list(va.names), lo, hi, va, fa, vb, fb
 
 
-def surface_changes(pa, pb, key: str) -> list[SurfaceChange]:
+def surface_changes(pa, pb, key: str, tolerance: Tolerance = POLICY) -> list[SurfaceChange]:
+    """Outputs of model ``key`` that moved beyond ``tolerance`` somewhere on the common grid."""
     box = common_box(pa, key, pb)
     if box is None:
         raise ValueError("the inputs or validity ranges of the two packs do not overlap")
@@ -240,9 +257,13 @@ def surface_changes(pa, pb, key: str) -> list[SurfaceChange]:
     pts = {n: v[keep] for n, v in pts.items()}
     ya, yb = fa(pts), fb(pts)
     scales, scale_name = _scales(pa, key)
+    scales = {o: s for o, s in scales.items() if s > tolerance.atol}
     out = []
     for o in sorted(set(ya) & set(yb)):
-        d = np.abs(np.asarray(yb[o], float) - np.asarray(ya[o], float))
+        a, b = np.asarray(ya[o], float), np.asarray(yb[o], float)
+        d = np.abs(b - a)
+        if np.all(d <= tolerance.atol + tolerance.rtol * np.maximum(np.abs(a), np.abs(b))):
+            continue  # numerical noise
         i = int(np.argmax(d))
         out.append(SurfaceChange(key, o, float(d[i]), {n: float(pts[n][i]) for n in inputs},
                                  scales.get(o), scale_name if o in scales else "", int(d.size)))
@@ -256,9 +277,9 @@ def _label(pack, where: str) -> dict:
     return {"path": str(where), "campaign": pack.campaign, "version": pack.version, "sha256": pack.sha256}
 
 
-def diff_packs(pa, pb, where_a: str = "A", where_b: str = "B") -> PackDiff:
-    """Compare two loaded packs (``a`` the old, ``b`` the new)."""
-    d = PackDiff(_label(pa, where_a), _label(pb, where_b))
+def diff_packs(pa, pb, where_a: str = "A", where_b: str = "B", tolerance: Tolerance = POLICY) -> PackDiff:
+    """Compare two loaded packs (``a`` the old, ``b`` the new); numbers within ``tolerance`` are the same."""
+    d = PackDiff(_label(pa, where_a), _label(pb, where_b), tolerance=tolerance)
     ka, kb = set(pa.models), set(pb.models)
     d.added, d.removed = sorted(kb - ka), sorted(ka - kb)
     if pa.campaign != pb.campaign:
@@ -267,20 +288,22 @@ def diff_packs(pa, pb, where_a: str = "A", where_b: str = "B") -> PackDiff:
     d.raw_files_changed = sorted(f for f in set(ra) | set(rb) if ra.get(f) != rb.get(f))
     for key in sorted(ka & kb):
         doc_a, doc_b = pa.document(key), pb.document(key)
-        if doc_a == doc_b:
+        same = compare_values(doc_a, doc_b, tolerance=tolerance, where=key)
+        if same.same:
             d.unchanged.append(key)
+            d.largest_relative = max(d.largest_relative, same.largest_relative)
             continue
         d.changed.append(key)
-        d.coefficients.extend(coefficient_changes(key, doc_a, doc_b))
+        d.coefficients.extend(coefficient_changes(key, doc_a, doc_b, tolerance))
         try:
-            d.surfaces.extend(surface_changes(pa, pb, key))
+            d.surfaces.extend(surface_changes(pa, pb, key, tolerance))
         except Exception as exc:  # a reader that cannot evaluate is reported, not fatal: the docs differ anyway
             d.notes.append(f"{key}: surfaces not compared ({type(exc).__name__}: {exc})")
     return d
 
 
 def text_summary(d: PackDiff, limit: int = 40) -> str:
-    lines = [f"{d.status}: {d.a['campaign']} {d.a['version']} ({d.a['path']}) -> "
+    lines = [f"{d.verdict}: {d.a['campaign']} {d.a['version']} ({d.a['path']}) -> "
              f"{d.b['campaign']} {d.b['version']} ({d.b['path']})"]
     for k in d.added:
         lines.append(f"  added   {k}")
@@ -337,7 +360,7 @@ def overlay_figures(pa, pb, key: str) -> bytes | None:
 def diff_html(d: PackDiff, pa, pb, vmg=None) -> str:
     from .html import document
 
-    parts = [f"<h1>Pack diff: {esc(d.status)}</h1>",
+    parts = [f"<h1>Pack diff: {esc(d.verdict)}</h1>",
              table(["", "path", "campaign", "version", "sha256"],
                    [["A", d.a["path"], d.a["campaign"], d.a["version"], d.a["sha256"]],
                     ["B", d.b["path"], d.b["campaign"], d.b["version"], d.b["sha256"]]], left=5)]

@@ -63,8 +63,12 @@ def check_build(build) -> "object":
     return pack
 
 
-def changelog(pack, version: str, previous=None, previous_version: str | None = None) -> str:
-    """The ``CHANGELOG.md`` of a release: its diff against the previous release."""
+def changelog(pack, version: str, previous=None, previous_version: str | None = None, tolerance=None) -> str:
+    """The ``CHANGELOG.md`` of a release: its diff against the previous release.
+
+    Numbers within ``tolerance`` (default: the reproducibility policy's) are not changes.
+    """
+    from ..reproducibility import POLICY
     from .diff import diff_packs
 
     lines = [f"# {pack.campaign} {version}", ""]
@@ -78,8 +82,8 @@ def changelog(pack, version: str, previous=None, previous_version: str | None = 
         if pack.missing:
             lines += ["", "## Missing", ""] + [f"- {s}: {r}" for s, r in sorted(pack.missing.items())]
         return "\n".join(lines) + "\n"
-    d = diff_packs(previous, pack, previous_version, version)
-    lines.append(f"Changes since {previous_version} (manifest sha256 {previous.sha256}): **{d.status}**.")
+    d = diff_packs(previous, pack, previous_version, version, tolerance=tolerance or POLICY)
+    lines.append(f"Changes since {previous_version} (manifest sha256 {previous.sha256}): **{d.verdict}**.")
     lines.append("")
     for title, keys in (("Added models", d.added), ("Removed models", d.removed), ("Changed models", d.changed)):
         if keys:
@@ -119,7 +123,7 @@ def release_files(pack, version: str, log: str) -> dict[str, bytes]:
     return files
 
 
-def release(build, version: str, releases_dir="fits/releases") -> Path:
+def release(build, version: str, releases_dir="fits/releases", tolerance=None) -> Path:
     """Release the build folder ``build`` as ``version``; return the new release folder.
 
     Raises
@@ -143,7 +147,8 @@ def release(build, version: str, releases_dir="fits/releases") -> Path:
     existing = releases_of(releases_dir, pack.campaign)
     check_version(version, existing)
     previous = load_pack(root / existing[-1]) if existing else None
-    files = release_files(pack, version, changelog(pack, version, previous, existing[-1] if existing else None))
+    files = release_files(pack, version, changelog(pack, version, previous, existing[-1] if existing else None,
+                                                   tolerance=tolerance))
     target = root / version
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{version}.new-", dir=root))
