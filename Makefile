@@ -39,6 +39,7 @@ $(foreach c,$(CAMPAIGNS),$(eval $(call campaign_rule,$(c))))
 fits: $(foreach c,$(CAMPAIGNS),fits/$(c)/manifest.json)
 
 test: $(STAMP)
+	@tools/need-chromium
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
@@ -56,7 +57,7 @@ release: $(STAMP)
 	git commit -m "Release $(CAMPAIGN) $(VERSION)" -- fits/releases/$(CAMPAIGN)/$(VERSION)
 
 clean:
-	rm -rf $(foreach c,$(CAMPAIGNS),fits/$(c)) fits/.cache fits/.*.new-* fits/.*.old-*
+	rm -rf $(foreach c,$(CAMPAIGNS),fits/$(c)) fits/.cache fits/.*.new-* fits/.*.old-* fits/.*.lock
 
 distclean: clean
 	rm -rf $(VENV)

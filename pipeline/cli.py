@@ -175,6 +175,10 @@ def main(argv=None) -> int:
     except CoefpackError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # unreadable input, full disk ...: the file and the reason, not a traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)
         return 130

@@ -10,7 +10,6 @@ hash of the table *contents* (column names, types and values), which does not.
 from __future__ import annotations
 
 import hashlib
-import io
 
 import numpy as np
 import pandas as pd
@@ -38,10 +37,20 @@ def to_arrow(frame: pd.DataFrame) -> pa.Table:
     return pa.Table.from_arrays(arrays, names=names)
 
 
+# Why the reads below look the way they do (exit status 134, "terminate called without an active
+# exception", in about half the runs of a build that fails a QA gate with pyarrow 26): pq.read_table
+# goes through the dataset scanner, whose row-group generator runs on Arrow's thread pool and can drop
+# the last reference to the file reader there. When that happens while the interpreter finalizes, the
+# reader's buffer -- a wrapper of our Python bytes -- needs the GIL to be freed; take_gil then ends the
+# pool thread with pthread_exit, whose forced unwind through C++ frames calls std::terminate (backtrace
+# in docs/reproducibility.md; apache/arrow#34314). So: a synchronous ParquetFile read, closed here, of
+# an Arrow-owned copy of the bytes (nothing of Python is left for an Arrow thread to free), and writes
+# into an Arrow output stream (no Python file object either). tests/test_cli_battery.py runs a build
+# with a failing gate 20 times.
 def parquet_bytes(frame: pd.DataFrame) -> bytes:
-    buffer = io.BytesIO()
-    pq.write_table(to_arrow(frame), buffer, **_WRITE_OPTIONS)
-    return buffer.getvalue()
+    sink = pa.BufferOutputStream()
+    pq.write_table(to_arrow(frame), sink, **_WRITE_OPTIONS)
+    return sink.getvalue().to_pybytes()
 
 
 def content_sha256(table: pa.Table) -> str:
@@ -59,7 +68,8 @@ def content_sha256(table: pa.Table) -> str:
 
 
 def read_parquet(data: bytes) -> pa.Table:
-    # One thread: pyarrow's reader pool, left running at interpreter exit, aborts the process
-    # ("terminate called without an active exception", status 134) in about nine runs of ten
-    # with pyarrow 26 on this platform; our tables are small, so threads buy nothing.
-    return pq.read_table(io.BytesIO(data), use_threads=False)
+    """The table in Parquet ``data``, read on this thread from an Arrow-owned copy (see above)."""
+    owned = pa.allocate_buffer(len(data))
+    memoryview(owned).cast("B")[:] = data
+    with pq.ParquetFile(pa.BufferReader(owned)) as parquet:
+        return parquet.read(use_threads=False)
