@@ -94,21 +94,22 @@ class OutputKind:
     """One kind of output: what it is called, whether it is a file, and how an earlier one is recognised."""
 
     name: str
+    noun: str          # what the command writes, in a sentence: "a report"
     description: str
     is_file: bool
     recognise: Callable[[Path], bool]
 
 
 KINDS = {k.name: k for k in (
-    OutputKind("pack", "a pack folder built by 'coefpack build'", False, is_pack_folder),
-    OutputKind("report", "a report folder (report.html, qa.json)", False,
+    OutputKind("pack", "a pack", "a pack folder built by 'coefpack build'", False, is_pack_folder),
+    OutputKind("report", "a report", "a report folder (report.html, qa.json)", False,
                _only_files(frozenset({"report.html", "qa.json"}))),
-    OutputKind("diff", "a diff folder (diff.html, diff.json)", False,
+    OutputKind("diff", "a diff", "a diff folder (diff.html, diff.json)", False,
                _only_files(frozenset({"diff.html", "diff.json"}))),
-    OutputKind("polar", "a polar folder written by 'coefpack vpp'", False,
+    OutputKind("polar", "a polar", "a polar folder written by 'coefpack vpp'", False,
                _only_files(frozenset({"polar.parquet", "polar.csv", "polar.png", "vmg.parquet", "vmg.csv",
                                       "vmg.png", "trim.png"}))),
-    OutputKind("archive", "a pack archive (.zip)", True, is_pack_archive),
+    OutputKind("archive", "an archive", "a pack archive (.zip)", True, is_pack_archive),
 )}
 
 
@@ -143,7 +144,7 @@ def _existing_reason(path: Path, kind: OutputKind) -> str | None:
     if path.is_dir() and not any(path.iterdir()):
         return None  # an empty folder: nothing to lose
     if kind.name != "pack" and ((path / MANIFEST).exists() or (path / METADATA).exists()):
-        return f"it holds a pack; {kind.description} never replaces a pack"
+        return f"it holds a pack; {kind.noun} cannot go into (or replace) a pack folder"
     if not kind.recognise(path):
         if kind.name == "pack" and (_read_json(path / METADATA) or {}).get("pack_version") not in (
                 None, UNRELEASED_VERSION):

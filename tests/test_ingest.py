@@ -153,6 +153,7 @@ def test_absent_section_skips_the_stage(tmp_path):
 def test_cli_failed_build_exits_1_without_traceback_and_keeps_last_good_pack(tmp_path, label, rel, text):
     good = write_campaign(tmp_path / "good", toml=BOAT_ONLY, files={})
     out = tmp_path / "fits" / "mini"
+    out.parent.mkdir()  # the output guard makes no folders for a path it is given
     ok = run_cli("build", str(good), "--out", str(out), "--no-cache")
     assert ok.returncode == 0, ok.stderr
     before = tree_digest(tmp_path / "fits")
@@ -187,6 +188,7 @@ def test_bad_sail_plan_geometry_names_the_line(tmp_path, mini_campaign):
     assert c.sailplan.lines == (2, 3, 4)
     with pytest.raises(DataError, match=r"geometry/sailplan.csv, line 3: .*zero chord"):
         fit_twist_rates(c.sailplan, c.config.boat, c.config.sailplan)
+    (tmp_path / "fits").mkdir()  # the output guard makes no folders for a path it is given
     before = tree_digest(tmp_path / "fits")
     result = run_cli("build", str(root), "--out", str(tmp_path / "fits" / "bad"), "--no-cache")
     assert result.returncode == 1 and "line 3" in result.stderr and "Traceback" not in result.stderr

@@ -49,6 +49,7 @@ def test_a_failed_error_gate_fails_the_build_naming_fit_and_figure(tmp_path):
     toml = CAMPAIGN_TOML.split("[windtunnel]")[0] + '[[foil]]\nname = "rudder"\nfile = "cfd/rudder.csv"\n'
     files = {"cfd/rudder.csv": (DEMO / "cfd" / "rudder.csv").read_text()}
     bad = write_campaign(tmp_path / "bad", toml=toml + "\n[qa]\nmin_r2 = 1.5\n", files=files)
+    (tmp_path / "fits").mkdir()  # the output guard makes no folders for a path it is given
     result = run_cli("build", str(bad), "--out", str(tmp_path / "fits" / "bad"), "--no-cache")
     assert result.returncode == 1 and "Traceback" not in result.stderr  # 1.5 is no R²: refused by the schema
     assert "campaign.toml" in result.stderr and "min_r2" in result.stderr

@@ -98,10 +98,10 @@ def run(args) -> int:
             raise VppError(f"{name} must be at least 1 (got {v})")
     if not args.twa_deg and not args.vmg:
         raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
+    boat = load_boat(args.boat)
     from coefpack.pipeline.outputs import check_target
 
-    check_target(args.out, "polar")  # before any solve: a wrong --out fails at once
-    boat = load_boat(args.boat)
+    check_target(args.out, "polar")  # before the pack and any solve: a wrong --out fails at once
     pack = load_pack(args.pack)
     models = models_from_pack(pack, boat)
     for note in models.notes:
