@@ -126,10 +126,10 @@ def _protected_reason(path: Path) -> str | None:
     for folder in (path, *path.parents):
         if (folder / CAMPAIGN_FILE).is_file():
             return "it is a campaign folder or inside one (raw data are never written)"
-        if folder != path and ((folder / MANIFEST).exists() or (folder / METADATA).exists()):
+        if folder != path and (folder / MANIFEST).is_file() and (folder / METADATA).is_file():
             return f"it is inside the pack {folder} (a pack holds only the files its manifest lists)"
-    if path.is_dir() and ((path / "releases").is_dir() or (path / ".cache").is_dir()):
-        return "it holds releases or a stage cache (a fits folder); give a folder below it"
+    if path.is_dir() and (path.name == "fits" or (path / "releases").is_dir()):
+        return "it is a fits folder (builds, reports and releases live below it); give a folder below it"
     return None
 
 

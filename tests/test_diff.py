@@ -138,21 +138,29 @@ def _leaves(doc):
     return [v for _, v in _items(doc)]
 
 
-def test_numerical_noise_is_same_and_a_real_change_is_not(packs, tmp_path):
-    """A model number moved by 1e-13 relative (other BLAS kernels) is noise under the policy; --rtol 0 sees it."""
+def noisy_copy(pack, dst, relative: float = 1e-13) -> str:
+    """A copy of ``pack`` with one rudder coefficient moved by ``relative`` (as other BLAS kernels would);
+    returns the coefficient's name."""
     from coefpack.pipeline.pack.reader import _read_files
     from coefpack.pipeline.pack.writer import manifest_for, write_folder
-    from coefpack.pipeline.reproducibility import RTOL
 
-    a, b = packs
-    files = _read_files(a)
+    files = _read_files(pack)
     doc = json.loads(files["models/foil-rudder.json"])
     name = sorted(doc["coefficients"])[0]
-    doc["coefficients"][name]["estimate"] *= 1 + 1e-13
+    doc["coefficients"][name]["estimate"] *= 1 + relative
     files["models/foil-rudder.json"] = json.dumps(doc, sort_keys=True, indent=1).encode() + b"\n"
     files.pop("manifest.json")
     files["manifest.json"] = manifest_for(files)
-    write_folder(files, tmp_path / "noisy")
+    write_folder(files, dst)
+    return name
+
+
+def test_numerical_noise_is_same_and_a_real_change_is_not(packs, tmp_path):
+    """A model number moved by 1e-13 relative (other BLAS kernels) is noise under the policy; --rtol 0 sees it."""
+    from coefpack.pipeline.reproducibility import RTOL
+
+    a, b = packs
+    name = noisy_copy(a, tmp_path / "noisy")
     done = run_cli("diff", str(a), str(tmp_path / "noisy"))
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.startswith("same within numerical noise (largest relative change 1e-13)"), done.stdout

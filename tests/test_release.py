@@ -17,7 +17,7 @@ from coefpack.pipeline.report.release import CHANGELOG, release
 from coefpack.pipeline.report.report import build_report
 
 from conftest import ROOT, run_cli, tree_digest, with_qa
-from test_diff import CHANGED_CASE, STAGES, perturb_case
+from test_diff import CHANGED_CASE, STAGES, noisy_copy, perturb_case
 from test_report import copy_demo
 
 
@@ -186,3 +186,20 @@ def test_rebuild_on_other_blas_kernels_is_numerically_equivalent(builds, tmp_pat
         assert done.returncode == 0, done.stderr
         comparison = compare_packs(_read_files(builds["a"]), _read_files(tmp_path / core))
         assert comparison.same, (core, comparison.differences[:5])
+
+
+def test_changelog_of_a_rebuild_within_numerical_noise(builds, tmp_path):
+    """A release whose models moved by 1e-13 relative only (other kernels) says so and lists no change."""
+    releases = tmp_path / "releases"
+    release(builds["a"], "1.0.0", releases)
+    name = noisy_copy(builds["a"], tmp_path / "noisy")
+    log = (release(tmp_path / "noisy", "1.0.1", releases) / CHANGELOG).read_text()
+    assert "**same within numerical noise (largest relative change 1e-13)**" in log
+    assert "## Changed models" not in log and "## Coefficients" not in log
+    strict_releases = tmp_path / "strict"  # holding only 1.0.0: with no tolerance, the noise is a change
+    shutil.copytree(releases / "nacra17-demo" / "1.0.0", strict_releases / "nacra17-demo" / "1.0.0")
+    done = run_cli("release", str(tmp_path / "noisy"), "--version", "1.0.1", "--releases", str(strict_releases),
+                   "--rtol", "0", "--atol", "0")
+    assert done.returncode == 0, done.stderr
+    strict = (strict_releases / "nacra17-demo" / "1.0.1" / CHANGELOG).read_text()
+    assert "**changed**" in strict and "- foil/rudder" in strict and f"coefficients/{name}" in strict

@@ -216,33 +216,33 @@ def write_atomic(files: dict[str, bytes], target: str | Path, verify=None, lock_
     is never installed). The caller has checked the target (``coefpack.pipeline.outputs``).
     A second writer of the same path waits ``lock_wait_s`` seconds for the lock, then refuses.
     """
-    target = Path(target)
+    _replace(Path(target), lambda staging: write_folder(files, staging), verify, lock_wait_s, folder=True)
+
+
+def write_file_atomic(data: bytes, target: str | Path, verify=None, lock_wait_s: float = LOCK_WAIT_S) -> None:
+    """Replace the file ``target`` by ``data``, all or nothing, durably (the lock and leftovers as folders)."""
+    def write(staging: Path) -> None:
+        with open(staging, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fchmod(f.fileno(), file_mode())
+            os.fsync(f.fileno())
+    _replace(Path(target), write, verify, lock_wait_s, folder=False)
+
+
+def _replace(target: Path, write, verify, lock_wait_s: float, *, folder: bool) -> None:
+    """Under the lock: recover, ``write(staging)`` beside the target, ``verify(staging)``, install."""
     with output_lock(target, wait_s=lock_wait_s):
         recover(target)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
+        prefix = f".{target.name}.new-"
+        if folder:
+            staging = Path(tempfile.mkdtemp(prefix=prefix, dir=target.parent))
+        else:
+            fd, name = tempfile.mkstemp(prefix=prefix, dir=target.parent)
+            os.close(fd)
+            staging = Path(name)
         try:
-            write_folder(files, staging)
-            if verify is not None:
-                verify(staging)
-            install(staging, target)
-        except BaseException:
-            _remove(staging)
-            raise
-
-
-def write_file_atomic(data: bytes, target: str | Path, verify=None) -> None:
-    """Replace the file ``target`` by ``data``, all or nothing, durably (the lock and leftovers as folders)."""
-    target = Path(target)
-    with output_lock(target):
-        recover(target)
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.new-", dir=target.parent)
-        staging = Path(tmp)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fchmod(f.fileno(), file_mode())
-                os.fsync(f.fileno())
+            write(staging)
             if verify is not None:
                 verify(staging)
             install(staging, target)
