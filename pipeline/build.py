@@ -293,7 +293,7 @@ def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, s
     written to ``out_dir``.
     """
     from .campaign import load_campaign_config
-    from .outputs import check_target
+    from .outputs import check_cache_dir, check_target
     from .pack.verify import verify_folder
     from .pack.writer import write_atomic
 
@@ -301,6 +301,8 @@ def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, s
     default = out_dir is None
     out = Path("fits") / load_campaign_config(Path(campaign_dir)).name if default else Path(out_dir)
     check_target(out, "pack", make_parents=default)
+    if cache_dir is not None:
+        check_cache_dir(cache_dir)
     result = Build(campaign_dir, cache_dir=cache_dir, progress=progress, stages=stages).run()
     failed = [g for g in result.gates if g["status"] == "failed" and g["on_fail"] == "error"]
     if failed:

@@ -197,6 +197,17 @@ def _parent_reason(parent: Path, *, make_parents: bool) -> str | None:
     return None
 
 
+def check_cache_dir(path) -> Path:
+    """Refuse a stage-cache folder in a releases folder, a campaign, a pack, or one that is a file."""
+    path = Path(path)
+    reason = _protected_reason(path)
+    if reason is None and (path.is_symlink() or (path.exists() and not path.is_dir())):
+        reason = "a stage cache must be a folder"
+    if reason is not None:
+        raise OutputRefused(path, reason)
+    return path
+
+
 def check_releases_dir(path) -> Path:
     """Refuse a releases folder that is a file, a pack, inside a campaign, or whose parent is missing."""
     path = Path(path)

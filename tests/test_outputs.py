@@ -174,3 +174,15 @@ def test_a_release_or_a_damaged_release_is_never_rebuilt_over(sandbox, tmp_path)
     with pytest.raises(OutputRefused, match="not a pack folder"):
         check_target(copy, "pack")
     assert set(KINDS) == {"pack", "report", "diff", "polar", "archive"}
+
+
+@pytest.mark.parametrize("rel, words", [("fits/releases/cache", "releases"), ("raw/mini/cache", "campaign folder"),
+                                        ("README.md", "must be a folder"), ("fits", "fits folder")])
+def test_build_refuses_a_stage_cache_where_it_may_not_write(sandbox, tmp_path, rel, words, capsys):
+    before = sandbox_digest(sandbox)
+    capsys.readouterr()
+    assert main(["-q", "build", str(sandbox / "raw" / "mini"), "--out", str(tmp_path / "p"),
+                 "--cache", str(sandbox / rel)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+    assert sandbox_digest(sandbox) == before and not (tmp_path / "p").exists()
