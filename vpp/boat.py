@@ -1,9 +1,11 @@
 """The boat file: everything the VPP needs that is not in a coefficient pack.
 
 A boat file is TOML (read with :mod:`tomllib`), documented in ``docs/vpp.md``
-and by ``vpp/boats/nacra17.toml``. Unknown sections or keys, wrong types and
+and by ``vpp/boats/nacra17.toml``, and validated by the JSON Schema
+``vpp/boats/boat.schema.json`` (which also holds the defaults). Unknown
+sections or keys, wrong types, values outside their range, NaN or infinity and
 bounds with lower above upper are :class:`~coefpack.vpp.errors.BoatFileError`
-naming the file and the key (``bounds.heel_deg`` ...).
+naming the file, the line and the key (``bounds.heel_deg`` ...).
 
 Axes (those of the raw-data contract): body axes x forward along the
 centreline, y to port, z up; the body origin ``O`` is on the centreline at
@@ -15,11 +17,17 @@ windward one on either side.
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
+
+import jsonschema
 
 from .errors import BoatFileError
 
@@ -38,65 +46,16 @@ VARIABLES = (
     "pitch_rudder_lee_deg",   # leeward rudder rake
     "pitch_rudder_wind_deg",  # windward rudder rake
     "crew_x_m",               # longitudinal crew position (l_crew of eq. 24)
+    "crew_y_m",               # lateral crew position, + to windward of the centreline (roll balance)
 )
 
-_NUM = (int, float)
+_SCHEMA_FILE = "boat.schema.json"
 
 
-def _spec():
-    """Section -> key -> (kind, required, default). kind: 'num', 'pos', 'str', 'vec2', 'vec3', 'int', 'bool'."""
-    return {
-        "boat": {"name": ("str", True, None), "description": ("str", False, "")},
-        "environment": {
-            "rho_air_kgm3": ("pos", False, 1.25),
-            "rho_water_kgm3": ("pos", False, 1000.0),
-            "g_mps2": ("pos", False, 9.81),
-        },
-        "wind": {
-            "reference_height_m": ("pos", False, 10.0),
-            "roughness_length_m": ("pos", False, 2.0e-4),
-            "sail_height_m": ("pos", False, None),
-        },
-        "rig": {
-            "origin_m": ("vec3", False, [0.0, 0.0, 0.0]),
-            "reference_area_m2": ("pos", False, None),
-            "geometric_span_m": ("pos", False, None),
-        },
-        "mass": {
-            "light_ship_kg": ("pos", True, None),
-            "crew_kg": ("pos", True, None),
-            "light_ship_x_m": ("num", False, 0.0),
-            "cg_z_m": ("num", True, None),
-            "crew_arm_m": ("pos", True, None),
-            "max_righting_moment_nm": ("pos", False, None),
-        },
-        "hull": {
-            "x_m": ("num", False, 0.0),
-            "y_m": ("num", True, None),
-            "reference_volume_m3": ("pos", True, None),
-            "reference_draft_m": ("pos", True, None),
-            "draft_exponent": ("pos", False, 2.0),
-        },
-        "vmg": {
-            "upwind_twa_deg": ("vec2", False, [30.0, 80.0]),
-            "downwind_twa_deg": ("vec2", False, [100.0, 175.0]),
-            "upwind_sail_set": ("str", False, "upwind"),
-            "downwind_sail_set": ("str", False, "downwind"),
-        },
-        "solver": {
-            "method": ("str", False, "SLSQP"),
-            "starts": ("int", False, 8),
-            "seed": ("int", False, 17),
-            "maxiter": ("int", False, 300),
-            "tolerance": ("pos", False, 1.0e-4),
-        },
-    }
-
-
-_FOIL_KEYS = {"model": ("str", True, None), "origin_m": ("vec3", True, None),
-              "force_point_m": ("vec3", False, None)}
-_SAIL_KEYS = {"twa_deg": ("vec2", False, [0.0, 180.0])}
-_SOLVER_METHODS = ("SLSQP", "trust-constr")
+@lru_cache(maxsize=1)
+def schema() -> dict:
+    """The boat file's JSON Schema (``vpp/boats/boat.schema.json``), defaults included."""
+    return json.loads(resources.files("coefpack.vpp").joinpath("boats", _SCHEMA_FILE).read_text())
 
 
 @dataclass(frozen=True)
@@ -128,8 +87,6 @@ class Boat:
     crew_kg: float
     light_ship_x_m: float
     cg_z_m: float
-    crew_arm_m: float
-    max_righting_moment_nm: float | None
     hull_x_m: float
     hull_y_m: float
     hull_reference_volume_m3: float
@@ -140,8 +97,7 @@ class Boat:
     sails: dict                # sail set -> (twa_lo, twa_hi)
     vmg_upwind_twa_deg: tuple
     vmg_downwind_twa_deg: tuple
-    vmg_upwind_sail_set: str
-    vmg_downwind_sail_set: str
+    yaw_balance: bool          # False: seed 000's variant without sum Mz = 0 (sec. 8)
     bounds: dict               # variable -> (lo, hi)
     solver_method: str
     solver_starts: int
@@ -149,11 +105,15 @@ class Boat:
     solver_maxiter: int
     tolerance: float
     description: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def mass_kg(self) -> float:
         return self.light_ship_kg + self.crew_kg
+
+    @property
+    def crew_arm_m(self) -> float:
+        """The crew's largest lever to windward (full trapeze): the upper bound of ``crew_y_m``."""
+        return self.bounds["crew_y_m"][1]
 
     def with_changes(self, **changes) -> "Boat":
         """A copy with some fields replaced (e.g. ``bounds``, ``crew_kg``)."""
@@ -173,128 +133,131 @@ class Boat:
         return self.with_changes(bounds=new)
 
 
-def _check_value(path, key, kind, value):
-    def bad(what):
-        raise BoatFileError(path, key, f"expected {what}, got {value!r}")
+def line_of_key(text: str, keys: tuple) -> int | None:
+    """Line (1-based) of the last key of ``keys`` in the TOML text, or of its table header.
 
-    if kind in ("num", "pos"):
-        if isinstance(value, bool) or not isinstance(value, _NUM) or not math.isfinite(value):
-            bad("a finite number")
-        if kind == "pos" and value <= 0:
-            bad("a positive number")
-        return float(value)
-    if kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            bad("a positive integer")
-        return int(value)
-    if kind == "str":
-        if not isinstance(value, str) or not value:
-            bad("a non-empty string")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            bad("true or false")
-        return value
-    n = {"vec2": 2, "vec3": 3}[kind]
-    if (not isinstance(value, list) or len(value) != n
-            or any(isinstance(v, bool) or not isinstance(v, _NUM) or not math.isfinite(v) for v in value)):
-        bad(f"a list of {n} finite numbers")
-    vals = [float(v) for v in value]
-    if kind == "vec2" and vals[0] > vals[1]:
-        raise BoatFileError(path, key, f"lower bound {vals[0]:g} is above upper bound {vals[1]:g}")
-    return vals
+    TOML keeps no line numbers after parsing; the key is looked for inside the
+    table ``[keys[:-1]]`` (dotted headers such as ``[foils.rudder]`` included).
+    """
+    keys = tuple(str(k) for k in keys if isinstance(k, str))
+    if not keys:
+        return None
+    table, key = ".".join(keys[:-1]), keys[-1]
+    header = re.compile(r"^\s*\[\s*([^\]]+?)\s*\]")
+    assign = re.compile(rf"^\s*{re.escape(key)}\s*=")
+    current = ""
+    for number, line in enumerate(text.splitlines(), start=1):
+        m = header.match(line)
+        if m:
+            current = m.group(1)
+            if current == ".".join(keys):
+                return number
+        elif current == table and assign.match(line):
+            return number
+    return None
 
 
-def _section(path, name, table, spec):
-    if not isinstance(table, dict):
-        raise BoatFileError(path, name, "expected a table")
-    for k in table:
-        if k not in spec:
-            raise BoatFileError(path, f"{name}.{k}",
-                                f"unknown key (known in [{name}]: {', '.join(sorted(spec))})")
-    out = {}
-    for k, (kind, required, default) in spec.items():
-        if k in table:
-            out[k] = _check_value(path, f"{name}.{k}", kind, table[k])
-        elif required:
-            raise BoatFileError(path, f"{name}.{k}", "missing required key")
-        else:
-            out[k] = default
+def _schema_error(path, text: str, error: jsonschema.ValidationError) -> BoatFileError:
+    """The first schema violation as a :class:`BoatFileError` naming file, line and key."""
+    where = [str(p) for p in error.absolute_path if isinstance(p, str)]
+    if error.validator == "additionalProperties":
+        allowed = sorted(error.schema.get("properties", {}))
+        unknown = sorted(set(error.instance) - set(allowed))[0]
+        keys = (*where, unknown)
+        what = "section" if len(keys) == 1 else "key"
+        message = f"unknown {what} (known{' in [' + '.'.join(where) + ']' if where else ''}: {', '.join(allowed)})"
+    elif error.validator == "required":
+        missing = re.match(r"'([^']+)'", error.message).group(1)
+        keys = (*where, missing)
+        message = "missing required " + ("section" if len(keys) == 1 else "key")
+    else:
+        keys = tuple(where)
+        message = error.message
+    line = line_of_key(text, keys) or line_of_key(text, tuple(where))
+    return BoatFileError(path, ".".join(keys) or None, message, line=line)
+
+
+def _with_defaults(doc: Mapping, sch: Mapping) -> dict:
+    """``doc`` with every absent key that has a schema ``default`` filled in (sections too)."""
+    out = dict(doc)
+    for name, sub in sch.get("properties", {}).items():
+        sub = _resolve(sub)
+        if sub.get("type") == "object" and "properties" in sub:
+            out[name] = _with_defaults(out.get(name, {}), sub)
+        elif name not in out and "default" in sub:
+            out[name] = sub["default"]
     return out
 
 
-def parse_boat(doc: Mapping[str, Any], path: str = "<boat>") -> Boat:
-    """Validate a parsed boat document (the dict of a TOML file)."""
-    spec = _spec()
-    known = set(spec) | {"foils", "sails", "bounds"}
-    for k in doc:
-        if k not in known:
-            raise BoatFileError(path, k, f"unknown section (known: {', '.join(sorted(known))})")
-    sec = {name: _section(path, name, doc.get(name, {}), s) for name, s in spec.items()}
-    if "boat" not in doc:
-        raise BoatFileError(path, "boat", "missing required section")
-    for name in ("mass", "hull"):
-        if name not in doc:
-            raise BoatFileError(path, name, "missing required section")
+def _resolve(sub: Mapping) -> Mapping:
+    ref = sub.get("$ref")
+    if ref is None:
+        return sub
+    target = schema()
+    for part in ref.lstrip("#/").split("/"):
+        target = target[part]
+    return {**target, **{k: v for k, v in sub.items() if k != "$ref"}}
 
-    foils_doc = doc.get("foils", {})
-    if not isinstance(foils_doc, dict):
-        raise BoatFileError(path, "foils", "expected a table with [foils.daggerboard] and [foils.rudder]")
-    for k in foils_doc:
-        if k not in ("daggerboard", "rudder"):
-            raise BoatFileError(path, f"foils.{k}", "unknown foil (known: daggerboard, rudder)")
+
+def _non_finite(doc, keys=()):
+    """Keys of the first NaN or infinity in ``doc`` (TOML allows ``nan`` and ``inf``), or None."""
+    if isinstance(doc, float) and not math.isfinite(doc):
+        return keys
+    items = doc.items() if isinstance(doc, dict) else enumerate(doc) if isinstance(doc, list) else ()
+    for k, v in items:
+        found = _non_finite(v, keys + (k,))
+        if found is not None:
+            return found
+    return None
+
+
+def parse_boat(doc: Mapping[str, Any], path: str = "<boat>", text: str = "") -> Boat:
+    """Validate a parsed boat document (the dict of a TOML file) against the schema.
+
+    ``text`` (the TOML source) lets errors name the line of the key.
+    """
+    errors = sorted(jsonschema.Draft202012Validator(schema()).iter_errors(doc),
+                    key=lambda e: (e.validator != "additionalProperties", list(map(str, e.absolute_path))))
+    if errors:
+        raise _schema_error(path, text, errors[0])
+    bad = _non_finite(doc)
+    if bad is not None:
+        keys = tuple(k for k in bad if isinstance(k, str))
+        raise BoatFileError(path, ".".join(keys), "expected a finite number", line=line_of_key(text, keys))
+    d = _with_defaults(doc, schema())
+    # What a schema cannot say: the two ends of a range in order.
+    pairs = [("bounds", k) for k in d["bounds"]] + [("vmg", k) for k in d["vmg"]]
+    pairs += [("sails", s, "twa_deg") for s in d.get("sails", {})]
+    for keys in pairs:
+        value = d[keys[0]][keys[1]] if len(keys) == 2 else d["sails"][keys[1]]["twa_deg"]
+        if value[0] > value[1]:
+            raise BoatFileError(path, ".".join(keys), f"lower bound {value[0]:g} is above upper bound {value[1]:g}",
+                                line=line_of_key(text, keys))
     foils = {}
-    for role in ("daggerboard", "rudder"):
-        if role not in foils_doc:
-            raise BoatFileError(path, f"foils.{role}", "missing required section")
-        f = _section(path, f"foils.{role}", foils_doc[role], _FOIL_KEYS)
-        fp = f["force_point_m"] if f["force_point_m"] is not None else f["origin_m"]
-        foils[role] = Foil(role, f["model"], tuple(f["origin_m"]), tuple(fp))
-
-    sails_doc = doc.get("sails", {"upwind": {}})
-    if not isinstance(sails_doc, dict) or not sails_doc:
-        raise BoatFileError(path, "sails", "expected at least one [sails.<sail set>] table")
-    sails = {}
-    for name in sorted(sails_doc):
-        s = _section(path, f"sails.{name}", sails_doc[name], _SAIL_KEYS)
-        sails[name] = tuple(s["twa_deg"])
-
-    bounds_doc = doc.get("bounds")
-    if not isinstance(bounds_doc, dict):
-        raise BoatFileError(path, "bounds", "missing required section (the bounds of every free variable)")
-    bspec = {v: ("vec2", True, None) for v in VARIABLES}
-    b = _section(path, "bounds", bounds_doc, bspec)
-    bounds = {k: tuple(v) for k, v in b.items()}
-    if bounds["u_mps"][0] <= 0:
-        raise BoatFileError(path, "bounds.u_mps", "the lower speed bound must be positive")
-    if bounds["flat"][0] < 0 or bounds["flat"][1] > 1:
-        raise BoatFileError(path, "bounds.flat", "flat lies in [0, 1]")
-    if bounds["leeway_deg"][0] < 0:
-        raise BoatFileError(path, "bounds.leeway_deg", "leeway is measured to leeward and is >= 0")
-
-    m, h, w, r, e, v, so = (sec[k] for k in ("mass", "hull", "wind", "rig", "environment", "vmg", "solver"))
-    if so["method"] not in _SOLVER_METHODS:
-        raise BoatFileError(path, "solver.method", f"one of {', '.join(_SOLVER_METHODS)}")
-    for key in ("upwind_twa_deg", "downwind_twa_deg"):
-        lo, hi = v[key]
-        if lo <= 0 or hi >= 180:
-            raise BoatFileError(path, f"vmg.{key}", "true wind angles lie strictly between 0 and 180 deg")
+    for role, f in d["foils"].items():
+        foils[role] = Foil(role, f["model"], tuple(map(float, f["origin_m"])),
+                           tuple(map(float, f.get("force_point_m", f["origin_m"]))))
+    sails = {name: tuple(map(float, s.get("twa_deg", (0.0, 180.0))))
+             for name, s in sorted(d.get("sails", {"upwind": {}}).items())}
+    m, h, w, r, e, v, so = (d[k] for k in ("mass", "hull", "wind", "rig", "environment", "vmg", "solver"))
+    fnum = lambda x: None if x is None else float(x)  # noqa: E731
     return Boat(
-        name=sec["boat"]["name"], path=str(path), description=sec["boat"]["description"],
-        rho_air_kgm3=e["rho_air_kgm3"], rho_water_kgm3=e["rho_water_kgm3"], g_mps2=e["g_mps2"],
-        wind_reference_height_m=w["reference_height_m"], roughness_length_m=w["roughness_length_m"],
-        sail_height_m=w["sail_height_m"],
-        rig_origin_m=tuple(r["origin_m"]), reference_area_m2=r["reference_area_m2"],
-        geometric_span_m=r["geometric_span_m"],
-        light_ship_kg=m["light_ship_kg"], crew_kg=m["crew_kg"], light_ship_x_m=m["light_ship_x_m"],
-        cg_z_m=m["cg_z_m"], crew_arm_m=m["crew_arm_m"], max_righting_moment_nm=m["max_righting_moment_nm"],
-        hull_x_m=h["x_m"], hull_y_m=abs(h["y_m"]), hull_reference_volume_m3=h["reference_volume_m3"],
-        hull_reference_draft_m=h["reference_draft_m"], hull_draft_exponent=h["draft_exponent"],
+        name=d["boat"]["name"], path=str(path), description=d["boat"]["description"],
+        rho_air_kgm3=float(e["rho_air_kgm3"]), rho_water_kgm3=float(e["rho_water_kgm3"]), g_mps2=float(e["g_mps2"]),
+        wind_reference_height_m=float(w["reference_height_m"]), roughness_length_m=float(w["roughness_length_m"]),
+        sail_height_m=fnum(w["sail_height_m"]), rig_origin_m=tuple(map(float, r["origin_m"])),
+        reference_area_m2=fnum(r["reference_area_m2"]), geometric_span_m=fnum(r["geometric_span_m"]),
+        light_ship_kg=float(m["light_ship_kg"]), crew_kg=float(m["crew_kg"]),
+        light_ship_x_m=float(m["light_ship_x_m"]), cg_z_m=float(m["cg_z_m"]),
+        hull_x_m=float(h["x_m"]), hull_y_m=float(h["y_m"]), hull_reference_volume_m3=float(h["reference_volume_m3"]),
+        hull_reference_draft_m=float(h["reference_draft_m"]), hull_draft_exponent=float(h["draft_exponent"]),
         daggerboard=foils["daggerboard"], rudder=foils["rudder"], sails=sails,
-        vmg_upwind_twa_deg=tuple(v["upwind_twa_deg"]), vmg_downwind_twa_deg=tuple(v["downwind_twa_deg"]),
-        vmg_upwind_sail_set=v["upwind_sail_set"], vmg_downwind_sail_set=v["downwind_sail_set"],
-        bounds=bounds, solver_method=so["method"], solver_starts=so["starts"], solver_seed=so["seed"],
-        solver_maxiter=so["maxiter"], tolerance=so["tolerance"],
+        vmg_upwind_twa_deg=tuple(map(float, v["upwind_twa_deg"])),
+        vmg_downwind_twa_deg=tuple(map(float, v["downwind_twa_deg"])),
+        yaw_balance=bool(d["equilibrium"]["yaw_balance"]),
+        bounds={k: (float(lo), float(hi)) for k, (lo, hi) in d["bounds"].items()},
+        solver_method=so["method"], solver_starts=int(so["starts"]), solver_seed=int(so["seed"]),
+        solver_maxiter=int(so["maxiter"]), tolerance=float(so["tolerance"]),
     )
 
 
@@ -306,10 +269,17 @@ def load_boat(path) -> Boat:
     except OSError as exc:
         raise BoatFileError(p, None, f"cannot read: {exc.strerror or exc}") from None
     try:
-        doc = tomllib.loads(text.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise BoatFileError(p, None, f"not valid TOML: {exc}") from None
-    return parse_boat(doc, str(p))
+        source = text.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise BoatFileError(p, None, "not valid UTF-8", line=text[: exc.start].count(b"\n") + 1) from None
+    try:
+        doc = tomllib.loads(source)
+    except tomllib.TOMLDecodeError as exc:
+        at = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+        message = re.sub(r"\s*\(at line \d+, column \d+\)", "", str(exc))
+        raise BoatFileError(p, None, f"not valid TOML: {message}" + (f" (column {at.group(2)})" if at else ""),
+                            line=int(at.group(1)) if at else None) from None
+    return parse_boat(doc, str(p), text=source)
 
 
 def default_boat_path() -> Path:

@@ -5,7 +5,9 @@ Registered in ``coefpack.pipeline.cli.PLUGINS``. Writes into ``--out``:
 * ``polar.parquet`` / ``polar.csv`` -- one row per (TWS, TWA): the fastest
   feasible sail set, every free variable, residuals, flags (``--twa-deg``);
 * ``vmg.parquet`` / ``vmg.csv`` -- upwind and downwind VMG optima per TWS (``--vmg``);
-* ``polar.png`` (seed 000 Fig. 17), ``vmg.png`` (Fig. 18), ``trim.png`` (Figs. 20-21).
+* ``polar.png`` (seed 000 Fig. 17, with the VMG targets), ``trim_twa.png`` (flat,
+  twist, heel, crew and rudder against TWA), ``vmg.png`` (Fig. 18), ``trim.png``
+  (Figs. 20-21).
 
 Points run in parallel: a ``ProcessPoolExecutor`` over ``--workers`` (default:
 every core), or a Dask cluster's executor with ``--scheduler ADDRESS``.
@@ -82,7 +84,8 @@ def _summary_line(r: dict) -> str:
         flags.append("at " + r["limited_by"])
     state = "flying" if r["flying"] else "hull in water"
     return (f"  TWS {r['tws_kts']:4.1f} {what}: {r['u_kts']:5.2f} kts ({r['speed_ratio']:.2f} TWS), "
-            f"VMG {r['vmg_kts']:6.2f} kts, {state}, {r['sail_set']}" + (f" [{'; '.join(flags)}]" if flags else ""))
+            f"VMG {r['vmg_kts']:6.2f} kts, {state}, sail_set {r['sail_set']}, crew_y {r['crew_y_m']:+.2f} m, "
+            f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else ""))
 
 
 def run(args) -> int:
@@ -119,7 +122,8 @@ def run(args) -> int:
     written = []
     if speed:
         written += write_table(speed, out / "polar")
-        written.append(plots.plot_polar(speed, out / "polar.png", title=f"Velocity polar: {title}"))
+        written.append(plots.plot_polar(speed, out / "polar.png", title=f"Velocity polar: {title}", vmg_records=vmg))
+        written.append(plots.plot_trim_twa(speed, out / "trim_twa.png", title=f"Trim against TWA: {title}"))
     if vmg:
         written += write_table(vmg, out / "vmg")
         written.append(plots.plot_vmg(vmg, out / "vmg.png", title=f"VMG optima: {title}"))

@@ -14,11 +14,11 @@ class VppError(CoefpackError):
 
 
 class BoatFileError(VppError):
-    """A boat file that cannot be used; the message names the file and the key."""
+    """A boat file that cannot be used; the message names the file, the line (when known) and the key."""
 
-    def __init__(self, path, key: str | None, message: str):
-        self.path, self.key, self.reason = str(path), key, message
-        where = self.path + (f", key '{key}'" if key else "")
+    def __init__(self, path, key: str | None, message: str, *, line: int | None = None):
+        self.path, self.key, self.reason, self.line = str(path), key, message, line
+        where = self.path + (f", line {line}" if line else "") + (f", key '{key}'" if key else "")
         super().__init__(f"{where}: {message}")
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from .boat import Boat
 from coefpack.pipeline.errors import CoefpackError
+from coefpack.pipeline.pack.numerics import OutOfRangeError
 
 from .errors import BoatFileError, ModelNeededError
 
@@ -43,6 +44,9 @@ class SailModel(Protocol):
     name: str
     ranges: Mapping[str, tuple]          # at least "awa_deg"
     twist_available: bool
+
+    def twist_applies(self, awa_deg, flat, twist_deg):
+        """``(n,)`` bool: rows where the twist rates hold; elsewhere the VPP holds twist at 0."""
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         """``(F, M)``, each shape ``(n, 3)``: starboard-tack body axes, M about the rig origin."""
@@ -186,13 +190,11 @@ class PackSails:
     """A pack's ``aero`` model as a :class:`SailModel` (seed 000 eq. 3-5, 11-16).
 
     Forces ``q A (cd D + cl L + cs S)`` and moments ``q A^1.5 (md D + ml L + ms S)``
-    with ``q = 0.5 rho_air AWS^2``; the lowering of the centre of effort by
-    twist (eq. 15-16) is added as the moment of the force moved by
-    ``dz_ce = S_G dvce/dtwist twist`` along the mast: ``M += dz_ce (S x F)``,
-    i.e. ``M_x' += -F_y' dz`` and ``M_y' += F_x' dz`` with the sign of the
-    boat axes (the paper's ``M_x' + F_y' S dvce/dtwist twist`` with heeling
-    positive). The reader's ``sailed`` scales the moments by ``flat`` only and
-    leaves eq. 15-16 to the VPP (docs/aero.md).
+    with ``q = 0.5 rho_air AWS^2``. The reader's ``sailed`` already holds the
+    lowering of the centre of effort by twist (eq. 15-16, the moment
+    ``dz_ce (S x F)`` with ``dz_ce = S_G dvce/dtwist twist``), so the moments
+    are taken as they are (docs/aero.md). Where twist acts:
+    :meth:`twist_applies`.
     """
 
     def __init__(self, aero, rho_air_kgm3: float, reference_area_m2: float, geometric_span_m: float):
@@ -206,6 +208,43 @@ class PackSails:
         self.twist_available = self.twist_missing is None
         self.effective_span_m = float(aero.effective_span_m)
         self.ce = float(aero.ce)
+
+    def twist_applies(self, awa_deg, flat, twist_deg):
+        """Rows where twist may act (seed 000 eq. 9-10, issue 13).
+
+        Twist acts only (a) where the pack's reader holds its twist rates: rows
+        that the reader flags as extrapolated with this twist but not without
+        it (each sail set's rates carry the AWA, cl and twist range they were
+        fitted over) and (b) where the drag increment ``dcd/dtwist twist`` along
+        the apparent wind ``D`` resists, ``dcd twist cos(AWA) >= 0``: a drag
+        increment never becomes drive (above AWA 90 deg the ``D`` axis points
+        forward). Elsewhere the VPP holds twist at 0.
+        """
+        awa, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, flat, twist_deg))
+        ok = tw != 0.0
+        if not self.twist_available or not ok.any():
+            return np.zeros(awa.shape, bool)
+        ok &= self.dcd_dtwist_per_deg * tw * np.cos(np.radians(awa)) >= 0.0
+        rows = np.flatnonzero(ok)
+        if rows.size:
+            lo, hi = self.ranges["awa_deg"]
+            # What the reader flags without twist: the AWA box and flat outside [0, 1].
+            plain = (awa[rows] < lo) | (awa[rows] > hi) | (fl[rows] < 0.0) | (fl[rows] > 1.0)
+            ok[rows] = ~(self._flagged(awa[rows], fl[rows], tw[rows]) & ~plain)
+        return ok
+
+    def _flagged(self, awa, flat, twist):
+        """The reader's extrapolation flags, row by row where it refuses a whole batch."""
+        try:
+            return np.asarray(self.aero.sailed(awa, flat, twist, extrapolate=True).extrapolated, bool).ravel()
+        except (OutOfRangeError, CoefpackError):
+            out = np.ones(awa.size, bool)
+            for i in range(awa.size):
+                try:
+                    out[i] = bool(np.any(self.aero.sailed(awa[i], flat[i], twist[i], extrapolate=True).extrapolated))
+                except (OutOfRangeError, CoefpackError):
+                    pass  # refused: twist does not hold there
+            return out
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         awa, aws, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, aws_mps, flat, twist_deg))

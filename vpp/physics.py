@@ -126,17 +126,19 @@ def _apply_t(m, v):
 
 
 def righting_moment_max(boat: Boat, heel_deg) -> np.ndarray:
-    """Maximum righting moment of crew and platform weight about ``x'``, N m."""
+    """Righting moment of crew and platform weight about ``x'`` with the crew at full trapeze, N m.
+
+    ``g (m_crew y_max cos phi - m z_cg sin phi)`` with ``y_max`` the upper bound of
+    ``crew_y_m`` (seed 000 sec. 8). Reported for the trim plot; the roll balance
+    itself is the equality ``res_mx_nm = 0`` with the crew inside its bounds.
+    """
     phi = np.radians(heel_deg)
     g = boat.g_mps2
-    mr = g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
-    if boat.max_righting_moment_nm is not None:
-        mr = np.minimum(mr, boat.max_righting_moment_nm)
-    return mr
+    return g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
 
 
 def hull_buoyancy(boat: Boat, immersion_m) -> np.ndarray:
-    """Displaced volume of the leeward hull at an immersion of its bottom, m^3."""
+    """Displaced volume of one hull at an immersion of its bottom, m^3."""
     d = np.maximum(np.asarray(immersion_m, float), 0.0)
     return boat.hull_reference_volume_m3 * (d / boat.hull_reference_draft_m) ** boat.hull_draft_exponent
 
@@ -168,7 +170,7 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     n = arrays[0].size
     u = v["u_mps"]
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
-    g, m = boat.g_mps2, boat.mass_kg
+    g = boat.g_mps2
 
     # --- apparent wind (eq. 14, vector form) ---------------------------------
     tws_top = tws_mps * wind_profile_factor(boat, sail_height(boat, models, sail_set))
@@ -181,7 +183,9 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
 
     # --- sails ---------------------------------------------------------------
     sail = models.sail(sail_set)
-    f_c, m_c = sail.wrench(awa, aws, v["flat"], v["twist_deg"], extrapolate=extrapolate)
+    # Twist acts only where the pack's twist rates hold (the sail model says where, issue 13).
+    twist = np.where(sail.twist_applies(awa, v["flat"], v["twist_deg"]), v["twist_deg"], 0.0)
+    f_c, m_c = sail.wrench(awa, aws, v["flat"], twist, extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])
     m_b = m_b + _cross(np.asarray(boat.rig_origin_m, float), f_b)
@@ -220,28 +224,36 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
             out[f"fly_{key}_mm"], out[f"leeway_{key}_deg"] = fly_mm[i], lws[i]
             out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = li, di, f[:, 2]
 
-    # --- hull ----------------------------------------------------------------
-    r_h = np.array([boat.hull_x_m, s * boat.hull_y_m, 0.0])
-    p_h = R @ r_h
-    immersion = -(v["fly_m"] + p_h[:, 2])
-    vol = hull_buoyancy(boat, immersion)
-    res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
-    f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
-    f_total += f_h
-    m_total += _cross(p_h, f_h)
+    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
 
-    # --- gravity and residuals -----------------------------------------------
-    f_total[:, 2] -= m * g
+    # --- hulls: each carries the buoyancy of its own immersion ----------------
+    for key, which in (("lee", +1), ("wind", -1)):
+        p_h = R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0])
+        immersion = -(v["fly_m"] + p_h[:, 2])
+        vol = hull_buoyancy(boat, immersion)
+        res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
+        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
+        f_total += f_h
+        m_total += _cross(p_h, f_h)
+        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"], out[f"hull_resistance_{key}_n"] = vol, immersion, res_h
+
+    # --- gravity: light ship on the centreline, crew at (crew_x, crew_y to windward) ---
+    for mass, x_m, y_m in ((boat.light_ship_kg, np.full(n, boat.light_ship_x_m), np.zeros(n)),
+                           (boat.crew_kg, v["crew_x_m"], -s * v["crew_y_m"])):
+        p_g = _apply(R, np.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
+        w = np.zeros((n, 3))
+        w[:, 2] = -mass * g
+        f_total += w
+        m_total += _cross(p_g, w)
     m_head = _apply_t(hm, m_total)
-    my = m_head[:, 1] + g * (boat.light_ship_kg * boat.light_ship_x_m + boat.crew_kg * v["crew_x_m"])
-    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])
 
     out.update({
         "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
-        "res_my_nm": my, "res_mz_nm": m_head[:, 2],
+        "res_mx_nm": m_head[:, 0], "res_my_nm": m_head[:, 1], "res_mz_nm": m_head[:, 2],
         "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
-        "awa_deg": awa, "aws_mps": aws, "tws_sail_mps": np.full(n, tws_top),
-        "buoyancy_m3": vol, "hull_immersion_m": immersion, "hull_resistance_n": res_h,
+        "awa_deg": awa, "aws_mps": aws, "twist_applied_deg": twist, "tws_sail_mps": np.full(n, tws_top),
+        "buoyancy_m3": out["buoyancy_lee_m3"] + out["buoyancy_wind_m3"],
+        "hull_resistance_n": out["hull_resistance_lee_n"] + out["hull_resistance_wind_n"],
         "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
         "vmg_mps": u * np.cos(beta),
     })

@@ -20,11 +20,12 @@ from . import physics
 from .boat import Boat
 from .errors import RangeError
 from .models import Models
-from .solve import Condition, kts_to_mps, solve
+from .solve import MODES, Condition, kts_to_mps, solve
 
 
 def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
-    """Boat-speed conditions: every TWS x TWA with every sail set whose ``twa_deg`` range holds it."""
+    """Boat-speed conditions: every TWS x TWA with every sail set whose ``twa_deg`` range holds it,
+    in every sailing mode (:data:`coefpack.vpp.solve.MODES`)."""
     out = []
     for tws in tws_kts:
         for twa in twa_deg:
@@ -32,18 +33,21 @@ def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
             if not sets:
                 raise RangeError(f"TWA {twa:g} deg: no sail set of {boat.path} covers it "
                                  f"([sails.*] twa_deg: {boat.sails})")
-            out += [Condition(float(tws), s, twa_deg=float(twa)) for s in sets]
+            out += [Condition(float(tws), s, twa_deg=float(twa), mode=m) for s in sets for m in MODES]
     return out
 
 
 def vmg_conditions(boat: Boat, tws_kts) -> list[Condition]:
-    """Upwind and downwind VMG conditions per TWS (eq. 25, TWA free within ``[vmg]``)."""
+    """Upwind and downwind VMG conditions per TWS (eq. 25, TWA free within ``[vmg]``): every sail
+    set over the part of the VMG range its ``twa_deg`` range covers, in every sailing mode."""
     out = []
     for tws in tws_kts:
-        out.append(Condition(float(tws), boat.vmg_upwind_sail_set, twa_range_deg=boat.vmg_upwind_twa_deg,
-                             direction=1))
-        out.append(Condition(float(tws), boat.vmg_downwind_sail_set,
-                             twa_range_deg=boat.vmg_downwind_twa_deg, direction=-1))
+        for direction, (lo, hi) in ((1, boat.vmg_upwind_twa_deg), (-1, boat.vmg_downwind_twa_deg)):
+            for name, (s_lo, s_hi) in sorted(boat.sails.items()):
+                rng = (max(lo, s_lo), min(hi, s_hi))
+                if rng[0] <= rng[1]:
+                    out += [Condition(float(tws), name, twa_range_deg=rng, direction=direction, mode=m)
+                            for m in MODES]
     return out
 
 
@@ -116,7 +120,7 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
 
 
 def best_per_condition(records: list[dict]) -> list[dict]:
-    """One record per (TWS, TWA, objective, direction): the fastest feasible sail set.
+    """One record per (TWS, TWA, objective, direction): the fastest feasible sail set and mode.
 
     Keys keep their first-seen order; an infeasible record is kept only when no
     sail set gave a feasible one.

@@ -5,12 +5,16 @@ boat speed) or a TWA range (objective: VMG, eq. 25, TWA free) the optimizer
 looks for the free variables of the reduced eq. 24 (:data:`coefpack.vpp.boat.VARIABLES`)
 that maximize the objective subject to
 
-* the equality constraints of eq. 22, ``sum Fx = sum Fy = sum Fz + m g =
-  sum My = 0`` (``sum Mz`` is reported, not imposed: seed 000's variant);
-* the inequality of eq. 23, heeling moment <= the maximum righting moment;
+* the equality constraints of eq. 22 and the roll balance, ``sum Fx = sum Fy
+  = sum Fz + m g = sum Mx = sum My = sum Mz = 0`` (:data:`RESIDUALS`; the
+  boat file's ``[equilibrium] yaw_balance = false`` drops ``sum Mz``, seed
+  000's variant). The crew's lateral position ``crew_y_m`` balances roll within
+  its bounds, which replace eq. 23's inequality (the heeling moment can be at
+  most what the crew at full trapeze rights); the rudder angle balances yaw;
 * the validity box of every model it evaluates (sail AWA, foil leeway and fly
-  height of each of the four foils, hull speed when the hull is wet and hull
+  height of each of the four foils, hull speed when a hull is wet and hull
   buoyancy): the VPP never reports a number extrapolated from a pack;
+* optionally a sailing mode (:data:`MODES`): flying, or with a hull in the water;
 * the bounds of the boat file, intersected with the models' ranges.
 
 The optimizer is SciPy's ``SLSQP`` or ``trust-constr`` (the interior-point
@@ -47,7 +51,26 @@ from .models import Models
 KNOT_MPS = 1852.0 / 3600.0
 #: Free variable that joins the others for VMG optimization (eq. 25).
 TWA = "twa_deg"
-_RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_my_nm")
+#: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.
+RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_mx_nm", "res_my_nm", "res_mz_nm")
+FOIL_KEYS = ("board_lee", "board_wind", "rudder_lee", "rudder_wind")
+#: Hull immersion scale of the regime constraints, m.
+_IMMERSION_SCALE_M = 0.1
+
+
+def _flying(out):
+    """Both hull bottoms at or above the water: no buoyancy."""
+    return [("", -out["hull_immersion_lee_m"] / _IMMERSION_SCALE_M),
+            ("", -out["hull_immersion_wind_m"] / _IMMERSION_SCALE_M)]
+
+
+def _displacement(out):
+    """The platform's centreline at the hulls at or below the water: at least one hull wet."""
+    return [("", 0.5 * (out["hull_immersion_lee_m"] + out["hull_immersion_wind_m"]) / _IMMERSION_SCALE_M)]
+
+
+#: Sailing modes (regimes): their inequality constraints and whether their starts fly (:func:`start_points`).
+MODES = {"flying": _flying, "displacement": _displacement}
 
 
 def kts_to_mps(v_kts):
@@ -70,6 +93,7 @@ class Condition:
     twa_range_deg: tuple | None = None
     direction: int = 1
     side: int = 1
+    mode: str | None = None        # "flying", "displacement" (:data:`MODES`) or None: either
 
 
 def _box(models: Models, boat: Boat, cond: Condition):
@@ -134,8 +158,7 @@ class Problem:
         self.rudder_lw_hi = models.rudder.ranges["leeway_deg"][1]
         self.rudder_lw_lo = models.rudder.ranges["leeway_deg"][0]
         self.hull_u_hi = models.hull.ranges["u_mps"][1]
-        self.halfspaces = {"board": getattr(models.daggerboard, "halfspaces", None),
-                           "rudder": getattr(models.rudder, "halfspaces", None)}
+        self.residuals = RESIDUALS if boat.yaw_balance else RESIDUALS[:-1]
         self.hull_v_hi = models.hull.ranges["buoyancy_m3"][1]
 
     # -- states -----------------------------------------------------------------
@@ -158,25 +181,41 @@ class Problem:
             obj = -self.cond.direction * out["vmg_mps"]
         else:
             obj = -x["u_mps"]
-        eq = np.stack([out[k] for k in _RESIDUALS], -1) / self.mg
-        ineq = [(out["righting_moment_max_nm"] - out["heeling_moment_nm"]) / self.mg,
-                (out["awa_deg"] - self.awa_range[0]) / 10.0, (self.awa_range[1] - out["awa_deg"]) / 10.0]
-        for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
-            lo, hi = self.fly_ranges["board" if key.startswith("board") else "rudder"]
+        eq = np.stack([out[k] / self.mg for k in self.residuals], -1)
+        return obj, eq, np.stack([g for _, g in self.inequalities(out, x)], -1)
+
+    def inequalities(self, out, x) -> list:
+        """``(label, margin)`` of every inequality, ``margin >= 0`` when it holds (scaled).
+
+        ``label`` names the model validity bound, ``""`` for the regime (mode)
+        constraints, which are not validity bounds.
+        """
+        sail, board, rudder = self.models.sail(self.cond.sail_set), self.models.daggerboard, self.models.rudder
+        lo, hi = self.awa_range
+        out_g = [(f"{sail.name} awa_deg >= {lo:g}", (out["awa_deg"] - lo) / 10.0),
+                 (f"{sail.name} awa_deg <= {hi:g}", (hi - out["awa_deg"]) / 10.0)]
+        for key in FOIL_KEYS:
+            model = board if key.startswith("board") else rudder
+            lo, hi = model.ranges["fly_mm"]
             f = out[f"fly_{key}_mm"]
-            ineq += [(f - lo) / 100.0, (hi - f) / 100.0]
-        for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
-            hs = self.halfspaces["board" if key.startswith("board") else "rudder"]
+            out_g += [(f"{model.name} fly_mm >= {lo:g} ({key})", (f - lo) / 100.0),
+                      (f"{model.name} fly_mm <= {hi:g} ({key})", (hi - f) / 100.0)]
+        for key in FOIL_KEYS:
+            model = board if key.startswith("board") else rudder
+            hs = getattr(model, "halfspaces", None)
             if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
-                pitch = x[f"pitch_{key}_deg"]
-                pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], pitch, out[f"fly_{key}_mm"]], -1)
-                ineq.append(10.0 * hs.margin(pts))
+                pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
+                out_g.append((f"{model.name} convex hull of the data ({key})", 10.0 * hs.margin(pts)))
         lw_r = out["leeway_rudder_lee_deg"]
-        ineq += [(self.rudder_lw_hi - lw_r), (lw_r - self.rudder_lw_lo)]
-        vol = out["buoyancy_m3"]
-        ineq += [(self.hull_v_hi - vol) / self.hull_v_hi,
-                 vol / self.hull_v_hi * (self.hull_u_hi - x["u_mps"])]
-        return obj, eq, np.stack(ineq, -1)
+        out_g += [(f"{rudder.name} leeway_deg <= {self.rudder_lw_hi:g} (with rudder angle)", self.rudder_lw_hi - lw_r),
+                  (f"{rudder.name} leeway_deg >= {self.rudder_lw_lo:g} (with rudder angle)", lw_r - self.rudder_lw_lo)]
+        hull = self.models.hull.name
+        for side in ("lee", "wind"):
+            vol = out[f"buoyancy_{side}_m3"]
+            out_g += [(f"{hull} buoyancy_m3 <= {self.hull_v_hi:g} ({side})", (self.hull_v_hi - vol) / self.hull_v_hi),
+                      (f"{hull} u_mps <= {self.hull_u_hi:g} while wet ({side})",
+                       vol / self.hull_v_hi * (self.hull_u_hi - x["u_mps"]))]
+        return out_g + MODES[self.cond.mode](out) if self.cond.mode else out_g
 
     def _at(self, z):
         """Objective, constraints and their forward-difference Jacobians at ``z``.
@@ -235,12 +274,15 @@ def _local(problem: Problem, z0, method: str, maxiter: int, tol: float):
     """
     problem.evaluations, problem.budget = 0, maxiter
     try:
-        return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
+        try:
+            return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
+        finally:
+            # The budget caps the optimizer only: judging where it stopped needs evaluations too
+            # (trust-constr's last point lies outside the unit box, so its clipped copy is a new point).
+            problem.budget = math.inf
     except _OutOfBudget:
         z = np.clip(problem.last_z, 0.0, 1.0)
         return z, False, problem.violation(z) <= tol, f"stopped after {maxiter} evaluations"
-    finally:
-        problem.budget = math.inf
 
 
 def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):
@@ -273,7 +315,12 @@ def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
     most starts of a box that is mostly "flying" end in the flying regime's
     near-feasible local minimum in light air, where only the displacement
     regime has an equilibrium.
+
+    A condition of one mode (:data:`MODES`) keeps that mode's half of the
+    starts, so a point solved once per mode costs what one solve over both did.
     """
+    mode = problem.cond.mode
+    starts = max(starts, 2) if mode else starts
     n = len(problem.free)
     sobol = qmc.Sobol(d=n, scramble=True, seed=seed)
     z = sobol.random_base2(m=max(0, math.ceil(math.log2(max(starts, 1)))))[:starts].copy()
@@ -288,7 +335,8 @@ def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
             a = lo if a is None else min(max(a, lo), lo + span)
             b = lo + span if b is None else min(max(b, lo), lo + span)
             z[rows, i] = ((a + z[rows, i] * (b - a)) - lo) / span
-    return np.clip(z, 0.0, 1.0)
+    z = np.clip(z, 0.0, 1.0)
+    return z if mode is None else z[0::2] if mode == "displacement" else z[1::2]
 
 
 def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
@@ -319,7 +367,9 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     fallback, fallback_v = None, np.inf
     if not problem.free:
         raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
-    for z0 in start_points(problem, starts, seed):
+    z_starts = start_points(problem, starts, seed)
+    starts = len(z_starts)
+    for z0 in z_starts:
         z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, tol)
         if feasible:
             n_ok += success
@@ -352,34 +402,12 @@ def _limits(problem: Problem, z) -> str:
             out.append(f"model validity {name} <= {hi:g}")
         if zz[i] <= 1e-6 and lo > blo:
             out.append(f"model validity {name} >= {lo:g}")
-    _, _, ineq, *_ = problem._at(z)
-    wet = float(problem.evaluate_rows(np.atleast_2d(z))["buoyancy_m3"][0]) > 0.0
-    for label, g in zip(_constraint_labels(problem), ineq):
-        if label and g <= 1e-6 and ("while wet" not in label or wet):
+    out_z = problem.evaluate_rows(np.atleast_2d(z))
+    wet = {side: float(out_z[f"buoyancy_{side}_m3"][0]) > 0.0 for side in ("lee", "wind")}
+    for label, g in problem.inequalities(out_z, problem.states(np.atleast_2d(z))):
+        if label and g[0] <= 1e-6 and ("while wet" not in label or wet["lee" if "(lee)" in label else "wind"]):
             out.append(label)
     return "; ".join(dict.fromkeys(out))
-
-
-def _constraint_labels(problem: Problem) -> list:
-    """Names of the inequality constraints of :meth:`Problem._vectors` that are model
-    validity bounds, in order (``""`` for the righting-moment constraint)."""
-    m = problem.models
-    sail = m.sail(problem.cond.sail_set).name
-    out = ["", f"{sail} awa_deg >= {problem.awa_range[0]:g}", f"{sail} awa_deg <= {problem.awa_range[1]:g}"]
-    for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
-        model = m.daggerboard if key.startswith("board") else m.rudder
-        lo, hi = model.ranges["fly_mm"]
-        out += [f"{model.name} fly_mm >= {lo:g} ({key})", f"{model.name} fly_mm <= {hi:g} ({key})"]
-    for key in ("board_lee", "board_wind", "rudder_lee", "rudder_wind"):
-        model = m.daggerboard if key.startswith("board") else m.rudder
-        hs = problem.halfspaces["board" if key.startswith("board") else "rudder"]
-        if hs is not None:
-            out.append(f"{model.name} convex hull of the data ({key})")
-    out += [f"{m.rudder.name} leeway_deg <= {problem.rudder_lw_hi:g} (with rudder angle)",
-            f"{m.rudder.name} leeway_deg >= {problem.rudder_lw_lo:g} (with rudder angle)",
-            f"{m.hull.name} buoyancy_m3 <= {problem.hull_v_hi:g}",
-            f"{m.hull.name} u_mps <= {problem.hull_u_hi:g} while wet"]
-    return out
 
 
 def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
@@ -398,11 +426,18 @@ def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int,
     rec["vmg_mps"] = float(out["vmg_mps"][0])
     rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
     rec["speed_ratio"] = u / float(kts_to_mps(c.tws_kts)) if c.tws_kts > 0 else math.nan
-    for k in ("awa_deg", "aws_mps", "buoyancy_m3", "hull_resistance_n", "heeling_moment_nm",
-              "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm", "fly_rudder_lee_mm",
-              "fly_rudder_wind_mm", "res_fx_n", "res_fy_n", "res_fz_n", "res_my_nm", "res_mz_nm"):
+    for k in ("awa_deg", "aws_mps", "buoyancy_m3", "buoyancy_lee_m3", "buoyancy_wind_m3", "hull_resistance_n",
+              "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
+              "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:
         rec[k] = float(out[k][0])
     rec["flying"] = bool(rec["buoyancy_m3"] <= 0.0)
+    rec["mode"] = "flying" if rec["flying"] else "displacement"
+    # The twist that acts (held at 0 where the pack's rates do not hold), and whether it could act here.
+    rec["twist_deg"] = float(out["twist_applied_deg"][0])
+    sail = problem.models.sail(c.sail_set)
+    rec["twist_applies"] = bool(problem.bounds["twist_deg"][1] > 0 and sail.twist_applies(
+        out["awa_deg"], x["flat"], np.minimum(1.0, problem.bounds["twist_deg"][1]))[0])
+    rec["yaw_balance"] = bool(problem.boat.yaw_balance)
     rec["twist_fixed"] = bool(problem.bounds["twist_deg"] == (0.0, 0.0)
                               and not problem.models.sail(c.sail_set).twist_available)
     rec["feasible"] = bool(feasible)
