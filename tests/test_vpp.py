@@ -8,6 +8,7 @@ once per module into a temporary folder.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -276,6 +277,35 @@ def test_missing_twist_rates_fix_twist_and_say_so():
     assert twist_rates(Rates()) == (8.62e-4, -2.42e-3, None)
 
 
+class RangedTwistAero:
+    """A reader double whose twist rates hold for AWA 15-60 deg only: it flags twisted points outside."""
+
+    name, has_twist_rates, effective_span_m, ce = "aero/test", True, 3.0, 0.3
+    dcd_dtwist_per_deg, dvce_dtwist_per_deg = 1.7e-3, -2.4e-3
+
+    class validity:  # noqa: N801 - the reader's Validity box
+        names, lower, upper = ("awa_deg",), (10.0,), (170.0,)
+
+    def sailed(self, awa_deg, flat, twist_deg, *, extrapolate=False):
+        from coefpack.pipeline.pack.numerics import Evaluation, OutOfRangeError
+
+        awa, fl, tw = np.broadcast_arrays(*(np.asarray(v, float) for v in (awa_deg, flat, twist_deg)))
+        flags = (awa < 10) | (awa > 170) | ((tw != 0) & ((awa < 15) | (awa > 60)))
+        if flags.any() and not extrapolate:
+            raise OutOfRangeError("outside")
+        return Evaluation({k: np.ones_like(awa) for k in ("cl", "cd", "cs", "ml", "md", "ms")}, flags)
+
+
+def test_twist_acts_only_where_the_readers_rates_hold_and_never_as_drive():
+    sails = PackSails(RangedTwistAero(), 1.25, 16.8, 9.86)
+    awa = np.array([12.0, 30.0, 59.0, 75.0, 120.0, 30.0])
+    tw = np.array([5.0, 5.0, 5.0, 5.0, 5.0, 0.0])
+    assert sails.twist_applies(awa, np.ones(6), tw).tolist() == [False, True, True, False, False, False]
+    # A drag increment that would push the boat is refused even where a reader accepts it.
+    sails.dcd_dtwist_per_deg = -1.0e-3      # twist lowering drag: a drive upwind
+    assert not sails.twist_applies(np.array([30.0]), np.ones(1), np.array([5.0]))[0]
+
+
 # --------------------------------------------------------------------------- #
 # Boat file errors
 # --------------------------------------------------------------------------- #
@@ -287,14 +317,33 @@ def _boat_doc():
     ("crew_kg = 135.0", "crew_kg = 135.0\ncrew_weight_kg = 70.0", "mass.crew_weight_kg", "unknown key"),
     ("heel_deg = [-15.0, 10.0]", "heel_deg = [10.0, -15.0]", "bounds.heel_deg",
      "lower bound 10 is above upper bound -15"),
+    ("crew_kg = 135.0", "crew_kg = -135.0", "mass.crew_kg", "less than or equal to the minimum of 0"),
+    ("crew_kg = 135.0", 'crew_kg = "135"', "mass.crew_kg", "is not of type 'number'"),
+    ("crew_kg = 135.0", "crew_kg = nan", "mass.crew_kg", "expected a finite number"),
+    ("flat = [0.62, 1.0]", "flat = [0.62, 1.5]", "bounds.flat", "greater than the maximum of 1"),
+    ("u_mps = [0.5, 20.0]", "u_mps = [0.5]", "bounds.u_mps", "is too short"),
+    ('method = "SLSQP"', 'method = "Nelder-Mead"', "solver.method", "is not one of"),
+    ("yaw_balance = true", "yaw_balance = 1", "equilibrium.yaw_balance", "is not of type 'boolean'"),
+    ('model = "rudder"', 'model = "rudder"\nspan_m = 1.0', "foils.rudder.span_m", "unknown key"),
 ])
-def test_bad_boat_file_names_file_and_key(tmp_path, old, new, key, what):
+def test_bad_boat_file_names_file_line_and_key(tmp_path, old, new, key, what):
+    text = default_boat_path().read_text()
+    assert old in text
     p = tmp_path / "boat.toml"
-    p.write_text(default_boat_path().read_text().replace(old, new))
+    p.write_text(text.replace(old, new, 1))
     with pytest.raises(BoatFileError) as exc:
         load_boat(p)
-    msg = str(exc.value)
-    assert str(p) in msg and f"key '{key}'" in msg and what in msg
+    msg, last = str(exc.value), new.splitlines()[-1]
+    line = next(i for i, s in enumerate(p.read_text().splitlines(), start=1) if s.startswith(last))
+    assert msg.startswith(f"{p}, line {line}, key '{key}': ") and what in msg, msg
+
+
+def test_boat_file_toml_syntax_error_names_the_line(tmp_path):
+    p = tmp_path / "boat.toml"
+    p.write_text(default_boat_path().read_text().replace("crew_kg = 135.0", "crew_kg = = 135.0"))
+    line = next(i for i, s in enumerate(p.read_text().splitlines(), start=1) if s.startswith("crew_kg"))
+    with pytest.raises(BoatFileError, match=rf"^{re.escape(str(p))}, line {line}: not valid TOML"):
+        load_boat(p)
 
 
 def test_boat_file_missing_bound_is_an_error():
@@ -448,6 +497,21 @@ def test_dask_scheduler_gives_the_same_polar(demo_path, tmp_path):
         assert main(args + ["--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address]) == 0
     assert main(args + ["--out", str(tmp_path / "local"), "--workers", "1"]) == 0
     assert (tmp_path / "dask" / "polar.csv").read_bytes() == (tmp_path / "local" / "polar.csv").read_bytes()
+
+
+def test_cli_polar_with_trust_constr_runs(demo_path, tmp_path, capsys):
+    # The evaluation budget used to raise a private exception when trust-constr's last point was judged.
+    import pyarrow.parquet as pq
+    from coefpack.pipeline.cli import main
+
+    # At 5 kts and TWA 40 the local solves run out of budget at a point outside the unit box.
+    args = ["vpp", str(demo_path), "--boat", str(default_boat_path()), "--tws-kts", "5", "--twa-deg", "40",
+            "--starts", "2", "--method", "trust-constr", "--workers", "1", "--out", str(tmp_path / "tc")]
+    assert main(args) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    rows = pq.read_table(tmp_path / "tc" / "polar.parquet").to_pylist()
+    assert len(rows) == 1 and rows[0]["starts"] >= 1 and rows[0]["twa_deg"] == 40.0
+    assert rows[0]["feasible"] or rows[0]["message"].startswith("no feasible equilibrium")
 
 
 @pytest.mark.parametrize("side", [1, -1])
