@@ -40,7 +40,7 @@ VARIABLES = (
     "fly_m",                  # height of the body origin O above the water plane
     "flat",                   # sail depowering factor, eq. 11-13
     "twist_deg",              # sail twist added to the tunnel trim, eq. 9-10, 15-16
-    "rudder_angle_deg",       # RA: added to the rudders' leeway (weather helm >= 0)
+    "rudder_angle_deg",       # RA: added to the rudders' leeway; balances yaw (> 0 weather helm)
     "pitch_board_lee_deg",    # leeward daggerboard rake
     "pitch_board_wind_deg",   # windward daggerboard rake
     "pitch_rudder_lee_deg",   # leeward rudder rake

@@ -38,26 +38,30 @@ Forces (all about ``O``):
 
 * sails: the :class:`~coefpack.vpp.models.SailModel` wrench (starboard
   tack), mirrored for port tack, moved from the rig origin to ``O`` and
-  rotated to ``XYZ``;
+  rotated to ``XYZ``; twist acts only where the sail model's
+  ``twist_applies`` says its rates hold, elsewhere it is held at 0;
 * foils: leeward and windward daggerboard, leeward and windward rudder, each
   at its own pitch and its own fly height ``fly + z(R r_origin)`` (heel lifts
   the windward foils). The rudders see ``LW + RA``. DLS axes of a foil: D
   along the water flow (-X), S the root span direction (the mast direction
   ``z'``) made normal to D, L = normal to both, pointing to windward. Forces
   act at the foil's ``force_point_m``;
-* hull: the leeward hull carries the buoyancy ``V(d) = V_ref (d/d_ref)^n``
-  of the immersion ``d`` of its bottom below the water plane; the hull
-  resistance ``R(U, V)`` acts along -X. ``V = 0``: the boat flies;
-* gravity: ``m g`` down; the pitching moment of the light ship at
-  ``light_ship_x_m`` and the crew at ``crew_x_m``.
+* hulls: each of the two hulls (at ``y = +-hull_y_m``) carries the buoyancy
+  ``V(d) = V_ref (d/d_ref)^n`` of the immersion ``d`` of its own bottom below
+  the water plane and has the resistance ``R(U, V)`` along -X. ``V = 0`` for
+  both: the boat flies;
+* gravity: ``m g`` down at ``cg_z_m`` above ``O``: the light ship on the
+  centreline at ``light_ship_x_m``, the crew at ``(crew_x_m, crew_y_m)``,
+  ``crew_y_m`` positive to windward.
 
-Equilibrium (eq. 22): ``sum Fx = sum Fy = sum Fz + m g = sum My = 0`` with
-``My`` about the heading frame's transverse axis (crew lateral position does
-not enter it); ``Mz`` is reported but not imposed (seed 000's variant,
-sec. 8). Heeling (eq. 23): the flow forces' moment about ``x'`` must not
-exceed the maximum righting moment
-``M_R(phi) = g (m_crew arm cos phi - m z_cg sin phi)`` (largest at windward
-heel because the CG is high), optionally capped by ``max_righting_moment_nm``.
+Equilibrium (eq. 22 and the roll balance): ``sum Fx = sum Fy = sum Fz + m g
+= sum Mx = sum My = sum Mz = 0`` with moments about ``O`` in the heading
+frame (``res_mx_nm``, ``res_my_nm``, ``res_mz_nm``); the solver imposes
+``Mz`` only with ``yaw_balance`` (seed 000's variant leaves it to mast rake,
+sec. 8). Eq. 23's inequality becomes the crew's bounds: the crew balances
+roll from the leeward hull to full trapeze. ``heeling_moment_nm`` (flow
+forces of sails and foils about ``x'``) and ``righting_moment_max_nm`` (crew
+at full trapeze, :func:`righting_moment_max`) are reported.
 """
 
 from __future__ import annotations
@@ -159,8 +163,9 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     Returns
     -------
     dict of ``(n,)`` arrays. Residuals ``res_fx_n, res_fy_n, res_fz_n``
-    (N, in XYZ, ``res_fz_n`` includes ``-m g``), ``res_my_nm``, ``res_mz_nm``
-    (N m, heading axes, ``My`` positive bow down), ``heeling_moment_nm`` and
+    (N, in XYZ, ``res_fz_n`` includes ``-m g``), ``res_mx_nm``, ``res_my_nm``,
+    ``res_mz_nm`` (N m, heading axes, ``My`` positive bow down), the twist that
+    acts ``twist_applied_deg``, per-hull buoyancy, ``heeling_moment_nm`` and
     ``righting_moment_max_nm``; apparent wind, foil fly heights, buoyancy and
     force components for reporting.
     """
