@@ -34,7 +34,7 @@ import numpy as np
 
 from .boat import Boat
 from coefpack.pipeline.errors import CoefpackError
-from coefpack.pipeline.pack.numerics import OutOfRangeError
+from coefpack.pipeline.pack.numerics import Evaluation, OutOfRangeError
 
 from .errors import BoatFileError, ModelNeededError
 
@@ -208,6 +208,7 @@ class PackSails:
         self.twist_available = self.twist_missing is None
         self.effective_span_m = float(aero.effective_span_m)
         self.ce = float(aero.ce)
+        self._memo = None
 
     def twist_applies(self, awa_deg, flat, twist_deg):
         """Rows where twist may act (seed 000 eq. 9-10, issue 13).
@@ -221,36 +222,46 @@ class PackSails:
         forward). Elsewhere the VPP holds twist at 0.
         """
         awa, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, flat, twist_deg))
-        ok = tw != 0.0
-        if not self.twist_available or not ok.any():
+        if not self.twist_available or not np.any(tw != 0.0):
             return np.zeros(awa.shape, bool)
-        ok &= self.dcd_dtwist_per_deg * tw * np.cos(np.radians(awa)) >= 0.0
-        rows = np.flatnonzero(ok)
-        if rows.size:
-            lo, hi = self.ranges["awa_deg"]
-            # What the reader flags without twist: the AWA box and flat outside [0, 1].
-            plain = (awa[rows] < lo) | (awa[rows] > hi) | (fl[rows] < 0.0) | (fl[rows] > 1.0)
-            ok[rows] = ~(self._flagged(awa[rows], fl[rows], tw[rows]) & ~plain)
+        tw = np.where(self.dcd_dtwist_per_deg * tw * np.cos(np.radians(awa)) >= 0.0, tw, 0.0)
+        c = self._sailed(awa, fl, tw)
+        lo, hi = self.ranges["awa_deg"]
+        # What the reader flags without twist: the AWA box and flat outside [0, 1].
+        plain = (awa < lo) | (awa > hi) | (fl < 0.0) | (fl > 1.0)
+        ok = (tw != 0.0) & ~(np.asarray(c.extrapolated, bool).ravel() & ~plain)
+        if np.array_equal(ok, tw != 0.0):
+            self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
         return ok
 
-    def _flagged(self, awa, flat, twist):
-        """The reader's extrapolation flags, row by row where it refuses a whole batch."""
+    def _sailed(self, awa, flat, twist):
+        """``sailed(..., extrapolate=True)``; a reader that refuses a whole batch is asked row by row,
+        and a row it refuses has twist held at 0 (flagged)."""
         try:
-            return np.asarray(self.aero.sailed(awa, flat, twist, extrapolate=True).extrapolated, bool).ravel()
+            return self.aero.sailed(awa, flat, twist, extrapolate=True)
         except (OutOfRangeError, CoefpackError):
-            out = np.ones(awa.size, bool)
+            rows = []
             for i in range(awa.size):
                 try:
-                    out[i] = bool(np.any(self.aero.sailed(awa[i], flat[i], twist[i], extrapolate=True).extrapolated))
+                    rows.append(self.aero.sailed(awa[i:i + 1], flat[i:i + 1], twist[i:i + 1], extrapolate=True))
                 except (OutOfRangeError, CoefpackError):
-                    pass  # refused: twist does not hold there
-            return out
+                    rows.append(self.aero.sailed(awa[i:i + 1], flat[i:i + 1], 0.0 * twist[i:i + 1],
+                                                 extrapolate=True))
+                    rows[-1].extrapolated = np.ones(1, bool)
+            keys = rows[0].keys()
+            return Evaluation({k: np.concatenate([np.ravel(r[k]) for r in rows]) for k in keys},
+                              np.concatenate([np.ravel(r.extrapolated) for r in rows]))
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         awa, aws, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, aws_mps, flat, twist_deg))
         if not self.twist_available:
             tw = np.zeros_like(tw)
-        c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
+        memo = self._memo
+        if (extrapolate and memo is not None and memo[0].shape == awa.shape and np.array_equal(memo[0], awa)
+                and np.array_equal(memo[1], fl) and np.array_equal(memo[2], tw)):
+            c = memo[3]      # twist_applies() just evaluated these very inputs
+        else:
+            c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
         d, l_, s = dls_axes(awa)
         q = 0.5 * self.rho * aws**2
         col = lambda k: np.asarray(c[k], dtype=float).ravel()[:, None]  # noqa: E731
