@@ -548,3 +548,28 @@ def test_head_to_wind_calm_and_non_finite_arguments_are_usage_errors(capsys, tmp
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and message in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
+
+
+def test_polar_plot_keeps_its_marker_key_under_a_custom_title_and_marks_vmg_targets(monkeypatch, tmp_path):
+    from coefpack.vpp import plots
+
+    seen = {}
+
+    def save(fig, path):
+        ax = fig.axes[0]
+        seen[path.name] = (ax.get_title(), [line.get_marker() for line in ax.get_lines()],
+                           [a.get_ylabel() for a in fig.axes])
+        return path
+
+    monkeypatch.setattr(plots, "_save", save)
+    base = {"objective": "speed", "feasible": True, "tws_kts": 10.0, "u_kts": 12.0, "flying": True,
+            "limited_by": "", "flat": 1.0, "twist_deg": 0.0, "heel_deg": -3.0, "crew_y_m": 2.0,
+            "rudder_angle_deg": 1.0}
+    speed = [base | {"twa_deg": 60.0}, base | {"twa_deg": 90.0, "flying": False}]
+    target = base | {"objective": "vmg", "twa_deg": 48.0, "direction": 1}
+    plots.plot_polar(speed, tmp_path / "polar.png", title="My boat", vmg_records=[target])
+    title, markers, _ = seen["polar.png"]
+    assert title.splitlines() == ["My boat", "o flying; s hull in water; x at a model's validity bound; * VMG target"]
+    assert markers.count("*") == 1
+    plots.plot_trim_twa(speed, tmp_path / "trim_twa.png", title="My boat")
+    assert [label.split(" ")[0] for label in seen["trim_twa.png"][2]] == ["flat", "twist", "heel", "crew", "rudder"]
