@@ -173,37 +173,66 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in _NAMES))
     v = dict(zip(_NAMES, arrays))
     n = arrays[0].size
-    u = v["u_mps"]
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
-    g = boat.g_mps2
+    out = _apparent_wind(models, boat, sail_set, tws_mps, s, v, R)
+    f_sail, m_total = _sails(models.sail(sail_set), boat, s, v, R, out, extrapolate)
+    f_total = f_sail.copy()
+    _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate)
+    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
+    _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate)
+    # Gravity: the light ship on the centreline, the crew at (crew_x, crew_y to windward).
+    for mass, x_m, y_m in ((boat.light_ship_kg, np.full(n, boat.light_ship_x_m), np.zeros(n)),
+                           (boat.crew_kg, v["crew_x_m"], -s * v["crew_y_m"])):
+        p_g = _apply(R, np.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
+        w = np.zeros((n, 3))
+        w[:, 2] = -mass * boat.g_mps2
+        f_total += w
+        m_total += _cross(p_g, w)
+    m_head = _apply_t(hm, m_total)
+    out.update({
+        "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
+        "res_mx_nm": m_head[:, 0], "res_my_nm": m_head[:, 1], "res_mz_nm": m_head[:, 2],
+        "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
+        "buoyancy_m3": out["buoyancy_lee_m3"] + out["buoyancy_wind_m3"],
+        "hull_resistance_n": out["hull_resistance_lee_n"] + out["hull_resistance_wind_n"],
+        "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
+    })
+    return out
 
-    # --- apparent wind (eq. 14, vector form) ---------------------------------
+
+def _apparent_wind(models, boat, sail_set, tws_mps, s, v, R) -> dict:
+    """AWA, AWS (eq. 14, vector form, in the plane normal to the mast) and the VMG of the states."""
+    n, u = v["u_mps"].size, v["u_mps"]
     tws_top = tws_mps * wind_profile_factor(boat, sail_height(boat, models, sail_set))
     beta = np.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
     air = -tws_top * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
     app_e = air - np.stack([u, np.zeros(n), np.zeros(n)], -1)
     app_b = _apply_t(R, app_e)
-    awa = np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0]))
-    aws = np.hypot(app_b[:, 0], app_b[:, 1])
+    return {"awa_deg": np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0])),
+            "aws_mps": np.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": np.full(n, tws_top),
+            "vmg_mps": u * np.cos(beta)}
 
-    # --- sails ---------------------------------------------------------------
-    sail = models.sail(sail_set)
+
+def _sails(sail, boat, s, v, R, out, extrapolate):
+    """Sail force and moment about ``O`` in ``XYZ``; the twist that acts goes into ``out``."""
+    awa = out["awa_deg"]
     # Twist acts only where the pack's twist rates hold (the sail model says where, issue 13).
     twist = np.where(sail.twist_applies(awa, v["flat"], v["twist_deg"]), v["twist_deg"], 0.0)
-    f_c, m_c = sail.wrench(awa, aws, v["flat"], twist, extrapolate=extrapolate)
+    f_c, m_c = sail.wrench(awa, out["aws_mps"], v["flat"], twist, extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])
     m_b = m_b + _cross(np.asarray(boat.rig_origin_m, float), f_b)
-    f_sail = _apply(R, f_b)
-    m_total = _apply(R, m_b)
-    f_total = f_sail.copy()
+    out["twist_applied_deg"] = twist
+    return _apply(R, f_b), _apply(R, m_b)
 
-    # --- foils ---------------------------------------------------------------
+
+def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
+    """Add the four foils' forces and moments; their fly heights, leeways and forces go into ``out``."""
+    n, u = v["u_mps"].size, v["u_mps"]
     span = R[:, :, 2]
     s_hat = np.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
     s_hat /= np.linalg.norm(s_hat, axis=1, keepdims=True)
     l_hat = np.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
-    out = {}
     # One model call per foil kind: leeward and windward foil are stacked rows.
     for role, pair in (("daggerboard", FOILS[:2]), ("rudder", FOILS[2:])):
         spec, model = getattr(boat, role), getattr(models, role)
@@ -229,40 +258,20 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
             out[f"fly_{key}_mm"], out[f"leeway_{key}_deg"] = fly_mm[i], lws[i]
             out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = li, di, f[:, 2]
 
-    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
 
-    # --- hulls: each carries the buoyancy of its own immersion ----------------
+def _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
+    """Add both hulls' buoyancy and resistance, each of its own immersion (fly height and heel)."""
+    n, u = v["u_mps"].size, v["u_mps"]
     for key, which in (("lee", +1), ("wind", -1)):
         p_h = R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0])
         immersion = -(v["fly_m"] + p_h[:, 2])
         vol = hull_buoyancy(boat, immersion)
         res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
-        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
+        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol], -1)
         f_total += f_h
         m_total += _cross(p_h, f_h)
-        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"], out[f"hull_resistance_{key}_n"] = vol, immersion, res_h
-
-    # --- gravity: light ship on the centreline, crew at (crew_x, crew_y to windward) ---
-    for mass, x_m, y_m in ((boat.light_ship_kg, np.full(n, boat.light_ship_x_m), np.zeros(n)),
-                           (boat.crew_kg, v["crew_x_m"], -s * v["crew_y_m"])):
-        p_g = _apply(R, np.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
-        w = np.zeros((n, 3))
-        w[:, 2] = -mass * g
-        f_total += w
-        m_total += _cross(p_g, w)
-    m_head = _apply_t(hm, m_total)
-
-    out.update({
-        "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
-        "res_mx_nm": m_head[:, 0], "res_my_nm": m_head[:, 1], "res_mz_nm": m_head[:, 2],
-        "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
-        "awa_deg": awa, "aws_mps": aws, "twist_applied_deg": twist, "tws_sail_mps": np.full(n, tws_top),
-        "buoyancy_m3": out["buoyancy_lee_m3"] + out["buoyancy_wind_m3"],
-        "hull_resistance_n": out["hull_resistance_lee_n"] + out["hull_resistance_wind_n"],
-        "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
-        "vmg_mps": u * np.cos(beta),
-    })
-    return out
+        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol, immersion
+        out[f"hull_resistance_{key}_n"] = res_h
 
 
 _NAMES = ("twa_deg",) + VARIABLES
