@@ -128,7 +128,8 @@ def best_per_condition(records: list[dict]) -> list[dict]:
     out: dict = {}
     for r in records:
         key = (r["tws_kts"], r["twa_deg"] if r["objective"] == "speed" else None, r["objective"], r["direction"])
-        score = (r["feasible"], r["converged"], r["u_mps"] if r["objective"] == "speed" else r["direction"] * r["vmg_mps"])
+        # Any feasible point is an equilibrium: the fastest wins, whether or not its local solve converged.
+        score = (r["feasible"], r["u_mps"] if r["objective"] == "speed" else r["direction"] * r["vmg_mps"], r["converged"])
         if key not in out or score > out[key][0]:
             out[key] = (score, r)
     return [r for _, r in out.values()]

@@ -373,7 +373,7 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, tol)
         if feasible:
             n_ok += success
-            key = (not success, problem.objective(z))
+            key = (problem.objective(z), not success)   # a faster equilibrium wins, converged or not
             if best_key is None or key < best_key:
                 best, best_key = (z, success, msg), key
         else:
