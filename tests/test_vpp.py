@@ -39,8 +39,8 @@ class ConstSail:
     def __init__(self, drive_n, side_n, height_m):
         self.drive, self.side, self.h = drive_n, side_n, height_m
 
-    def twist_applies(self, awa_deg, flat, twist_deg):
-        return np.zeros(np.size(awa_deg), bool)
+    def applied_twist(self, awa_deg, flat, twist_deg):
+        return np.zeros(np.size(awa_deg))
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate=False):
         fl = np.asarray(np.broadcast_arrays(awa_deg, flat)[1], float).ravel()
@@ -297,13 +297,25 @@ class RangedTwistAero:
 
 
 def test_twist_acts_only_where_the_readers_rates_hold_and_never_as_drive():
-    sails = PackSails(RangedTwistAero(), 1.25, 16.8, 9.86)
     awa = np.array([12.0, 30.0, 59.0, 75.0, 120.0, 30.0])
     tw = np.array([5.0, 5.0, 5.0, 5.0, 5.0, 0.0])
-    assert sails.twist_applies(awa, np.ones(6), tw).tolist() == [False, True, True, False, False, False]
-    # A drag increment that would push the boat is refused even where a reader accepts it.
-    sails.dcd_dtwist_per_deg = -1.0e-3      # twist lowering drag: a drive upwind
-    assert not sails.twist_applies(np.array([30.0]), np.ones(1), np.array([5.0]))[0]
+    # A reader that only flags: twist is held at 0 wherever it flags a twisted point.
+    flags_only = PackSails(RangedTwistAero(), 1.25, 16.8, 9.86)
+    assert flags_only.applied_twist(awa, np.ones(6), tw).tolist() == [0.0, 5.0, 5.0, 0.0, 0.0, 0.0]
+    # A reader that says where (twist_validity): twist fades in over 1 deg inside the AWA range
+    # and is clipped to the fitted twist range.
+    aero = RangedTwistAero()
+    aero.twist_validity = {"awa_deg": (15.0, 60.0), "twist_deg": (0.0, 4.0), "cl": (1.3, 1.7)}
+    ranged = PackSails(aero, 1.25, 16.8, 9.86)
+    got = ranged.applied_twist(np.array([14.9, 15.5, 30.0, 59.5, 60.5]), np.ones(5), np.full(5, 5.0))
+    np.testing.assert_allclose(got, [0.0, 2.0, 4.0, 2.0, 0.0], atol=1e-12)
+    # A drag increment that would push the boat is refused even where a reader accepts it:
+    # a positive rate above AWA 90 deg, a negative one below.
+    aero.twist_validity = {"awa_deg": (0.0, 180.0), "twist_deg": (0.0, 20.0), "cl": (1.3, 1.7)}
+    aero.validity = type("Validity", (), {"names": ("awa_deg",), "lower": (10.0,), "upper": (170.0,)})
+    assert PackSails(aero, 1.25, 16.8, 9.86).applied_twist(np.array([120.0]), np.ones(1), np.full(1, 5.0))[0] == 0.0
+    aero.dcd_dtwist_per_deg = -1.0e-3
+    assert PackSails(aero, 1.25, 16.8, 9.86).applied_twist(np.array([30.0]), np.ones(1), np.full(1, 5.0))[0] == 0.0
 
 
 # --------------------------------------------------------------------------- #

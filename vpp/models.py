@@ -45,8 +45,8 @@ class SailModel(Protocol):
     ranges: Mapping[str, tuple]          # at least "awa_deg"
     twist_available: bool
 
-    def twist_applies(self, awa_deg, flat, twist_deg):
-        """``(n,)`` bool: rows where the twist rates hold; elsewhere the VPP holds twist at 0."""
+    def applied_twist(self, awa_deg, flat, twist_deg):
+        """``(n,)`` twist that acts, deg: the requested one where the set's twist rates hold, else 0."""
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         """``(F, M)``, each shape ``(n, 3)``: starboard-tack body axes, M about the rig origin."""
@@ -194,7 +194,7 @@ class PackSails:
     lowering of the centre of effort by twist (eq. 15-16, the moment
     ``dz_ce (S x F)`` with ``dz_ce = S_G dvce/dtwist twist``), so the moments
     are taken as they are (docs/aero.md). Where twist acts:
-    :meth:`twist_applies`.
+    :meth:`applied_twist`.
     """
 
     def __init__(self, aero, rho_air_kgm3: float, reference_area_m2: float, geometric_span_m: float):
@@ -209,30 +209,51 @@ class PackSails:
         self.effective_span_m = float(aero.effective_span_m)
         self.ce = float(aero.ce)
         self._memo = None
+        self._twist_awa_range, self._twist_range = self._twist_limits(aero)
 
-    def twist_applies(self, awa_deg, flat, twist_deg):
-        """Rows where twist may act (seed 000 eq. 9-10, issue 13).
+    #: Width of the ramp (deg of AWA) over which twist fades in at the ends of the AWA range where it acts.
+    TWIST_RAMP_DEG = 1.0
 
-        Twist acts only (a) where the pack's reader holds its twist rates: rows
-        that the reader flags as extrapolated with this twist but not without
-        it (each sail set's rates carry the AWA, cl and twist range they were
-        fitted over) and (b) where the drag increment ``dcd/dtwist twist`` along
-        the apparent wind ``D`` resists, ``dcd twist cos(AWA) >= 0``: a drag
+    def applied_twist(self, awa_deg, flat, twist_deg):
+        """The twist that acts, deg (seed 000 eq. 9-10, issue 13): the requested one where the rates hold.
+
+        Twist acts only (a) inside the AWA range where the pack's reader holds the
+        set's twist rates (``twist_validity``, when the reader has it) and
+        clipped to their twist range, and (b) where the drag increment
+        ``dcd/dtwist twist`` along the apparent wind ``D`` resists: a drag
         increment never becomes drive (above AWA 90 deg the ``D`` axis points
-        forward). Elsewhere the VPP holds twist at 0.
+        forward). Twist fades in linearly over :attr:`TWIST_RAMP_DEG` inside those
+        AWA limits, so the optimizer sees no step where a limit is crossed.
+        (c) A row that the reader still flags as extrapolated with this twist
+        but not without it (a reader without ``twist_validity``) has twist
+        held at 0.
         """
         awa, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, flat, twist_deg))
         if not self.twist_available or not np.any(tw != 0.0):
-            return np.zeros(awa.shape, bool)
-        tw = np.where(self.dcd_dtwist_per_deg * tw * np.cos(np.radians(awa)) >= 0.0, tw, 0.0)
+            return np.zeros(awa.shape)
+        lo, hi = self._twist_awa_range
+        ramp = self.TWIST_RAMP_DEG
+        tw = np.clip(tw, *self._twist_range) * np.clip((awa - lo) / ramp, 0.0, 1.0) * np.clip((hi - awa) / ramp, 0.0, 1.0)
+        if not np.any(tw != 0.0):
+            return tw
         c = self._sailed(awa, fl, tw)
-        lo, hi = self.ranges["awa_deg"]
+        a_lo, a_hi = self.ranges["awa_deg"]
         # What the reader flags without twist: the AWA box and flat outside [0, 1].
-        plain = (awa < lo) | (awa > hi) | (fl < 0.0) | (fl > 1.0)
-        ok = (tw != 0.0) & ~(np.asarray(c.extrapolated, bool).ravel() & ~plain)
-        if np.array_equal(ok, tw != 0.0):
-            self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
-        return ok
+        plain = (awa < a_lo) | (awa > a_hi) | (fl < 0.0) | (fl > 1.0)
+        refused = (tw != 0.0) & np.asarray(c.extrapolated, bool).ravel() & ~plain
+        if refused.any():
+            return np.where(refused, 0.0, tw)
+        self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
+        return tw
+
+    def _twist_limits(self, aero):
+        """``(awa range, twist range)`` where twist may act: the reader's ``twist_validity`` cut to the
+        AWA where the rate's drag increment resists (``dcd cos AWA >= 0``)."""
+        v = getattr(aero, "twist_validity", None) if self.twist_available else None
+        awa = tuple(v["awa_deg"]) if v else (-np.inf, np.inf)
+        twist = tuple(v["twist_deg"]) if v else (-np.inf, np.inf)
+        resists = (-90.0, 90.0) if self.dcd_dtwist_per_deg >= 0 else (90.0, 270.0)
+        return (max(awa[0], resists[0]), min(awa[1], resists[1])), twist
 
     def _sailed(self, awa, flat, twist):
         """``sailed(..., extrapolate=True)``; a reader that refuses a whole batch is asked row by row,
@@ -259,7 +280,7 @@ class PackSails:
         memo = self._memo
         if (extrapolate and memo is not None and memo[0].shape == awa.shape and np.array_equal(memo[0], awa)
                 and np.array_equal(memo[1], fl) and np.array_equal(memo[2], tw)):
-            c = memo[3]      # twist_applies() just evaluated these very inputs
+            c = memo[3]      # applied_twist() just evaluated these very inputs
         else:
             c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
         d, l_, s = dls_axes(awa)

@@ -39,7 +39,7 @@ Forces (all about ``O``):
 * sails: the :class:`~coefpack.vpp.models.SailModel` wrench (starboard
   tack), mirrored for port tack, moved from the rig origin to ``O`` and
   rotated to ``XYZ``; twist acts only where the sail model's
-  ``twist_applies`` says its rates hold, elsewhere it is held at 0;
+  ``applied_twist`` says its rates hold, elsewhere it is held at 0;
 * foils: leeward and windward daggerboard, leeward and windward rudder, each
   at its own pitch and its own fly height ``fly + z(R r_origin)`` (heel lifts
   the windward foils). The rudders see ``LW + RA``. DLS axes of a foil: D
@@ -217,7 +217,7 @@ def _sails(sail, boat, s, v, R, out, extrapolate):
     """Sail force and moment about ``O`` in ``XYZ``; the twist that acts goes into ``out``."""
     awa = out["awa_deg"]
     # Twist acts only where the pack's twist rates hold (the sail model says where, issue 13).
-    twist = np.where(sail.twist_applies(awa, v["flat"], v["twist_deg"]), v["twist_deg"], 0.0)
+    twist = sail.applied_twist(awa, v["flat"], v["twist_deg"])
     f_c, m_c = sail.wrench(awa, out["aws_mps"], v["flat"], twist, extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])

@@ -435,8 +435,8 @@ def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int,
     # The twist that acts (held at 0 where the pack's rates do not hold), and whether it could act here.
     rec["twist_deg"] = float(out["twist_applied_deg"][0])
     sail = problem.models.sail(c.sail_set)
-    rec["twist_applies"] = bool(problem.bounds["twist_deg"][1] > 0 and sail.twist_applies(
-        out["awa_deg"], x["flat"], np.minimum(1.0, problem.bounds["twist_deg"][1]))[0])
+    rec["twist_applies"] = bool(problem.bounds["twist_deg"][1] > 0 and sail.applied_twist(
+        out["awa_deg"], x["flat"], np.minimum(1.0, problem.bounds["twist_deg"][1]))[0] > 0)
     rec["yaw_balance"] = bool(problem.boat.yaw_balance)
     rec["twist_fixed"] = bool(problem.bounds["twist_deg"] == (0.0, 0.0)
                               and not problem.models.sail(c.sail_set).twist_available)
