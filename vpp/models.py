@@ -34,6 +34,7 @@ import numpy as np
 
 from .boat import Boat
 from coefpack.pipeline.errors import CoefpackError
+from coefpack.pipeline.pack.numerics import Evaluation, OutOfRangeError
 
 from .errors import BoatFileError, ModelNeededError
 
@@ -43,6 +44,9 @@ class SailModel(Protocol):
     name: str
     ranges: Mapping[str, tuple]          # at least "awa_deg"
     twist_available: bool
+
+    def applied_twist(self, awa_deg, flat, twist_deg):
+        """``(n,)`` twist that acts, deg: the requested one where the set's twist rates hold, else 0."""
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         """``(F, M)``, each shape ``(n, 3)``: starboard-tack body axes, M about the rig origin."""
@@ -186,13 +190,11 @@ class PackSails:
     """A pack's ``aero`` model as a :class:`SailModel` (seed 000 eq. 3-5, 11-16).
 
     Forces ``q A (cd D + cl L + cs S)`` and moments ``q A^1.5 (md D + ml L + ms S)``
-    with ``q = 0.5 rho_air AWS^2``; the lowering of the centre of effort by
-    twist (eq. 15-16) is added as the moment of the force moved by
-    ``dz_ce = S_G dvce/dtwist twist`` along the mast: ``M += dz_ce (S x F)``,
-    i.e. ``M_x' += -F_y' dz`` and ``M_y' += F_x' dz`` with the sign of the
-    boat axes (the paper's ``M_x' + F_y' S dvce/dtwist twist`` with heeling
-    positive). The reader's ``sailed`` scales the moments by ``flat`` only and
-    leaves eq. 15-16 to the VPP (docs/aero.md).
+    with ``q = 0.5 rho_air AWS^2``. The reader's ``sailed`` already holds the
+    lowering of the centre of effort by twist (eq. 15-16, the moment
+    ``dz_ce (S x F)`` with ``dz_ce = S_G dvce/dtwist twist``), so the moments
+    are taken as they are (docs/aero.md). Where twist acts:
+    :meth:`applied_twist`.
     """
 
     def __init__(self, aero, rho_air_kgm3: float, reference_area_m2: float, geometric_span_m: float):
@@ -206,12 +208,81 @@ class PackSails:
         self.twist_available = self.twist_missing is None
         self.effective_span_m = float(aero.effective_span_m)
         self.ce = float(aero.ce)
+        self._memo = None
+        self._twist_awa_range, self._twist_range = self._twist_limits(aero)
+
+    #: Width of the ramp (deg of AWA) over which twist fades in at the ends of the AWA range where it acts.
+    TWIST_RAMP_DEG = 1.0
+
+    def applied_twist(self, awa_deg, flat, twist_deg):
+        """The twist that acts, deg (seed 000 eq. 9-10, issue 13): the requested one where the rates hold.
+
+        Twist acts only (a) inside the AWA range where the pack's reader holds the
+        set's twist rates (``twist_validity``, when the reader has it) and
+        clipped to their twist range, and (b) where the drag increment
+        ``dcd/dtwist twist`` along the apparent wind ``D`` resists: a drag
+        increment never becomes drive (above AWA 90 deg the ``D`` axis points
+        forward). Twist fades in linearly over :attr:`TWIST_RAMP_DEG` inside those
+        AWA limits, so the optimizer sees no step where a limit is crossed.
+        (c) A row that the reader still flags as extrapolated with this twist
+        but not without it (a reader without ``twist_validity``) has twist
+        held at 0.
+        """
+        awa, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, flat, twist_deg))
+        if not self.twist_available or not np.any(tw != 0.0):
+            return np.zeros(awa.shape)
+        lo, hi = self._twist_awa_range
+        ramp = self.TWIST_RAMP_DEG
+        tw = np.clip(tw, *self._twist_range) * np.clip((awa - lo) / ramp, 0.0, 1.0) * np.clip((hi - awa) / ramp, 0.0, 1.0)
+        if not np.any(tw != 0.0):
+            return tw
+        c = self._sailed(awa, fl, tw)
+        a_lo, a_hi = self.ranges["awa_deg"]
+        # What the reader flags without twist: the AWA box and flat outside [0, 1].
+        plain = (awa < a_lo) | (awa > a_hi) | (fl < 0.0) | (fl > 1.0)
+        refused = (tw != 0.0) & np.asarray(c.extrapolated, bool).ravel() & ~plain
+        if refused.any():
+            return np.where(refused, 0.0, tw)
+        self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
+        return tw
+
+    def _twist_limits(self, aero):
+        """``(awa range, twist range)`` where twist may act: the reader's ``twist_validity`` cut to the
+        AWA where the rate's drag increment resists (``dcd cos AWA >= 0``)."""
+        v = getattr(aero, "twist_validity", None) if self.twist_available else None
+        awa = tuple(v["awa_deg"]) if v else (-np.inf, np.inf)
+        twist = tuple(v["twist_deg"]) if v else (-np.inf, np.inf)
+        resists = (-90.0, 90.0) if self.dcd_dtwist_per_deg >= 0 else (90.0, 270.0)
+        return (max(awa[0], resists[0]), min(awa[1], resists[1])), twist
+
+    def _sailed(self, awa, flat, twist):
+        """``sailed(..., extrapolate=True)``; a reader that refuses a whole batch is asked row by row,
+        and a row it refuses has twist held at 0 (flagged)."""
+        try:
+            return self.aero.sailed(awa, flat, twist, extrapolate=True)
+        except (OutOfRangeError, CoefpackError):
+            rows = []
+            for i in range(awa.size):
+                try:
+                    rows.append(self.aero.sailed(awa[i:i + 1], flat[i:i + 1], twist[i:i + 1], extrapolate=True))
+                except (OutOfRangeError, CoefpackError):
+                    rows.append(self.aero.sailed(awa[i:i + 1], flat[i:i + 1], 0.0 * twist[i:i + 1],
+                                                 extrapolate=True))
+                    rows[-1].extrapolated = np.ones(1, bool)
+            keys = rows[0].keys()
+            return Evaluation({k: np.concatenate([np.ravel(r[k]) for r in rows]) for k in keys},
+                              np.concatenate([np.ravel(r.extrapolated) for r in rows]))
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
         awa, aws, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, aws_mps, flat, twist_deg))
         if not self.twist_available:
             tw = np.zeros_like(tw)
-        c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
+        memo = self._memo
+        if (extrapolate and memo is not None and memo[0].shape == awa.shape and np.array_equal(memo[0], awa)
+                and np.array_equal(memo[1], fl) and np.array_equal(memo[2], tw)):
+            c = memo[3]      # applied_twist() just evaluated these very inputs
+        else:
+            c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
         d, l_, s = dls_axes(awa)
         q = 0.5 * self.rho * aws**2
         col = lambda k: np.asarray(c[k], dtype=float).ravel()[:, None]  # noqa: E731

@@ -38,26 +38,30 @@ Forces (all about ``O``):
 
 * sails: the :class:`~coefpack.vpp.models.SailModel` wrench (starboard
   tack), mirrored for port tack, moved from the rig origin to ``O`` and
-  rotated to ``XYZ``;
+  rotated to ``XYZ``; twist acts only where the sail model's
+  ``applied_twist`` says its rates hold, elsewhere it is held at 0;
 * foils: leeward and windward daggerboard, leeward and windward rudder, each
   at its own pitch and its own fly height ``fly + z(R r_origin)`` (heel lifts
   the windward foils). The rudders see ``LW + RA``. DLS axes of a foil: D
   along the water flow (-X), S the root span direction (the mast direction
   ``z'``) made normal to D, L = normal to both, pointing to windward. Forces
   act at the foil's ``force_point_m``;
-* hull: the leeward hull carries the buoyancy ``V(d) = V_ref (d/d_ref)^n``
-  of the immersion ``d`` of its bottom below the water plane; the hull
-  resistance ``R(U, V)`` acts along -X. ``V = 0``: the boat flies;
-* gravity: ``m g`` down; the pitching moment of the light ship at
-  ``light_ship_x_m`` and the crew at ``crew_x_m``.
+* hulls: each of the two hulls (at ``y = +-hull_y_m``) carries the buoyancy
+  ``V(d) = V_ref (d/d_ref)^n`` of the immersion ``d`` of its own bottom below
+  the water plane and has the resistance ``R(U, V)`` along -X. ``V = 0`` for
+  both: the boat flies;
+* gravity: ``m g`` down at ``cg_z_m`` above ``O``: the light ship on the
+  centreline at ``light_ship_x_m``, the crew at ``(crew_x_m, crew_y_m)``,
+  ``crew_y_m`` positive to windward.
 
-Equilibrium (eq. 22): ``sum Fx = sum Fy = sum Fz + m g = sum My = 0`` with
-``My`` about the heading frame's transverse axis (crew lateral position does
-not enter it); ``Mz`` is reported but not imposed (seed 000's variant,
-sec. 8). Heeling (eq. 23): the flow forces' moment about ``x'`` must not
-exceed the maximum righting moment
-``M_R(phi) = g (m_crew arm cos phi - m z_cg sin phi)`` (largest at windward
-heel because the CG is high), optionally capped by ``max_righting_moment_nm``.
+Equilibrium (eq. 22 and the roll balance): ``sum Fx = sum Fy = sum Fz + m g
+= sum Mx = sum My = sum Mz = 0`` with moments about ``O`` in the heading
+frame (``res_mx_nm``, ``res_my_nm``, ``res_mz_nm``); the solver imposes
+``Mz`` only with ``yaw_balance`` (seed 000's variant leaves it to mast rake,
+sec. 8). Eq. 23's inequality becomes the crew's bounds: the crew balances
+roll from the leeward hull to full trapeze. ``heeling_moment_nm`` (flow
+forces of sails and foils about ``x'``) and ``righting_moment_max_nm`` (crew
+at full trapeze, :func:`righting_moment_max`) are reported.
 """
 
 from __future__ import annotations
@@ -126,17 +130,19 @@ def _apply_t(m, v):
 
 
 def righting_moment_max(boat: Boat, heel_deg) -> np.ndarray:
-    """Maximum righting moment of crew and platform weight about ``x'``, N m."""
+    """Righting moment of crew and platform weight about ``x'`` with the crew at full trapeze, N m.
+
+    ``g (m_crew y_max cos phi - m z_cg sin phi)`` with ``y_max`` the upper bound of
+    ``crew_y_m`` (seed 000 sec. 8). Reported for the trim plot; the roll balance
+    itself is the equality ``res_mx_nm = 0`` with the crew inside its bounds.
+    """
     phi = np.radians(heel_deg)
     g = boat.g_mps2
-    mr = g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
-    if boat.max_righting_moment_nm is not None:
-        mr = np.minimum(mr, boat.max_righting_moment_nm)
-    return mr
+    return g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
 
 
 def hull_buoyancy(boat: Boat, immersion_m) -> np.ndarray:
-    """Displaced volume of the leeward hull at an immersion of its bottom, m^3."""
+    """Displaced volume of one hull at an immersion of its bottom, m^3."""
     d = np.maximum(np.asarray(immersion_m, float), 0.0)
     return boat.hull_reference_volume_m3 * (d / boat.hull_reference_draft_m) ** boat.hull_draft_exponent
 
@@ -157,8 +163,9 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     Returns
     -------
     dict of ``(n,)`` arrays. Residuals ``res_fx_n, res_fy_n, res_fz_n``
-    (N, in XYZ, ``res_fz_n`` includes ``-m g``), ``res_my_nm``, ``res_mz_nm``
-    (N m, heading axes, ``My`` positive bow down), ``heeling_moment_nm`` and
+    (N, in XYZ, ``res_fz_n`` includes ``-m g``), ``res_mx_nm``, ``res_my_nm``,
+    ``res_mz_nm`` (N m, heading axes, ``My`` positive bow down), the twist that
+    acts ``twist_applied_deg``, per-hull buoyancy, ``heeling_moment_nm`` and
     ``righting_moment_max_nm``; apparent wind, foil fly heights, buoyancy and
     force components for reporting.
     """
@@ -166,35 +173,66 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in _NAMES))
     v = dict(zip(_NAMES, arrays))
     n = arrays[0].size
-    u = v["u_mps"]
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
-    g, m = boat.g_mps2, boat.mass_kg
+    out = _apparent_wind(models, boat, sail_set, tws_mps, s, v, R)
+    f_sail, m_total = _sails(models.sail(sail_set), boat, s, v, R, out, extrapolate)
+    f_total = f_sail.copy()
+    _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate)
+    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
+    _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate)
+    # Gravity: the light ship on the centreline, the crew at (crew_x, crew_y to windward).
+    for mass, x_m, y_m in ((boat.light_ship_kg, np.full(n, boat.light_ship_x_m), np.zeros(n)),
+                           (boat.crew_kg, v["crew_x_m"], -s * v["crew_y_m"])):
+        p_g = _apply(R, np.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
+        w = np.zeros((n, 3))
+        w[:, 2] = -mass * boat.g_mps2
+        f_total += w
+        m_total += _cross(p_g, w)
+    m_head = _apply_t(hm, m_total)
+    out.update({
+        "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
+        "res_mx_nm": m_head[:, 0], "res_my_nm": m_head[:, 1], "res_mz_nm": m_head[:, 2],
+        "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
+        "buoyancy_m3": out["buoyancy_lee_m3"] + out["buoyancy_wind_m3"],
+        "hull_resistance_n": out["hull_resistance_lee_n"] + out["hull_resistance_wind_n"],
+        "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
+    })
+    return out
 
-    # --- apparent wind (eq. 14, vector form) ---------------------------------
+
+def _apparent_wind(models, boat, sail_set, tws_mps, s, v, R) -> dict:
+    """AWA, AWS (eq. 14, vector form, in the plane normal to the mast) and the VMG of the states."""
+    n, u = v["u_mps"].size, v["u_mps"]
     tws_top = tws_mps * wind_profile_factor(boat, sail_height(boat, models, sail_set))
     beta = np.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
     air = -tws_top * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
     app_e = air - np.stack([u, np.zeros(n), np.zeros(n)], -1)
     app_b = _apply_t(R, app_e)
-    awa = np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0]))
-    aws = np.hypot(app_b[:, 0], app_b[:, 1])
+    return {"awa_deg": np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0])),
+            "aws_mps": np.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": np.full(n, tws_top),
+            "vmg_mps": u * np.cos(beta)}
 
-    # --- sails ---------------------------------------------------------------
-    sail = models.sail(sail_set)
-    f_c, m_c = sail.wrench(awa, aws, v["flat"], v["twist_deg"], extrapolate=extrapolate)
+
+def _sails(sail, boat, s, v, R, out, extrapolate):
+    """Sail force and moment about ``O`` in ``XYZ``; the twist that acts goes into ``out``."""
+    awa = out["awa_deg"]
+    # Twist acts only where the pack's twist rates hold (the sail model says where, issue 13).
+    twist = sail.applied_twist(awa, v["flat"], v["twist_deg"])
+    f_c, m_c = sail.wrench(awa, out["aws_mps"], v["flat"], twist, extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])
     m_b = m_b + _cross(np.asarray(boat.rig_origin_m, float), f_b)
-    f_sail = _apply(R, f_b)
-    m_total = _apply(R, m_b)
-    f_total = f_sail.copy()
+    out["twist_applied_deg"] = twist
+    return _apply(R, f_b), _apply(R, m_b)
 
-    # --- foils ---------------------------------------------------------------
+
+def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
+    """Add the four foils' forces and moments; their fly heights, leeways and forces go into ``out``."""
+    n, u = v["u_mps"].size, v["u_mps"]
     span = R[:, :, 2]
     s_hat = np.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
     s_hat /= np.linalg.norm(s_hat, axis=1, keepdims=True)
     l_hat = np.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
-    out = {}
     # One model call per foil kind: leeward and windward foil are stacked rows.
     for role, pair in (("daggerboard", FOILS[:2]), ("rudder", FOILS[2:])):
         spec, model = getattr(boat, role), getattr(models, role)
@@ -220,32 +258,20 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
             out[f"fly_{key}_mm"], out[f"leeway_{key}_deg"] = fly_mm[i], lws[i]
             out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = li, di, f[:, 2]
 
-    # --- hull ----------------------------------------------------------------
-    r_h = np.array([boat.hull_x_m, s * boat.hull_y_m, 0.0])
-    p_h = R @ r_h
-    immersion = -(v["fly_m"] + p_h[:, 2])
-    vol = hull_buoyancy(boat, immersion)
-    res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
-    f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * g * vol], -1)
-    f_total += f_h
-    m_total += _cross(p_h, f_h)
 
-    # --- gravity and residuals -----------------------------------------------
-    f_total[:, 2] -= m * g
-    m_head = _apply_t(hm, m_total)
-    my = m_head[:, 1] + g * (boat.light_ship_kg * boat.light_ship_x_m + boat.crew_kg * v["crew_x_m"])
-    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])
-
-    out.update({
-        "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
-        "res_my_nm": my, "res_mz_nm": m_head[:, 2],
-        "heeling_moment_nm": heeling, "righting_moment_max_nm": righting_moment_max(boat, v["heel_deg"]),
-        "awa_deg": awa, "aws_mps": aws, "tws_sail_mps": np.full(n, tws_top),
-        "buoyancy_m3": vol, "hull_immersion_m": immersion, "hull_resistance_n": res_h,
-        "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
-        "vmg_mps": u * np.cos(beta),
-    })
-    return out
+def _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
+    """Add both hulls' buoyancy and resistance, each of its own immersion (fly height and heel)."""
+    n, u = v["u_mps"].size, v["u_mps"]
+    for key, which in (("lee", +1), ("wind", -1)):
+        p_h = R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0])
+        immersion = -(v["fly_m"] + p_h[:, 2])
+        vol = hull_buoyancy(boat, immersion)
+        res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
+        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol], -1)
+        f_total += f_h
+        m_total += _cross(p_h, f_h)
+        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol, immersion
+        out[f"hull_resistance_{key}_n"] = res_h
 
 
 _NAMES = ("twa_deg",) + VARIABLES
