@@ -1,0 +1,197 @@
+"""Candidates, cross-validation folds and the choice per output (docs/sweeps.md).
+
+Split from :mod:`sweeps`: which estimators apply to a sweep, one fold
+assignment shared by all of them, their held-out predictions, and the rule
+that picks one per output.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .sweep_estimators import (POLYNOMIAL_DEGREES, RBF_KERNELS, TREND_KERNEL, Grid, PolynomialSurface,
+                               RBFSurface, TensorSplineSurface, TrendRBFSurface)
+
+#: Model families a ``[[sweep]]`` may force with ``model = "..."``.
+FAMILIES = ("spline", "rbf", "polynomial")
+DEFAULT_FOLDS = 5
+#: A regression that does not reproduce the points is chosen over the best
+#: interpolant only if its CV RMSE is below this fraction of the interpolant's.
+#: On noise an interpolant's held-out error is about sqrt(1 + sum w_j**2) ~
+#: 1.2-1.5 times the noise, a regression's about 1.0-1.05 times, so the ratio
+#: is ~0.85 with a scatter of ~0.05 between data sets of 100-200 points (at
+#: 0.9, one output in eight of such noisy sweeps kept an interpolant). On
+#: smooth data the two are close and the absolute test below decides.
+REGRESSION_MARGIN = 0.95
+#: ... and only if the CV RMSE it gains over the interpolant exceeds this
+#: fraction of the output's standard deviation. Below that the data are
+#: effectively exact (panel-code output, printed to ~6 digits): smoothing
+#: cannot help a VPP, and the contract's "reproduce the points" wins. Without
+#: it a degree-4 polynomial whose bias is 1e-6 of the spread beat the
+#: interpolants of the demo's noise-free cmy and cmz by a hair (2.50e-6 vs
+#: 2.79e-6) and left 1e-5 relative residuals at the points.
+REGRESSION_MIN_GAIN = 1e-4
+#: A fit "reproduces the points" when every residual is within this fraction
+#: of the output's largest magnitude.
+EXACT_RTOL = 1e-9
+
+
+def fold_assignment(X: np.ndarray, folds: int, seed: int = 0) -> np.ndarray:
+    """Fold index of every point, balanced, independent of the row order.
+
+    Points are ranked lexicographically by their inputs and the ranks are
+    dealt to folds by a permutation from ``numpy.random.default_rng(seed)``,
+    so the same set of points always gets the same folds.
+    """
+    n = X.shape[0]
+    order = np.lexsort(X.T[::-1])
+    fold = np.empty(n, dtype=np.int64)
+    fold[order] = np.random.default_rng(seed).permutation(n) % folds
+    return fold
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate model: ``name`` like ``rbf:cubic``, a family and a factory."""
+
+    name: str
+    family: str
+    make: object  # (**shared) -> estimator
+    exact: bool   # interpolates by construction
+    #: Name of the polynomial candidate whose fit this one's trend is (its fold
+    #: fits are passed as ``make(trend=...)`` instead of being refitted).
+    trend: str | None = None
+
+
+@dataclass
+class Choice:
+    """The choice for one output."""
+
+    output: str
+    candidate: str
+    family: str
+    reason: str
+    scores: dict = field(default_factory=dict)
+
+
+def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None = None):
+    """The candidates that apply to these points, and why the others do not.
+
+    Returns ``(list of Candidate, dict name -> reason not applicable)``.
+    """
+    n, d = X.shape
+    n_train = n - int(np.bincount(folds).max())
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    skipped, out = {}, []
+    if grid.kind == "full":
+        axes = grid.axes
+        out.append(Candidate("spline", "spline", lambda: TensorSplineSurface(axes=axes), True))
+    else:
+        skipped["spline"] = (f"inputs are not a full grid ({grid.n_present} of the {grid.n_nodes} "
+                             f"station combinations present)")
+    for kernel in RBF_KERNELS:
+        tail = math.comb(d + (2 if kernel == "quintic" else 1), d)
+        if n_train < tail + 1:
+            skipped[f"rbf:{kernel}"] = f"needs more than {tail} points per training fold"
+            continue
+        out.append(Candidate(f"rbf:{kernel}", "rbf",
+                             lambda k=kernel: RBFSurface(k, input_offset=lo, input_scale=hi - lo), True))
+    max_exp = [a.size - 1 for a in grid.axes]
+    previous = -1
+    for degree in POLYNOMIAL_DEGREES:
+        terms = PolynomialSurface.term_exponents(d, degree, max_exp).shape[0]
+        if terms == previous:
+            continue  # the stations allow no new term at this degree
+        previous = terms
+        if 2 * (terms + 1) > n_train:
+            skipped[f"polynomial:{degree}"] = (f"{terms + 1} terms need at least {2 * (terms + 1)} "
+                                               f"points per training fold")
+            continue
+        out.append(Candidate(f"polynomial:{degree}", "polynomial",
+                             lambda g=degree: PolynomialSurface(g, (lo + hi) / 2, (hi - lo) / 2, max_exp),
+                             False))
+        if degree >= 2:  # a linear trend is what the RBF tails already have
+            out.append(Candidate(f"rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
+                                 lambda g=degree, trend=None: TrendRBFSurface(g, TREND_KERNEL, lo, hi,
+                                                                              max_exp, trend),
+                                 True, trend=f"polynomial:{degree}"))
+    # Family order on ties: spline, rbf, polynomial.
+    rank = {f: i for i, f in enumerate(FAMILIES)}
+    out.sort(key=lambda c: rank[c.family])
+    if family is not None:
+        out = [c for c in out if c.family == family]
+    return out, skipped
+
+
+def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np.ndarray,
+                   fold_fits: dict | None = None) -> np.ndarray:
+    """Held-out predictions of ``candidate`` for every point, shape ``(n, m)``.
+
+    ``fold_fits``, when given, maps ``(candidate name, fold)`` to the
+    estimator fitted without that fold; polynomial fits are stored there and a
+    trend candidate (``candidate.trend``) reuses them instead of refitting.
+    """
+    pred = np.empty_like(Y)
+    for f in range(int(folds.max()) + 1):
+        test = folds == f
+        shared = None if fold_fits is None or candidate.trend is None else \
+            fold_fits.get((candidate.trend, f))
+        est = (candidate.make(trend=shared) if shared is not None else candidate.make()).fit(X[~test], Y[~test])
+        if fold_fits is not None and candidate.family == "polynomial":
+            fold_fits[(candidate.name, f)] = est
+        pred[test] = est.predict(X[test])
+    return pred
+
+
+def choose(output: str, scores: Mapping[str, dict], order: Sequence[Candidate], n_folds: int,
+           forced: str | None, exact_of, spread: float = math.inf) -> Choice:
+    """Pick the candidate for one output from its CV scores.
+
+    ``exact_of(name)`` tells whether a regression candidate reproduces the
+    points when fitted to all of them (called only when it matters).
+    ``spread`` is the output's standard deviation over the points (its unit):
+    a regression replaces the best interpolant only when its CV RMSE is below
+    :data:`REGRESSION_MARGIN` times the interpolant's *and* lower by more than
+    :data:`REGRESSION_MIN_GAIN` times ``spread``.
+    """
+    ranked = sorted((c for c in order if scores[c.name].get("cv_rmse") is not None),
+                    key=lambda c: scores[c.name]["cv_rmse"])  # stable: ties keep family order
+    if not ranked:
+        raise ValueError("no candidate could be cross-validated")
+    best = ranked[0]
+    rmse = scores[best.name]["cv_rmse"]
+    cv = f"{n_folds}-fold CV RMSE"
+    if forced is not None:
+        return Choice(output, best.name, best.family,
+                      f"family forced by campaign.toml (model = '{forced}'); {best.name} has its "
+                      f"lowest {cv} ({rmse:.3g})")
+    if best.exact:
+        return Choice(output, best.name, best.family,
+                      f"{best.name} has the lowest {cv} ({rmse:.3g}) and reproduces every point")
+    if exact_of(best.name):
+        return Choice(output, best.name, best.family,
+                      f"{best.name} has the lowest {cv} ({rmse:.3g}) and reproduces every point "
+                      f"to {EXACT_RTOL:g} relative")
+    interp = next((c for c in ranked if c.exact), None)
+    if interp is None:
+        return Choice(output, best.name, best.family,
+                      f"{best.name} has the lowest {cv} ({rmse:.3g}); no interpolant applies")
+    irmse = scores[interp.name]["cv_rmse"]
+    material = irmse - rmse > REGRESSION_MIN_GAIN * spread
+    if rmse < REGRESSION_MARGIN * irmse and material:
+        return Choice(output, best.name, best.family,
+                      f"regression {best.name} has the lowest {cv} ({rmse:.3g}), "
+                      f"{100 * (1 - rmse / irmse):.0f}% below the best interpolant {interp.name} "
+                      f"({irmse:.3g}): held-out points are predicted better by smoothing than by "
+                      f"passing through every point, i.e. the points scatter (noise)")
+    why = (f"is not more than {100 * (1 - REGRESSION_MARGIN):.0f}% better" if material or
+           rmse >= REGRESSION_MARGIN * irmse else
+           f"gains only {irmse - rmse:.3g}, less than {REGRESSION_MIN_GAIN:g} of the output's "
+           f"standard deviation ({spread:.3g}): the points are effectively exact")
+    return Choice(output, interp.name, interp.family,
+                  f"interpolant {interp.name} kept ({cv} {irmse:.3g}): regression {best.name} "
+                  f"({rmse:.3g}) {why}, and the contract asks the surface to reproduce the points")
