@@ -77,7 +77,7 @@ def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, obje
         table = records.Table(f"bem/{name}.csv", frame, np.arange(len(frame)) + 2, "sweep")
         config = records.SweepConfig(name, f"bem/{name}.csv", INPUTS, OUTPUTS,
                                      moment_point_m=(0.0, 0.0, 0.0), vpp_origin_m=(0.5, 0.0, -0.2),
-                                     reference_area_m2=16.8, reference_length_m=4.1)
+                                     reference_area_m2=16.8, reference_length_m=4.1, independent=True)
     t0 = time.perf_counter()
     out = fit_sweep(table, config, seed=0)
     t_fit = time.perf_counter() - t0

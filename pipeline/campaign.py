@@ -178,7 +178,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             vpp_origin_m=tuple(float(v) for v in s.get("vpp_origin_m", (0.0, 0.0, 0.0))),
             reference_area_m2=s.get("reference_area_m2"),
             reference_length_m=s.get("reference_length_m"),
-            model=s.get("model")))
+            model=s.get("model"), groups=tuple(s.get("groups", ())),
+            independent=bool(s.get("independent", False))))
     _unique([s.name for s in sweeps], "sweep", source, text)
 
     return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,

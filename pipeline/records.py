@@ -92,6 +92,10 @@ class SweepConfig:
     reference_area_m2: float | None = None
     reference_length_m: float | None = None
     model: str | None = None  # force a surface family ("spline", "rbf", "polynomial")
+    #: Inputs that together define one design or run (leave-one-group-out CV).
+    groups: tuple[str, ...] = ()
+    #: The campaign says the points are independent: row-wise k-fold CV.
+    independent: bool = False
 
 
 @dataclass(frozen=True)

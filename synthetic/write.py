@@ -524,6 +524,7 @@ def write_campaign_toml(out: Path) -> None:
         kv("vpp_origin_m", list(ac75.VPP_ORIGIN_M), "point the pack reports them about"),
         kv("reference_area_m2", ac75.REFERENCE_AREA_M2, "AC75 main + jib"),
         kv("reference_length_m", ac75.REFERENCE_LENGTH_M, "normalizes the moment coefficients"),
+        kv("independent", True, "independent points of a deterministic panel code: row-wise CV folds"),
         "",
         "[qa]                               # sign-off gates: a failed one fails the build",
         kv("min_r2", 0.98, "every R² a fit reports"),

@@ -52,6 +52,7 @@ inputs = ["awa_deg", "m_tv"]
 outputs = ["cfx", "cmx"]
 reference_area_m2 = 16.8
 reference_length_m = 4.1
+independent = true
 """
 
 FILES = {

@@ -61,6 +61,7 @@ def table(X, Y, inputs=INPUTS, outputs=OUTPUTS, path="bem/t.csv") -> records.Tab
 def config(inputs=INPUTS, outputs=OUTPUTS, **kw) -> records.SweepConfig:
     kw.setdefault("reference_area_m2", 220.0)
     kw.setdefault("reference_length_m", 1.0)
+    kw.setdefault("independent", True)
     return records.SweepConfig("t", "bem/t.csv", tuple(inputs), tuple(outputs), **kw)
 
 
@@ -201,7 +202,7 @@ def test_noisy_sweep_prefers_a_regression():
     rms_interp = np.sqrt(np.mean((predict(interp, P) - truth) ** 2, axis=0)) / sigma
     for j, o in enumerate(outputs):
         v = qa["outputs"][o]
-        assert v["family"] == "polynomial", (o, v["reason"])
+        assert v["family"] in ("polynomial", "gp"), (o, v["reason"])  # a smoother, not an interpolant
         assert "noise" in v["reason"]
         # smoothing: well below the noise, and below the interpolant's error
         assert rms[j] < 0.5 and rms[j] < 0.7 * rms_interp[j], (o, rms[j], rms_interp[j])
@@ -215,6 +216,7 @@ inputs = ["awa_deg", "m_tv", "m_hr"]
 outputs = ["cfx", "cmx"]
 reference_area_m2 = 220.0
 reference_length_m = 1.0
+independent = true
 """
 
 
@@ -347,7 +349,7 @@ def csv_table(text: str, inputs=("awa_deg", "m_tv"), outputs=("cfx",)) -> record
 
 
 def bad_config(inputs=("awa_deg", "m_tv"), outputs=("cfx",)) -> records.SweepConfig:
-    return records.SweepConfig("bad", "bem/bad.csv", inputs, outputs)
+    return records.SweepConfig("bad", "bem/bad.csv", inputs, outputs, independent=True)
 
 
 GOOD_ROWS = "".join(f"{a},{t},{0.01 * a + 0.1 * t:.6g}\n" for a in (9, 12, 15, 18) for t in (0, 0.5, 1))

@@ -429,6 +429,32 @@ def render_hull(pack, key: str, qa: dict) -> Section:
 # --------------------------------------------------------------------------- #
 # response surfaces of sweeps: CV error of each candidate and the choice
 # --------------------------------------------------------------------------- #
+def _surface_grouped(sec: Section, qa: dict) -> None:
+    """Rows grouped by design: held-out-design error beside the row-wise one, baselines, findings."""
+    grouped = qa.get("grouped")
+    cv = qa.get("cross_validation", {})
+    if not grouped:
+        sec.p(f"cross-validation: {cv.get('kind', 'k-fold')} over rows "
+              f"(the campaign says the points are independent)")
+        return
+    sec.h(f"Prediction for a new design: {cv.get('kind')} over {cv.get('designs')} designs "
+          f"({', '.join(cv.get('groups', []))})")
+    rows = []
+    for o, e in sorted(grouped.get("errors", {}).items()):
+        rows.append([o, e.get("chosen"), "coefpack (chosen)", e.get("grouped_cv_rmse"), e.get("rowwise_cv_rmse"),
+                     e.get("heldout_coverage_95")])
+        for name, b in sorted(grouped.get("baselines", {}).items()):
+            rows.append([o, name, b.get("model"), _get(b, o, "cv_rmse"), None, None])
+    sec.table(["output", "model", "what", "RMSE, design held out", f"RMSE, {grouped.get('rowwise_folds')}-fold rows",
+               "95 % band coverage, design held out"], rows, left=3)
+    sec.p("The row-wise error keeps each design's other points in training and measures interpolation "
+          "along a design; the held-out-design error is what a new design of the series will see.")
+    found = grouped.get("identical_designs", [])
+    sec.h("Designs with identical outputs (data-quality finding; kept and fitted)")
+    records_table(sec, [{"case ids (first of each)": ", ".join(c[0] for c in f["case_ids"] or []),
+                         "designs": f["designs"], "finding": f["finding"]} for f in found])
+
+
 def render_surface(pack, key: str, qa: dict) -> Section:
     sec = Section(key, "surface")
     outputs = qa["outputs"]
@@ -494,6 +520,7 @@ def render_surface(pack, key: str, qa: dict) -> Section:
             sec.h(label)
             sec.table(["", "value"], [[k, str(v) if isinstance(v, (list, dict)) else v]
                                       for k, v in sorted(value.items())], left=2)
+    _surface_grouped(sec, qa)
     sec.h("Merged duplicate runs (excluded as separate points)")
     sec.exclusions = list(qa.get("merged_duplicates", []))
     records_table(sec, [d if isinstance(d, dict) else {"run": d} for d in sec.exclusions])

@@ -313,7 +313,37 @@ class PolynomialSurface:
             cols = np.r_[0, 1 + sel]
             self.coef_[cols, j] = np.linalg.lstsq(ones_f[:, cols], y, rcond=None)[0]
             self.selected_.append(sel)
+        self.covariance_, self.noise_variance_ = self._covariances(ones_f, Y)
         return self
+
+    def _covariances(self, ones_f: np.ndarray, Y: np.ndarray):
+        """Per output: least-squares covariance ``s^2 (F^T F)^-1`` of the selected terms and ``s^2``.
+
+        ``s^2`` is the residual variance over ``n - terms`` degrees of freedom
+        (selection by BIC is not accounted for: the band is conditional on the
+        selected terms).
+        """
+        n = ones_f.shape[0]
+        covs, noise = [], []
+        for j, sel in enumerate(self.selected_):
+            cols = np.r_[0, 1 + sel]
+            F = ones_f[:, cols]
+            res = Y[:, j] - F @ self.coef_[cols, j]
+            s2 = float(res @ res) / max(n - cols.size, 1)
+            covs.append(s2 * np.linalg.pinv(F.T @ F))
+            noise.append(s2)
+        return covs, noise
+
+    def to_std(self, outputs: Sequence[str]) -> dict:
+        powers = self.features_.powers_[self.keep_]
+        d = powers.shape[1]
+        out = {}
+        for o, sel, cov, s2 in zip(outputs, self.selected_, self.covariance_, self.noise_variance_):
+            exponents = np.vstack([np.zeros((1, d), dtype=np.int64), powers[sel]])
+            out[o] = {"form": "polynomial", "input_offset": self.offset_.tolist(),
+                      "input_scale": self.scale_.tolist(), "exponents": exponents.astype(int).tolist(),
+                      "covariance": cov.tolist(), "noise_variance": s2}
+        return out
 
     def _features(self, X: np.ndarray) -> np.ndarray:
         u = (np.asarray(X, dtype=float) - self.offset_) / self.scale_

@@ -18,7 +18,9 @@ _FORCES = {"coefficient": ("cfx", "cfy", "cfz"), "dimensional": ("fx_n", "fy_n",
 _MOMENTS = {"coefficient": ("cmx", "cmy", "cmz"), "dimensional": ("mx_nm", "my_nm", "mz_nm")}
 # Unit of a column from its suffix (docs/raw-data.md); no suffix: dimensionless.
 _UNITS = {"_deg": "deg", "_rad": "rad", "_mps": "m/s", "_kts": "kn", "_mm": "mm", "_m2": "m^2",
-          "_m3": "m^3", "_nm": "N m", "_n": "N", "_kgm3": "kg/m^3", "_m": "m"}
+          "_m3": "m^3", "_nm": "N m", "_n": "N", "_kgm3": "kg/m^3", "_m": "m",
+          # dimensionless, kept as given (docs/raw-data.md): percent, and a value times 1000
+          "_pct": "%", "_x1000": "1e-3"}
 
 MOMENT_CONVENTION = (
     "Boat axes: x forward along the centreline, y to port, z up (right-handed, "

@@ -15,10 +15,23 @@ import numpy as np
 
 from .sweep_estimators import (POLYNOMIAL_DEGREES, RBF_KERNELS, TREND_KERNEL, Grid, PolynomialSurface,
                                RBFSurface, TensorSplineSurface, TrendRBFSurface)
+from .sweep_smoothers import (GP_MAX_POINTS, VARYING_DEGREES, GPSurface, MeanSurface,  # noqa: F401
+                              VaryingCoefficientSurface, design_key)
 
 #: Model families a ``[[sweep]]`` may force with ``model = "..."``.
-FAMILIES = ("spline", "rbf", "polynomial")
+FAMILIES = ("spline", "rbf", "polynomial", "varying", "gp", "mean")
+#: Families with a noise model, whose estimators have ``predict_std``.
+SMOOTHING_FAMILIES = ("varying", "gp", "mean")
 DEFAULT_FOLDS = 5
+#: With more designs than this, grouped CV uses GroupKFold(DEFAULT_FOLDS)
+#: instead of leaving one design out at a time.
+MAX_LEAVE_ONE_GROUP_OUT = 40
+#: Gate on the chosen surface: on a dense sample of the validity region no
+#: prediction may leave the data's output range widened by this many times
+#: its span (a surface that does is a failed fit, seen on a hull series as
+#: predictions of 76,000 where the data lie between 0 and 62).
+GATE_SPAN_FACTOR = 10.0
+GATE_SAMPLES = 4096
 #: A regression that does not reproduce the points is chosen over the best
 #: interpolant only if its CV RMSE is below this fraction of the interpolant's.
 #: On noise an interpolant's held-out error is about sqrt(1 + sum w_j**2) ~
@@ -54,6 +67,26 @@ def fold_assignment(X: np.ndarray, folds: int, seed: int = 0) -> np.ndarray:
     return fold
 
 
+def group_folds(X: np.ndarray, group_columns: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Fold index of every point when points come grouped by design, and the group labels.
+
+    A design is one combination of the values of ``group_columns``.
+    scikit-learn ``LeaveOneGroupOut`` holds out one design per fold
+    (``GroupKFold`` with :data:`DEFAULT_FOLDS` folds beyond
+    :data:`MAX_LEAVE_ONE_GROUP_OUT` designs), so cross-validation asks what
+    the surface will be asked: a design it has not seen.
+    """
+    from sklearn.model_selection import GroupKFold, LeaveOneGroupOut
+
+    labels = design_key(X, group_columns)
+    n_groups = int(labels.max()) + 1
+    splitter = LeaveOneGroupOut() if n_groups <= MAX_LEAVE_ONE_GROUP_OUT else GroupKFold(DEFAULT_FOLDS)
+    fold = np.empty(X.shape[0], dtype=np.int64)
+    for f, (_, test) in enumerate(splitter.split(X, groups=labels)):
+        fold[test] = f
+    return fold, labels
+
+
 @dataclass(frozen=True)
 class Candidate:
     """One candidate model: ``name`` like ``rbf:cubic``, a family and a factory."""
@@ -65,6 +98,9 @@ class Candidate:
     #: Name of the polynomial candidate whose fit this one's trend is (its fold
     #: fits are passed as ``make(trend=...)`` instead of being refitted).
     trend: str | None = None
+    #: Candidates this one is the equal-weight mean of (``MeanSurface``): its
+    #: held-out predictions are the mean of theirs, its full fit theirs.
+    members: tuple = ()
 
 
 @dataclass
@@ -76,11 +112,15 @@ class Choice:
     family: str
     reason: str
     scores: dict = field(default_factory=dict)
+    gate: dict = field(default_factory=dict)  # sweep_qa.gate record of the chosen fit
 
 
-def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None = None):
+def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None = None,
+               group_columns: Sequence[int] = ()):
     """The candidates that apply to these points, and why the others do not.
 
+    ``group_columns`` are the inputs that define a design (``groups`` of the
+    sweep); with exactly one other input the varying-coefficient surfaces apply.
     Returns ``(list of Candidate, dict name -> reason not applicable)``.
     """
     n, d = X.shape
@@ -119,7 +159,8 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
                                  lambda g=degree, trend=None: TrendRBFSurface(g, TREND_KERNEL, lo, hi,
                                                                               max_exp, trend),
                                  True, trend=f"polynomial:{degree}"))
-    # Family order on ties: spline, rbf, polynomial.
+    _smoothing_candidates(X, grid, group_columns, out, skipped)
+    # Family order on ties: spline, rbf, polynomial, varying, gp.
     rank = {f: i for i, f in enumerate(FAMILIES)}
     out.sort(key=lambda c: rank[c.family])
     if family is not None:
@@ -127,15 +168,46 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
     return out, skipped
 
 
+def _smoothing_candidates(X, grid, group_columns, out, skipped) -> None:
+    """Append the GP and varying-coefficient candidates that apply, or say why not."""
+    n, d = X.shape
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    if n <= GP_MAX_POINTS:
+        out.append(Candidate("gp:matern52", "gp", lambda: GPSurface(lo, hi - lo), False))
+    else:
+        skipped["gp:matern52"] = f"more than {GP_MAX_POINTS} points"
+    within = [i for i in range(d) if i not in set(group_columns)]
+    why = None
+    if not group_columns:
+        why = "the sweep names no groups"
+    elif len(within) != 1:
+        why = f"needs exactly one input outside the groups ({len(within)} here)"
+    elif grid.axes[within[0]].size < 4:
+        why = "needs at least 4 stations of the input outside the groups"
+    for degree in VARYING_DEGREES:
+        if why is not None:
+            skipped[f"varying:{degree}"] = why
+            continue
+        stations = grid.axes[within[0]]
+        out.append(Candidate(f"varying:{degree}", "varying",
+                             lambda g=degree: VaryingCoefficientSurface(within[0], g, lo, hi, stations), False))
+        if n <= GP_MAX_POINTS:
+            members = (f"varying:{degree}", "gp:matern52")
+            out.append(Candidate(f"mean:{members[0]}+{members[1]}", "mean", None, False, members=members))
+
+
 def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np.ndarray,
-                   fold_fits: dict | None = None) -> np.ndarray:
+                   fold_fits: dict | None = None, with_std: bool = False):
     """Held-out predictions of ``candidate`` for every point, shape ``(n, m)``.
 
     ``fold_fits``, when given, maps ``(candidate name, fold)`` to the
     estimator fitted without that fold; polynomial fits are stored there and a
     trend candidate (``candidate.trend``) reuses them instead of refitting.
+    With ``with_std`` (estimators with ``predict_std`` only) also the held-out
+    prediction standard deviations: ``(pred, std)``.
     """
     pred = np.empty_like(Y)
+    std = np.empty_like(Y) if with_std else None
     for f in range(int(folds.max()) + 1):
         test = folds == f
         shared = None if fold_fits is None or candidate.trend is None else \
@@ -144,7 +216,9 @@ def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np
         if fold_fits is not None and candidate.family == "polynomial":
             fold_fits[(candidate.name, f)] = est
         pred[test] = est.predict(X[test])
-    return pred
+        if with_std:
+            std[test] = est.predict_std(X[test])
+    return (pred, std) if with_std else pred
 
 
 def choose(output: str, scores: Mapping[str, dict], order: Sequence[Candidate], n_folds: int,

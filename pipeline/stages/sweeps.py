@@ -62,14 +62,20 @@ from ..pack.models import surface as surface_reader
 from .sweep_estimators import (POLYNOMIAL_DEGREES, RBF_KERNELS, SPLINE_MAX_DEGREE, TREND_KERNEL,  # noqa: F401
                                Grid, PolynomialSurface, RBFSurface, TensorSplineSurface, TrendRBFSurface)
 from .sweep_moments import MOMENT_CONVENTION, _unit, transfer_moments  # noqa: F401
-from .sweep_selection import (DEFAULT_FOLDS, EXACT_RTOL, FAMILIES, REGRESSION_MARGIN,  # noqa: F401
-                              REGRESSION_MIN_GAIN, Candidate, Choice, candidates, choose,
-                              cross_validate, fold_assignment)
+from . import sweep_qa
+from .sweep_smoothers import MeanSurface
+from .sweep_selection import (DEFAULT_FOLDS, EXACT_RTOL, FAMILIES, GATE_SPAN_FACTOR,  # noqa: F401
+                              SMOOTHING_FAMILIES,
+                              REGRESSION_MARGIN, REGRESSION_MIN_GAIN, Candidate, Choice, candidates,
+                              choose, cross_validate, fold_assignment, group_folds)
 
 #: Relative tolerance under which repeated input points count as the same run.
 DUPLICATE_RTOL = 1e-12
 #: Reader self-check: numpy evaluation vs the fitted SciPy/scikit-learn model.
 READER_RTOL = 1e-10
+#: ... for GPs: on nearly noise-free data the kernel matrix is ill-conditioned
+#: and the weights large, so sums of ~1e3 terms cancel (measured 3e-10).
+READER_RTOL_GP = 1e-8
 
 
 # --------------------------------------------------------------------------- #
@@ -136,7 +142,16 @@ def _merge_duplicates(X, Y, lines, table, outputs):
     return X[keep], Y[keep], lines[keep], merged
 
 
-def _validity(X: np.ndarray, grid: Grid, names: Sequence[str], model: str) -> numerics.Validity:
+def _validity(X: np.ndarray, grid: Grid, names: Sequence[str], model: str,
+              grouped: bool = False) -> numerics.Validity:
+    """The data's box, cut to their convex hull for partial grids and scattered points.
+
+    Rows grouped by design (``groups``) keep the box: the designs of a series
+    are a thin set in their parameter space (18 hulls in 5-D), whose hull a
+    new design of the same series falls outside, so the box of the
+    parameters times the range of the within-design inputs is the region,
+    and the gate (``sweep_qa.gate``) guards its interior.
+    """
     box = numerics.Validity(tuple(names), X.min(axis=0), X.max(axis=0))
     n, d = X.shape
     s = box.scale(X)
@@ -146,8 +161,8 @@ def _validity(X: np.ndarray, grid: Grid, names: Sequence[str], model: str) -> nu
         raise errors.FitError(model, f"the inputs {list(names)} do not vary independently: the "
                               f"points lie on a hyperplane of the input space (e.g. one input is a "
                               f"fixed combination of the others)")
-    if grid.kind == "full" or d == 1:
-        return box  # the hull is the box
+    if grid.kind == "full" or d == 1 or grouped:
+        return box  # the hull is the box, or the box is the region (grouped designs)
     try:
         hull = ConvexHull(s)
     except QhullError as exc:  # pragma: no cover - the SVD test catches flat sets first
@@ -205,6 +220,138 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
         return _fit_sweep(table, config, seed, folds)
 
 
+def _cv_plan(X: np.ndarray, config: records.SweepConfig, inputs: Sequence[str], folds: int, seed: int,
+             model: str):
+    """Folds the candidates are scored on, and what they mean (for the documents).
+
+    ``groups`` in the sweep: leave one design out (``sweep_selection.group_folds``);
+    ``independent = true``: row-wise k-fold. One of the two must be said:
+    random row folds put a design's other points into training and measure
+    interpolation along it, not prediction for a new design.
+    """
+    unknown = [g for g in config.groups if g not in inputs]
+    if unknown:
+        raise errors.FitError(model, f"groups {unknown} are not inputs of the sweep ({list(inputs)})")
+    if config.groups and config.independent:
+        raise errors.FitError(model, "a sweep is either grouped by design (groups) or of independent "
+                              "points (independent = true), not both")
+    if config.groups:
+        cols = [inputs.index(g) for g in config.groups]
+        fold, labels = group_folds(X, cols)
+        if int(labels.max()) + 1 < 3:
+            raise errors.FitError(model, f"groups {list(config.groups)} define {int(labels.max()) + 1} "
+                                  f"design(s); leave-one-design-out needs at least 3")
+        return fold, labels, cols, {"kind": "leave-one-group-out" if fold.max() == labels.max() else
+                                    "group-k-fold", "groups": list(config.groups),
+                                    "designs": int(labels.max()) + 1}
+    if not config.independent:
+        raise errors.FitError(model, "say how the points relate: 'groups = [...]' naming the inputs that "
+                              "define one design or run (cross-validation leaves one out), or "
+                              "'independent = true' for independent points (row-wise folds)")
+    k = int(min(folds, X.shape[0]))
+    return fold_assignment(X, k, seed), None, [], {"kind": "k-fold", "independent": True}
+
+
+def _score(cands, X, Y, fold, outputs, heldout: dict) -> dict:
+    """Every candidate's held-out RMSE, largest error and RMSE over the spread, per output.
+
+    ``heldout`` receives, per smoothing candidate, its held-out predictions and
+    standard deviations (the band's coverage on held-out designs goes to QA).
+    """
+    scores = {o: {} for o in outputs}
+    fold_fits: dict = {}
+    # Polynomials first, so that the trend candidates reuse their fold fits;
+    # means last, from their members' held-out predictions.
+    for c in sorted(cands, key=lambda c: (c.family == "mean", c.family != "polynomial")):
+        try:
+            with np.errstate(all="ignore"):
+                if c.members:
+                    if not all(m in heldout for m in c.members):
+                        raise ValueError(f"a member of {c.name} could not be cross-validated")
+                    heldout[c.name] = tuple(sum(heldout[m][i] for m in c.members) / len(c.members)
+                                            for i in (0, 1))
+                    pred = heldout[c.name][0]
+                elif c.family in SMOOTHING_FAMILIES:
+                    heldout[c.name] = cross_validate(c, X, Y, fold, fold_fits, with_std=True)
+                    pred = heldout[c.name][0]
+                else:
+                    pred = cross_validate(c, X, Y, fold, fold_fits)
+            err = pred - Y
+            ok = np.all(np.isfinite(err), axis=0)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            for o in outputs:
+                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": str(exc)}
+            continue
+        for j, o in enumerate(outputs):
+            if not ok[j]:
+                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": "non-finite predictions"}
+                continue
+            rmse = float(np.sqrt(np.mean(err[:, j] ** 2)))
+            sd = float(Y[:, j].std())
+            scores[o][c.name] = {"family": c.family, "cv_rmse": rmse,
+                                 "cv_max_abs": float(np.abs(err[:, j]).max()),
+                                 "cv_nrmse": rmse / sd if sd > 0 else 0.0}
+    return scores
+
+
+class _Fits:
+    """Full-data fits of candidates, cached per (candidate, output columns)."""
+
+    def __init__(self, cands, X, Y):
+        self.cands, self.X, self.Y, self.cache = cands, X, Y, {}
+
+    def __call__(self, name, cols):
+        key = (name, tuple(cols))
+        if key not in self.cache:
+            cand = next(c for c in self.cands if c.name == name)
+            if cand.members:  # the members' own full fits, no refit
+                self.cache[key] = MeanSurface([self(m, cols) for m in cand.members])
+            else:
+                self.cache[key] = cand.make().fit(self.X, self.Y[:, list(cols)])
+        return self.cache[key]
+
+    def exact_of(self, j):
+        def check(name):
+            res = np.abs(self(name, [j]).predict(self.X)[:, 0] - self.Y[:, j])
+            return bool(res.max() <= EXACT_RTOL * max(np.abs(self.Y[:, j]).max(), 1e-300))
+        return check
+
+
+def _choose_gated(o, j, scores, cands, n_folds, forced, fits, sample, Y, model):
+    """The choice for output ``o`` whose full fit passes the gate; failed ones are recorded."""
+    order = list(cands)
+    while True:
+        try:
+            ch = choose(o, scores, order, n_folds, forced, fits.exact_of(j), float(Y[:, j].std()))
+        except ValueError:
+            fails = "; ".join(f"{c}: {s.get('failed') or s.get('gate', {}).get('finding')}"
+                              for c, s in scores.items())
+            raise errors.FitError(model, f"no response surface could be fitted to {o} ({fails})") from None
+        with np.errstate(all="ignore"):
+            record = sweep_qa.gate(fits(ch.candidate, [j]).predict(sample)[:, 0], Y[:, j])
+        if record["passed"]:
+            ch.gate = record
+            return ch
+        record["finding"] = (f"predictions {record['prediction_range']} on {record['points']} points of the "
+                             f"validity region leave the data's range {record['data_range']} by more than "
+                             f"{GATE_SPAN_FACTOR:g} spans: a failed fit")
+        scores[ch.candidate]["gate"] = record
+        order = [c for c in order if c.name != ch.candidate]
+
+
+def _std_docs(choices, fits, outputs) -> dict:
+    """Per output: the chosen model's std form, or its held-out RMSE for interpolants."""
+    std = {}
+    for j, ch in enumerate(choices):
+        est = fits(ch.candidate, [j])
+        if hasattr(est, "to_std"):
+            std.update(est.to_std([outputs[j]]))
+        else:
+            std[outputs[j]] = {"form": "constant", "value": float(ch.scores[ch.candidate]["cv_rmse"]),
+                               "source": "held-out RMSE of the surface's cross-validation"}
+    return std
+
+
 def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, folds: int) -> records.StageOutput:
     model = f"surface/{config.name}"
     inputs, outputs = tuple(config.inputs), tuple(config.outputs)
@@ -221,76 +368,53 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
     Y = np.column_stack([moved[o] for o in outputs])
     moment_record["reference_area_m2"] = config.reference_area_m2
     grid = Grid.of(X)
-    validity = _validity(X, grid, inputs, model)
-
-    k = int(min(folds, n))
-    fold = fold_assignment(X, k, seed)
-    cands, skipped = candidates(X, grid, fold, config.model)
+    fold, labels, group_cols, cv_record = _cv_plan(X, config, inputs, folds, seed, model)
+    validity = _validity(X, grid, inputs, model, grouped=bool(group_cols))
+    k = int(fold.max()) + 1
+    cands, skipped = candidates(X, grid, fold, config.model, group_cols)
     if not cands:
         why = "; ".join(f"{c}: {r}" for c, r in skipped.items() if c.split(":")[0] == config.model)
         raise errors.FitError(model, f"model = '{config.model}' cannot be fitted to this sweep ({why})")
-
-    scores = {o: {} for o in outputs}
-    fold_fits: dict = {}
-    # Polynomials first, so that the trend candidates reuse their fold fits.
-    for c in sorted(cands, key=lambda c: c.family != "polynomial"):
-        try:
-            with np.errstate(all="ignore"):
-                pred = cross_validate(c, X, Y, fold, fold_fits)
-            err = pred - Y
-            ok = np.all(np.isfinite(err), axis=0)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            for o in outputs:
-                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": str(exc)}
-            continue
-        for j, o in enumerate(outputs):
-            if not ok[j]:
-                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": "non-finite predictions"}
-                continue
-            rmse = float(np.sqrt(np.mean(err[:, j] ** 2)))
-            sd = float(Y[:, j].std())
-            scores[o][c.name] = {"family": c.family, "cv_rmse": rmse,
-                                 "cv_max_abs": float(np.abs(err[:, j]).max()),
-                                 "cv_nrmse": rmse / sd if sd > 0 else 0.0}
-
-    full_fits = {}
-
-    def fitted(name, cols):
-        key = (name, tuple(cols))
-        if key not in full_fits:
-            cand = next(c for c in cands if c.name == name)
-            full_fits[key] = cand.make().fit(X, Y[:, cols])
-        return full_fits[key]
-
-    def exact_of(j):
-        def check(name):
-            est = fitted(name, [j])
-            res = np.abs(est.predict(X)[:, 0] - Y[:, j])
-            return bool(res.max() <= EXACT_RTOL * max(np.abs(Y[:, j]).max(), 1e-300))
-        return check
-
+    heldout: dict = {}
+    scores = _score(cands, X, Y, fold, outputs, heldout)
+    fits, sample = _Fits(cands, X, Y), sweep_qa.gate_points(validity, seed=seed)
     choices = []
     for j, o in enumerate(outputs):
-        try:
-            ch = choose(o, scores[o], cands, k, config.model, exact_of(j), float(Y[:, j].std()))
-        except ValueError:
-            fails = "; ".join(f"{c}: {s.get('failed')}" for c, s in scores[o].items())
-            raise errors.FitError(model, f"no response surface could be fitted to {o} ({fails})") from None
+        ch = _choose_gated(o, j, scores[o], cands, k, config.model, fits, sample, Y, model)
         ch.scores = scores[o]
         choices.append(ch)
+    doc, fitted_values = _document(config, table, inputs, outputs, validity, moment_record, choices,
+                                   cands, fits, k, seed, cv_record)
+    reader_diff, residual = _reader_check(doc, X, Y, fitted_values, choices, fits, model)
+    qa = _qa_document(model, table, n_rows, n, merged, grid, moment_record, k, seed, skipped, choices,
+                      residual, reader_diff, Y, lines, cv_record)
+    if group_cols:
+        qa["grouped"] = _grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table,
+                                    inputs, outputs, seed, heldout)
+    notes = [f"{model}: {ch.output} -> {ch.candidate}" for ch in choices]
+    if merged:
+        notes.append(f"{model}: {len(merged)} identical repeated run(s) merged")
+    if moment_record["transferred"]:
+        notes.append(f"{model}: moments {moment_record['transferred']} moved from "
+                     f"{moment_record['source_point_m']} to {moment_record['about_m']} m")
+    for finding in qa.get("grouped", {}).get("identical_designs", []):
+        notes.append(f"{model}: {finding['finding']}")
+    return records.StageOutput(models={model: doc}, qa={model: qa}, notes=tuple(notes))
 
+
+def _document(config, table, inputs, outputs, validity, moment_record, choices, cands, fits, k, seed,
+              cv_record):
     # Final fits: outputs that chose the same candidate share one part (one
     # knot set, one RBF system, one polynomial term table).
     groups: dict[str, list[int]] = {}
     for j, ch in enumerate(choices):
         groups.setdefault(ch.candidate, []).append(j)
-    parts, fitted_values = [], np.empty_like(Y)
+    parts, fitted_values = [], np.empty_like(fits.Y)
     for name in [c.name for c in cands if c.name in groups]:
         cols = groups[name]
-        est = fitted(name, cols)
+        est = fits(name, cols)
         parts.extend(est.to_parts([outputs[j] for j in cols]))
-        fitted_values[:, cols] = est.predict(X)
-
+        fitted_values[:, cols] = est.predict(fits.X)
     doc = {
         "kind": "surface",
         "form_version": surface_reader.FORM_VERSION,
@@ -302,41 +426,86 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
         "validity": validity.to_dict(),
         "moments": moment_record,
         "parts": parts,
+        "std": _std_docs(choices, fits, outputs),
         "fit": {"folds": k, "seed": int(seed), "forced_family": config.model,
+                "cross_validation": cv_record,
                 "selection": {ch.output: ch.candidate for ch in choices},
                 "regression_margin": REGRESSION_MARGIN, "regression_min_gain": REGRESSION_MIN_GAIN,
-                "spline_max_degree": SPLINE_MAX_DEGREE,
+                "spline_max_degree": SPLINE_MAX_DEGREE, "gate_span_factor": GATE_SPAN_FACTOR,
                 "rbf_kernels": list(RBF_KERNELS), "polynomial_degrees": list(POLYNOMIAL_DEGREES)},
     }
+    return doc, fitted_values
 
-    # The reader must give what the fitted SciPy / scikit-learn models give.
+
+def _reader_check(doc, X, Y, fitted_values, choices, fits, model):
+    """The numpy reader must give what the fitted SciPy / scikit-learn models give, std included."""
     reader = surface_reader.ResponseSurface.from_dict(doc)
     read = reader.evaluate(X)
     scale = np.maximum(np.abs(Y).max(axis=0), 1e-300)
     reader_diff = np.abs(read - fitted_values).max(axis=0)
-    if np.any(reader_diff > READER_RTOL * np.maximum(np.abs(fitted_values).max(axis=0), scale)):
+    rtol = np.array([READER_RTOL_GP if ch.family in ("gp", "mean") else READER_RTOL for ch in choices])
+    if np.any(reader_diff > rtol * np.maximum(np.abs(fitted_values).max(axis=0), scale)):
         raise RuntimeError(f"{model}: numpy reader disagrees with the fitted model by {reader_diff.max():g}")
-    residual = read - Y
+    std = reader.predict_std(X)
+    for j, ch in enumerate(choices):
+        est = fits(ch.candidate, [j])
+        if hasattr(est, "predict_std"):
+            # Compared as variances on the output's variance: a GP's variance
+            # a + noise - |L^-1 k|^2 cancels where the noise is tiny, so the std
+            # itself differs by ~sqrt(rounding) there.
+            want = est.predict_std(X)[:, 0]
+            diff = np.abs(std[:, j] ** 2 - want ** 2).max()
+            if diff > 1e-8 * max(float(Y[:, j].var()), float(want.max()) ** 2):
+                raise RuntimeError(f"{model}: numpy reader's variance of {ch.output} disagrees with the "
+                                   f"fit by {diff:g}")
+    return reader_diff, read - Y
 
-    qa = {
+
+def _qa_document(model, table, n_rows, n, merged, grid, moment_record, k, seed, skipped, choices,
+                 residual, reader_diff, Y, lines, cv_record):
+    scale = np.maximum(np.abs(Y).max(axis=0), 1e-300)
+    return {
         "model": model, "file": table.path, "rows": int(n_rows), "points": int(n),
         "merged_duplicates": merged, "grid": grid.to_dict(), "moments": moment_record,
         "cross_validation": {"folds": k, "seed": int(seed), "metric": "RMSE of held-out predictions",
-                             "not_applicable": skipped},
+                             "not_applicable": skipped, **cv_record},
         "outputs": {ch.output: {
             "chosen": ch.candidate, "family": ch.family, "reason": ch.reason,
-            "candidates": ch.scores,
+            "candidates": ch.scores, "gate": ch.gate,
             "max_abs_residual": float(np.abs(residual[:, j]).max()),
             "max_rel_residual": float(np.abs(residual[:, j]).max() / scale[j]),
             "reader_max_abs_diff": float(reader_diff[j]),
         } for j, ch in enumerate(choices)},
         "residuals": {"lines": lines.tolist(),
-                      **{o: residual[:, j].tolist() for j, o in enumerate(outputs)}},
+                      **{ch.output: residual[:, j].tolist() for j, ch in enumerate(choices)}},
     }
-    notes = [f"{model}: {ch.output} -> {ch.candidate}" for ch in choices]
-    if merged:
-        notes.append(f"{model}: {len(merged)} identical repeated run(s) merged")
-    if moment_record["transferred"]:
-        notes.append(f"{model}: moments {moment_record['transferred']} moved from "
-                     f"{moment_record['source_point_m']} to {moment_record['about_m']} m")
-    return records.StageOutput(models={model: doc}, qa={model: qa}, notes=tuple(notes))
+
+
+def _grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table, inputs, outputs, seed,
+                heldout):
+    """Row-wise CV of the chosen surfaces beside the grouped one, baselines, identical designs."""
+    rowwise = fold_assignment(X, DEFAULT_FOLDS, seed)
+    by_name = {c.name: c for c in cands}
+    row_rmse = {}
+    for j, ch in enumerate(choices):
+        c = by_name[ch.candidate]
+        members = [by_name[m] for m in c.members] or [c]
+        pred = sum(cross_validate(m, X, Y[:, [j]], rowwise) for m in members) / len(members)
+        row_rmse[ch.output] = {"chosen": ch.candidate,
+                               "grouped_cv_rmse": ch.scores[ch.candidate]["cv_rmse"],
+                               "rowwise_cv_rmse": float(np.sqrt(np.mean((pred[:, 0] - Y[:, j]) ** 2)))}
+        if ch.candidate in heldout:
+            p, s = heldout[ch.candidate][0][:, j], heldout[ch.candidate][1][:, j]
+            inside = np.abs(Y[:, j] - p) <= 1.959964 * s
+            row_rmse[ch.output].update({"heldout_prediction": p.tolist(), "heldout_std": s.tolist(),
+                                        "heldout_coverage_95": float(inside.mean())})
+    frame = table.frame
+    order = np.argsort(np.asarray(table.lines))  # table rows by line, to map lines to case ids
+    case_ids = None
+    if "case_id" in frame.columns:
+        by_line = dict(zip(np.asarray(table.lines)[order], frame["case_id"].to_numpy()[order]))
+        case_ids = [by_line[int(line)] for line in lines]
+    return {"rowwise_folds": DEFAULT_FOLDS, "errors": row_rmse,
+            "baselines": sweep_qa.baselines(X, Y, fold, outputs),
+            "identical_designs": sweep_qa.identical_groups(X, Y, labels, lines, case_ids,
+                                                           [inputs[c] for c in group_cols], group_cols)}

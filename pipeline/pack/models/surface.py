@@ -39,6 +39,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .. import numerics
+from . import surface_smooth
 
 #: Version of the ``surface`` document layout this reader understands.
 FORM_VERSION = 1
@@ -224,6 +225,7 @@ class _PolynomialPart:
 
 
 _PARTS = {cls.form: cls for cls in (_SplinePart, _RBFPart, _PolynomialPart)}
+_PARTS.update(surface_smooth.PARTS)  # gp, varying
 
 # What two RBF parts must share to be evaluated as one (the distances are the cost).
 _RBF_SHARED = ("kernel", "epsilon", "input_offset", "input_scale", "centers", "tail_exponents",
@@ -240,7 +242,7 @@ def _merge_rbf_parts(parts: Sequence[Mapping]) -> list:
     """
     out = []
     for pdoc in parts:
-        if pdoc.get("form") == "rbf":
+        if pdoc.get("form") == "rbf" and "weight" not in pdoc:
             for i, prev in enumerate(out):
                 if prev.get("form") == "rbf" and all(prev[k] == pdoc[k] for k in _RBF_SHARED):
                     out[i] = dict(prev, outputs=list(prev["outputs"]) + list(pdoc["outputs"]),
@@ -285,8 +287,11 @@ class ResponseSurface:
     kind = "surface"
 
     def __init__(self, name: str, inputs: Sequence[str], outputs: Sequence[str], units: Mapping,
-                 validity: numerics.Validity, parts: Sequence, moments: Mapping | None = None):
+                 validity: numerics.Validity, parts: Sequence, moments: Mapping | None = None,
+                 std: Mapping | None = None):
         self.name = str(name)
+        #: Output -> callable ``points (n, d) -> (n,)``: prediction standard deviation.
+        self._std = dict(std or {})
         self.inputs = tuple(inputs)
         self.outputs = tuple(outputs)
         self.units = dict(units)
@@ -330,9 +335,15 @@ class ResponseSurface:
             if form not in _PARTS:
                 raise ValueError(f"surface/{doc['name']}: unknown part form {form!r}")
             idx = np.array([outputs.index(o) for o in pdoc["outputs"]], dtype=np.int64)
-            parts.append((_PARTS[form](pdoc, len(inputs)), idx))
+            part = _PARTS[form](pdoc, len(inputs))
+            part.weight = float(pdoc.get("weight", 1.0))  # members of a mean carry 1 / members
+            parts.append((part, idx))
+        std = {o: surface_smooth.std_evaluator(sdoc, len(inputs)) for o, sdoc in doc.get("std", {}).items()}
+        unknown = sorted(set(std) - set(outputs))
+        if unknown:
+            raise ValueError(f"surface/{doc['name']}: std of undeclared outputs {unknown}")
         return cls(doc["name"], inputs, outputs, doc.get("units", {}), validity, parts,
-                   doc.get("moments"))
+                   doc.get("moments"), std)
 
     # ----------------------------------------------------------- evaluation
     def evaluate(self, points: np.ndarray, gradient: bool = False):
@@ -349,9 +360,10 @@ class ResponseSurface:
         jac = np.zeros((n, len(self.outputs), len(self.inputs))) if gradient else None
         for part, idx in self._parts:
             v, g = part.evaluate(points, gradient)
-            values[:, idx] += v
+            w = getattr(part, "weight", 1.0)
+            values[:, idx] += v if w == 1.0 else w * v
             if gradient:
-                jac[:, idx, :] += g
+                jac[:, idx, :] += g if w == 1.0 else w * g
         return (values, jac) if gradient else values
 
     def _points(self, inputs: Mapping, extrapolate: bool):
@@ -365,13 +377,16 @@ class ResponseSurface:
         mask = self.validity.check(points, extrapolate, f"surface/{self.name}")
         return points, shape, mask
 
-    def predict(self, *, extrapolate: bool = False, **inputs) -> numerics.Evaluation:
+    def predict(self, *, extrapolate: bool = False, with_std: bool = False, **inputs) -> numerics.Evaluation:
         """Every declared output at the given inputs.
 
         Parameters
         ----------
         extrapolate : bool, default False
             Evaluate points outside the validity range instead of raising.
+        with_std : bool, default False
+            Also return ``<output>_std``, the standard deviation of a new
+            observation at the inputs (docs/pack-format.md, surface ``std``).
         **inputs : array_like
             One keyword per declared input, in its unit (``awa_deg=12.0`` ...);
             broadcast together.
@@ -391,8 +406,20 @@ class ResponseSurface:
         """
         points, shape, mask = self._points(inputs, extrapolate)
         values = self.evaluate(points)
-        return numerics.Evaluation({o: values[:, j].reshape(shape) for j, o in enumerate(self.outputs)},
-                                   mask.reshape(shape))
+        out = {o: values[:, j].reshape(shape) for j, o in enumerate(self.outputs)}
+        if with_std:
+            missing = [o for o in self.outputs if o not in self._std]
+            if missing:
+                raise ValueError(f"surface/{self.name}: the pack stores no prediction std for {missing} "
+                                 f"(built by an older coefpack)")
+            out.update({f"{o}_std": self._std[o](points).reshape(shape) for o in self.outputs})
+        return numerics.Evaluation(out, mask.reshape(shape))
+
+    def predict_std(self, points: np.ndarray) -> np.ndarray:
+        """Raw prediction standard deviations at ``points`` ``(n, n_inputs)``, shape ``(n, n_outputs)``,
+        without the validity check (the stage's self-check uses it)."""
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        return np.column_stack([self._std[o](points) for o in self.outputs])
 
     def gradient(self, *, extrapolate: bool = False, **inputs) -> numerics.Evaluation:
         """Partial derivatives of every output with respect to every input.

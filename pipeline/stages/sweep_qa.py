@@ -1,0 +1,119 @@
+"""Quality checks of a sweep's surfaces beyond the candidates' CV (docs/sweeps.md).
+
+* :func:`gate` -- a surface whose predictions leave the data's output range
+  by orders of magnitude on a dense sample of its validity region is a failed
+  fit (seen on a hull series: 76,000 where the data lie in 0-62).
+* :func:`baselines` -- plain models run on the same folds, so the report
+  shows what the chosen surface gains over them: scikit-learn
+  ``GradientBoostingRegressor`` and ``GaussianProcessRegressor`` (RBF + white
+  noise) on the raw columns.
+* :func:`identical_groups` -- designs whose output columns are identical
+  point for point: a data-quality finding (two different hulls cannot give
+  the same resistance to two decimals at 14 speeds), listed, not refused.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Sequence
+
+import numpy as np
+
+from ..pack import numerics
+from .sweep_selection import GATE_SAMPLES, GATE_SPAN_FACTOR
+
+
+def gate_points(validity: numerics.Validity, *, seed: int = 0) -> np.ndarray:
+    """A dense, seeded uniform sample of the validity region (box, cut by the hull if any)."""
+    rng = np.random.default_rng(seed)
+    pts = validity.lower + rng.random((GATE_SAMPLES, validity.lower.size)) * (validity.upper - validity.lower)
+    return pts[~validity.outside(pts)]
+
+
+def gate(predictions: np.ndarray, y: np.ndarray) -> dict:
+    """Whether ``predictions`` on the gate sample stay within the widened data range of ``y``.
+
+    The allowed range is ``[min - f span, max + f span]`` with ``f =``
+    :data:`GATE_SPAN_FACTOR` and ``span = max - min`` of the data.
+    """
+    lo, hi = float(y.min()), float(y.max())
+    span = max(hi - lo, 1e-300)
+    low, high = lo - GATE_SPAN_FACTOR * span, hi + GATE_SPAN_FACTOR * span
+    finite = bool(np.all(np.isfinite(predictions)))
+    p_lo = float(np.min(predictions)) if finite else float("nan")
+    p_hi = float(np.max(predictions)) if finite else float("nan")
+    passed = finite and p_lo >= low and p_hi <= high
+    return {"passed": passed, "points": int(predictions.size), "prediction_range": [p_lo, p_hi],
+            "data_range": [lo, hi], "allowed_range": [low, high]}
+
+
+def _gradient_boosting(n_inputs: int):
+    from sklearn.ensemble import GradientBoostingRegressor
+    return GradientBoostingRegressor(random_state=0)
+
+
+def _gp_raw(n_inputs: int):
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+    return GaussianProcessRegressor(ConstantKernel() * RBF(np.ones(n_inputs)) + WhiteKernel(),
+                                    normalize_y=True, random_state=0)
+
+
+#: name -> (description, factory of a single-output scikit-learn regressor)
+BASELINES = {
+    "gradient_boosting": ("scikit-learn GradientBoostingRegressor(random_state=0), raw columns",
+                          _gradient_boosting),
+    "gp_raw": ("scikit-learn GaussianProcessRegressor, ConstantKernel * RBF (one length scale per "
+               "input, default bounds) + WhiteKernel, normalize_y, raw columns", _gp_raw),
+}
+
+
+def baselines(X: np.ndarray, Y: np.ndarray, folds: np.ndarray, outputs: Sequence[str]) -> dict:
+    """Held-out RMSE and largest error of each baseline on ``folds``, per output."""
+    from sklearn.exceptions import ConvergenceWarning
+    out = {}
+    for name, (what, make) in BASELINES.items():
+        pred = np.empty_like(Y)
+        for f in range(int(folds.max()) + 1):
+            test = folds == f
+            for j in range(Y.shape[1]):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", ConvergenceWarning)
+                    pred[test, j] = make(X.shape[1]).fit(X[~test], Y[~test, j]).predict(X[test])
+        err = pred - Y
+        out[name] = {"model": what, **{o: {"cv_rmse": float(np.sqrt(np.mean(err[:, j] ** 2))),
+                                          "cv_max_abs": float(np.abs(err[:, j]).max())}
+                                       for j, o in enumerate(outputs)}}
+    return out
+
+
+def identical_groups(X: np.ndarray, Y: np.ndarray, labels: np.ndarray, lines: np.ndarray,
+                     case_ids: Sequence[str] | None, group_names: Sequence[str],
+                     group_columns: Sequence[int]) -> list:
+    """Designs with different inputs whose outputs are identical at every point of the design.
+
+    Rows of a design are compared in the order of their other inputs; designs
+    with different numbers of rows are never identical.
+    """
+    order = {}
+    for g in range(int(labels.max()) + 1):
+        rows = np.flatnonzero(labels == g)
+        rows = rows[np.lexsort(X[rows].T[::-1])]
+        order[g] = rows
+    found = []
+    keys = {}
+    for g, rows in order.items():
+        keys.setdefault((rows.size, Y[rows].tobytes()), []).append(g)
+    for same in keys.values():
+        if len(same) < 2:
+            continue
+        found.append({
+            "designs": [{name: float(X[order[g][0], c]) for name, c in zip(group_names, group_columns)}
+                        for g in same],
+            "lines": [[int(lines[r]) for r in order[g]] for g in same],
+            "case_ids": [[str(case_ids[r]) for r in order[g]] for g in same] if case_ids is not None else None,
+            "finding": (f"{len(same)} designs with different {list(group_names)} have identical outputs at "
+                        f"all {order[same[0]].size} points: likely one design's results copied to "
+                        f"another; kept and fitted as given"),
+        })
+    return found
