@@ -39,6 +39,18 @@ def _float(x) -> float:
     return float(x)
 
 
+def unit_box(X: np.ndarray, input_offset=None, input_scale=None) -> tuple[np.ndarray, np.ndarray]:
+    """``(offset, scale)`` mapping ``X`` to the unit box, ``u = (x - offset) / scale``.
+
+    Given values win (cross-validation passes the whole data set's box, so
+    every fold scales alike); an input that does not vary gets scale 1.
+    """
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    offset = lo if input_offset is None else np.asarray(input_offset, float)
+    scale = np.where(hi > lo, hi - lo, 1.0) if input_scale is None else np.asarray(input_scale, float)
+    return offset, scale
+
+
 @dataclass(frozen=True)
 class Grid:
     """The stations of each input and how much of their tensor grid the data fill.
@@ -206,10 +218,7 @@ class RBFSurface:
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "RBFSurface":
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
-        lo, hi = X.min(axis=0), X.max(axis=0)
-        self.offset_ = lo if self.input_offset is None else np.asarray(self.input_offset, float)
-        self.scale_ = np.where(hi > lo, hi - lo, 1.0) if self.input_scale is None \
-            else np.asarray(self.input_scale, float)
+        self.offset_, self.scale_ = unit_box(X, self.input_offset, self.input_scale)
         self.interpolator_ = RBFInterpolator((X - self.offset_) / self.scale_, Y,
                                              kernel=self.kernel, epsilon=self.epsilon)
         for attr in ("_coeffs", "_shift", "_scale", "powers", "y"):

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
 from ..pack import numerics
-from .sweep_estimators import _float
+from .sweep_estimators import _float, unit_box
 
 #: Largest sweep the GP is tried on: its fit is O(n^3) per optimizer step and
 #: its stored inverse Cholesky factor n^2 numbers (2,500 points: 50 MB).
@@ -83,10 +83,7 @@ class GPSurface:
         from sklearn.gaussian_process.kernels import ConstantKernel, Matern, WhiteKernel
 
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
-        lo, hi = X.min(axis=0), X.max(axis=0)
-        self.offset_ = lo if self.input_offset is None else np.asarray(self.input_offset, float)
-        self.scale_ = np.where(hi > lo, hi - lo, 1.0) if self.input_scale is None \
-            else np.asarray(self.input_scale, float)
+        self.offset_, self.scale_ = unit_box(X, self.input_offset, self.input_scale)
         U = (X - self.offset_) / self.scale_
         d = X.shape[1]
         self.models_ = []

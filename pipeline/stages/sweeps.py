@@ -389,8 +389,8 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
     qa = _qa_document(model, table, n_rows, n, merged, grid, moment_record, k, seed, skipped, choices,
                       residual, reader_diff, Y, lines, cv_record)
     if group_cols:
-        qa["grouped"] = _grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table,
-                                    inputs, outputs, seed, heldout)
+        qa["grouped"] = sweep_qa.grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table,
+                                            inputs, outputs, seed, heldout)
     notes = [f"{model}: {ch.output} -> {ch.candidate}" for ch in choices]
     if merged:
         notes.append(f"{model}: {len(merged)} identical repeated run(s) merged")
@@ -479,33 +479,3 @@ def _qa_document(model, table, n_rows, n, merged, grid, moment_record, k, seed, 
         "residuals": {"lines": lines.tolist(),
                       **{ch.output: residual[:, j].tolist() for j, ch in enumerate(choices)}},
     }
-
-
-def _grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table, inputs, outputs, seed,
-                heldout):
-    """Row-wise CV of the chosen surfaces beside the grouped one, baselines, identical designs."""
-    rowwise = fold_assignment(X, DEFAULT_FOLDS, seed)
-    by_name = {c.name: c for c in cands}
-    row_rmse = {}
-    for j, ch in enumerate(choices):
-        c = by_name[ch.candidate]
-        members = [by_name[m] for m in c.members] or [c]
-        pred = sum(cross_validate(m, X, Y[:, [j]], rowwise) for m in members) / len(members)
-        row_rmse[ch.output] = {"chosen": ch.candidate,
-                               "grouped_cv_rmse": ch.scores[ch.candidate]["cv_rmse"],
-                               "rowwise_cv_rmse": float(np.sqrt(np.mean((pred[:, 0] - Y[:, j]) ** 2)))}
-        if ch.candidate in heldout:
-            p, s = heldout[ch.candidate][0][:, j], heldout[ch.candidate][1][:, j]
-            inside = np.abs(Y[:, j] - p) <= 1.959964 * s
-            row_rmse[ch.output].update({"heldout_prediction": p.tolist(), "heldout_std": s.tolist(),
-                                        "heldout_coverage_95": float(inside.mean())})
-    frame = table.frame
-    order = np.argsort(np.asarray(table.lines))  # table rows by line, to map lines to case ids
-    case_ids = None
-    if "case_id" in frame.columns:
-        by_line = dict(zip(np.asarray(table.lines)[order], frame["case_id"].to_numpy()[order]))
-        case_ids = [by_line[int(line)] for line in lines]
-    return {"rowwise_folds": DEFAULT_FOLDS, "errors": row_rmse,
-            "baselines": sweep_qa.baselines(X, Y, fold, outputs),
-            "identical_designs": sweep_qa.identical_groups(X, Y, labels, lines, case_ids,
-                                                           [inputs[c] for c in group_cols], group_cols)}
