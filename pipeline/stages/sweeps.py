@@ -13,8 +13,10 @@ moment coefficients they produced. :func:`fit_sweep` turns it into one
 2. **Moments to the VPP origin** (:func:`transfer_moments`): the file's
    moments are about ``moment_point_m``, the pack reports them about
    ``vpp_origin_m``.
-3. **Candidates, scored by k-fold cross-validation** on one fold assignment
-   shared by all of them (:func:`fold_assignment`):
+3. **Candidates, scored by cross-validation** on one fold assignment shared
+   by all of them: leave one design out when the sweep names ``groups``
+   (:func:`group_folds`), row-wise k-fold when it says ``independent = true``
+   (:func:`fold_assignment`):
 
    * ``spline`` -- interpolating tensor-product splines on a full grid
      (:class:`TensorSplineSurface`; the seeds' "sequential splines"),
@@ -24,7 +26,10 @@ moment coefficients they produced. :func:`fit_sweep` turns it into one
      RBF interpolant of its residuals (:class:`TrendRBFSurface`): generalizes
      like the regression on smooth data and still reproduces every point,
    * ``polynomial:<degree>`` -- polynomial response surfaces with term
-     selection (:class:`PolynomialSurface`, scikit-learn) for noisy data.
+     selection (:class:`PolynomialSurface`, scikit-learn) for noisy data,
+   * ``gp:matern52``, ``varying:<degree>``, ``mean:varying:<degree>+gp:matern52``
+     -- smoothing surfaces with a noise model for measured data
+     (``sweep_smoothers``).
 
 4. **Choice per output** (:func:`choose`): the lowest CV RMSE, except that a
    regression which does not reproduce the points must beat the best
@@ -32,7 +37,11 @@ moment coefficients they produced. :func:`fit_sweep` turns it into one
    :data:`REGRESSION_MIN_GAIN` of the output's standard deviation, because
    the contract asks panel surfaces to reproduce their points. ``model`` in
    ``campaign.toml`` forces a family. Every candidate's CV error and the
-   reason for the choice go to the QA document.
+   reason for the choice go to the QA document. A chosen surface whose
+   predictions leave the data's range by orders of magnitude inside its
+   validity region fails the gate (``sweep_qa.gate``) and the next is chosen.
+5. **Prediction std** of every output (``std`` of the document): the
+   smoother's own, or the held-out RMSE for interpolants.
 
 The three estimators follow scikit-learn's conventions: hyper-parameters and
 what they need to know about the whole data set (grid stations, input box)
@@ -317,39 +326,64 @@ class _Fits:
         return check
 
 
-def _choose_gated(o, j, scores, cands, n_folds, forced, fits, sample, Y, model):
-    """The choice for output ``o`` whose full fit passes the gate; failed ones are recorded."""
-    order = list(cands)
+def _shared(choices) -> dict:
+    """Candidate name -> output columns that chose it (they share one final fit and part)."""
+    groups: dict[str, list[int]] = {}
+    for j, ch in enumerate(choices):
+        groups.setdefault(ch.candidate, []).append(j)
+    return groups
+
+
+def _choose_gated(outputs, scores, cands, n_folds, forced, fits, sample, Y, model) -> list:
+    """The choice per output whose final fit passes the gate; failed candidates are recorded and skipped.
+
+    The gate evaluates the shared final fits (the ones the pack stores), so
+    it costs one evaluation per chosen candidate, no extra fit.
+    """
+    excluded = {o: set() for o in outputs}
     while True:
-        try:
-            ch = choose(o, scores, order, n_folds, forced, fits.exact_of(j), float(Y[:, j].std()))
-        except ValueError:
-            fails = "; ".join(f"{c}: {s.get('failed') or s.get('gate', {}).get('finding')}"
-                              for c, s in scores.items())
-            raise errors.FitError(model, f"no response surface could be fitted to {o} ({fails})") from None
-        with np.errstate(all="ignore"):
-            record = sweep_qa.gate(fits(ch.candidate, [j]).predict(sample)[:, 0], Y[:, j])
-        if record["passed"]:
-            ch.gate = record
-            return ch
-        record["finding"] = (f"predictions {record['prediction_range']} on {record['points']} points of the "
-                             f"validity region leave the data's range {record['data_range']} by more than "
-                             f"{GATE_SPAN_FACTOR:g} spans: a failed fit")
-        scores[ch.candidate]["gate"] = record
-        order = [c for c in order if c.name != ch.candidate]
+        choices = []
+        for j, o in enumerate(outputs):
+            order = [c for c in cands if c.name not in excluded[o]]
+            try:
+                ch = choose(o, scores[o], order, n_folds, forced, fits.exact_of(j), float(Y[:, j].std()))
+            except ValueError:
+                fails = "; ".join(f"{c}: {r.get('failed') or r.get('gate', {}).get('finding')}"
+                                  for c, r in scores[o].items())
+                raise errors.FitError(model, f"no response surface could be fitted to {o} ({fails})") from None
+            ch.scores = scores[o]
+            choices.append(ch)
+        failed = False
+        for name, cols in _shared(choices).items():
+            with np.errstate(all="ignore"):
+                pred = fits(name, cols).predict(sample)
+            for i, j in enumerate(cols):
+                record = sweep_qa.gate(pred[:, i], Y[:, j])
+                if record["passed"]:
+                    choices[j].gate = record
+                    continue
+                record["finding"] = (f"predictions {record['prediction_range']} on {record['points']} points "
+                                     f"of the validity region leave the data's range {record['data_range']} "
+                                     f"by more than {GATE_SPAN_FACTOR:g} spans: a failed fit")
+                scores[outputs[j]][name]["gate"] = record
+                excluded[outputs[j]].add(name)
+                failed = True
+        if not failed:
+            return choices
 
 
 def _std_docs(choices, fits, outputs) -> dict:
     """Per output: the chosen model's std form, or its held-out RMSE for interpolants."""
     std = {}
-    for j, ch in enumerate(choices):
-        est = fits(ch.candidate, [j])
+    for name, cols in _shared(choices).items():
+        est = fits(name, cols)
         if hasattr(est, "to_std"):
-            std.update(est.to_std([outputs[j]]))
-        else:
-            std[outputs[j]] = {"form": "constant", "value": float(ch.scores[ch.candidate]["cv_rmse"]),
+            std.update(est.to_std([outputs[j] for j in cols]))
+            continue
+        for j in cols:
+            std[outputs[j]] = {"form": "constant", "value": float(choices[j].scores[name]["cv_rmse"]),
                                "source": "held-out RMSE of the surface's cross-validation"}
-    return std
+    return {o: std[o] for o in outputs}
 
 
 def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, folds: int) -> records.StageOutput:
@@ -378,11 +412,7 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
     heldout: dict = {}
     scores = _score(cands, X, Y, fold, outputs, heldout)
     fits, sample = _Fits(cands, X, Y), sweep_qa.gate_points(validity, seed=seed)
-    choices = []
-    for j, o in enumerate(outputs):
-        ch = _choose_gated(o, j, scores[o], cands, k, config.model, fits, sample, Y, model)
-        ch.scores = scores[o]
-        choices.append(ch)
+    choices = _choose_gated(outputs, scores, cands, k, config.model, fits, sample, Y, model)
     doc, fitted_values = _document(config, table, inputs, outputs, validity, moment_record, choices,
                                    cands, fits, k, seed, cv_record)
     reader_diff, residual = _reader_check(doc, X, Y, fitted_values, choices, fits, model)
@@ -406,9 +436,7 @@ def _document(config, table, inputs, outputs, validity, moment_record, choices, 
               cv_record):
     # Final fits: outputs that chose the same candidate share one part (one
     # knot set, one RBF system, one polynomial term table).
-    groups: dict[str, list[int]] = {}
-    for j, ch in enumerate(choices):
-        groups.setdefault(ch.candidate, []).append(j)
+    groups = _shared(choices)
     parts, fitted_values = [], np.empty_like(fits.Y)
     for name in [c.name for c in cands if c.name in groups]:
         cols = groups[name]
@@ -447,17 +475,19 @@ def _reader_check(doc, X, Y, fitted_values, choices, fits, model):
     if np.any(reader_diff > rtol * np.maximum(np.abs(fitted_values).max(axis=0), scale)):
         raise RuntimeError(f"{model}: numpy reader disagrees with the fitted model by {reader_diff.max():g}")
     std = reader.predict_std(X)
-    for j, ch in enumerate(choices):
-        est = fits(ch.candidate, [j])
-        if hasattr(est, "predict_std"):
-            # Compared as variances on the output's variance: a GP's variance
-            # a + noise - |L^-1 k|^2 cancels where the noise is tiny, so the std
-            # itself differs by ~sqrt(rounding) there.
-            want = est.predict_std(X)[:, 0]
-            diff = np.abs(std[:, j] ** 2 - want ** 2).max()
-            if diff > 1e-8 * max(float(Y[:, j].var()), float(want.max()) ** 2):
-                raise RuntimeError(f"{model}: numpy reader's variance of {ch.output} disagrees with the "
-                                   f"fit by {diff:g}")
+    for name, cols in _shared(choices).items():
+        est = fits(name, cols)
+        if not hasattr(est, "predict_std"):
+            continue
+        # Compared as variances on the output's variance: a GP's variance
+        # a + noise - |L^-1 k|^2 cancels where the noise is tiny, so the std
+        # itself differs by ~sqrt(rounding) there.
+        want = est.predict_std(X)
+        for i, j in enumerate(cols):
+            diff = np.abs(std[:, j] ** 2 - want[:, i] ** 2).max()
+            if diff > 1e-8 * max(float(Y[:, j].var()), float(want[:, i].max()) ** 2):
+                raise RuntimeError(f"{model}: numpy reader's variance of {choices[j].output} disagrees "
+                                   f"with the fit by {diff:g}")
     return reader_diff, read - Y
 
 
