@@ -168,3 +168,24 @@ def test_identical_designs_are_named():
     found = sweep_qa.identical_groups(X, y[:, None], labels, np.arange(28) + 2, ids, ["a", "b"], [0, 1])
     assert len(found) == 1
     assert [c[0] for c in found[0]["case_ids"]] == ["d1-0", "d2-0"]
+
+
+def test_interpolant_std_is_its_held_out_rmse():
+    """Noise-free independent points: an interpolant, whose std is the CV RMSE the QA document gives."""
+    X = designs(8, seed=13)
+    doc, qa = fit(X, truth(X), independent=True)
+    out = qa["outputs"]["y"]
+    assert doc["std"]["y"]["form"] == "constant"
+    assert doc["std"]["y"]["value"] == out["candidates"][out["chosen"]]["cv_rmse"]
+    surf = ResponseSurface.from_dict(doc)
+    ev = surf.predict(a=X[:3, 0], b=X[:3, 1], t=X[:3, 2], with_std=True)
+    assert np.all(ev["y_std"] == doc["std"]["y"]["value"])
+    assert qa["cross_validation"]["kind"] == "k-fold" and "grouped" not in qa
+
+
+def test_a_surface_failing_the_gate_is_never_a_pack(monkeypatch):
+    """With the allowed range shrunk inside the data, every candidate fails: FitError, no document."""
+    monkeypatch.setattr(sweep_qa, "GATE_SPAN_FACTOR", -0.4)
+    X = designs(6, seed=14)
+    with pytest.raises(FitError, match="a failed fit"):
+        fit(X, noisy(X, seed=15), groups=("a", "b"))
