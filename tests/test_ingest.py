@@ -106,7 +106,7 @@ def test_csv_errors_name_file_line_and_column(tmp_path, label, rel, text, line, 
 
 
 TOML_ERRORS = [
-    ("unknown top key", CAMPAIGN_TOML + "\n[extras]\nfoo = 1\n", "unknown key 'extras'", 44),
+    ("unknown top key", CAMPAIGN_TOML + "\n[extras]\nfoo = 1\n", "unknown key 'extras'", CAMPAIGN_TOML.count("\n") + 2),
     ("unknown nested key", CAMPAIGN_TOML.replace("model_scale = 5.6", "model_scale = 5.6\nmodel_scael = 5.6"),
      "unknown key 'model_scael' in [windtunnel]", 18),
     ("typo in boat", CAMPAIGN_TOML.replace("E_m = 2.5", "E_mm = 2.5"), "unknown key 'E_mm' in [boat]", 7),
