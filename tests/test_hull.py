@@ -10,7 +10,7 @@ from coefpack.pipeline import errors, records
 from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.pack.models.hull import HullModel
-from coefpack.pipeline.stages import hull
+from coefpack.pipeline.stages import hull, hull_fit, hull_qa
 from coefpack.synthetic import nacra17 as n17
 
 from conftest import DEMO
@@ -46,14 +46,22 @@ def dense(u_levels, v_levels, n_u=181, n_v=59):
                        np.linspace(v_levels[0], v_levels[-1], n_v), indexing="ij")
 
 
-def test_demo_reproduces_every_cfd_point(demo):
+def test_demo_smooths_the_cfd_noise_it_was_generated_with(demo):
+    # The demo's CFD carries 1 % multiplicative noise (truth/hull.json): the grouped CV picks a
+    # smoothing fit, whose noise estimate must land near 1 % and whose fitted values at the cases
+    # lie closer to the generator's truth than the noisy cases do.
     frame, out, model = demo
-    got = model.resistance_n(frame["u_mps"].to_numpy(), frame["buoyancy_m3"].to_numpy())
-    want = frame["resistance_n"].to_numpy()
-    assert np.max(np.abs(got / want - 1.0)) < 1e-9
-    assert out.models["hull"]["fit"]["max_rel_error"] < 1e-9
+    u, v = frame["u_mps"].to_numpy(), frame["buoyancy_m3"].to_numpy()
+    truth = n17.hull_resistance(u, v)
+    fitted = model.resistance_n(u, v)
+    data_err = np.sqrt(np.mean((frame["resistance_n"].to_numpy() / truth - 1) ** 2))
+    fit_err = np.sqrt(np.mean((fitted / truth - 1) ** 2))
+    assert fit_err < 0.95 * data_err     # an interpolant would give exactly data_err
+    fit = out.models["hull"]["fit"]
+    assert fit["method"] == "smoothing"
+    assert 0.6 * 0.01 < fit["noise_std_rel"] < 1.5 * 0.01
     qa = out.qa["hull"]["cases"]
-    assert np.allclose(qa["resistance_fit_n"], qa["resistance_n"], rtol=1e-9, atol=0)
+    assert np.allclose(qa["resistance_fit_n"], fitted, rtol=1e-12, atol=0)
 
 
 def test_demo_monotone_in_buoyancy_on_dense_grid(demo):
@@ -105,16 +113,19 @@ def test_qa_holds_points_and_surface_on_a_grid(demo):
     assert np.allclose(R, model.resistance_n(gu[:, None], gv[None, :]), rtol=1e-12)
     i, j = list(np.round(gu, 12)).index(6.0), list(np.round(gv, 12)).index(0.2)
     row = frame[(frame["u_mps"] == 6.0) & (frame["buoyancy_m3"] == 0.2)]["resistance_n"].item()
-    assert R[i, j] == pytest.approx(row, rel=1e-9)
-    # Leaving 3 m/s out, 2 and 4 m/s cannot predict the hump's rise: the check says so.
-    ref = {r["u_mps"]: r["max_rel_error"] for r in qa["speed_refinement"]["speeds"]}
-    assert set(ref) == set(DEMO_U[1:-1])
+    assert R[i, j] == pytest.approx(row, rel=0.03)   # within 3x the demo's 1 % CFD noise
+    # Leaving 3 m/s out, 2 and 4 m/s cannot predict the hump's rise: the grouped CV says so.
+    cv = qa["cross_validation"]
+    ref = {r["u_mps"]: r["max_rel_error"] for r in cv["leave_one_speed_out"]["levels"]}
+    assert set(ref) == set(DEMO_U)
     assert ref[3.0] > ref[7.0]
+    assert {r["buoyancy_m3"] for r in cv["leave_one_load_out"]["levels"]} == set(DEMO_V)
+    assert [r["interior"] for r in cv["leave_one_load_out"]["levels"]] == [False] + [True] * 4 + [False]
 
 
 def test_speed_refinement_warns_when_the_hump_falls_between_speeds():
     out = hull.fit_hull(grid_table([1.0, 2.0, 4.5, 7.0, 10.0], DEMO_V), CFG, BOAT)
-    assert out.qa["hull"]["speed_refinement"]["max_rel_error"] > hull.REFINE_WARN
+    assert out.qa["hull"]["fit"]["loso_interior_max_rel_error"] > hull_qa.REFINE_WARN
     assert any("wave hump" in n for n in out.notes)
 
 
@@ -123,19 +134,28 @@ def test_monotone_constraint_keeps_resistance_rising_between_points():
     # least-energy interpolant would dip between the data; the constrained one must not.
     def resistance(u, v):
         base = n17.hull_resistance(u, v)
-        flat = n17.hull_resistance(u, 0.1) * (1.0 + 0.01 * (v - 0.1))
-        return np.where(u == 5.0, flat, base * (1 + 2.0 * (v - 0.1) ** 2 * u))
+        flat = n17.hull_resistance(u, 0.34) * (1.0 + 0.01 * (v - 0.34))
+        return np.where(u == 5.0, flat, np.where(u == 9.0, base * (1 + 2.0 * (v - 0.1) ** 2 * u), base))
 
-    table = grid_table([3.0, 5.0, 7.0], [0.1, 0.2, 0.34], resistance)
-    out = hull.fit_hull(table, CFG, BOAT)
-    model = reader(out)
-    assert out.models["hull"]["fit"]["monotone_constraints_active"] > 0
-    assert any("monotonicity constraint" in n for n in out.notes)
+    table = grid_table([3.0, 5.0, 9.0], [0.1, 0.2, 0.34], resistance)
+    U, V = dense([3.0, 9.0], [0.1, 0.34], 81, 241)
+    # The stage's choice (three speeds leave the CV little to go on) stays monotone either way.
+    model = reader(hull.fit_hull(table, CFG, BOAT))
+    R = model.resistance_n(U, V)
+    assert np.all(np.diff(R, axis=1) >= -1e-9 * R[:, 1:]) and np.all(np.diff(R, axis=0) > 0)
+    # The interpolant itself: the constraints must be active and the points still met.
     f = table.frame
-    got = model.resistance_n(f["u_mps"].to_numpy(), f["buoyancy_m3"].to_numpy())
-    assert np.max(np.abs(got / f["resistance_n"].to_numpy() - 1)) < 1e-9
-    U, V = dense([3.0, 7.0], [0.1, 0.34], 81, 241)
-    assert np.all(np.diff(model.resistance_n(U, V), axis=1) >= -1e-9 * model.resistance_n(U, V)[:, 1:])
+    u, v = f["u_mps"].to_numpy(), f["buoyancy_m3"].to_numpy()
+    y = hull.log_drag_area(f["resistance_n"].to_numpy(), u, BOAT.rho_water_kgm3)
+    fitter = hull_fit.HullSpline(u_levels=np.array([3.0, 5.0, 9.0]), w_levels=np.log([0.1, 0.2, 0.34]))
+    B = fitter.design(u, np.log(v))
+    free = np.linalg.lstsq(np.block([[2 * fitter.energy(1.0), B.T], [B, np.zeros((9, 9))]]),
+                           np.concatenate([np.zeros(B.shape[1]), y]), rcond=None)[0][:B.shape[1]]
+    assert np.min(fitter.G @ free - fitter.h) < 0          # unconstrained, it dips
+    fit = fitter.fit(B=B, y=y, cells=np.arange(9), penalty=hull_fit.Penalty(1.0, 0.0, 0.0))
+    assert fit.n_active > 0 and fit.interpolant
+    assert np.max(np.abs(B @ fit.coef - y)) < 1e-6
+    assert np.min(fitter.G @ fit.coef - fitter.h) > -1e-7
 
 
 def test_gradient_matches_finite_differences(demo):
@@ -190,16 +210,22 @@ def test_bad_values_are_refused_with_line_and_column():
     with pytest.raises(errors.DataError, match="line 3, column 'u_mps'.*positive"):
         hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
     frame = table.frame.copy()
-    frame.loc[3, "resistance_n"] = frame.loc[2, "resistance_n"] * 0.9   # falls with buoyancy
-    with pytest.raises(errors.FitError, match="hull: resistance falls with buoyancy at u = 6 m/s"):
-        hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
+    frame.loc[3, "resistance_n"] = frame.loc[2, "resistance_n"] * 0.9   # falls with buoyancy: kept, named
+    out = hull.fit_hull(records.Table(table.path, frame, table.lines, "hull"), CFG, BOAT)
+    assert out.qa["hull"]["non_monotone"][0]["heavier"]["case_id"] == "h003"
+    assert {o["case_id"] for o in out.qa["hull"]["outliers"]} <= {"h002", "h003"}
+    assert out.qa["hull"]["n_cases"] == 4
 
 
 def test_reader_still_evaluates_packs_of_the_plain_drag_area_form():
     # Packs built before the log form store spline(u, V**(2/3)) = R / q; they must keep loading.
     R = n17.hull_resistance(SEED_U[:, None], SEED_V[None, :])
     q = 0.5 * BOAT.rho_water_kgm3 * SEED_U[:, None] ** 2
-    spline, _ = hull.fit_surface(SEED_U, SEED_V ** (2 / 3), R / q)
+    fitter = hull_fit.HullSpline(u_levels=SEED_U, w_levels=SEED_V ** (2 / 3))
+    uu, ww = np.repeat(SEED_U, 3), np.tile(SEED_V ** (2 / 3), 3)
+    coef = fitter.fit(B=fitter.design(uu, ww), y=(R / q).ravel(), cells=np.arange(9),
+                      penalty=hull_fit.Penalty(1.0, 0.0, 0.0)).coef
+    spline = numerics.TensorBSpline((fitter.tu, fitter.tw), (3, 3), coef.reshape(*fitter.shape, 1))
     doc = {"kind": "hull", "name": "hull", "version": 1, "units": {},
            "validity": numerics.Validity(("u_mps", "buoyancy_m3"), [3.0, 0.1], [9.0, 0.34]).to_dict(),
            "normalization": {"kind": "drag-area", "rho_water_kgm3": BOAT.rho_water_kgm3,

@@ -12,6 +12,16 @@ everywhere in (and, by construction of the coefficients, beyond) the grid.
 Gradients are analytic (the VPP optimizer uses them)::
 
     dR/du = R (2 / u + dq/du),     dR/dV = R (dq/dw) / V
+
+Documents with a ``std`` object also give the standard deviation of the
+prediction: ``std.spline`` has the surface's knots and one output per column
+of a factor ``F`` of the coefficient covariance (``Cov c = F F^T``), so
+
+    std q(u, w) = ||F(u, w)||,     std R = R std q                      [N]
+
+(first-order propagation through the exponential). Beyond the grid (only
+with ``extrapolate=True``) the std of the nearest grid point is returned.
+``noise_std_rel`` is the estimated relative noise of one measured case.
 """
 
 from __future__ import annotations
@@ -65,6 +75,9 @@ class HullModel:
         self.spline = numerics.TensorBSpline.from_dict(doc["spline"])
         self.grid: dict = {k: list(v) for k, v in doc["grid"].items()}
         self.fit: dict = dict(doc.get("fit", {}))
+        std = doc.get("std")
+        self.std_spline = numerics.TensorBSpline.from_dict(std["spline"]) if std else None
+        self.noise_std_rel = float(std["noise_std_ln"]) if std else None
 
     @classmethod
     def from_dict(cls, doc: Mapping) -> "HullModel":
@@ -112,7 +125,18 @@ class HullModel:
     def _drag_area(self, q: np.ndarray) -> np.ndarray:
         return np.exp(q) if self.normalization == "log-drag-area" else q
 
-    def resistance_n(self, u_mps, buoyancy_m3, *, extrapolate: bool = False) -> np.ndarray:
+    def _std_ln(self, u_mps, buoyancy_m3) -> np.ndarray:
+        if self.std_spline is None:
+            raise ValueError("hull: this pack's hull document carries no std (built before the "
+                             "prediction std); rebuild the pack")
+        pts, shape = numerics.broadcast_inputs(INPUTS, (u_mps, buoyancy_m3))
+        xy = np.column_stack([pts[:, 0], np.log(np.maximum(pts[:, 1], 1e-300))])
+        lo = np.array([k[0] for k in self.std_spline.knots])
+        hi = np.array([k[-1] for k in self.std_spline.knots])
+        F = self.std_spline.evaluate(np.clip(xy, lo, hi))
+        return np.sqrt(np.einsum("nr,nr->n", F, F)).reshape(shape)
+
+    def resistance_n(self, u_mps, buoyancy_m3, *, extrapolate: bool = False, with_std: bool = False):
         """Resistance of one hull, N.
 
         Parameters
@@ -130,10 +154,17 @@ class HullModel:
         -------
         ndarray or numerics.FlaggedArray
             In the broadcast shape of the inputs; a FlaggedArray (with
-            ``.extrapolated``) when ``extrapolate=True``.
+            ``.extrapolated``) when ``extrapolate=True``. With ``with_std=True``
+            a pair ``(resistance, std)``: the std (N) of the fitted surface
+            (not of a new measurement, which adds ``noise_std_rel * R``).
         """
         (R,), shape, mask = self._evaluate(u_mps, buoyancy_m3, extrapolate, False)
         R = R.reshape(shape)
+        if with_std:
+            std = R * self._std_ln(u_mps, buoyancy_m3)
+            if extrapolate:
+                return numerics.FlaggedArray(R, mask.reshape(shape)), numerics.FlaggedArray(std, mask.reshape(shape))
+            return R, std
         return numerics.FlaggedArray(R, mask.reshape(shape)) if extrapolate else R
 
     def resistance_gradient(self, u_mps, buoyancy_m3, *, extrapolate: bool = False) -> ResistanceGradient:
