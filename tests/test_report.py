@@ -137,7 +137,10 @@ def test_fit_statistics_match_the_raw_data(demo_build, report_dir):
     fit_h = pack.hull().resistance_n(np.asarray(h["u_mps"], float), np.asarray(h["buoyancy_m3"], float))
     mh = fits["hull"]["metrics"]["resistance_n"]
     assert mh["max_abs_error"] == pytest.approx(np.max(np.abs(res - fit_h)), abs=1e-9)
-    assert mh["max_abs_error"] < 1e-6 * res.max()  # the spline interpolates the CFD points (Fig. 15)
+    # The hull's CV figure is its own leave-one-speed-out error, larger than the in-sample one.
+    assert mh["cv_method"] == "leave-one-speed-out"
+    assert mh["cv_rmse"] == pytest.approx(pack.qa("hull")["cross_validation"]["leave_one_speed_out"]["rmse_n"])
+    assert mh["cv_rmse"] > mh["rmse"]
 
     outliers = {(o["case_id"], o["quantity"]) for o in fits["foil/daggerboard"]["outliers"]}
     assert outliers == {(o["case_id"], o["quantity"]) for o in pack.qa("foil/daggerboard")["outliers"]}
