@@ -7,8 +7,9 @@ this reader undoes that normalization::
 
     R(u, V) = 0.5 * rho_water * u**2 * exp(q(u, ln V))                 [N]
 
-The surface reproduces every CFD point and is non-decreasing in buoyancy
-everywhere in (and, by construction of the coefficients, beyond) the grid.
+The surface (an interpolant or a smoothing fit, ``fit["method"]``) is
+non-decreasing in buoyancy and increasing in speed everywhere in the grid
+(sufficient conditions on the coefficients).
 Gradients are analytic (the VPP optimizer uses them)::
 
     dR/du = R (2 / u + dq/du),     dR/dV = R (dq/dw) / V
