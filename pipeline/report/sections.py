@@ -370,19 +370,7 @@ def render_hull(pack, key: str, qa: dict) -> Section:
     validity = qa.get("validity")
     if key in pack.models:
         hull = pack.hull()
-        lo, hi = hull.validity.lower, hull.validity.upper
-        ug, bg = np.meshgrid(np.linspace(lo[0], hi[0], 40), np.linspace(lo[1], hi[1], 30))
-        rg = np.asarray(hull.resistance_n(ug, bg, extrapolate=True), float)
-        rg[hull.validity.outside(np.column_stack([ug.ravel(), bg.ravel()])).reshape(ug.shape)] = np.nan
-        fig, (ax,) = fg.panels(1, ncols=1, three_d=True)
-        fig.set_size_inches(6.5, 4.8)
-        ax.plot_surface(ug, bg, rg, cmap="viridis", alpha=0.6, linewidth=0)
-        ax.scatter(u, b, r, color="#d62728", s=10, depthshade=False, label="data")
-        ax.set_xlabel("u (m/s)")
-        ax.set_ylabel("buoyancy (m³)")
-        ax.set_zlabel("resistance (N)")
-        ax.view_init(elev=22, azim=-130)
-        sec.figure(fig, f"{key}: resistance surface with the measured points (seed 000 Fig. 15)")
+        _hull_surface_figure(sec, key, hull, b, u, r)
         _hull_speed_curves(sec, key, hull, b, u, r)
     else:
         sec.lack("model document: no surface drawn")
@@ -424,6 +412,23 @@ def render_hull(pack, key: str, qa: dict) -> Section:
                     p["heavier"]["resistance_n"], p["odd_case_id"]] for p in pairs], left=6)
     validity_table(sec, validity)
     return sec
+
+
+def _hull_surface_figure(sec: Section, key: str, hull, b, u, r) -> None:
+    """Seed 000 Fig. 15: the surface over the validity box with the measured points."""
+    lo, hi = hull.validity.lower, hull.validity.upper
+    ug, bg = np.meshgrid(np.linspace(lo[0], hi[0], 40), np.linspace(lo[1], hi[1], 30))
+    rg = np.asarray(hull.resistance_n(ug, bg, extrapolate=True), float)
+    rg[hull.validity.outside(np.column_stack([ug.ravel(), bg.ravel()])).reshape(ug.shape)] = np.nan
+    fig, (ax,) = fg.panels(1, ncols=1, three_d=True)
+    fig.set_size_inches(6.5, 4.8)
+    ax.plot_surface(ug, bg, rg, cmap="viridis", alpha=0.6, linewidth=0)
+    ax.scatter(u, b, r, color="#d62728", s=10, depthshade=False, label="data")
+    ax.set_xlabel("u (m/s)")
+    ax.set_ylabel("buoyancy (m³)")
+    ax.set_zlabel("resistance (N)")
+    ax.view_init(elev=22, azim=-130)
+    sec.figure(fig, f"{key}: resistance surface with the measured points (seed 000 Fig. 15)")
 
 
 def _hull_speed_curves(sec: Section, key: str, hull, b, u, r) -> None:

@@ -116,20 +116,9 @@ def build_qa(*, table: records.Table, doc: dict, selection: hull_fit.Selection, 
     dense = reader.resistance_gradient(gu[:, None], gv[None, :])
     _, dense_std = reader.resistance_n(gu[:, None], gv[None, :], with_std=True)
     chosen = selection.penalties[selection.index]
-    _, dof_rep = hull_fit.replicate_variance(index[0] * vl.size + index[1], y)
-    summary = {
-        "method": "interpolation" if fit.interpolant else "smoothing",
-        "lambda_relative": chosen.lam_relative, "aspect": chosen.aspect, "effective_dof": fit.edf, "n_cases": int(R.size),
-        "noise_std_rel": sigma,
-        "noise_source": "replicates" if dof_rep >= 2 else ("residuals" if not fit.interpolant else "none"),
-        "max_rel_residual": float(np.max(np.abs(R / R_fit - 1.0))),
-        "shape_constraints_active": int(fit.n_active),
-        "min_dR_dV_n_per_m3": float(np.min(dense.dr_dbuoyancy_n_per_m3)),
-        "min_dR_du_n_per_mps": float(np.min(dense.dr_du_n_per_mps)),
-        "loso_interior_max_rel_error": cv.get("leave_one_speed_out", {}).get("interior_max_rel_error"),
-        "lolo_interior_max_rel_error": cv.get("leave_one_load_out", {}).get("interior_max_rel_error"),
-        "odd_case_ids": [o["case_id"] for o in outliers],
-    }
+    summary = _fit_summary(fit=fit, chosen=chosen, R=R, R_fit=R_fit, sigma=sigma, dense=dense, cv=cv,
+                           outliers=outliers, replicated=hull_fit.replicate_variance(
+                               index[0] * vl.size + index[1], y)[1] >= 2)
     notes = _notes(summary, cv, outliers)
     extra = {c: frame[c].astype(float).tolist() for c in ("sinkage_m", "trim_deg") if c in frame.columns}
     qa = {
@@ -141,8 +130,9 @@ def build_qa(*, table: records.Table, doc: dict, selection: hull_fit.Selection, 
                   "resistance_fit_n": R_fit.tolist(), "resistance_std_n": R_std.tolist(),
                   "residual_noise_std": None if z is None else z.tolist(), **extra},
         "cross_validation": cv,
-        "selection": {"criterion": "mean over schemes of the held-out mean squared error of "
-                                   "ln(R / q) at interior levels",
+        "selection": {"criterion": ("mean over schemes of the held-out mean squared error of "
+                                    "ln(R / q) at interior levels" if selection.folds else
+                                    "GCV (too few levels to leave one out)"),
                       "candidates_rule": "smoothing fits leave at least max(2, n/10) residual dof",
                       "candidates": [{"aspect": p.aspect, "lambda_relative": p.lam_relative,
                                       "cv_mse_ln": s if np.isfinite(s) else None}
@@ -160,6 +150,23 @@ def build_qa(*, table: records.Table, doc: dict, selection: hull_fit.Selection, 
         "notes": notes,
     }
     return qa, summary, notes
+
+
+def _fit_summary(*, fit, chosen, R, R_fit, sigma, dense, cv, outliers, replicated: bool) -> dict:
+    """``doc["fit"]``: the chosen fit, its noise, shape checks and the headline CV errors."""
+    return {
+        "method": "interpolation" if fit.interpolant else "smoothing",
+        "lambda_relative": chosen.lam_relative, "aspect": chosen.aspect, "effective_dof": fit.edf,
+        "n_cases": int(R.size), "noise_std_rel": sigma,
+        "noise_source": "replicates" if replicated else ("residuals" if not fit.interpolant else "none"),
+        "max_rel_residual": float(np.max(np.abs(R / R_fit - 1.0))),
+        "shape_constraints_active": int(fit.n_active),
+        "min_dR_dV_n_per_m3": float(np.min(dense.dr_dbuoyancy_n_per_m3)),
+        "min_dR_du_n_per_mps": float(np.min(dense.dr_du_n_per_mps)),
+        "loso_interior_max_rel_error": cv.get("leave_one_speed_out", {}).get("interior_max_rel_error"),
+        "lolo_interior_max_rel_error": cv.get("leave_one_load_out", {}).get("interior_max_rel_error"),
+        "odd_case_ids": [o["case_id"] for o in outliers],
+    }
 
 
 def _notes(summary: dict, cv: dict, outliers: list) -> list:
