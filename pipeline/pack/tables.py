@@ -10,7 +10,6 @@ hash of the table *contents* (column names, types and values), which does not.
 from __future__ import annotations
 
 import hashlib
-import io
 
 import numpy as np
 import pandas as pd
@@ -39,9 +38,11 @@ def to_arrow(frame: pd.DataFrame) -> pa.Table:
 
 
 def parquet_bytes(frame: pd.DataFrame) -> bytes:
-    buffer = io.BytesIO()
-    pq.write_table(to_arrow(frame), buffer, **_WRITE_OPTIONS)
-    return buffer.getvalue()
+    # An Arrow buffer, not a Python file object: Arrow threads writing through a Python object
+    # take the GIL, and one caught doing so at interpreter exit aborts the process (status 134).
+    sink = pa.BufferOutputStream()
+    pq.write_table(to_arrow(frame), sink, **_WRITE_OPTIONS)
+    return sink.getvalue().to_pybytes()
 
 
 def content_sha256(table: pa.Table) -> str:
@@ -62,4 +63,4 @@ def read_parquet(data: bytes) -> pa.Table:
     # One thread: pyarrow's reader pool, left running at interpreter exit, aborts the process
     # ("terminate called without an active exception", status 134) in about nine runs of ten
     # with pyarrow 26 on this platform; our tables are small, so threads buy nothing.
-    return pq.read_table(io.BytesIO(data), use_threads=False)
+    return pq.read_table(pa.BufferReader(data), use_threads=False)
