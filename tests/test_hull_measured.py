@@ -167,3 +167,20 @@ def test_a_pack_without_std_says_so():
     old = load_pack(ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0").hull()
     with pytest.raises(ValueError, match="carries no std"):
         old.resistance_n(4.0, 0.2, with_std=True)
+
+
+def test_carriage_speeds_that_scatter_around_their_nominal_value_are_one_speed():
+    # Each run's speed off its nominal value by -0.4, 0 or +0.4 % (a carriage never holds it exactly):
+    # still 7 speeds x 3 loads, every case kept, the odd one named, held-out speeds within 10 %.
+    t = table()
+    f = t.frame.copy()
+    f["u_mps"] = f["u_mps"] * (1.0 + 0.004 * (np.arange(len(f)) % 3 - 1))
+    out = hull.fit_hull(records.Table(t.path, f, t.lines, "hull"), CFG, BOAT)
+    doc, qa = out.models["hull"], out.qa["hull"]
+    assert len(doc["grid"]["u_mps"]) == 7 and len(doc["grid"]["buoyancy_m3"]) == 3
+    assert doc["validity"]["lower"][0] == f["u_mps"].min() and doc["validity"]["upper"][0] == f["u_mps"].max()
+    assert qa["n_cases"] == 21 and [o["case_id"] for o in qa["outliers"]] == [ODD]
+    assert qa["cross_validation"]["leave_one_speed_out"]["interior_max_rel_error"] < 0.10
+    model = model_of(out)
+    assert np.allclose(model.resistance_n(f["u_mps"].to_numpy(), f["buoyancy_m3"].to_numpy()),
+                       qa["cases"]["resistance_fit_n"], rtol=1e-12)

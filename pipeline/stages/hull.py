@@ -1,7 +1,8 @@
 """Hull resistance response surface from measured or computed data (seed 000 sec. 7, Fig. 15).
 
 A tow-tank or CFD matrix of one hull is a grid of speeds ``u`` (m/s) by
-buoyancies ``V`` (m^3), a case per combination or several (repeated runs).
+buoyancies ``V`` (m^3), a case per combination or several (repeated runs);
+runs within 1 % of a factor's range of each other are one level of it.
 The VPP needs ``R(u, V)`` between the points. The surface is fitted not to
 ``R`` but to a well-behaved normalized quantity on a displacement-based axis:
 
@@ -43,13 +44,24 @@ from . import hull_fit, hull_qa
 
 MODEL = "hull"
 REQUIRED = ("case_id", "u_mps", "buoyancy_m3", "resistance_n")
+LEVEL_TOL = 0.01   # values within 1 % of the factor's range are one level of the matrix
 
 
 def levels_of(values: np.ndarray) -> np.ndarray:
-    """Distinct values of ``values`` (equal to within 1e-9 of their range), sorted."""
+    """The levels of a designed factor: values closer than ``LEVEL_TOL`` of their range are one level.
+
+    A tank's carriage speed and a loading's displacement scatter a little from
+    run to run around their nominal value; such runs are one speed (one load)
+    of the matrix. A level is the median of its values (exact for repeats of
+    one value), the end levels the data's extremes (the surface's knots and
+    validity must cover every case).
+    """
     v = np.sort(np.asarray(values, dtype=float))
-    tol = 1e-9 * max(1.0, float(np.ptp(v)))
-    return v[np.concatenate([[True], np.diff(v) > tol])]
+    gap = LEVEL_TOL * max(float(np.ptp(v)), 1e-300)
+    clusters = np.split(v, np.flatnonzero(np.diff(v) > gap) + 1)
+    levels = np.array([float(np.median(c)) for c in clusters])
+    levels[0], levels[-1] = v[0], v[-1]
+    return levels
 
 
 def level_index(values: np.ndarray, levels: np.ndarray) -> np.ndarray:
