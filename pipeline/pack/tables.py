@@ -60,7 +60,10 @@ def content_sha256(table: pa.Table) -> str:
 
 
 def read_parquet(data: bytes) -> pa.Table:
-    # One thread: pyarrow's reader pool, left running at interpreter exit, aborts the process
-    # ("terminate called without an active exception", status 134) in about nine runs of ten
-    # with pyarrow 26 on this platform; our tables are small, so threads buy nothing.
-    return pq.read_table(pa.BufferReader(data), use_threads=False)
+    # One thread, no pre-buffering and an Arrow-owned copy of the bytes: the reader otherwise
+    # finishes on Arrow's pool, whose last reference to a Python buffer needs the GIL; at
+    # interpreter exit that aborts the process ("terminate called without an active
+    # exception", status 134). Our tables are small, so threads and pre-buffering buy nothing.
+    owned = pa.BufferOutputStream()
+    owned.write(data)
+    return pq.read_table(pa.BufferReader(owned.getvalue()), use_threads=False, pre_buffer=False)
