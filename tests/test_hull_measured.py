@@ -184,3 +184,13 @@ def test_carriage_speeds_that_scatter_around_their_nominal_value_are_one_speed()
     model = model_of(out)
     assert np.allclose(model.resistance_n(f["u_mps"].to_numpy(), f["buoyancy_m3"].to_numpy()),
                        qa["cases"]["resistance_fit_n"], rtol=1e-12)
+
+
+def test_std_outside_the_box_is_marked_and_that_of_the_nearest_grid_point(built):
+    model = built[0].hull()
+    hi = model.validity.upper
+    with pytest.raises(Exception, match="outside"):
+        model.resistance_n(1.2 * hi[0], hi[1], with_std=True)
+    R, sd = model.resistance_n([hi[0], 1.2 * hi[0]], hi[1], extrapolate=True, with_std=True)
+    assert sd.extrapolated.tolist() == [False, True] and R.extrapolated.tolist() == [False, True]
+    assert sd[1] / R[1] == pytest.approx(sd[0] / R[0], rel=1e-12)

@@ -104,7 +104,7 @@ def bending_energy(tu: np.ndarray, tw: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return tuple(0.5 * (t + t.T) for t in terms)
 
 
-def refine(knots: np.ndarray, degree: int, parts: int) -> tuple[np.ndarray, np.ndarray]:
+def refine(knots: np.ndarray, *, degree: int, parts: int) -> tuple[np.ndarray, np.ndarray]:
     """Knots with ``parts - 1`` knots inserted in every interval and the map ``T`` of the
     coefficients (refined = ``T @`` original; exact: the refined space contains the original)."""
     from scipy.interpolate import BSpline
@@ -150,8 +150,8 @@ def shape_constraints(tu: np.ndarray, tw: np.ndarray) -> tuple[np.ndarray, np.nd
         scale = DEGREE / (tu[k + DEGREE + 1] - tu[k + 1])
         D[k, k + 1], D[k, k] = scale, -scale
     n_u, n_w = np.unique(tu).size - 1, np.unique(tw).size - 1
-    su, Tu = refine(tu[1:-1], DEGREE - 1, max(2, -(-24 // n_u)))
-    _, Tw = refine(tw, DEGREE, max(1, -(-6 // n_w)))
+    su, Tu = refine(tu[1:-1], degree=DEGREE - 1, parts=max(2, -(-24 // n_u)))
+    _, Tw = refine(tw, degree=DEGREE, parts=max(1, -(-6 // n_w)))
     G_u = np.kron(Tu @ D, Tw)
     # -2/u is largest at the right end of each refined support: the bound must hold there.
     right = su[DEGREE:DEGREE + Tu.shape[0]]
