@@ -161,6 +161,9 @@ def test_noise_from_replicate_runs():
     assert fit["noise_source"] == "replicates"
     assert fit["noise_std_rel"] == pytest.approx(np.sqrt(2) * d, rel=1e-9)
     assert out.qa["hull"]["n_cases"] == 42
+    # The stored std is scaled by that noise: summed over the cases, var / s2 is the hat trace.
+    R, sd = model_of(out).resistance_n(both["u_mps"].to_numpy(), both["buoyancy_m3"].to_numpy(), with_std=True)
+    assert np.sum((sd / R) ** 2) / fit["noise_std_rel"] ** 2 == pytest.approx(fit["effective_dof"], rel=1e-6)
 
 
 def test_a_pack_without_std_says_so():

@@ -167,7 +167,7 @@ def _fit_hull(table: records.Table, boat: records.BoatConfig) -> records.StageOu
     except hull_fit.InfeasibleError as exc:
         raise errors.FitError(MODEL, f"{table.path}: {exc}") from None
     noise_var = hull_fit.noise_variance(fit, cells, y)
-    factor = hull_fit.covariance_factor(fit.scale2 * fit.cov_unit)
+    factor = hull_fit.covariance_factor(hull_fit.coefficient_scale(fit, noise_var) * fit.cov_unit)
     spline = numerics.TensorBSpline((model.tu, model.tw), (hull_fit.DEGREE,) * 2,
                                     fit.coef.reshape(*model.shape, 1))
     std_spline = numerics.TensorBSpline((model.tu, model.tw), (hull_fit.DEGREE,) * 2,

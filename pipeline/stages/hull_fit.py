@@ -295,10 +295,15 @@ class HullSpline:
         slack = self.G @ c - self.h
         return c, int(np.sum(slack <= 1e-7 * max(1.0, float(np.max(np.abs(self.h))))))
 
-    def predict(self, fit: SplineFit, B: np.ndarray, *, noise_var: float = 0.0):
-        """Mean and std of ``q`` at design rows ``B``; ``noise_var`` adds a new measurement's noise."""
-        var = fit.scale2 * np.einsum("ij,jk,ik->i", B, fit.cov_unit, B)
+    def predict(self, fit: SplineFit, B: np.ndarray, *, noise_var: float):
+        """Mean and std of a new measurement of ``q`` at design rows ``B`` (noise variance ``noise_var``)."""
+        var = coefficient_scale(fit, noise_var) * np.einsum("ij,jk,ik->i", B, fit.cov_unit, B)
         return B @ fit.coef, np.sqrt(np.maximum(var, 0.0) + noise_var)
+
+
+def coefficient_scale(fit: SplineFit, noise_var: float) -> float:
+    """The factor of ``fit.cov_unit`` in ``Cov c``: the noise variance (smoothing), tau2 (interpolant)."""
+    return fit.scale2 if fit.interpolant else noise_var
 
 
 def covariance_factor(cov: np.ndarray) -> np.ndarray:
