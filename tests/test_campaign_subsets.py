@@ -46,7 +46,8 @@ def check_lacks(result, page, summary, present: set) -> None:
 
 def test_only_a_sweep(tmp_path):
     toml = ('[[sweep]]\nname = "polars"\nfile = "bem/polars.csv"\ninputs = ["awa_deg", "m_tv"]\n'
-            'outputs = ["cfx"]\nreference_area_m2 = 16.8\nreference_length_m = 4.1\n')
+            'outputs = ["cfx"]\nreference_area_m2 = 16.8\nreference_length_m = 4.1\n'
+            'independent = true\n')  # a deterministic solver's points: row-wise folds ask the right question
     pack, result, page, summary = build(tmp_path, toml, {"bem/polars.csv": sweep_csv()})
     assert list(pack.models) == ["surface/polars"]
     assert "rho_water_kgm3" in pack.boat and "reference_area_m2" not in pack.boat
