@@ -548,7 +548,7 @@ def write_campaign_toml(out: Path) -> None:
         kv("independent", True, "independent points of a deterministic panel code: row-wise CV folds"),
         "",
         "[qa]                               # sign-off gates: a failed one fails the build",
-        kv("min_r2", 0.98, "every R² a fit reports"),
+        kv("min_r2", 0.98, "every R² a QA document reports (fit lines, regressions; not the report's own)"),
         f"{'max_outliers = 3':<34} # studentized residuals beyond 3 per fit",
         "",
         "[[qa.gate]]                        # the effective-span line is the one the VPP leans on",

@@ -56,26 +56,31 @@ def browser_status(page: Path, tmp: Path) -> dict:
 def test_report_renders_in_chromium(report_dir, tmp_path):
     page = report_dir / "report.html"
     text = page.read_text()
-    n_img = text.count("<img ")
+    n_fig = text.count('<svg class="fig"')
     summary = json.loads((report_dir / "qa.json").read_text())
-    assert n_img == summary["images"] >= 21
+    assert n_fig == summary["images"] >= 21 and "<img " not in text  # every figure inline, vector
     status = browser_status(page, tmp_path)
-    assert status == {"report-status": "ok", "images-total": str(n_img), "images-broken": "0",
-                      "script-errors": "0"}
+    assert status == {"report-status": "ok", "images-total": "0", "images-broken": "0", "script-errors": "0",
+                      "figures-total": str(n_fig), "labels-clipped": "0", "clipped-labels": ""}
     shot = tmp_path / "report.png"
     chromium("--window-size=1200,3000", f"--screenshot={shot}", page.resolve().as_uri(), tmp=tmp_path)
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 10_000
 
 
-def test_browser_check_catches_a_broken_image_and_a_script_error(report_dir, tmp_path):
+def test_browser_check_catches_a_broken_image_a_script_error_and_a_clipped_label(report_dir, tmp_path):
     text = (report_dir / "report.html").read_text()
-    broken = re.sub(r'src="data:image/png;base64,[^"]*"', 'src="data:image/png;base64,AAAA"', text, count=1)
-    broken = broken.replace("</body>", "<script>no_such_function();</script></body>")
+    # one label pushed 5000 units right, far outside its figure's viewBox: the browser clips it
+    first = re.search(r'<svg class="fig".*?<text ', text, re.S).end()
+    label = re.match(r"[^>]*>([^<]*)<", text[first:]).group(1)
+    broken = text[:first] + 'dx="5000" ' + text[first:]
+    broken = broken.replace("</body>", '<img alt="broken" src="data:image/png;base64,AAAA">'
+                                       "<script>no_such_function();</script></body>")
     page = tmp_path / "broken.html"
     page.write_text(broken)
     status = browser_status(page, tmp_path)
     assert status["report-status"] == "failed"
     assert status["images-broken"] == "1" and status["script-errors"] == "1"
+    assert status["labels-clipped"] == "1" and status["clipped-labels"] == label.strip()
 
 
 def test_report_is_self_contained(report_dir):

@@ -1,20 +1,27 @@
-"""Report figures: matplotlib on the Agg canvas, returned as PNG bytes.
+"""Report figures: matplotlib figures, returned as inline SVG text (the QA report) or PNG bytes (the diff).
 
 No pyplot: every figure is a :class:`matplotlib.figure.Figure` with its own
-Agg canvas, so nothing depends on (or changes) a global backend, and the PNG
-has no timestamp or version metadata (same data, same bytes).
+Agg canvas, so nothing depends on (or changes) a global backend, and neither
+format carries a timestamp or version metadata (same data, same bytes). The
+SVG keeps its text as ``<text>`` elements (``svg.fonttype = "none"``): it
+zooms without blur, and the browser test can measure every label.
 """
 
 from __future__ import annotations
 
 import io
+import re
 
 import numpy as np
+import matplotlib
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 DPI = 80
-PANEL_IN = (3.6, 2.7)  # width, height of one panel, inches
+RASTER_POINTS = 400  # a scatter of more points is drawn as an image inside the SVG
+RASTER_DPI = 150     # of those images
+PANEL_IN = (3.6, 2.7)  # width, height of one panel, inches (three abreast fill the page's width)
+WIDE_IN = (7.0, 4.2)   # one figure alone: half the page would be too small to read
 DATA = dict(s=9, color="#1f77b4", alpha=0.7, linewidths=0)
 OUTLIER = dict(s=30, facecolors="none", edgecolors="#d62728", linewidths=1.2)
 FIT = dict(color="#ff7f0e", lw=1.6)
@@ -40,6 +47,29 @@ def png(fig: Figure) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
     return buffer.getvalue()
+
+
+def svg(fig: Figure, salt: str) -> str:
+    """The figure as an ``<svg>`` element to inline in HTML, cropped to its artists (no clipped label).
+
+    ``salt`` seeds the ids of its clip paths and markers, so that figures on one
+    page never share an id while the same figure always gets the same ones.
+    The XML prolog, the RDF metadata and the namespace declarations are
+    dropped: an HTML parser needs none of them inline.
+    """
+    for ax in fig.axes:
+        for artist in ax.collections:
+            # thousands of markers as SVG paths weigh megabytes: those become one image, labels stay text
+            if len(artist.get_offsets()) > RASTER_POINTS:
+                artist.set_rasterized(True)
+    buffer = io.StringIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
+        fig.savefig(buffer, format="svg", bbox_inches="tight", pad_inches=0.06, dpi=RASTER_DPI, metadata={"Date": None})
+    text = buffer.getvalue()
+    text = text[text.index("<svg"):]
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, flags=re.S)
+    text = re.sub(r'\s+xmlns(:xlink)?="[^"]*"', "", text)
+    return text.replace("<svg", '<svg class="fig"', 1)
 
 
 def data_and_curve(ax, x, y, x_curve=None, y_curve=None, outliers=None, xlabel="", ylabel="", excluded=None):

@@ -1,8 +1,10 @@
 """HTML building blocks of the QA and diff reports: one self-contained page.
 
-Everything is inline: the style sheet, the figures (``data:image/png;base64``)
-and one small script that checks, once the page has loaded, that every image
-decoded, and writes the verdict into ``<body data-report-status=...>`` and the
+Everything is inline: the style sheet, the figures (``<svg>`` in the QA
+report, ``data:image/png;base64`` in the diff) and one small script that
+checks, once the page has loaded, that every image decoded, that no script
+failed and that every text of every inline SVG lies inside its SVG (a label
+outside is clipped), and writes the verdict into ``<body data-report-status=...>`` and the
 title (the browser test reads it). No external resource is referenced, so the
 page opens offline.
 """
@@ -28,6 +30,12 @@ td.l,th.l{text-align:left}
 .note{color:#444;font-size:.9em}
 img{max-width:100%;display:block;margin:.4em 0}
 nav a{margin-right:1em}
+svg.fig{display:block;max-width:100%;height:auto;margin:.2em 0 1em}
+figure{margin:1.2em 0} figcaption{font-weight:bold;font-size:.95em}
+details{margin:.5em 0} summary{cursor:pointer;color:#225}
+.verdict{font-size:1.15em;font-weight:bold;margin:.6em 0;padding:.4em .8em;border:2px solid currentColor}
+p.pre{white-space:pre-wrap;font-family:monospace}
+a.top{font-size:.6em;font-weight:normal;margin-left:1em}
 """
 
 # Runs after every image has loaded or failed; any script error lands in the same status.
@@ -38,11 +46,24 @@ STATUS_SCRIPT = """
   window.addEventListener('load',function(){
     var imgs=document.getElementsByTagName('img'),bad=[];
     for(var i=0;i<imgs.length;i++){if(!(imgs[i].complete&&imgs[i].naturalWidth>0)){bad.push(imgs[i].alt);}}
-    var ok=bad.length===0&&errors.length===0;
+    // every label of every inline figure inside its own <svg> (outside, the browser clips it)
+    var svgs=document.querySelectorAll('svg.fig'),clipped=[];
+    for(var j=0;j<svgs.length;j++){
+      var box=svgs[j].getBoundingClientRect(),texts=svgs[j].getElementsByTagName('text');
+      for(var k=0;k<texts.length;k++){
+        var t=texts[k].getBoundingClientRect();
+        if(t.width>0&&(t.left<box.left-1||t.right>box.right+1||t.top<box.top-1||t.bottom>box.bottom+1)){
+          clipped.push(texts[k].textContent);}
+      }
+    }
+    var ok=bad.length===0&&errors.length===0&&clipped.length===0;
     document.body.setAttribute('data-report-status',ok?'ok':'failed');
     document.body.setAttribute('data-images-total',String(imgs.length));
     document.body.setAttribute('data-images-broken',String(bad.length));
     document.body.setAttribute('data-script-errors',String(errors.length));
+    document.body.setAttribute('data-figures-total',String(svgs.length));
+    document.body.setAttribute('data-labels-clipped',String(clipped.length));
+    document.body.setAttribute('data-clipped-labels',clipped.slice(0,5).join(' | '));
     document.title=(ok?'[ok] ':'[failed] ')+document.title;
   });
 })();
