@@ -218,3 +218,69 @@ def test_report_cli_reads_an_archive_and_never_writes_into_the_pack(tmp_path):
     assert refused.returncode == 1 and "a report cannot go into (or replace) a pack folder" in refused.stderr
     assert "Traceback" not in refused.stderr
     load_pack(out)  # still intact
+
+
+def _section_html(page: str, key: str) -> str:
+    """The HTML of one section of the page, from its heading to the next one."""
+    start = page.index(f'<h2 id="fit-{key.replace("/", "-")}">')
+    end = page.find("<h2 ", start + 1)
+    return page[start:end if end > 0 else len(page)]
+
+
+def test_summary_names_every_model_its_worst_gate_and_its_cross_validated_error(demo_build, report_dir):
+    pack = load_pack(demo_build)
+    page = (report_dir / "report.html").read_text()
+    fits = json.loads((report_dir / "qa.json").read_text())["fits"]
+    summary = page[:page.index('<h2 id="fit-')]
+    gates = pack.meta["gates"]
+    assert f"gates passed: 0 failed, 0 warned, {len(gates)} passed of {len(gates)}" in summary
+    for m in pack.meta["models"]:
+        key = m["key"]
+        assert f'<a href="#fit-{key.replace("/", "-")}">{key}</a>' in summary
+        mine = [g for g in gates if g["model"] == key]
+        if mine:  # the worst gated figure: least margin above its limit, recomputed here
+            worst = min(mine, key=lambda g: g["value"] - g["limit"] if g["gate"] == "min_r2"
+                        else g["limit"] - g["value"])
+            assert f"{worst['figure']} = {worst['value']:.4g} (limit {worst['limit']:.4g})" in summary
+        # the least predictable quantity by Q² = 1 - CV MSE / variance, recomputed from the metrics
+        q2 = {q: 1 - v["cv_rmse"] ** 2 / v["variance"] for q, v in fits[key]["metrics"].items()
+              if v.get("cv_rmse") is not None and v.get("variance")}
+        assert q2, f"{key} has no cross-validated figure"
+        q = min(q2, key=lambda k: (q2[k], k))
+        assert f"{q}: Q² {q2[q]:.6g}, CV RMSE {fits[key]['metrics'][q]['cv_rmse']:.4g}" in summary
+    # the variance is the data's: the hull's measured resistance, from the input table
+    res = np.asarray(pack.table("hull").to_pydict()["resistance_n"], float)
+    assert fits["hull"]["metrics"]["resistance_n"]["variance"] == pytest.approx(np.var(res), rel=1e-12)
+    gate_table = summary[summary.index("QA gates"):]
+    assert "<details>" not in gate_table[:gate_table.index("</table>")]  # every gate in view
+
+
+def test_tables_hold_values_not_python_lists_and_long_ones_fold(demo_build, report_dir):
+    page = (report_dir / "report.html").read_text()
+    cells = re.findall(r"<td[^>]*>([^<]*)</td>", page)
+    assert cells and not [c for c in cells if c.startswith(("[", "{"))]
+    twist = _section_html(page, "twist/upwind")
+    sens = twist[twist.index("Sensitivity of the rates to cl_ref"):]
+    qa = load_pack(demo_build).qa("twist/upwind")["cl_sensitivity"]
+    first_row = sens[sens.index("<tr>", sens.index("<tr>") + 1):sens.index("</tr>", sens.index("</tr>") + 1)]
+    numbers = [x for v in qa[0].values() for x in (v if isinstance(v, list) else [v])]
+    assert len(numbers) == first_row.count("<td") == 9
+    for value in numbers:
+        assert f">{value:.4g}<" in first_row  # each number in its own cell, lists spread over columns
+    for table in re.findall(r"(<details>)?<summary>(\d+) rows", page):
+        assert int(table[1]) > 12
+    foil = _section_html(page, "foil/rudder")
+    assert "<details><summary>" in foil  # the mean residual at every level is long: folded
+
+
+def test_borrowed_span_is_said_where_the_line_is_drawn(demo_build, report_dir):
+    pack = load_pack(demo_build)
+    page = (report_dir / "report.html").read_text()
+    for key in ("aero/downwind", "aero/upwind"):
+        src = pack.qa(key)["drag_polar"].get("source_sail_set")
+        fig7 = re.search(r"<figcaption>([^<]*Fig\. 7[^<]*)</figcaption>(<svg.*?</svg>)", _section_html(page, key),
+                         re.S)
+        borrowed = src not in (None, key.split("/")[1])
+        assert (f"borrowed from sail set &#39;{src}&#39;" in fig7.group(1)) is borrowed
+        assert ("span borrowed" in fig7.group(2)) is borrowed  # in the legend, inside the figure
+    assert pack.qa("aero/downwind")["drag_polar"]["source_sail_set"] == "upwind"  # the demo borrows

@@ -131,11 +131,13 @@ def _flat_items(record: dict, prefix: str = ""):
 
 
 def _cell(v):
-    """A table cell of a nested value: a list as its items (numbers at 4 digits), a dict as ``k: v``."""
+    """A table cell of a nested value, never Python's repr: a list as its items (numbers at 4 digits),
+    a dict as ``k: v``."""
     from ..html import fmt
 
-    if isinstance(v, list):
-        return ", ".join(_cell(x) if isinstance(x, (list, dict)) else fmt(x) for x in v)
+    if isinstance(v, list):  # a list of lists: each inner one in parentheses, "(9, 12); (0, 0.5)"
+        return "; ".join(f"({_cell(x)})" for x in v) if v and all(isinstance(x, list) for x in v) else \
+            ", ".join(_cell(x) if isinstance(x, (list, dict)) else fmt(x) for x in v)
     if isinstance(v, dict):
         return "; ".join(f"{k}: {_cell(x) if isinstance(x, (list, dict)) else fmt(x)}" for k, x in sorted(v.items()))
     return v

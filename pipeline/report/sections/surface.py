@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import figures as fg
-from .common import Section, _get, fit_metrics, metrics_table, records_table, validity_table
+from .common import Section, _cell, _get, fit_metrics, metrics_table, records_table, validity_table
 
 
 def _surface_grouped(sec: Section, qa: dict) -> None:
@@ -58,7 +58,7 @@ def render_surface(pack, key: str, qa: dict) -> Section:
     for label, value in (("grid", qa.get("grid")), ("moments", qa.get("moments"))):
         if isinstance(value, dict):
             sec.h(label)
-            sec.table(["", "value"], [[k, str(v) if isinstance(v, (list, dict)) else v]
+            sec.table(["", "value"], [[k, _cell(v)]
                                       for k, v in sorted(value.items())], left=2)
     _surface_grouped(sec, qa)
     sec.h("Merged duplicate runs (excluded as separate points)")

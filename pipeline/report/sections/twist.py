@@ -126,10 +126,26 @@ def _rates(sec: Section, qa: dict, pts) -> None:
         sec.lack("rates")
     if isinstance(qa.get("cl_sensitivity"), list):
         sec.h("Sensitivity of the rates to cl_ref (end points of the twist range)")
-        records_table(sec, qa["cl_sensitivity"])
+        nodes = (qa.get("lattice") or {}).get("nodes") or []
+        _sensitivity_table(sec, qa["cl_sensitivity"], [n["twist_deg"] for n in nodes if _is_number(n.get("twist_deg"))])
     span = qa.get("effective_span")
     if isinstance(span, dict):
         sec.h("Effective span of the lattice (compare with the wind tunnel's, aero sections)")
         sec.table(["", "value"], [(k, v) for k, v in _leaves(span) if _is_number(v)], left=1)
     sec.h("Outliers")
     records_table(sec, sec.outliers)
+
+
+def _sensitivity_table(sec: Section, rows: list, twist_ends) -> None:
+    """One row per cl_ref: the rates, then every quantity at each end of the twist range in its own column."""
+    ends = max((len(v) for r in rows for v in r.values() if isinstance(v, list)), default=0)
+    scalars = sorted({k for r in rows for k, v in r.items() if not isinstance(v, (list, dict))})
+    per_end = sorted({k for r in rows for k, v in r.items() if isinstance(v, list)})
+    where = ([f"twist {t:g} deg" for t in twist_ends] if len(twist_ends) == ends
+             else [f"end {i + 1} of the twist range" for i in range(ends)])
+
+    def at(values, i):
+        return values[i] if isinstance(values, list) and i < len(values) else None
+
+    sec.table(scalars + [f"{k} at {where[i]}" for k in per_end for i in range(ends)],
+              [[r.get(k) for k in scalars] + [at(r.get(k), i) for k in per_end for i in range(ends)] for r in rows])
