@@ -284,3 +284,23 @@ def test_borrowed_span_is_said_where_the_line_is_drawn(demo_build, report_dir):
         assert (f"borrowed from sail set &#39;{src}&#39;" in fig7.group(1)) is borrowed
         assert ("span borrowed" in fig7.group(2)) is borrowed  # in the legend, inside the figure
     assert pack.qa("aero/downwind")["drag_polar"]["source_sail_set"] == "upwind"  # the demo borrows
+
+
+def test_an_interpolant_reports_no_r2_but_its_cross_validated_error(demo_build, report_dir):
+    pack = load_pack(demo_build)
+    fits = json.loads((report_dir / "qa.json").read_text())["fits"]
+    surf = pack.surface("bem-sails")
+    tab = pack.table("sweep-bem-sails").to_pydict()
+    pred = surf.predict(**{i: np.asarray(tab[i], float) for i in surf.inputs})
+    forces = [o for o in fits["surface/bem-sails"]["metrics"] if o.startswith("cf")]
+    assert len(forces) == 3
+    for o in forces:  # forces need no moment transfer: the reader reproduces the table's rows to rounding
+        data = np.asarray(tab[o], float)
+        assert np.sqrt(np.mean((np.asarray(pred[o], float) - data) ** 2)) < 1e-9 * np.std(data)
+    for o, m in fits["surface/bem-sails"]["metrics"].items():
+        assert m["interpolates"] is True and m["r2"] is None
+        assert m["cv_rmse"] is not None and m["cv_method"].startswith("5-fold CV")  # the figure to judge it by
+    page = _section_html((report_dir / "report.html").read_text(), "surface/bem-sails")
+    assert page.count("— (interpolant)") == len(fits["surface/bem-sails"]["metrics"])
+    rudder = fits["foil/rudder"]["metrics"]["al_m2"]
+    assert rudder["interpolates"] is False and 0.9 < rudder["r2"] < 1  # a regression keeps its R²

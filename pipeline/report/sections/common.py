@@ -19,6 +19,7 @@ import numpy as np
 from .. import figures as fg
 
 T975_NORMAL = 1.959963984540054  # two-sided 95 % quantile of the normal distribution
+INTERPOLANT_RTOL = 1e-9  # RMS residual below this fraction of the data's spread: the fit interpolates
 COLLAPSE_ROWS = 12  # a longer table is folded into <details> (open it to read every row)
 
 
@@ -77,14 +78,19 @@ def fit_metrics(measured, fitted) -> dict:
     Returns
     -------
     dict
-        ``n``, ``r2`` (None when ``measured`` is constant), ``variance`` of ``measured``
+        ``n``, ``r2`` (None when ``measured`` is constant or ``fitted`` reproduces it to
+        ``INTERPOLANT_RTOL`` of its spread: an interpolant, judged by its CV error alone),
+        ``interpolates``, ``variance`` of ``measured``
         (population, what a cross-validated R² divides by), ``rmse``, ``max_abs_error``.
     """
     y, f = np.asarray(measured, float).ravel(), np.asarray(fitted, float).ravel()
     r = y - f
     ss_tot = float(np.sum((y - y.mean()) ** 2)) if y.size else 0.0
     ss_res = float(np.sum(r ** 2))
-    return {"n": int(y.size), "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else None,
+    # a fit that reproduces its points to rounding is an interpolant: its R² of 1 says nothing of quality
+    interpolates = ss_tot > 0 and ss_res <= (INTERPOLANT_RTOL ** 2) * ss_tot
+    return {"n": int(y.size), "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 and not interpolates else None,
+            "interpolates": bool(interpolates),
             "variance": ss_tot / y.size if y.size else None,
             "rmse": float(np.sqrt(np.mean(r ** 2))) if y.size else None,
             "max_abs_error": float(np.max(np.abs(r))) if y.size else None}
@@ -104,7 +110,8 @@ def ci95(estimate: float, stderr: float, dof: int | None = None) -> tuple[float,
 def metrics_table(sec: Section, unit_of=lambda q: "") -> None:
     rows = []
     for q, m in sec.metrics.items():
-        rows.append([q, unit_of(q), m["n"], m["r2"], m["rmse"], m["max_abs_error"], m.get("cv_rmse"),
+        r2 = "— (interpolant)" if m.get("interpolates") else m["r2"]
+        rows.append([q, unit_of(q), m["n"], r2, m["rmse"], m["max_abs_error"], m.get("cv_rmse"),
                      m.get("cv_method", "not reported by the stage")])
     sec.table(["quantity", "unit", "points", "R²", "RMSE", "max |error|", "CV RMSE", "CV method"], rows, left=2)
 
