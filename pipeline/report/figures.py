@@ -50,7 +50,7 @@ def png(fig: Figure) -> bytes:
 
 
 def svg(fig: Figure, salt: str) -> str:
-    """The figure as an ``<svg>`` element to inline in HTML, cropped to its artists (no clipped label).
+    """The figure as an ``<svg>`` element to inline in HTML, with every label inside it.
 
     ``salt`` seeds the ids of its clip paths and markers, so that figures on one
     page never share an id while the same figure always gets the same ones.
@@ -64,7 +64,11 @@ def svg(fig: Figure, salt: str) -> str:
                 artist.set_rasterized(True)
     buffer = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
-        fig.savefig(buffer, format="svg", bbox_inches="tight", pad_inches=0.06, dpi=RASTER_DPI, metadata={"Date": None})
+        # constrained layout keeps 2-D labels inside the figure; 3-D axes place theirs outside
+        # their box, so only those figures pay for a second, cropping draw ("tight")
+        tight = "tight" if any(ax.name == "3d" for ax in fig.axes) else None
+        fig.savefig(buffer, format="svg", bbox_inches=tight, pad_inches=0.06, dpi=RASTER_DPI,
+                    metadata={"Date": None})
     text = buffer.getvalue()
     text = text[text.index("<svg"):]
     text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, flags=re.S)

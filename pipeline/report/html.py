@@ -12,7 +12,6 @@ page opens offline.
 from __future__ import annotations
 
 import base64
-import html
 import math
 
 STYLE = """
@@ -71,7 +70,10 @@ STATUS_SCRIPT = """
 
 
 def esc(text) -> str:
-    return html.escape(str(text), quote=True)
+    # markupsafe's escape, the one the Jinja2 templates apply: the same text gives the same bytes in both
+    from markupsafe import escape
+
+    return str(escape(str(text)))
 
 
 def fmt(value, digits: int = 4) -> str:
