@@ -108,6 +108,15 @@ def _archive(args) -> int:
     return 0
 
 
+def _cache_prune(args) -> int:
+    from .cache import prune
+
+    done = prune(args.cache, max_bytes=int(args.max_mb * 2**20))
+    print(f"{args.cache}: removed {done.removed} files ({done.removed_bytes / 2**20:.1f} MB), "
+          f"kept {done.kept} entries ({done.kept_bytes / 2**20:.1f} MB)")
+    return 0
+
+
 def finite_float(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
     """An argparse type for the subcommands: a finite float, optionally inside ``[lo, hi]``
     (``(lo, hi]`` with ``lo_open``); anything else is a usage error (exit 2, one line)."""
@@ -126,13 +135,18 @@ def finite_float(lo: float | None = None, hi: float | None = None, lo_open: bool
 
 
 class _Parser(argparse.ArgumentParser):
+    """Every (sub)command's parser: a usage error is one line, not argparse's usage block."""
+
     def error(self, message):  # usage errors: status 2, one line, no traceback
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        command = self.prog.removeprefix("coefpack").strip()
+        hint = f" (see 'coefpack {command} -h')" if command else " (see 'coefpack -h')"
+        print(f"coefpack: error: {command + ': ' if command else ''}{message}{hint}", file=sys.stderr)
         raise SystemExit(2)
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from .cache import DEFAULT_MAX_BYTES
+
     parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
     verbosity = parser.add_mutually_exclusive_group()
     verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
@@ -159,6 +173,14 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("pack", type=Path)
     p.add_argument("out", type=Path, help="archive to write (.zip)")
     p.set_defaults(func=_archive)
+
+    p = sub.add_parser("cache", help="manage the stage cache")
+    cache_sub = p.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
+    p = cache_sub.add_parser("prune", help="remove least recently used entries beyond a size cap")
+    p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
+    p.add_argument("--max-mb", type=finite_float(0.0, 1e9), default=DEFAULT_MAX_BYTES / 2**20,
+                   help="size cap in MiB (default %(default)g; 0 empties the cache)")
+    p.set_defaults(func=_cache_prune)
 
     for name in PLUGINS:
         try:
