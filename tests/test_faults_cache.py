@@ -21,16 +21,8 @@ from coefpack.pipeline.build import build_campaign
 from coefpack.pipeline.cache import StageCache, prune
 from coefpack.pipeline.errors import CoefpackError
 
-from conftest import DEMO, run_cli, tree_digest
-
-
-def hull_campaign(root: Path) -> Path:
-    """The demo's hull CFD matrix alone: one real fit in about a second."""
-    (root / "cfd").mkdir(parents=True)
-    shutil.copy(DEMO / "cfd" / "hull.csv", root / "cfd" / "hull.csv")
-    head = (DEMO / "campaign.toml").read_text(encoding="utf-8").split("[windtunnel]")[0]
-    (root / "campaign.toml").write_text(head + '[hull]\nfile = "cfd/hull.csv"\n', encoding="utf-8")
-    return root
+from conftest import run_cli, tree_digest
+from faultkit import hull_campaign
 
 
 def _edit_one_digit(path: Path) -> None:

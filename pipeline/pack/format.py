@@ -19,12 +19,22 @@ from __future__ import annotations
 import hashlib
 import json
 import re
+from itertools import accumulate
 from typing import Any
+
+from ..errors import PackError
 
 FORMAT_VERSION = "1.0"
 MANIFEST = "manifest.json"
 METADATA = "pack.json"
 UNRELEASED_VERSION = "0.0.0-unreleased"
+#: Limits of what a reader accepts, far above any real pack (the demo's largest
+#: file is 0.9 MB, its deepest document nests 8 levels) and far below what would
+#: exhaust memory or the interpreter's stack.
+MAX_JSON_BYTES = 64 * 2**20
+MAX_JSON_DEPTH = 64
+MAX_MEMBER_BYTES = 512 * 2**20   # one file of a pack (a Parquet table may be large)
+MAX_PACK_BYTES = 2 * 2**30       # all files of a pack together
 SEMVER = re.compile(r"^(0|[1-9]\d*)\.(0|[1-9]\d*)\.(0|[1-9]\d*)(-[0-9A-Za-z.-]+)?$")
 
 
@@ -36,6 +46,44 @@ def canonical_json(doc: Any) -> bytes:
     """
     return (json.dumps(doc, sort_keys=True, indent=1, allow_nan=False, ensure_ascii=False)
             + "\n").encode("utf-8")
+
+
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+_NOT_BRACKET = re.compile(rb"[^\[\]{}]+")
+_DEPTH_STEP = {ord("["): 1, ord("{"): 1, ord("]"): -1, ord("}"): -1}
+
+
+def json_depth(data: bytes) -> int:
+    """Deepest nesting of arrays and objects in a JSON text (brackets inside strings ignored)."""
+    brackets = _NOT_BRACKET.sub(b"", _JSON_STRING.sub(b'""', data))
+    return max(accumulate(_DEPTH_STEP[b] for b in brackets), default=0)
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a JSON number (packs hold finite numbers only)")
+
+
+def load_json(data: bytes, where: str, *, max_bytes: int = MAX_JSON_BYTES, max_depth: int = MAX_JSON_DEPTH) -> Any:
+    """Parse a pack's JSON document within size and nesting limits.
+
+    The depth is measured before parsing, so a hostile document nested 100 000
+    deep is refused without recursing into it; ``NaN`` and ``Infinity``, which
+    Python's parser would accept, are refused as well.
+
+    Raises
+    ------
+    PackError
+        Naming ``where`` and what is wrong.
+    """
+    if len(data) > max_bytes:
+        raise PackError(f"{where}: {len(data)} bytes, above the {max_bytes} a JSON document may take")
+    depth = json_depth(data)
+    if depth > max_depth:
+        raise PackError(f"{where}: JSON nested {depth} levels deep, above the {max_depth} allowed")
+    try:
+        return json.loads(data, parse_constant=_refuse_constant)
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError is a ValueError
+        raise PackError(f"{where}: not valid JSON ({exc})") from None
 
 
 def sha256_hex(data: bytes) -> str:

@@ -19,6 +19,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+#: How far ``extrapolate=True`` may go, in widths of the validity range beyond
+#: its nearer end. Generous (the VPP's solver probes a few widths out), yet it
+#: keeps 1e308 and the like from overflowing the splines into inf and NaN.
+MAX_EXTRAPOLATION = 100.0
+
 # Points per chunk in tensor evaluation: bounds the (n, (k+1)**d, n_out) gather.
 _CHUNK = 16384
 
@@ -264,9 +269,16 @@ class Validity:
     def check(self, points: np.ndarray, extrapolate: bool, model: str) -> np.ndarray:
         """Raise :class:`OutOfRangeError` for points outside, unless ``extrapolate``.
 
+        Non-finite points (NaN compares as inside every box) and, even with
+        ``extrapolate``, points farther than :data:`MAX_EXTRAPOLATION` box
+        widths from the box always raise: a polynomial continued that far
+        means nothing, and near 1e308 it overflows to inf or NaN.
+
         Returns the mask of points outside (all False when it did not raise
         with ``extrapolate=False``).
         """
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        self._refuse_unusable(points, model)
         mask = self.outside(points)
         if mask.any() and not extrapolate:
             points = np.atleast_2d(points)
@@ -280,6 +292,21 @@ class Validity:
                 f"({ranges}{hull}); first at {where}. Pass extrapolate=True to "
                 f"evaluate anyway (the result is then marked).")
         return mask
+
+    def _refuse_unusable(self, points: np.ndarray, model: str) -> None:
+        finite = np.isfinite(points)
+        if not finite.all():
+            row, col = (int(i[0]) for i in np.nonzero(~finite))
+            raise OutOfRangeError(f"{model}: {self.names[col]}={float(points[row, col])!r} is not a finite number "
+                                  f"(point {row}); no model evaluates there, not even with extrapolate=True")
+        with np.errstate(over="ignore", invalid="ignore"):
+            far = np.abs(self.scale(points) - 0.5) > 0.5 + MAX_EXTRAPOLATION
+        if far.any():
+            row, col = (int(i[0]) for i in np.nonzero(far))
+            lo, hi = self.lower[col], self.upper[col]
+            raise OutOfRangeError(f"{model}: {self.names[col]}={points[row, col]:g} lies more than "
+                                  f"{MAX_EXTRAPOLATION:g} widths of its range [{lo:g}, {hi:g}] outside it "
+                                  f"(point {row}); refused even with extrapolate=True")
 
     def to_dict(self) -> dict:
         doc = {"inputs": list(self.names), "lower": self.lower.tolist(), "upper": self.upper.tolist()}
@@ -297,12 +324,13 @@ class Validity:
 def broadcast_inputs(names: Sequence[str], values: Sequence) -> tuple[np.ndarray, tuple]:
     """Broadcast named inputs to one shape; return ``(points (n, d), shape)``.
 
-    Raises ValueError naming the input when a value is not finite.
+    Raises :class:`OutOfRangeError` (a ValueError) naming the input when a
+    value is not finite: NaN lies in no validity range.
     """
     arrays = [np.asarray(v, dtype=float) for v in values]
     for name, a in zip(names, arrays):
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name}: inputs must be finite numbers")
+            raise OutOfRangeError(f"{name}: inputs must be finite numbers, not {float(a[~np.isfinite(a)].flat[0])!r}")
     arrays = np.broadcast_arrays(*arrays)
     shape = arrays[0].shape
     return np.stack([a.ravel() for a in arrays], axis=1), shape

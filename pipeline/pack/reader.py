@@ -7,40 +7,102 @@ file does not load.
 
 from __future__ import annotations
 
-import json
 import zipfile
+import zlib
 from pathlib import Path, PurePosixPath
 from typing import Mapping
 
-from ..errors import ModelMissingError, PackError
-from .format import FORMAT_VERSION, MANIFEST, METADATA, sha256_hex
+from ..errors import CoefpackError, ModelMissingError, PackError
+from .format import (FORMAT_VERSION, MANIFEST, MAX_JSON_BYTES, MAX_MEMBER_BYTES, MAX_PACK_BYTES, METADATA,
+                     load_json, sha256_hex)
 
 SUPPORTED_MAJOR = int(FORMAT_VERSION.split(".")[0])
 
 
 def _read_files(path: Path) -> dict[str, bytes]:
     if path.is_dir():
-        files = {}
-        for p in sorted(path.rglob("*")):
-            if p.is_symlink():
-                raise PackError(f"{path}: '{p.relative_to(path).as_posix()}' is a link; packs hold plain files")
-            if p.is_file():
-                files[p.relative_to(path).as_posix()] = p.read_bytes()
-        return files
+        return _read_folder(path)
     if path.is_file() and zipfile.is_zipfile(path):
-        with zipfile.ZipFile(path) as zf:
-            files = {}
-            for info in zf.infolist():
-                if info.is_dir():
-                    continue
-                name = PurePosixPath(info.filename)
-                if name.is_absolute() or ".." in name.parts:
-                    raise PackError(f"{path}: archive member '{info.filename}' leaves the pack")
-                files[name.as_posix()] = zf.read(info)
-            return files
+        try:
+            return _read_zip(path)
+        except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, ValueError) as exc:
+            raise PackError(f"{path}: corrupt archive ({exc})") from None
     if not path.exists():
         raise PackError(f"{path}: no such pack (expected a pack folder or a .zip archive)")
     raise PackError(f"{path}: not a pack folder or a .zip archive")
+
+
+def _read_folder(path: Path) -> dict[str, bytes]:
+    files, total = {}, 0
+    for p in sorted(path.rglob("*")):
+        name = p.relative_to(path).as_posix()
+        if p.is_symlink():
+            raise PackError(f"{path}: '{name}' is a link; packs hold plain files")
+        if p.is_file():
+            total += _check_size(path, name, p.stat().st_size, total)
+            files[name] = p.read_bytes()
+    return files
+
+
+def _check_size(where: Path, name: str, size: int, total: int) -> int:
+    """Refuse a file, before reading it, that no pack holds; return its size."""
+    if size > MAX_MEMBER_BYTES:
+        raise PackError(f"{where}: '{name}' is {size} bytes, above the {MAX_MEMBER_BYTES} a pack file may take")
+    if total + size > MAX_PACK_BYTES:
+        raise PackError(f"{where}: more than {MAX_PACK_BYTES} bytes in all, above what a pack may take")
+    return size
+
+
+def _read_zip(path: Path) -> dict[str, bytes]:
+    """Members of an archive, each checked against the manifest before it is inflated.
+
+    An unlisted member, or one whose size differs from the manifest's, is
+    refused from the archive's directory alone; a listed member is inflated
+    with a cap at its listed size, so a lying header cannot inflate more.
+    """
+    with zipfile.ZipFile(path) as zf:
+        infos = {}
+        for info in zf.infolist():
+            if info.is_dir():
+                continue
+            name = PurePosixPath(info.filename)
+            if name.is_absolute() or ".." in name.parts:
+                raise PackError(f"{path}: archive member '{info.filename}' leaves the pack")
+            if name.as_posix() in infos:
+                raise PackError(f"{path}: archive member '{info.filename}' appears twice")
+            infos[name.as_posix()] = info
+        if MANIFEST not in infos:
+            raise PackError(f"{path}: no {MANIFEST}")
+        manifest = _inflate(zf, infos[MANIFEST], MAX_JSON_BYTES, path)
+        sizes = _listed_sizes(load_json(manifest, f"{path}: {MANIFEST}"), f"{path}: {MANIFEST}")
+        total = len(manifest)
+        for name, info in sorted(infos.items()):  # every member checked before any is inflated
+            if name == MANIFEST:
+                continue
+            if name not in sizes:
+                raise PackError(f"{path}: '{name}' is not in the manifest (extra file); not inflated")
+            if info.file_size != sizes[name]:
+                raise PackError(f"{path}: '{name}' is {info.file_size} bytes in the archive, "
+                                f"{sizes[name]} in the manifest (changed); not inflated")
+            total += _check_size(path, name, sizes[name], total)
+        return {MANIFEST: manifest} | {name: _inflate(zf, info, sizes[name], path)
+                                       for name, info in sorted(infos.items()) if name != MANIFEST}
+
+
+def _listed_sizes(manifest, where: str) -> dict[str, int]:
+    try:
+        sizes = {str(e["path"]): int(e["bytes"]) for e in manifest["files"]}
+    except (KeyError, TypeError, ValueError):
+        raise PackError(f"{where} is not a valid manifest") from None
+    return sizes
+
+
+def _inflate(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int, where: Path) -> bytes:
+    with zf.open(info) as fh:
+        data = fh.read(limit + 1)  # reading to the end is what checks the CRC
+    if len(data) > limit:
+        raise PackError(f"{where}: archive member '{info.filename}' inflates beyond {limit} bytes")
+    return data
 
 
 def verify_files(files: Mapping[str, bytes], where: str) -> list[str]:
@@ -48,9 +110,12 @@ def verify_files(files: Mapping[str, bytes], where: str) -> list[str]:
     if MANIFEST not in files:
         return [f"{where}: no {MANIFEST}"]
     try:
-        manifest = json.loads(files[MANIFEST])
+        manifest = load_json(files[MANIFEST], f"{where}: {MANIFEST}")
         entries = {e["path"]: e for e in manifest["files"]}
-    except (ValueError, KeyError, TypeError):
+        hashes = {name: str(e["sha256"]) for name, e in entries.items()}
+    except PackError as exc:
+        return [str(exc)]
+    except (KeyError, TypeError):
         return [f"{where}: {MANIFEST} is not a valid manifest"]
     problems = []
     for name in sorted(set(entries) - set(files)):
@@ -58,7 +123,7 @@ def verify_files(files: Mapping[str, bytes], where: str) -> list[str]:
     for name in sorted(set(files) - set(entries) - {MANIFEST}):
         problems.append(f"{where}: '{name}' is not in the manifest (extra file)")
     for name in sorted(set(entries) & set(files)):
-        if sha256_hex(files[name]) != entries[name]["sha256"]:
+        if sha256_hex(files[name]) != hashes[name]:
             problems.append(f"{where}: '{name}' does not match its SHA-256 in the manifest (changed)")
     return problems
 
@@ -85,7 +150,7 @@ class Pack:
     def __init__(self, files: Mapping[str, bytes], where: str):
         self._files = dict(files)
         self._where = where
-        self.meta = json.loads(files[METADATA])
+        self.meta = load_json(files[METADATA], f"{where}: {METADATA}")
         self.format_version = self.meta["format_version"]
         self.version = self.meta["pack_version"]
         self.campaign = self.meta["campaign"]["name"]
@@ -118,14 +183,19 @@ class Pack:
             why = f" ({reason})" if reason else ""
             raise ModelMissingError(f"{self.campaign} pack has no model '{key}'{why}; "
                                     f"{family} models in this pack: {have}")
-        return json.loads(self._files[self._index[key]["file"]])
+        return self._json(self._index[key]["file"])
 
     def qa(self, key: str) -> dict:
         """A QA document by key (what the report draws)."""
         entries = {q["key"]: q for q in self.meta["qa"]}
         if key not in entries:
             raise ModelMissingError(f"{self.campaign} pack has no QA document '{key}'")
-        return json.loads(self._files[entries[key]["file"]])
+        return self._json(entries[key]["file"])
+
+    def _json(self, name) -> dict:
+        if name not in self._files:
+            raise PackError(f"{self._where}: {METADATA} names '{name}', which the pack does not hold")
+        return load_json(self._files[name], f"{self._where}: {name}")
 
     @property
     def qa_keys(self) -> list[str]:
@@ -142,8 +212,16 @@ class Pack:
         return read_parquet(self._files[entries[name]["file"]])
 
     def _model(self, key: str, factory):
+        """The one place a document becomes a reader object: a bad document is a :class:`PackError`."""
         if key not in self._cache:
-            self._cache[key] = factory(self.document(key))
+            doc = self.document(key)
+            try:
+                self._cache[key] = factory(doc)
+            except CoefpackError:
+                raise
+            except (ValueError, KeyError, TypeError, IndexError, AttributeError, RecursionError) as exc:
+                what = f"{type(exc).__name__}: {exc}" if isinstance(exc, (KeyError, IndexError)) else str(exc)
+                raise PackError(f"{self._where}: model '{key}' is not a valid document ({what})") from None
         return self._cache[key]
 
     # -- the reader contract ----------------------------------------------------
@@ -186,13 +264,18 @@ def load_pack(path: str | Path) -> Pack:
     problems = verify_files(files, str(path))
     if problems:
         raise PackError("; ".join(problems[:5]) + (f" (+{len(problems) - 5} more)" if len(problems) > 5 else ""))
+    if METADATA not in files:
+        raise PackError(f"{path}: {METADATA} is missing")
+    meta = load_json(files[METADATA], f"{path}: {METADATA}")
     try:
-        meta = json.loads(files[METADATA])
         version = str(meta["format_version"])
-    except (KeyError, ValueError):
-        raise PackError(f"{path}: {METADATA} is missing or not valid JSON") from None
+    except (KeyError, TypeError):
+        raise PackError(f"{path}: {METADATA} has no format_version") from None
     major = version.split(".")[0]
     if not major.isdigit() or int(major) != SUPPORTED_MAJOR:
         raise PackError(f"{path}: pack format version {version} is not supported by this reader "
                         f"(it reads format {SUPPORTED_MAJOR}.x); use a coefpack that knows format {major}")
-    return Pack(files, str(path))
+    try:
+        return Pack(files, str(path))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise PackError(f"{path}: {METADATA} is not a valid pack description ({type(exc).__name__}: {exc})") from None

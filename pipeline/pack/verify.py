@@ -15,7 +15,7 @@ from pathlib import Path
 import jsonschema
 
 from ..errors import PackError
-from .format import MANIFEST, METADATA
+from .format import MANIFEST, METADATA, load_json
 from .reader import load_pack
 from .tables import content_sha256, read_parquet
 
@@ -32,14 +32,16 @@ def verify_folder(path) -> list[str]:
     files = pack._files
     checked = [f"manifest: {len(files) - 1} files match their SHA-256"]
     for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
-        errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(json.loads(files[name])),
+        doc = load_json(files[name], f"{path}: {name}")
+        errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(doc),
                         key=lambda e: list(map(str, e.absolute_path)))
         if errors:
             where = "/".join(map(str, errors[0].absolute_path)) or "top level"
             raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
     checked.append("pack.json and manifest.json match their JSON Schemas")
-    for entry in json.loads(files[MANIFEST])["files"]:
-        if "content_sha256" in entry and content_sha256(read_parquet(files[entry["path"]])) != entry["content_sha256"]:
+    for entry in load_json(files[MANIFEST], f"{path}: {MANIFEST}")["files"]:
+        if "content_sha256" in entry and _table_sha256(files[entry["path"]], f"{path}: {entry['path']}") \
+                != entry["content_sha256"]:
             raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
     checked.append("table contents match their content hashes")
     for key in pack.models:
@@ -51,3 +53,12 @@ def verify_folder(path) -> list[str]:
             raise PackError(f"{path}: model '{key}' does not load: {exc}") from None
     checked.append(f"{len(pack.models)} models load")
     return checked
+
+
+def _table_sha256(data: bytes, where: str) -> str:
+    import pyarrow as pa
+
+    try:
+        return content_sha256(read_parquet(data))
+    except (pa.ArrowException, OSError, ValueError) as exc:  # ArrowInvalid is both a ValueError and Arrow's
+        raise PackError(f"{where}: not a readable Parquet table ({exc})") from None
