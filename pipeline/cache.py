@@ -153,6 +153,12 @@ class StageCache:
             log.warning("%s: not cached: the entry would be %.1f MB, above the %.1f MB an entry may take",
                         stage, len(data) / 2**20, self.max_entry_bytes / 2**20)
             return
+        try:
+            self._write(stage, key, data)
+        except OSError as exc:  # a full or read-only cache costs a refit next time, never the build
+            log.warning("%s: not cached: %s", stage, exc)
+
+    def _write(self, stage: str, key: str, data: bytes) -> None:
         folder = self.folder / stage
         folder.mkdir(parents=True, exist_ok=True)
         _write_tag(self.folder)

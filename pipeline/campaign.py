@@ -10,6 +10,7 @@ error about a key is located by finding the key's line in the text.
 from __future__ import annotations
 
 import json
+import math
 import re
 import tomllib
 from functools import lru_cache
@@ -23,6 +24,12 @@ from .records import (BoatConfig, CampaignConfig, FoilConfig, HullConfig, Sailpl
                       SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
+#: Largest campaign.toml read: the demo's is 3 kB; a megabyte is not a configuration.
+MAX_TOML_BYTES = 2**20
+#: Largest magnitude of any float in campaign.toml. Its numbers are boat lengths (m),
+#: densities (kg/m^3), angles (deg), areas (m^2) and scale factors: none reaches a
+#: million in SI, and 1e308 would overflow the first square a fit takes.
+MAX_TOML_MAGNITUDE = 1e6
 
 
 @lru_cache(maxsize=1)
@@ -66,8 +73,32 @@ def _describe(error: jsonschema.ValidationError) -> tuple[tuple, str]:
     return path, f"'{key}': {error.message}"
 
 
+def _bad_floats(doc, path: tuple = ()):
+    """``(key path, value)`` of every float in a parsed TOML document that is not finite or too large."""
+    if isinstance(doc, dict):
+        for key in sorted(doc):
+            yield from _bad_floats(doc[key], path + (key,))
+    elif isinstance(doc, list):
+        for i, item in enumerate(doc):
+            yield from _bad_floats(item, path + (i,))
+    elif isinstance(doc, float) and not (math.isfinite(doc) and abs(doc) <= MAX_TOML_MAGNITUDE):
+        yield path, doc
+
+
+def _refuse_bad_floats(doc: dict, text: str, source: str) -> None:
+    """TOML allows ``nan`` and ``inf`` and JSON Schema's ``number`` accepts them; no campaign does."""
+    for path, value in _bad_floats(doc):
+        key = ".".join(str(p) for p in path)
+        what = (f"{value!r} is not a finite number" if not math.isfinite(value) else
+                f"{value:g} is beyond the {MAX_TOML_MAGNITUDE:g} any number of a campaign can be")
+        raise DataError(source, f"'{key}' = {what}", line=_line_of_key(text, path))
+
+
 def safe_relative_path(root: Path, value: str, source: str, key: str, line: int | None) -> Path:
     """Resolve a path named in ``campaign.toml``, refusing anything outside ``root``."""
+    if re.search(r"[\x00-\x1f\x7f]", value):
+        # A NUL byte cannot reach the OS (Python raises ValueError); no control character names a file.
+        raise DataError(source, f"'{key}' = {value!r}: control characters are not allowed in a path", line=line)
     pure = PurePosixPath(value)
     if pure.is_absolute() or "\\" in value or re.match(r"^[A-Za-z]:", value):
         raise DataError(source, f"'{key}' = '{value}': paths must be relative to the campaign folder",
@@ -97,6 +128,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
     source = str(path)
     if not path.is_file():
         raise DataError(source, "no campaign.toml: a campaign folder must hold one")
+    if path.stat().st_size > MAX_TOML_BYTES:
+        raise DataError(source, f"{path.stat().st_size} bytes; a campaign.toml holds at most {MAX_TOML_BYTES}")
     raw = path.read_bytes()
     try:
         text = raw.decode("utf-8")
@@ -113,6 +146,7 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             message += f" (column {match.group(2)})"
         raise DataError(source, f"TOML syntax error: {message}", line=line) from None
 
+    _refuse_bad_floats(doc, text, source)
     validator = jsonschema.Draft202012Validator(_schema())
     # An unknown key is reported before a missing one: a typo causes both, and
     # naming the typo is what helps.

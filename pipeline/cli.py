@@ -8,6 +8,7 @@ exits 3 when the two packs differ (0 means the same).
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import json
 import logging
@@ -204,14 +205,32 @@ def main(argv=None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     if args.verbose:
         logging.getLogger("coefpack").setLevel(logging.DEBUG)
+    status = _run(args)
+    # A failed command leaves its traceback's frames in reference cycles; freed only by the
+    # interpreter's last collection, after pyarrow's thread pool is gone, they abort the
+    # process (status 134, "terminate called without an active exception", apache/arrow#34314).
+    gc.collect()
+    return status
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except CoefpackError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except OSError as exc:  # read-only target, permission denied, disk full ...: the path and the reason
+        print(f"error: {_os_error_line(exc, getattr(args, 'out', None))}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)
         return 130
+
+
+def _os_error_line(exc: OSError, out) -> str:
+    """One line naming the path: the error's own, else the command's output (a full disk has none)."""
+    paths = [str(f) for f in (exc.filename, exc.filename2) if f is not None] or ([f"writing {out}"] if out else [])
+    return f"{' -> '.join(paths) + ': ' if paths else ''}{exc.strerror or exc}"
 
 
 if __name__ == "__main__":

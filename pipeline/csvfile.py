@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,30 @@ import pandas as pd
 
 from .errors import DataError
 from .units import UNITS, conversion_factor, known_suffixes, split_unit
+
+
+#: Largest magnitude a measured value may have, in SI, by the dimension of its
+#: column's unit (``None``: no unit, a coefficient or normalized parameter).
+#: Finite is not enough: 1e308 passes ``isfinite`` and then overflows the first
+#: square of a fit (or its unit conversion, 1e308 m -> mm). Each bound is far
+#: beyond any sailing yacht, tank or tunnel, so a cell beyond it is a unit or
+#: typing slip: wind and boat speeds beyond Mach 3, a boat or sail longer than
+#: 10 km, a force beyond 1 GN (a supertanker's resistance is ~10 MN), a
+#: coefficient (force per q A) beyond a million.
+MAX_MAGNITUDE_SI: dict[str | None, float] = {
+    "angle": 4 * math.pi,        # two full turns
+    "speed": 1000.0,
+    "length": 1e4,
+    "area": 1e6,
+    "volume": 1e6,
+    "force": 1e9,
+    "moment": 1e11,
+    "density": 1e5,
+    None: 1e6,
+}
+#: Data rows a file may have: a wind-tunnel run has hundreds, a CFD matrix or
+#: panel sweep thousands; beyond this a fit would take hours and gigabytes.
+MAX_ROWS = 100_000
 
 
 @dataclass(frozen=True)
@@ -53,6 +78,9 @@ def read_csv(path: str, data: bytes) -> RawCsv:
             continue
         if len(cells) != len(header):
             raise DataError(path, f"{len(cells)} cells, the header has {len(header)}", line=number)
+        if len(rows) == MAX_ROWS:  # stop reading here: memory stays bounded whatever follows
+            raise DataError(path, f"more than {MAX_ROWS} data rows; split the file or thin the matrix",
+                            line=number)
         rows.append(cells)
         lines.append(number)
     if header is None:
@@ -126,9 +154,22 @@ class Columns:
                             column=name)
         _, unit = split_unit(canonical)
         _, suffix = split_unit(name)
+        self._refuse_absurd(name, cells, values, suffix)
         if name != canonical:
             values = values * conversion_factor(suffix, unit)
         return values
+
+    def _refuse_absurd(self, name: str, cells: np.ndarray, values: np.ndarray, suffix: str | None) -> None:
+        unit = UNITS.get(suffix)
+        dimension = unit.dimension if unit else None
+        limit = MAX_MAGNITUDE_SI[dimension]
+        bad = np.abs(values) * (unit.to_si if unit else 1.0) > limit
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            shown = f"{limit / unit.to_si:g} {suffix}" if unit else f"{limit:g}"
+            raise DataError(self.raw.path, f"{cells[row]} is beyond {shown}, more than any "
+                            f"{dimension or 'coefficient'} of a sailing campaign can be (a unit or typing slip?)",
+                            line=int(self.raw.lines[row]), column=name)
 
     def boolean(self, name: str) -> np.ndarray | None:
         if name not in self._by_name:

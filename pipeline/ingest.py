@@ -26,6 +26,10 @@ FOIL_OPTIONAL = ("heel_deg",)
 HULL_REQUIRED = ("u_mps", "buoyancy_m3", "resistance_n")
 HULL_OPTIONAL = ("sinkage_m", "trim_deg")
 SECTION_COLUMNS = ("x_le_m", "y_le_m", "z_le_m", "x_te_m", "y_te_m", "z_te_m")
+#: Largest raw file read (CSV or sail-plan mesh), checked before reading it: the
+#: demo's largest is 0.2 MB; a 200 MB file once took 18 minutes and 10 GB of
+#: memory before a QA gate refused it. Larger data sets are split or thinned.
+MAX_FILE_BYTES = 32 * 2**20
 
 
 def _frame(columns: dict[str, np.ndarray]) -> pd.DataFrame:
@@ -154,6 +158,10 @@ def ingest(root: str | Path) -> Campaign:
     hashes: dict[str, str] = {}
 
     def load(rel: str) -> tuple[str, bytes]:
+        size = (root / rel).stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise DataError(str(root / rel), f"{size / 2**20:.1f} MB; a raw file may hold at most "
+                            f"{MAX_FILE_BYTES / 2**20:g} MB (split it into several files or thin the matrix)")
         data = (root / rel).read_bytes()
         hashes[rel] = hashlib.sha256(data).hexdigest()
         return str(root / rel), data
