@@ -55,3 +55,21 @@ def write_files(folder: Path, files: dict[str, bytes]) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_bytes(data)
     return folder
+
+
+#: One section per fuzzed file: each campaign has one stage, so one example costs about a second.
+ONE_FILE = {
+    "cfd/hull.csv": '[hull]\nfile = "cfd/hull.csv"\n',
+    "cfd/daggerboard.csv": '[[foil]]\nname = "daggerboard"\nfile = "cfd/daggerboard.csv"\n',
+    "windtunnel/upwind.csv": ('[windtunnel]\nfiles = ["windtunnel/upwind.csv"]\nmodel_scale = 5.6\n'
+                              'linear_awa_deg = [10.0, 25.0]\n'),
+}
+
+
+def one_file_campaign(root: Path, rel: str) -> Path:
+    """The demo's ``[campaign]`` and ``[boat]`` with one data file of the demo (real data, one fit)."""
+    head = (DEMO / "campaign.toml").read_text(encoding="utf-8").split("\n[windtunnel]")[0]
+    (root / rel).parent.mkdir(parents=True)
+    shutil.copy(DEMO / rel, root / rel)
+    (root / "campaign.toml").write_text(head + "\n" + ONE_FILE[rel], encoding="utf-8")
+    return root
