@@ -63,3 +63,14 @@ distclean: clean
 
 lock: $(STAMP)
 	$(PY) tools/lock.py
+
+# Fault injection (issue 16). `make fuzz`: a long random hypothesis run of the ingest fuzzing
+# (FUZZ_EXAMPLES per property; `make test` runs a few derandomized ones). `make faults`: kill,
+# race and disk-full cases (RLIMIT_FSIZE, no privileges), skipped by `make test`.
+FUZZ_EXAMPLES ?= 500
+.PHONY: fuzz faults
+fuzz: $(STAMP)
+	COEFPACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -p no:warnings tests/test_faults_fuzz.py
+
+faults: $(STAMP)
+	COEFPACK_FAULTS=1 $(PY) -m pytest -q tests/test_faults_os.py

@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import sys
+import warnings
 from pathlib import Path
 
 from .errors import CoefpackError
@@ -205,7 +206,11 @@ def main(argv=None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     if args.verbose:
         logging.getLogger("coefpack").setLevel(logging.DEBUG)
-    status = _run(args)
+    with warnings.catch_warnings():
+        # A numeric warning (numpy's "divide by zero" ...) is one log line, silenced by -q; its
+        # default form is two lines with source code, which would bury the one-line error.
+        warnings.showwarning = _log_warning
+        status = _run(args)
     # A failed command leaves its traceback's frames in reference cycles; freed only by the
     # interpreter's last collection, after pyarrow's thread pool is gone, they abort the
     # process (status 134, "terminate called without an active exception", apache/arrow#34314).
@@ -225,6 +230,10 @@ def _run(args) -> int:
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)
         return 130
+
+
+def _log_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    log.warning("%s: %s (%s:%d)", category.__name__, message, Path(filename).name, lineno)
 
 
 def _os_error_line(exc: OSError, out) -> str:

@@ -33,7 +33,7 @@ from hypothesis import strategies as st
 from coefpack.pipeline.cli import main
 from coefpack.pipeline.pack.verify import verify_folder
 
-from conftest import tree_digest
+from conftest import run_cli, tree_digest
 from faultkit import ONE_FILE, one_file_campaign
 
 LONG = "COEFPACK_FUZZ_EXAMPLES" in os.environ
@@ -58,14 +58,18 @@ def baselines(tmp_path_factory):
     return out
 
 
-def run_build(campaign: Path, out: Path, cache: Path) -> tuple[int, str]:
+def run_build(campaign: Path, out: Path, cache: Path, fresh: bool = False) -> tuple[int, str]:
+    """``coefpack -q build`` in this interpreter, or with ``fresh`` in a new one (as a user runs it)."""
+    if fresh:
+        result = run_cli("-q", "build", str(campaign), "--out", str(out), "--cache", str(cache))
+        return result.returncode, result.stderr
     stderr, stdout = io.StringIO(), io.StringIO()
     with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(stdout):
         code = main(["-q", "build", str(campaign), "--out", str(out), "--cache", str(cache)])
     return code, stderr.getvalue()
 
 
-def check_build(baseline, rel: str, files: dict[str, bytes]) -> None:
+def check_build(baseline, rel: str, files: dict[str, bytes], fresh: bool = False) -> None:
     """Build the campaign with ``files`` replaced and assert the property of the module docstring."""
     campaign, good, cache = baseline
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,7 +80,7 @@ def check_build(baseline, rel: str, files: dict[str, bytes]) -> None:
         out = root / "fits" / "pack"
         shutil.copytree(good, out)
         before, around = tree_digest(out), sorted(os.listdir(out.parent))
-        code, err = run_build(root / "c", out, cache)
+        code, err = run_build(root / "c", out, cache, fresh)
         if code == 0:
             verify_folder(out)
             return
@@ -207,10 +211,33 @@ def test_fuzzed_campaign_toml_builds_or_fails_in_one_line(baselines, data):
     check_build(baselines[rel], rel, {"campaign.toml": data.draw(toml_mutation(text), label="campaign.toml")})
 
 
-# Inputs the fuzzer once failed on (or that it must keep covering), as (file fed, file, bytes).
-REGRESSIONS: list[tuple[str, str, bytes]] = []
+def _demo_with(rel: str, old: str, new: str, name: str | None = None) -> tuple[str, str, bytes]:
+    """``(file fed, file changed, bytes)``: the one-stage campaign of ``rel`` with one edit."""
+    from conftest import DEMO
+
+    name = name or rel
+    if name == "campaign.toml":
+        text = (DEMO / "campaign.toml").read_text(encoding="utf-8").split("\n[windtunnel]")[0] + "\n" + ONE_FILE[rel]
+    else:
+        text = (DEMO / name).read_text(encoding="utf-8")
+    assert old in text
+    return rel, name, text.replace(old, new, 1).encode("utf-8")
+
+
+# Inputs that once gave a traceback (the fault-injection run of issue 16) or that the fuzzer
+# found, as (file fed, file changed, bytes): they must keep holding the property.
+REGRESSIONS: list[tuple[str, str, bytes]] = [
+    _demo_with("cfd/hull.csv", ",0.05,", ",1e308,"),                          # 1e308 in a cell
+    _demo_with("cfd/daggerboard.csv", ",-300,", ",1e308,"),                    # ... as a ride height in mm
+    _demo_with("windtunnel/upwind.csv", ",6.95287,", ",1e308,"),              # ... as a tunnel speed
+    _demo_with("windtunnel/upwind.csv", ",6.95287,", ",4e-324,"),             # a positive speed whose q is 0
+    _demo_with("cfd/hull.csv", "E_m = 2.5", "E_m = nan", "campaign.toml"),     # nan in campaign.toml
+    _demo_with("cfd/hull.csv", "E_m = 2.5", "E_m = inf", "campaign.toml"),
+    _demo_with("cfd/hull.csv", '"cfd/hull.csv"', '"cfd/hu\\u0000ll.csv"', "campaign.toml"),  # NUL in a path
+    _demo_with("windtunnel/upwind.csv", "[10.0, 25.0]", "[10.0, nan]", "campaign.toml"),
+]
 
 
 @pytest.mark.parametrize("rel,name,data", REGRESSIONS, ids=[f"{r[1]}-{i}" for i, r in enumerate(REGRESSIONS)])
 def test_fuzz_regressions(baselines, rel, name, data):
-    check_build(baselines[rel], rel, {name: data})
+    check_build(baselines[rel], rel, {name: data}, fresh=True)

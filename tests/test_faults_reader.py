@@ -252,3 +252,17 @@ def test_validity_check_refuses_nan_that_compares_inside():
     with pytest.raises(OutOfRangeError, match="b=203"):
         box.check(np.array([[0.5, 203.0]]), extrapolate=True, model="m")
     assert numerics.MAX_EXTRAPOLATION == 100.0
+
+
+def test_a_file_vanishing_mid_read_is_a_pack_error(pack_dir, monkeypatch):
+    """What a reader sees when a rebuild swaps the folder between listing and reading it."""
+    real = Path.read_bytes
+
+    def vanish(self):
+        if self.name == "hull.json" and self.parent.name == "models":
+            raise FileNotFoundError(2, "No such file or directory", str(self))
+        return real(self)
+
+    monkeypatch.setattr(Path, "read_bytes", vanish)
+    with pytest.raises(PackError, match="vanished while the pack was read"):
+        load_pack(pack_dir)

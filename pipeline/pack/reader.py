@@ -34,13 +34,21 @@ def _read_files(path: Path) -> dict[str, bytes]:
 
 def _read_folder(path: Path) -> dict[str, bytes]:
     files, total = {}, 0
-    for p in sorted(path.rglob("*")):
-        name = p.relative_to(path).as_posix()
-        if p.is_symlink():
-            raise PackError(f"{path}: '{name}' is a link; packs hold plain files")
-        if p.is_file():
-            total += _check_size(path, name, p.stat().st_size, total)
-            files[name] = p.read_bytes()
+    try:
+        for p in sorted(path.rglob("*")):
+            name = p.relative_to(path).as_posix()
+            if p.is_symlink():
+                raise PackError(f"{path}: '{name}' is a link; packs hold plain files")
+            if p.is_file():
+                total += _check_size(path, name, p.stat().st_size, total)
+                files[name] = p.read_bytes()
+    except FileNotFoundError as exc:
+        # A rebuild replaced the folder while we listed it: the reader sees the old pack,
+        # the new one, or this error, never half of each.
+        raise PackError(f"{path}: '{exc.filename}' vanished while the pack was read (replaced by a "
+                        "rebuild?); load it again") from None
+    except OSError as exc:
+        raise PackError(f"{path}: cannot read '{exc.filename}': {exc.strerror}") from None
     return files
 
 
