@@ -266,3 +266,18 @@ def test_a_file_vanishing_mid_read_is_a_pack_error(pack_dir, monkeypatch):
     monkeypatch.setattr(Path, "read_bytes", vanish)
     with pytest.raises(PackError, match="vanished while the pack was read"):
         load_pack(pack_dir)
+
+
+def test_a_corrupt_table_resealed_is_a_pack_error(tmp_path, files):
+    tampered = {**files, "tables/hull.parquet": files["tables/hull.parquet"][:-40] + b"\0" * 40}
+    body = {k: v for k, v in tampered.items() if k != "manifest.json"}
+    manifest = json.loads(files["manifest.json"])
+    for e in manifest["files"]:  # a tamperer's manifest: right SHA-256 and size, old content hash
+        if e["path"] in body:
+            e["sha256"], e["bytes"] = fmt.sha256_hex(body[e["path"]]), len(body[e["path"]])
+    folder = write_files(tmp_path / "t", {**body, "manifest.json": canonical_json(manifest)})
+    with pytest.raises(PackError, match="tables/hull.parquet: not a readable Parquet table"):
+        load_pack(folder).table("hull")
+    result = run_cli("verify", str(folder))
+    assert result.returncode == 1 and "not a readable Parquet table" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1

@@ -136,6 +136,18 @@ def verify_files(files: Mapping[str, bytes], where: str) -> list[str]:
     return problems
 
 
+def read_table(data: bytes, where: str):
+    """A pack's Parquet table as a pyarrow Table; a corrupt one is a :class:`PackError`."""
+    import pyarrow as pa
+
+    from .tables import read_parquet
+
+    try:
+        return read_parquet(data)
+    except (pa.ArrowException, OSError, ValueError) as exc:  # ArrowInvalid is both a ValueError and Arrow's
+        raise PackError(f"{where}: not a readable Parquet table ({exc})") from None
+
+
 class Pack:
     """A verified coefficient pack.
 
@@ -215,9 +227,7 @@ class Pack:
         if name not in entries:
             raise ModelMissingError(f"{self.campaign} pack has no table '{name}'; "
                                     f"tables: {', '.join(sorted(entries))}")
-        from .tables import read_parquet
-
-        return read_parquet(self._files[entries[name]["file"]])
+        return read_table(self._files[entries[name]["file"]], f"{self._where}: {entries[name]['file']}")
 
     def _model(self, key: str, factory):
         """The one place a document becomes a reader object: a bad document is a :class:`PackError`."""

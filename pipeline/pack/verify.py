@@ -16,8 +16,8 @@ import jsonschema
 
 from ..errors import PackError
 from .format import MANIFEST, METADATA, load_json
-from .reader import load_pack
-from .tables import content_sha256, read_parquet
+from .reader import load_pack, read_table
+from .tables import content_sha256
 
 
 @lru_cache(maxsize=None)
@@ -40,8 +40,9 @@ def verify_folder(path) -> list[str]:
             raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
     checked.append("pack.json and manifest.json match their JSON Schemas")
     for entry in load_json(files[MANIFEST], f"{path}: {MANIFEST}")["files"]:
-        if "content_sha256" in entry and _table_sha256(files[entry["path"]], f"{path}: {entry['path']}") \
-                != entry["content_sha256"]:
+        if "content_sha256" not in entry:
+            continue
+        if content_sha256(read_table(files[entry["path"]], f"{path}: {entry['path']}")) != entry["content_sha256"]:
             raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
     checked.append("table contents match their content hashes")
     for key in pack.models:
@@ -54,11 +55,3 @@ def verify_folder(path) -> list[str]:
     checked.append(f"{len(pack.models)} models load")
     return checked
 
-
-def _table_sha256(data: bytes, where: str) -> str:
-    import pyarrow as pa
-
-    try:
-        return content_sha256(read_parquet(data))
-    except (pa.ArrowException, OSError, ValueError) as exc:  # ArrowInvalid is both a ValueError and Arrow's
-        raise PackError(f"{where}: not a readable Parquet table ({exc})") from None
