@@ -173,38 +173,34 @@ FAMILIES = {"models/hull.json": lambda p: p.hull(),
             "models/aero-upwind.json": lambda p: p.aero("upwind")}
 
 
+def broken_versions(doc: dict, key: str):
+    """``doc`` without ``key``, then with ``key`` set to each of ``REPLACEMENTS``."""
+    yield {k: v for k, v in doc.items() if k != key}
+    for value in REPLACEMENTS:
+        yield {**doc, key: value}
+
+
 @pytest.mark.parametrize("member", sorted(FAMILIES))
 def test_every_broken_key_of_a_model_document_is_a_pack_error(tmp_path, files, member):
     doc = json.loads(files[member])
-    broken = 0
+    tried = broken = 0
     for key in sorted(doc):
-        for value in [...] + REPLACEMENTS:
-            bad = dict(doc)
-            if value is ...:
-                del bad[key]
-            else:
-                bad[key] = value
-            pack = load_pack(write_files(tmp_path / f"{key}-{broken}", reseal({**files, member: canonical_json(bad)})))
+        for bad in broken_versions(doc, key):
+            tried += 1
+            pack = load_pack(write_files(tmp_path / str(tried), reseal({**files, member: canonical_json(bad)})))
             try:
                 FAMILIES[member](pack)
             except PackError as exc:
-                assert member.split("/")[1].split(".")[0].split("-")[0] in str(exc) or "model" in str(exc)
+                assert f"model '{member[7:-5].replace('-', '/', 1)}'" in str(exc) or "kind" in str(exc), exc
                 broken += 1
     assert broken > len(doc)  # most edits break the document; none escaped as another exception
 
 
 @pytest.mark.parametrize("key", ["models", "campaign", "boat", "missing", "format_version"])
 def test_broken_pack_json_is_a_pack_error(tmp_path, files, key):
-    meta = json.loads(files["pack.json"])
     refused = 0
-    for value in [...] + REPLACEMENTS:
-        bad = dict(meta)
-        if value is ...:
-            del bad[key]
-        else:
-            bad[key] = value
-        folder = write_files(tmp_path / f"{key}-{len(list(tmp_path.iterdir()))}",
-                             reseal({**files, "pack.json": canonical_json(bad)}))
+    for i, bad in enumerate(broken_versions(json.loads(files["pack.json"]), key)):
+        folder = write_files(tmp_path / str(i), reseal({**files, "pack.json": canonical_json(bad)}))
         try:
             load_pack(folder).hull()
         except (PackError, ModelMissingError):  # an emptied model index is a pack without a hull
