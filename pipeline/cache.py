@@ -171,7 +171,8 @@ class StageCache:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
-        prune(self.folder, max_bytes=self.max_bytes)
+        if is_cache_folder(self.folder):  # its tag removed under us: skip pruning rather than fail the build
+            prune(self.folder, max_bytes=self.max_bytes)
 
 
 class _BadEntry(Exception):

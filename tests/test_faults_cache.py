@@ -154,3 +154,14 @@ def test_cli_cache_prune_empties_to_zero(tmp_path):
     assert "removed 1 files" in result.stdout
     assert not list((tmp_path / "c" / "hull").glob("*.json"))
     assert cache_mod.is_cache_folder(tmp_path / "c")
+
+
+def test_an_unwritable_cache_costs_a_refit_never_the_build(tmp_path, caplog):
+    campaign = hull_campaign(tmp_path / "hull-only")
+    clean, _ = build_campaign(campaign, out_dir=tmp_path / "clean", cache_dir=None)
+    blocked = tmp_path / "cache"
+    blocked.write_text("a file where the cache folder should be")
+    with caplog.at_level(logging.WARNING, logger="coefpack.cache"):
+        out, result = build_campaign(campaign, out_dir=tmp_path / "out", cache_dir=blocked)
+    assert "hull: not cached" in caplog.text and result.cache_hits == []
+    assert tree_digest(out) == tree_digest(clean)
