@@ -277,3 +277,13 @@ def test_a_corrupt_table_resealed_is_a_pack_error(tmp_path, files):
     result = run_cli("verify", str(folder))
     assert result.returncode == 1 and "not a readable Parquet table" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_an_unlisted_file_in_a_folder_is_refused_unread(tmp_path, files, monkeypatch):
+    folder = write_files(tmp_path / "p", {**files, "tables/zz-huge.parquet": b"\0" * 4096})
+    read = []
+    real = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda self: read.append(self.name) or real(self))
+    with pytest.raises(PackError, match="'tables/zz-huge.parquet' is not in the manifest .extra file.; not read"):
+        load_pack(folder)
+    assert "zz-huge.parquet" not in read

@@ -33,13 +33,15 @@ def _read_files(path: Path) -> dict[str, bytes]:
 
 
 def _read_folder(path: Path) -> dict[str, bytes]:
-    files, total = {}, 0
+    files, total, listed = {}, 0, _folder_listing(path)
     try:
         for p in sorted(path.rglob("*")):
             name = p.relative_to(path).as_posix()
             if p.is_symlink():
                 raise PackError(f"{path}: '{name}' is a link; packs hold plain files")
             if p.is_file():
+                if listed is not None and name != MANIFEST and name not in listed:
+                    raise PackError(f"{path}: '{name}' is not in the manifest (extra file); not read")
                 total += _check_size(path, name, p.stat().st_size, total)
                 files[name] = p.read_bytes()
     except FileNotFoundError as exc:
@@ -50,6 +52,17 @@ def _read_folder(path: Path) -> dict[str, bytes]:
     except OSError as exc:
         raise PackError(f"{path}: cannot read '{exc.filename}': {exc.strerror}") from None
     return files
+
+
+def _folder_listing(path: Path) -> set[str] | None:
+    """Files the folder's manifest lists, or None when it has no readable one (verify_files says why)."""
+    manifest = path / MANIFEST
+    try:
+        if manifest.stat().st_size > MAX_JSON_BYTES:
+            return None
+        return set(_listed_sizes(load_json(manifest.read_bytes(), f"{path}: {MANIFEST}"), str(manifest)))
+    except (OSError, PackError):
+        return None
 
 
 def _check_size(where: Path, name: str, size: int, total: int) -> int:
