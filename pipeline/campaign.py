@@ -24,12 +24,6 @@ from .records import (BoatConfig, CampaignConfig, FoilConfig, HullConfig, Sailpl
                       SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
-#: Largest campaign.toml read: the demo's is 3 kB; a megabyte is not a configuration.
-MAX_TOML_BYTES = 2**20
-#: Largest magnitude of any float in campaign.toml. Its numbers are boat lengths (m),
-#: densities (kg/m^3), angles (deg), areas (m^2) and scale factors: none reaches a
-#: million in SI, and 1e308 would overflow the first square a fit takes.
-MAX_TOML_MAGNITUDE = 1e6
 
 
 @lru_cache(maxsize=1)
@@ -71,6 +65,14 @@ def _describe(error: jsonschema.ValidationError) -> tuple[tuple, str]:
         return path, f"[{where}]: {error.message}"
     key = ".".join(str(p) for p in path)
     return path, f"'{key}': {error.message}"
+
+
+#: Largest campaign.toml read: the demo's is 3 kB; a megabyte is not a configuration.
+MAX_TOML_BYTES = 2**20
+#: Largest magnitude of any float in campaign.toml. Its numbers are boat lengths (m),
+#: densities (kg/m^3), angles (deg), areas (m^2) and scale factors: none reaches a
+#: million in SI, and 1e308 would overflow the first square a fit takes.
+MAX_TOML_MAGNITUDE = 1e6
 
 
 def _bad_floats(doc, path: tuple = ()):
