@@ -19,26 +19,30 @@ from coefpack.pipeline.ingest import ingest
 from conftest import CAMPAIGN_TOML, FILES, run_cli, tree_digest, write_campaign
 from faultkit import hull_campaign
 
-# (label, text replaced in CAMPAIGN_TOML, replacement, key named, line)
+# (label, text replaced in CAMPAIGN_TOML, replacement, key named, the line the error must name)
 TOML_VALUES = [
-    ("nan length", "E_m = 2.5", "E_m = nan", "boat.E_m", 7),
-    ("inf scale", "model_scale = 5.6", "model_scale = inf", "windtunnel.model_scale", 17),
-    ("-inf twist", "twist_deg = [0.0, 20.0]", "twist_deg = [-inf, 20.0]", "sailplan.twist_deg.0", 29),
-    ("nan range", "linear_awa_deg = [10.0, 25.0]", "linear_awa_deg = [10.0, nan]", "windtunnel.linear_awa_deg.1", 18),
-    ("1e308 density", "rho_air_kgm3 = 1.25", "rho_air_kgm3 = 1e308", "boat.rho_air_kgm3", 12),
-    ("-1e308 mirror", "mirror_z_m = 0.0", "mirror_z_m = -1e308", "sailplan.mirror_z_m", 30),
-    ("nan area", "reference_area_m2 = 16.8", "reference_area_m2 = nan", "sweep.0.reference_area_m2", 37),
-    ("nan r2", "[[sweep]]", "[qa]\nmin_r2 = nan\n\n[[sweep]]", "qa.min_r2", 33),
+    ("nan length", "E_m = 2.5", "E_m = nan", "boat.E_m", "E_m = nan"),
+    ("inf scale", "model_scale = 5.6", "model_scale = inf", "windtunnel.model_scale", "model_scale = inf"),
+    ("-inf twist", "twist_deg = [0.0, 20.0]", "twist_deg = [-inf, 20.0]", "sailplan.twist_deg.0",
+     "twist_deg = [-inf, 20.0]"),
+    ("nan range", "linear_awa_deg = [10.0, 25.0]", "linear_awa_deg = [10.0, nan]", "windtunnel.linear_awa_deg.1",
+     "linear_awa_deg = [10.0, nan]"),
+    ("1e308 density", "rho_air_kgm3 = 1.25", "rho_air_kgm3 = 1e308", "boat.rho_air_kgm3", "rho_air_kgm3 = 1e308"),
+    ("-1e308 mirror", "mirror_z_m = 0.0", "mirror_z_m = -1e308", "sailplan.mirror_z_m", "mirror_z_m = -1e308"),
+    ("nan area", "reference_area_m2 = 16.8", "reference_area_m2 = nan", "sweep.0.reference_area_m2",
+     "reference_area_m2 = nan"),
+    ("nan r2", "[[sweep]]", "[qa]\nmin_r2 = nan\n\n[[sweep]]", "qa.min_r2", "min_r2 = nan"),
 ]
 
 
-@pytest.mark.parametrize("label,old,new,key,line", TOML_VALUES, ids=[c[0] for c in TOML_VALUES])
-def test_non_finite_or_absurd_toml_floats_name_line_and_key(tmp_path, label, old, new, key, line):
+@pytest.mark.parametrize("label,old,new,key,marker", TOML_VALUES, ids=[c[0] for c in TOML_VALUES])
+def test_non_finite_or_absurd_toml_floats_name_line_and_key(tmp_path, label, old, new, key, marker):
     assert old in CAMPAIGN_TOML
-    root = write_campaign(tmp_path / "c", toml=CAMPAIGN_TOML.replace(old, new, 1))
+    toml = CAMPAIGN_TOML.replace(old, new, 1)
+    root = write_campaign(tmp_path / "c", toml=toml)
     with pytest.raises(DataError) as info:
         ingest(root)
-    assert info.value.path.endswith("campaign.toml") and info.value.line == line
+    assert info.value.path.endswith("campaign.toml") and info.value.line == toml.splitlines().index(marker) + 1
     assert f"'{key}'" in str(info.value)
     assert ("not a finite number" in str(info.value)) != ("1e+308" in str(info.value))
 
@@ -53,12 +57,13 @@ def test_largest_sane_toml_float_is_accepted(tmp_path):
 def test_control_character_in_a_toml_path_is_one_line(tmp_path, char):
     toml = CAMPAIGN_TOML.replace('file = "cfd/hull.csv"', f'file = "cfd/hu{char}ll.csv"')
     root = write_campaign(tmp_path / "c", toml=toml)
+    line = toml.splitlines().index(f'file = "cfd/hu{char}ll.csv"') + 1
     with pytest.raises(DataError, match="control characters are not allowed in a path") as info:
         ingest(root)
-    assert info.value.line == 25
+    assert info.value.line == line
     result = run_cli("build", str(root), "--out", str(tmp_path / "out"), "--no-cache")
     assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1
-    assert "campaign.toml, line 25" in result.stderr and not (tmp_path / "out").exists()
+    assert f"campaign.toml, line {line}" in result.stderr and not (tmp_path / "out").exists()
 
 
 # (file, column, header name as written, value) -- one per column kind and unit conversion
