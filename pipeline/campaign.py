@@ -87,6 +87,21 @@ def _bad_floats(doc, path: tuple = ()):
         yield path, doc
 
 
+#: Physical ranges of scalar keys beyond what the schema says, with the reason.
+TOML_RANGES = {
+    ("windtunnel", "model_scale"): (1.0, 1000.0, "full scale to a 1:1000 model; smaller is no tunnel model, "
+                                                 "and its coefficients overflow the span fit's statistics"),
+}
+
+
+def _refuse_out_of_range(doc: dict, text: str, source: str) -> None:
+    for path, (lo, hi, why) in TOML_RANGES.items():
+        value = doc.get(path[0], {}).get(path[1])
+        if isinstance(value, (int, float)) and not lo <= value <= hi:
+            raise DataError(source, f"'{'.'.join(path)}' = {value:g} is outside [{lo:g}, {hi:g}] ({why})",
+                            line=_line_of_key(text, path))
+
+
 def _refuse_bad_floats(doc: dict, text: str, source: str) -> None:
     """TOML allows ``nan`` and ``inf`` and JSON Schema's ``number`` accepts them; no campaign does."""
     for path, value in _bad_floats(doc):
@@ -157,6 +172,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
     if errors:
         key_path, message = _describe(errors[0])
         raise DataError(source, message, line=_line_of_key(text, key_path))
+
+    _refuse_out_of_range(doc, text, source)
 
     def line(*keys) -> int | None:
         return _line_of_key(text, keys)

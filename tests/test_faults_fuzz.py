@@ -235,6 +235,8 @@ REGRESSIONS: list[tuple[str, str, bytes]] = [
     _demo_with("cfd/hull.csv", "E_m = 2.5", "E_m = inf", "campaign.toml"),
     _demo_with("cfd/hull.csv", '"cfd/hull.csv"', '"cfd/hu\\u0000ll.csv"', "campaign.toml"),  # NUL in a path
     _demo_with("windtunnel/upwind.csv", "[10.0, 25.0]", "[10.0, nan]", "campaign.toml"),
+    # Found by make fuzz: coefficients of ~1e7 made the span fit's variance negative (math domain error).
+    _demo_with("windtunnel/upwind.csv", "model_scale = 5.6", "model_scale = 32809", "campaign.toml"),
 ]
 
 

@@ -47,6 +47,14 @@ def test_non_finite_or_absurd_toml_floats_name_line_and_key(tmp_path, label, old
     assert ("not a finite number" in str(info.value)) != ("1e+308" in str(info.value))
 
 
+@pytest.mark.parametrize("scale", ["0.5", "32809"])
+def test_model_scale_outside_its_physical_range_names_line_and_key(tmp_path, scale):
+    toml = CAMPAIGN_TOML.replace("model_scale = 5.6", f"model_scale = {scale}")
+    with pytest.raises(DataError, match=r"'windtunnel.model_scale' = \S+ is outside \[1, 1000\]") as info:
+        ingest(write_campaign(tmp_path / "c", toml=toml))
+    assert info.value.line == toml.splitlines().index(f"model_scale = {scale}") + 1
+
+
 def test_largest_sane_toml_float_is_accepted(tmp_path):
     root = write_campaign(tmp_path / "c", toml=CAMPAIGN_TOML.replace("reference_area_m2 = 16.8",
                                                                      "reference_area_m2 = 1e6"))
