@@ -39,8 +39,10 @@ log = logging.getLogger("coefpack.cache")
 #: with its QA) is about 1.3 MB; an entry 50 times that means a runaway input
 #: (a 200 MB CSV once left a 1.4 GB entry), and caching it would only fill the disk.
 MAX_ENTRY_BYTES = 64 * 2**20
-#: Default size cap of the whole cache folder, kept by least-recently-used pruning.
+#: Default size cap of the whole cache folder, kept by least-recently-used pruning;
+#: a build takes ``COEFPACK_CACHE_MAX_MB`` from the environment when it is set.
 DEFAULT_MAX_BYTES = 512 * 2**20
+MAX_MB_VARIABLE = "COEFPACK_CACHE_MAX_MB"
 CACHEDIR_TAG = "CACHEDIR.TAG"
 TAG_SIGNATURE = "Signature: 8a477f597d28d172789f06886806bc55"  # fixed by the cachedir spec
 ENTRY_NAME = re.compile(r"^[0-9a-f]{64}\.json$")
@@ -109,17 +111,18 @@ class StageCache:
     Parameters
     ----------
     folder : path or None
-    max_bytes : int
+    max_bytes : int, optional
         Size cap of the folder: after each write the least recently used
-        entries beyond it are removed.
+        entries beyond it are removed. Default ``COEFPACK_CACHE_MAX_MB``
+        (MiB) if set, else :data:`DEFAULT_MAX_BYTES`.
     max_entry_bytes : int
         An entry larger than this is neither written nor read.
     """
 
-    def __init__(self, folder: str | Path | None, *, max_bytes: int = DEFAULT_MAX_BYTES,
+    def __init__(self, folder: str | Path | None, *, max_bytes: int | None = None,
                  max_entry_bytes: int = MAX_ENTRY_BYTES):
         self.folder = Path(folder) if folder is not None else None
-        self.max_bytes = int(max_bytes)
+        self.max_bytes = configured_max_bytes() if max_bytes is None else int(max_bytes)
         self.max_entry_bytes = int(max_entry_bytes)
         self.hits: list[str] = []
         self.misses: list[str] = []
@@ -173,6 +176,20 @@ class StageCache:
             raise
         if is_cache_folder(self.folder):  # its tag removed under us: skip pruning rather than fail the build
             prune(self.folder, max_bytes=self.max_bytes)
+
+
+def configured_max_bytes() -> int:
+    """The cache's size cap: ``COEFPACK_CACHE_MAX_MB`` (MiB) when set, else the default."""
+    text = os.environ.get(MAX_MB_VARIABLE)
+    if text is None:
+        return DEFAULT_MAX_BYTES
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = float("nan")
+    if not 0 <= mb <= 1e9:  # also refuses nan and inf
+        raise CoefpackError(f"{MAX_MB_VARIABLE}={text!r}: expected a size in MiB between 0 and 1e9")
+    return int(mb * 2**20)
 
 
 class _BadEntry(Exception):

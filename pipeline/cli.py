@@ -111,9 +111,10 @@ def _archive(args) -> int:
 
 
 def _cache_prune(args) -> int:
-    from .cache import prune
+    from .cache import configured_max_bytes, prune
 
-    done = prune(args.cache, max_bytes=int(args.max_mb * 2**20))
+    max_bytes = configured_max_bytes() if args.max_mb is None else int(args.max_mb * 2**20)
+    done = prune(args.cache, max_bytes=max_bytes)
     print(f"{args.cache}: removed {done.removed} files ({done.removed_bytes / 2**20:.1f} MB), "
           f"kept {done.kept} entries ({done.kept_bytes / 2**20:.1f} MB)")
     return 0
@@ -180,8 +181,9 @@ def make_parser() -> argparse.ArgumentParser:
     cache_sub = p.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
     p = cache_sub.add_parser("prune", help="remove least recently used entries beyond a size cap")
     p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
-    p.add_argument("--max-mb", type=finite_float(0.0, 1e9), default=DEFAULT_MAX_BYTES / 2**20,
-                   help="size cap in MiB (default %(default)g; 0 empties the cache)")
+    p.add_argument("--max-mb", type=finite_float(0.0, 1e9),
+                   help=f"size cap in MiB (default $COEFPACK_CACHE_MAX_MB, else {DEFAULT_MAX_BYTES / 2**20:g}; "
+                        "0 empties the cache)")
     p.set_defaults(func=_cache_prune)
 
     for name in PLUGINS:

@@ -165,3 +165,16 @@ def test_an_unwritable_cache_costs_a_refit_never_the_build(tmp_path, caplog):
         out, result = build_campaign(campaign, out_dir=tmp_path / "out", cache_dir=blocked)
     assert "hull: not cached" in caplog.text and result.cache_hits == []
     assert tree_digest(out) == tree_digest(clean)
+
+
+def test_cap_from_the_environment(tmp_path, monkeypatch):
+    monkeypatch.setenv(cache_mod.MAX_MB_VARIABLE, "0.002")  # 2097 bytes: two entries of ~0.9 kB
+    cache = StageCache(tmp_path)
+    assert cache.max_bytes == int(0.002 * 2**20)
+    for i in range(4):
+        cache.put("hull", f"{i:064x}", {"payload": "x" * 700})
+    assert len(list((tmp_path / "hull").glob("*.json"))) == 2
+    for bad in ("lots", "nan", "-1"):
+        monkeypatch.setenv(cache_mod.MAX_MB_VARIABLE, bad)
+        with pytest.raises(CoefpackError, match="COEFPACK_CACHE_MAX_MB"):
+            StageCache(tmp_path)
