@@ -21,15 +21,27 @@ from typing import Callable
 import numpy as np
 import scipy.linalg as la
 
-from coefpack.pipeline.errors import DataError
+from coefpack.errors import CoefpackError
 
 from . import influence
-from .geometry import Lattice
+from .lattice import Lattice
+from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
+                   check_conditioning, check_legs_run_aft, check_wake_geometry, check_wakes)
+
+class OnsetError(CoefpackError, ValueError):
+    """An onset flow no lattice can be solved in: a non-finite angle, speed or density, a
+    speed or density that is not positive."""
 
 
-class IllPosedWakeError(DataError):
-    """A wake that runs along (or through) another surface: a linear vortex lattice cannot
-    represent it, so no numbers are returned."""
+def _check_onset(awa_deg, aws_mps, where: str) -> None:
+    awa, aws = np.asarray(awa_deg, dtype=float), np.asarray(aws_mps, dtype=float)
+    if not np.all(np.isfinite(awa)):
+        raise OnsetError(f"onset flow{where}: the apparent wind angle must be finite, not {awa.ravel()[0]:g}"
+                         if awa.size == 1 else f"onset flow{where}: non-finite apparent wind angle")
+    if not (np.all(np.isfinite(aws)) and np.all(aws > 0.0)):
+        bad = aws[~(np.isfinite(aws) & (aws > 0.0))].ravel()[0]
+        raise OnsetError(f"onset flow{where}: the apparent wind speed must be finite and above 0 m/s, "
+                         f"not {bad:g}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +74,15 @@ class OnsetFlow:
     rho_kgm3: float = 1.25
     z_ref_m: float | None = None
 
+    def __post_init__(self):
+        _check_onset(0.0 if callable(self.awa_deg) else self.awa_deg,
+                     1.0 if callable(self.aws_mps) else self.aws_mps, "")
+        for name in ("offset_deg", "rho_kgm3") + (() if self.z_ref_m is None else ("z_ref_m",)):
+            value = float(getattr(self, name))
+            if not np.isfinite(value) or (name == "rho_kgm3" and value <= 0.0):
+                raise OnsetError(f"onset flow: {name} must be finite{' and above 0' if name == 'rho_kgm3' else ''}, "
+                                 f"not {value:g}")
+
     @property
     def uniform(self) -> bool:
         return not (callable(self.awa_deg) or callable(self.aws_mps))
@@ -77,10 +98,13 @@ class OnsetFlow:
         return np.asarray(v, dtype=float)
 
     def velocity(self, points_m) -> np.ndarray:
-        """Onset velocity (m/s) at ``points_m`` (..., 3)."""
+        """Onset velocity (m/s) at ``points_m`` (..., 3); a profile that gives a non-finite
+        angle or a speed not above zero anywhere raises :class:`OnsetError`."""
         z = np.asarray(points_m)[..., 2]
-        a = np.radians(self.awa_deg_at(z))
-        v = self.aws_mps_at(z)
+        a, v = self.awa_deg_at(z), self.aws_mps_at(z)
+        if not self.uniform:
+            _check_onset(a, v, " profile")
+        a = np.radians(a)
         return np.stack([-np.cos(a) * v, np.sin(a) * v, np.zeros_like(a)], axis=-1)
 
     def direction(self, points_m) -> np.ndarray:
@@ -97,6 +121,31 @@ class OnsetFlow:
         """``(z_ref_m, awa_ref_deg, aws_ref_mps)`` used for coefficients."""
         z = float(z_top_m if self.z_ref_m is None else self.z_ref_m)
         return z, float(self.awa_deg_at(z)), float(self.aws_mps_at(z))
+
+
+# Where the semi-infinite trailing legs run from the trailing-edge nodes (issue 18 item 1).
+# "onset": along the local onset flow (a free wake aligned with the stream, our default);
+# "body": along the boat's -x axis, aft (AVL 3.32 and AeroSandbox's VortexLatticeMethod with
+# align_trailing_vortices_with_wind=False: the legs follow the geometry, not the wind).
+BODY_AFT = np.array([-1.0, 0.0, 0.0])
+WAKE_CONVENTIONS = {
+    "onset": lambda flow, te_m: flow.direction(te_m),
+    "body": lambda flow, te_m: np.tile(BODY_AFT, (len(te_m), 1)),
+}
+# Which bound filaments' Kutta-Joukowski forces are booked into lift, z_ce, loading and the
+# per-surface shares. "all": spanwise and chordwise (Katz & Plotkin sec. 12.3, our default);
+# "spanwise": the rings' spanwise (bound) legs only, as AVL and AeroSandbox book them.
+FORCE_CONVENTIONS = {
+    "all": lambda lattice: np.ones(len(lattice.seg_spanwise)),
+    "spanwise": lambda lattice: lattice.seg_spanwise.astype(float),
+}
+
+
+def convention(table: dict, name: str, what: str):
+    """Look ``name`` up in a convention table; a ValueError names the choices."""
+    if name not in table:
+        raise ValueError(f"{what} must be one of {sorted(table)}, not {name!r}")
+    return table[name]
 
 
 # Bound-velocity calls per solver evaluated directly before the influence matrix is kept.
@@ -124,6 +173,12 @@ class Solver:
     check_wake : bool
         Refuse wakes that lie on or pass through another surface
         (:class:`IllPosedWakeError`).
+    wake : {"onset", "body"}
+        Legs along ``wake_flow``'s local direction, or along the body axis aft
+        (``WAKE_CONVENTIONS``; the peers' convention is "body").
+    forces : {"all", "spanwise"}
+        Filaments whose forces :func:`coefpack.panel.forces.evaluate` books
+        (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
 
     Attributes
     ----------
@@ -135,24 +190,26 @@ class Solver:
     """
 
     def __init__(self, lattice: Lattice, wake_flow: OnsetFlow, mirror_z_m: float | None = None,
-                 *, check_wake: bool = True):
+                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all"):
         self.lattice = lattice
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
-        self.leg_dir = wake_flow.direction(lattice.te_m)
+        self.wake, self.forces = wake, forces
+        self.leg_dir = convention(WAKE_CONVENTIONS, wake, "wake")(wake_flow, lattice.te_m)
+        self.force_weight = convention(FORCE_CONVENTIONS, forces, "forces")(lattice)
         # Far below any panel size: only regularizes points lying on a filament.
         self.core_m = 1e-7 * lattice.reference_length_m
         self._filaments()
         self._bound_influence = None
         self._bound_calls = 0
+        if self.mirror_z_m is not None:
+            check_above_image(lattice, self.mirror_z_m)
         if check_wake:
-            with influence.one_blas_thread():
-                check_wakes(lattice, self.leg_dir)
-        self.lu = factorize(self.normal_influence(lattice.collocation_m, lattice.normal))
-        diag = np.abs(np.diag(self.lu[0]))
-        if not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max():
-            raise IllPosedWakeError(lattice.path, "the vortex-lattice system is singular: two "
-                                    "surfaces or a surface and its wake coincide")
+            check_wake_geometry(lattice, self.leg_dir)
+        aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
+        self.lu = factorize(aic)
+        check_conditioning(lattice, self.lu, norm)
 
     @property
     def aic(self) -> np.ndarray:
@@ -310,91 +367,3 @@ def factorize(aic: np.ndarray):
     """
     with influence.one_blas_thread():
         return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
-
-
-# --------------------------------------------------------------------------- #
-# Wake checks
-# --------------------------------------------------------------------------- #
-def check_wakes(lattice: Lattice, leg_dir: np.ndarray, tolerance: float = 0.25) -> None:
-    """Refuse a wake that lies in, or passes through, another surface.
-
-    A vortex lattice with a prescribed wake cannot represent a jib wake lying
-    in the main's plane: the trailing legs would run through the main's
-    collocation points (unbounded induced velocity, a singular or meaningless
-    system). The wake sheet of each strip (the ribbon between its two legs)
-    is tested against every collocation point of the other surfaces: a point
-    closer to the sheet than ``tolerance`` times its own panel's chordwise
-    length is "in the wake". A leg that crosses another surface is refused too.
-
-    Raises
-    ------
-    IllPosedWakeError
-    """
-    names = lattice.names
-    n_surf = len(names)
-    if n_surf < 2:
-        return
-    per = lattice.n_chord * lattice.n_span
-    for sa in range(n_surf):
-        strips = np.flatnonzero(lattice.strip_surface == sa)
-        nodes = lattice.te_strip_nodes[strips]
-        o = lattice.te_m[nodes[:, 0]]
-        e1 = lattice.te_m[nodes[:, 1]] - o
-        e2 = 0.5 * (leg_dir[nodes[:, 0]] + leg_dir[nodes[:, 1]])
-        nrm = np.cross(e1, e2)
-        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-        for sb in range(n_surf):
-            if sb == sa:
-                continue
-            grid = lattice.grid_m[sb]
-            pts = lattice.collocation_m[sb * per:(sb + 1) * per]
-            dx = np.linalg.norm(grid[1:, :-1] - grid[:-1, :-1], axis=2)
-            h = tolerance * (0.5 * (dx + np.linalg.norm(grid[1:, 1:] - grid[:-1, 1:], axis=2)))
-            h = h.reshape(-1)
-            # r = p - o for every (point, strip); its dot products with the strip vectors are
-            # matrix products (p.v - o.v), the in-plane part r - gam nrm never formed.
-            gam = pts @ nrm.T - np.einsum("sc,sc->s", o, nrm)
-            # Solve inplane = alpha e1 + beta e2 (2x2 normal equations per strip).
-            g11 = np.einsum("sc,sc->s", e1, e1)
-            g12 = np.einsum("sc,sc->s", e1, e2)
-            g22 = np.einsum("sc,sc->s", e2, e2)
-            det = g11 * g22 - g12 * g12
-            p1 = pts @ e1.T - np.einsum("sc,sc->s", o, e1) - gam * np.einsum("sc,sc->s", nrm, e1)
-            p2 = pts @ e2.T - np.einsum("sc,sc->s", o, e2) - gam * np.einsum("sc,sc->s", nrm, e2)
-            alpha = (g22 * p1 - g12 * p2) / det
-            beta = (g11 * p2 - g12 * p1) / det
-            hit = (np.abs(gam) < h[:, None]) & (alpha >= 0.0) & (alpha <= 1.0) & (beta > 0.0)
-            if hit.any():
-                m, k = np.argwhere(hit)[0]
-                raise IllPosedWakeError(
-                    lattice.path,
-                    f"the wake of '{names[sa]}' lies in the plane of '{names[sb]}' (it passes "
-                    f"{abs(gam[m, k]):.3g} m from a collocation point at z = {pts[m, 2]:.3g} m): "
-                    "a vortex lattice with a prescribed wake cannot represent a wake running "
-                    "along another sail; move the surfaces apart or change the onset angle",
-                    line=_te_line(lattice, sa))
-            crossed = _legs_cross(o, lattice.te_m[nodes[:, 1]], e2, grid)
-            if crossed is not None:
-                raise IllPosedWakeError(
-                    lattice.path,
-                    f"the wake of '{names[sa]}' passes through '{names[sb]}' near z = "
-                    f"{crossed:.3g} m: a prescribed straight wake cannot cross another sail",
-                    line=_te_line(lattice, sa))
-
-
-def _te_line(lattice: Lattice, surface_index: int):
-    lines = lattice.section_lines[surface_index] if lattice.section_lines else ()
-    return lines[0] if lines else None
-
-
-def _legs_cross(o, o2, d, grid):
-    """Height (m) where a strip-centre wake ray from the trailing edge crosses ``grid``, or None."""
-    start = 0.5 * (o + o2)
-    tri_a = np.concatenate([grid[:-1, :-1].reshape(-1, 3), grid[1:, 1:].reshape(-1, 3)])
-    tri_b = np.concatenate([grid[1:, :-1].reshape(-1, 3), grid[:-1, 1:].reshape(-1, 3)])
-    tri_c = np.concatenate([grid[1:, 1:].reshape(-1, 3), grid[:-1, :-1].reshape(-1, 3)])
-    t, hit = influence.ray_triangle(start, d, tri_a, tri_b, tri_c)
-    if not hit.any():
-        return None
-    r, k = np.argwhere(hit)[0]
-    return float(start[r, 2] + t[r, k] * d[r, 2])

@@ -13,6 +13,7 @@ import json
 import math
 import re
 import tomllib
+from dataclasses import replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path, PurePosixPath
@@ -20,10 +21,12 @@ from pathlib import Path, PurePosixPath
 import jsonschema
 
 from .errors import DataError
-from .records import (BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailplanConfig,
-                      SweepConfig, WindtunnelConfig)
+from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailConfig, SailplanConfig,
+                      SailSetConfig, SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
+# The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
+RIG_SECTIONS = ("windtunnel", "sailplan")
 
 
 @lru_cache(maxsize=1)
@@ -189,11 +192,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
                             "below the upper", line=line(*keys))
         return lo, hi
 
-    c, b = doc["campaign"], doc["boat"]
-    boat = BoatConfig(E_m=b["E_m"], P_m=b["P_m"], I_m=b["I_m"], J_m=b["J_m"],
-                      geometric_span_m=b["geometric_span_m"],
-                      rho_air_kgm3=b.get("rho_air_kgm3", 1.25),
-                      rho_water_kgm3=b.get("rho_water_kgm3", 1000.0))
+    c = doc["campaign"]
+    boat = _boat(doc, source, text)
 
     windtunnel = None
     if "windtunnel" in doc:
@@ -201,8 +201,14 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         files = tuple(rel(f, "windtunnel", "files") for f in w["files"])
         if len(set(files)) != len(files):
             raise DataError(source, "'windtunnel.files' names a file twice", line=line("windtunnel", "files"))
+        sails = tuple(SailConfig(name=v["name"], area_m2=float(v["area_m2"]), z_ce_m=v.get("z_ce_m"),
+                                 x_ce_m=v.get("x_ce_m")) for v in w.get("sail", []))
+        _unique([v.name for v in sails], "windtunnel.sail", source, text)
         windtunnel = WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
-                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"))
+                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"),
+                                      noise_free=bool(w.get("noise_free", False)),
+                                      effective_span_m=w.get("effective_span_m"), sails=sails,
+                                      drag_in_table=w.get("drag_in_table", "total"))
 
     foils = tuple(FoilConfig(name=f["name"], file=rel(f["file"], "foil", "file")) for f in doc.get("foil", []))
     _unique([f.name for f in foils], "foil", source, text)
@@ -216,8 +222,13 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         if PurePosixPath(file).suffix.lower() not in (".csv", ".stl", ".obj", ".ply"):
             raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
                             ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
+        sail_sets = tuple(SailSetConfig(name=v["name"], surfaces=tuple(v["surfaces"]), cl_ref=v.get("cl_ref"))
+                          for v in s.get("sail_set", []))
+        _unique([v.name for v in sail_sets], "sailplan.sail_set", source, text)
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                                  mirror_z_m=s.get("mirror_z_m"))
+                                  mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
+
+        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
 
     sweeps = []
     for s in doc.get("sweep", []):
@@ -238,6 +249,22 @@ def load_campaign_config(root: Path) -> CampaignConfig:
     return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,
                           windtunnel=windtunnel, foils=foils, hull=hull, sailplan=sailplan,
                           sweeps=tuple(sweeps), qa=doc.get("qa", {}))
+
+
+def _boat(doc: dict, source: str, text: str) -> BoatConfig:
+    """``[boat]``, optional: the rig all or nothing, and required by the sail stages."""
+    b = doc.get("boat", {})
+    given = [k for k in RIG_KEYS if k in b]
+    if given and len(given) != len(RIG_KEYS):
+        absent = [k for k in RIG_KEYS if k not in b]
+        raise DataError(source, f"[boat] gives {', '.join(given)} but not {', '.join(absent)}: "
+                        "the rig is given whole or not at all", line=_line_of_key(text, ("boat",)))
+    for section in RIG_SECTIONS:
+        if section in doc and not given:
+            raise DataError(source, f"[{section}] needs the rig in [boat] ({', '.join(RIG_KEYS)})",
+                            line=_line_of_key(text, (section,)))
+    densities = {k: b[k] for k in ("rho_air_kgm3", "rho_water_kgm3") if k in b}
+    return BoatConfig(**{k: b[k] for k in given}, **densities)
 
 
 def _unique(names: list[str], section: str, source: str, text: str) -> None:

@@ -12,10 +12,11 @@ import gc
 import importlib
 import json
 import logging
-import math
 import sys
 import warnings
 from pathlib import Path
+
+from coefpack.cli_args import finite_float  # noqa: F401  (re-exported: older plugins import it from here)
 
 from .errors import CoefpackError
 
@@ -23,7 +24,7 @@ log = logging.getLogger("coefpack")
 
 # Subcommands that live beside their subject (panel/, vpp/, the report) register
 # themselves through add_parser(subparsers); run(args) -> int does the work.
-PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli")
+PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design")
 
 
 def _build(args) -> int:
@@ -86,27 +87,15 @@ def _show(args) -> int:
 
 
 def _archive(args) -> int:
-    import os
-    import tempfile
-
+    from .outputs import check_target
     from .pack.reader import _read_files, load_pack
-    from .pack.writer import archive_bytes
+    from .pack.writer import archive_bytes, write_file_atomic
 
+    check_target(args.out, "archive")
     load_pack(args.pack)  # verifies the manifest: only an intact pack is archived
     data = archive_bytes(_read_files(args.pack))
-    out = args.out
-    out.parent.mkdir(parents=True, exist_ok=True)
-    # Write beside the target and rename, so a failure never leaves half a file.
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.new-", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        load_pack(tmp)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    print(f"wrote {out} ({len(data)} bytes)")
+    write_file_atomic(data, args.out, verify=load_pack)
+    print(f"wrote {args.out} ({len(data)} bytes)")
     return 0
 
 
@@ -118,23 +107,6 @@ def _cache_prune(args) -> int:
     print(f"{args.cache}: removed {done.removed} files ({done.removed_bytes / 2**20:.1f} MB), "
           f"kept {done.kept} entries ({done.kept_bytes / 2**20:.1f} MB)")
     return 0
-
-
-def finite_float(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
-    """An argparse type for the subcommands: a finite float, optionally inside ``[lo, hi]``
-    (``(lo, hi]`` with ``lo_open``); anything else is a usage error (exit 2, one line)."""
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, not {text}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be finite, not {text}")
-        below = lo is not None and (value < lo or (lo_open and value == lo))
-        if below or (hi is not None and value > hi):
-            raise argparse.ArgumentTypeError(f"must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}], not {text}")
-        return value
-    return parse
 
 
 class _Parser(argparse.ArgumentParser):

@@ -8,7 +8,7 @@ point a user at the offending line.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -17,22 +17,53 @@ import pandas as pd
 # --------------------------------------------------------------------------- #
 # campaign.toml
 # --------------------------------------------------------------------------- #
+RIG_KEYS = ("E_m", "P_m", "I_m", "J_m", "geometric_span_m")
+
+
 @dataclass(frozen=True)
 class BoatConfig:
-    """``[boat]``: rig dimensions (seed 000 eq. 5) and fluid densities, SI."""
+    """``[boat]``: rig dimensions (seed 000 eq. 5) and fluid densities, SI.
 
-    E_m: float
-    P_m: float
-    I_m: float
-    J_m: float
-    geometric_span_m: float
+    The rig (:data:`RIG_KEYS`) is given all together or not at all: only the
+    sail stages need it, so a campaign of hull, foil or sweep data alone has
+    none (``has_rig`` is false) and keeps the default densities.
+    """
+
+    E_m: float | None = None
+    P_m: float | None = None
+    I_m: float | None = None
+    J_m: float | None = None
+    geometric_span_m: float | None = None
     rho_air_kgm3: float = 1.25
     rho_water_kgm3: float = 1000.0
 
     @property
-    def reference_area_m2(self) -> float:
-        """Full-scale reference sail area ``A_ref = 0.5 (E P + I J)`` (seed 000 eq. 5)."""
+    def has_rig(self) -> bool:
+        return self.E_m is not None
+
+    @property
+    def reference_area_m2(self) -> float | None:
+        """Full-scale reference sail area ``A_ref = 0.5 (E P + I J)`` (seed 000 eq. 5); ``None`` without a rig."""
+        if not self.has_rig:
+            return None
         return 0.5 * (self.E_m * self.P_m + self.I_m * self.J_m)
+
+    def to_pack_dict(self) -> dict:
+        """The pack's ``boat`` object: the keys the campaign gave (no nulls) and ``reference_area_m2``."""
+        doc = {k: v for k, v in asdict(self).items() if v is not None}
+        if self.has_rig:
+            doc["reference_area_m2"] = self.reference_area_m2
+        return doc
+
+
+@dataclass(frozen=True)
+class SailConfig:
+    """``[[windtunnel.sail]]``: one sail of a per-sail coefficient table (tabulated form)."""
+
+    name: str
+    area_m2: float
+    z_ce_m: float | None = None  # centre of effort above the balance origin (moments from it when absent)
+    x_ce_m: float | None = None  # ... and forward of it, m
 
 
 @dataclass(frozen=True)
@@ -40,6 +71,10 @@ class WindtunnelConfig:
     files: tuple[str, ...]
     model_scale: float
     linear_awa_deg: tuple[float, float]
+    noise_free: bool = False               # published tables: fitted exactly (docs/aero.md sec. 9)
+    effective_span_m: float | None = None  # S_E when no set has enough points in linear_awa_deg
+    sails: tuple[SailConfig, ...] = ()
+    drag_in_table: str = "total"           # "profile": a table's cd without induced drag (ORC), CE cl**2 added
 
 
 @dataclass(frozen=True)
@@ -57,7 +92,21 @@ class HullConfig:
 class SailplanConfig:
     file: str
     twist_deg: tuple[float, float]
+    # The lattice's conventions (docs/panel.md), keyword-only: trailing legs "onset" (along the
+    # wind) or "body" (aft); forces booked on "all" bound filaments or the "spanwise" ones only.
+    wake: str = field(default="onset", kw_only=True)
+    forces: str = field(default="all", kw_only=True)
     mirror_z_m: float | None = None
+    sail_sets: tuple["SailSetConfig", ...] = ()  # which surfaces make each sail set (its own twist rates)
+
+
+@dataclass(frozen=True)
+class SailSetConfig:
+    """``[[sailplan.sail_set]]``: the sail-plan surfaces of one wind-tunnel sail set and its reference lift."""
+
+    name: str
+    surfaces: tuple[str, ...]
+    cl_ref: float | None = None  # None: the twist stage's default (CL_REF)
 
 
 @dataclass(frozen=True)
@@ -80,7 +129,7 @@ class CampaignConfig:
     name: str
     title: str
     synthetic: bool
-    boat: BoatConfig
+    boat: BoatConfig = field(default_factory=BoatConfig)
     windtunnel: WindtunnelConfig | None = None
     foils: tuple[FoilConfig, ...] = ()
     hull: HullConfig | None = None
@@ -162,6 +211,9 @@ class TwistRates:
     r2_cd: float
     r2_vce: float
     twist_range_deg: tuple[float, float]  # the twists the rates were fitted over; sailed() refuses others
+    sail_set: str = ""                    # the wind-tunnel sail set whose sails were in the lattice
+    surfaces: tuple[str, ...] = ()        # those sails (sail-plan surface names)
+    cl_range: tuple[float, float] = ()    # lifts the rates hold for (cl_ref -+ the sensitivity step)
 
 
 @dataclass(frozen=True)

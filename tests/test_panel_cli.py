@@ -88,12 +88,17 @@ def test_mesh_input_and_export(capsys, tmp_path):
     (["{bad}", "--awa-deg", "25"], "ordered foot to head"),
     ([str(CSV), "--awa-deg", "25", "--cl", "40"], "no onset angle"),
     ([str(CSV), "--awa-deg", "10"], "wake of 'jib' lies in the plane of 'main'"),
+    ([str(CSV), "--awa-deg", "150"], "running forward over the sail"),
+    (["{below}", "--awa-deg", "25"], "below the image plane z = 0 m"),
 ])
 def test_bad_input_exits_1_with_one_line(capsys, tmp_path, argv, message):
     bad = tmp_path / "bad.csv"
     bad.write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\nmain,0,0,5,-2,0,5\nmain,0,0,1,-1,0,1\n",
                    encoding="utf-8")
-    argv = [str(bad) if a == "{bad}" else a for a in argv]
+    below = tmp_path / "below.csv"
+    below.write_text("surface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m\nmain,0,0,-0.001,-2,0,-0.001\n"
+                     "main,0,0,5,-1,0,5\n", encoding="utf-8")
+    argv = [{"{bad}": str(bad), "{below}": str(below)}.get(a, a) for a in argv]
     assert main(["panel", *argv, *SMALL]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
@@ -116,3 +121,22 @@ def test_non_finite_or_out_of_range_arguments_are_usage_errors(capsys, argv, mes
         main(["panel", str(CSV), *argv])
     err = capsys.readouterr().err
     assert exit_info.value.code == 2 and message in err and "Traceback" not in err
+
+
+def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
+    main_only = tmp_path / "main.csv"
+    main_only.write_text("".join(ln for ln in CSV.read_text(encoding="utf-8").splitlines(keepends=True)
+                                 if not ln.startswith("jib")), encoding="utf-8")
+    default = run_json(capsys, str(main_only), "--awa-deg", "25")
+    peers = run_json(capsys, str(main_only), "--awa-deg", "25", "--wake", "body", "--forces", "spanwise")
+    assert (default["wake"], default["forces"], peers["wake"], peers["forces"]) == ("onset", "all", "body", "spanwise")
+    lib = forces.run_case(geometry.read_sections_csv(main_only), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
+                          n_chord=3, n_span=8, wake="body", forces="spanwise").result
+    assert peers["cl"] == pytest.approx(lib.cl, rel=1e-12) and peers["cl"] != default["cl"]
+    camp = tmp_path / "camp"
+    (camp / "geometry").mkdir(parents=True)
+    shutil.copy(main_only, camp / "geometry" / "sailplan.csv")
+    (camp / "campaign.toml").write_text("[sailplan]\nmirror_z_m = 0.0\nwake = 'body'\nforces = 'spanwise'\n",
+                                        encoding="utf-8")
+    from_campaign = run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")
+    assert from_campaign["cl"] == peers["cl"] and from_campaign["wake"] == "body"

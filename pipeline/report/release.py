@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..errors import CoefpackError
 from ..pack.format import MANIFEST, METADATA, SEMVER, canonical_json, parse_semver
-from ..pack.writer import manifest_for, write_folder
+from ..pack.writer import fsync_folder, manifest_for, write_folder
 
 CHANGELOG = "CHANGELOG.md"
 
@@ -63,8 +63,12 @@ def check_build(build) -> "object":
     return pack
 
 
-def changelog(pack, version: str, previous=None, previous_version: str | None = None) -> str:
-    """The ``CHANGELOG.md`` of a release: its diff against the previous release."""
+def changelog(pack, version: str, previous=None, previous_version: str | None = None, tolerance=None) -> str:
+    """The ``CHANGELOG.md`` of a release: its diff against the previous release.
+
+    Numbers within ``tolerance`` (default: the reproducibility policy's) are not changes.
+    """
+    from ..reproducibility import POLICY
     from .diff import diff_packs
 
     lines = [f"# {pack.campaign} {version}", ""]
@@ -78,8 +82,8 @@ def changelog(pack, version: str, previous=None, previous_version: str | None = 
         if pack.missing:
             lines += ["", "## Missing", ""] + [f"- {s}: {r}" for s, r in sorted(pack.missing.items())]
         return "\n".join(lines) + "\n"
-    d = diff_packs(previous, pack, previous_version, version)
-    lines.append(f"Changes since {previous_version} (manifest sha256 {previous.sha256}): **{d.status}**.")
+    d = diff_packs(previous, pack, previous_version, version, tolerance=tolerance or POLICY)
+    lines.append(f"Changes since {previous_version} (manifest sha256 {previous.sha256}): **{d.verdict}**.")
     lines.append("")
     for title, keys in (("Added models", d.added), ("Removed models", d.removed), ("Changed models", d.changed)):
         if keys:
@@ -119,7 +123,7 @@ def release_files(pack, version: str, log: str) -> dict[str, bytes]:
     return files
 
 
-def release(build, version: str, releases_dir="fits/releases") -> Path:
+def release(build, version: str, releases_dir="fits/releases", tolerance=None) -> Path:
     """Release the build folder ``build`` as ``version``; return the new release folder.
 
     Raises
@@ -132,6 +136,9 @@ def release(build, version: str, releases_dir="fits/releases") -> Path:
 
     from ..pack.verify import verify_folder
 
+    from ..outputs import check_releases_dir
+
+    check_releases_dir(releases_dir)
     build = Path(build)
     if not build.is_dir():
         raise CoefpackError(f"{build}: not a build folder")
@@ -140,17 +147,18 @@ def release(build, version: str, releases_dir="fits/releases") -> Path:
     existing = releases_of(releases_dir, pack.campaign)
     check_version(version, existing)
     previous = load_pack(root / existing[-1]) if existing else None
-    files = release_files(pack, version, changelog(pack, version, previous, existing[-1] if existing else None))
+    files = release_files(pack, version, changelog(pack, version, previous, existing[-1] if existing else None,
+                                                   tolerance=tolerance))
     target = root / version
     root.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{version}.new-", dir=root))
     try:
-        write_folder(files, staging)
+        write_folder(files, staging)  # fsynced, modes from the umask
         verify_folder(staging)
-        os.chmod(staging, 0o755)
         if target.exists():  # appeared meanwhile: still never overwrite
             raise CoefpackError(f"{target}: exists; releases are never overwritten")
         os.rename(staging, target)
+        fsync_folder(root)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
