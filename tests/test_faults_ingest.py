@@ -151,3 +151,23 @@ def test_os_error_line_names_the_output_when_the_error_has_no_path():
     assert _os_error_line(full, Path("fits/x")) == "writing fits/x: No space left on device"
     denied = PermissionError(13, "Permission denied", "/ro/pack.json")
     assert _os_error_line(denied, None) == "/ro/pack.json: Permission denied"
+
+
+def test_permission_denied_on_a_raw_file_is_one_line(tmp_path, monkeypatch, capsys):
+    """Root reads any file, so the refusal is injected where the OS would raise it."""
+    from coefpack.pipeline.cli import main
+
+    campaign = hull_campaign(tmp_path / "hull-only")
+    (tmp_path / "fits").mkdir()
+    real = Path.read_bytes
+
+    def denied(self):
+        if self.name == "hull.csv":
+            raise PermissionError(13, "Permission denied", str(self))
+        return real(self)
+
+    monkeypatch.setattr(Path, "read_bytes", denied)
+    assert main(["build", str(campaign), "--out", str(tmp_path / "fits" / "p"), "--no-cache"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {campaign / 'cfd' / 'hull.csv'}: Permission denied"]
+    assert not (tmp_path / "fits" / "p").exists()

@@ -95,6 +95,7 @@ def test_prune_racing_a_build(tmp_path, campaign):
 def test_disk_full_while_writing_is_one_line_and_the_last_pack_stays(tmp_path):
     camp = hull_campaign(tmp_path / "hull-only")
     out = tmp_path / "fits" / "pack"
+    out.parent.mkdir()  # the output guard makes no folders for a path given
     build_campaign(camp, out_dir=out, cache_dir=None)
     (camp / "cfd" / "hull.csv").write_text((camp / "cfd" / "hull.csv").read_text().replace(",", ", "))
     before, around = tree_digest(out), sorted(os.listdir(out.parent))
