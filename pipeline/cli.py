@@ -8,10 +8,12 @@ exits 3 when the two packs differ (0 means the same).
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import json
 import logging
 import sys
+import warnings
 from pathlib import Path
 
 from coefpack.cli_args import finite_float  # noqa: F401  (re-exported: older plugins import it from here)
@@ -97,14 +99,29 @@ def _archive(args) -> int:
     return 0
 
 
+def _cache_prune(args) -> int:
+    from .cache import configured_max_bytes, prune
+
+    max_bytes = configured_max_bytes() if args.max_mb is None else int(args.max_mb * 2**20)
+    done = prune(args.cache, max_bytes=max_bytes)
+    print(f"{args.cache}: removed {done.removed} files ({done.removed_bytes / 2**20:.1f} MB), "
+          f"kept {done.kept} entries ({done.kept_bytes / 2**20:.1f} MB)")
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
+    """Every (sub)command's parser: a usage error is one line, not argparse's usage block."""
+
     def error(self, message):  # usage errors: status 2, one line, no traceback
-        self.print_usage(sys.stderr)
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        command = self.prog.removeprefix("coefpack").strip()
+        hint = f" (see 'coefpack {command} -h')" if command else " (see 'coefpack -h')"
+        print(f"coefpack: error: {command + ': ' if command else ''}{message}{hint}", file=sys.stderr)
         raise SystemExit(2)
 
 
 def make_parser() -> argparse.ArgumentParser:
+    from .cache import DEFAULT_MAX_BYTES
+
     parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
     verbosity = parser.add_mutually_exclusive_group()
     verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
@@ -132,6 +149,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("out", type=Path, help="archive to write (.zip)")
     p.set_defaults(func=_archive)
 
+    p = sub.add_parser("cache", help="manage the stage cache")
+    cache_sub = p.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
+    p = cache_sub.add_parser("prune", help="remove least recently used entries beyond a size cap")
+    p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
+    p.add_argument("--max-mb", type=finite_float(0.0, 1e9),
+                   help=f"size cap in MiB (default $COEFPACK_CACHE_MAX_MB, else {DEFAULT_MAX_BYTES / 2**20:g}; "
+                        "0 empties the cache)")
+    p.set_defaults(func=_cache_prune)
+
     for name in PLUGINS:
         try:
             module = importlib.import_module(name)
@@ -154,18 +180,40 @@ def main(argv=None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     if args.verbose:
         logging.getLogger("coefpack").setLevel(logging.DEBUG)
+    with warnings.catch_warnings():
+        # A numeric warning (numpy's "divide by zero" ...) is one log line, silenced by -q; its
+        # default form is two lines with source code, which would bury the one-line error.
+        warnings.showwarning = _log_warning
+        status = _run(args)
+    # A failed command leaves its traceback's frames in reference cycles; freed only by the
+    # interpreter's last collection, after pyarrow's thread pool is gone, they abort the
+    # process (status 134, "terminate called without an active exception", apache/arrow#34314).
+    gc.collect()
+    return status
+
+
+def _run(args) -> int:
     try:
         return int(args.func(args) or 0)
     except CoefpackError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    except OSError as exc:  # unreadable input, full disk ...: the file and the reason, not a traceback
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # read-only target, permission denied, disk full ...: the path and the reason
+        print(f"error: {_os_error_line(exc, getattr(args, 'out', None))}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)
         return 130
+
+
+def _log_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    log.warning("%s: %s (%s:%d)", category.__name__, message, Path(filename).name, lineno)
+
+
+def _os_error_line(exc: OSError, out) -> str:
+    """One line naming the path: the error's own, else the command's output (a full disk has none)."""
+    paths = [str(f) for f in (exc.filename, exc.filename2) if f is not None] or ([f"writing {out}"] if out else [])
+    return f"{' -> '.join(paths) + ': ' if paths else ''}{exc.strerror or exc}"
 
 
 if __name__ == "__main__":
