@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.optimize as opt
 
 from coefpack.errors import FitError
 
@@ -253,7 +252,9 @@ def solve_delta_for_cl(cl_of_delta, cl_target: float, step_deg: float = 1.0, adm
                        f"{grid[hi]:+.0f} deg from the start" + (", onsets from ahead of the trailing edges"
                                                                  if admissible is not None else "") + ")")
     k = sign[np.argmin(np.abs(grid[sign] + 0.5 * step_deg))]
-    return float(opt.brentq(lambda x: cl_of_delta(x) - cl_target, grid[k], grid[k + 1], xtol=1e-10))
+    from scipy.optimize import brentq  # here: scipy.optimize costs ~1 s to import, most runs never trim
+
+    return float(brentq(lambda x: cl_of_delta(x) - cl_target, grid[k], grid[k + 1], xtol=1e-10))
 
 
 def onset_from_ahead(lattice: Lattice, flow: OnsetFlow):

@@ -186,8 +186,6 @@ def read_sections_csv(path) -> Sections:
     ``#`` comment lines and blank lines are skipped; coordinates may be given
     in ``_mm`` instead of ``_m`` and are converted.
     """
-    import pandas as pd
-
     path = str(path)
     with open(path, newline="", encoding="utf-8") as fh:
         raw = fh.read().splitlines()
@@ -205,16 +203,23 @@ def read_sections_csv(path) -> Sections:
     for r, row in enumerate(data):
         if len(row) != len(header):
             raise DataError(path, f"{len(row)} fields, header has {len(header)}", line=lines[r + 1])
-    frame = pd.DataFrame(data, columns=header)
+    frame = _Columns((name, [row[k] for row in data]) for k, name in enumerate(header))
     for col in list(frame.columns):
         if col.endswith("_mm"):
-            new = col[:-3] + "_m"
-            frame[new] = _to_float(frame[col], path, col, lines[1:]) / 1000.0
-            frame = frame.drop(columns=col)
+            frame[col[:-3] + "_m"] = _to_float(frame.pop(col), path, col, lines[1:]) / 1000.0
     for col in SECTION_COLUMNS[1:] + ("camber",):
         if col in frame.columns:
             frame[col] = _to_float(frame[col], path, col, lines[1:])
     return sections_from_frame(frame, path, lines=lines[1:])
+
+
+class _Columns(dict):
+    """A CSV table as ``{column: values}`` with the ``columns`` that :func:`sections_from_frame`
+    reads of a DataFrame: reading a sail plan this way spares the CLI pandas' import (~0.4 s)."""
+
+    @property
+    def columns(self) -> list:
+        return list(self)
 
 
 def _to_float(series, path, col, lines):

@@ -1,0 +1,49 @@
+"""Start-up cost of the command line: what building the parser and `coefpack panel` import.
+
+Each check runs in a fresh interpreter (a subprocess) and reads ``sys.modules``
+at the end, so an import moved back to a module's top level fails here.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
+HEAVY = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "matplotlib", "jsonschema")
+
+
+def loaded_after(code: str) -> set:
+    """Top-level packages of ``HEAVY`` (and ``scipy.*`` submodules) loaded once ``code`` ran."""
+    probe = (f"import sys\n{code}\nimport json\n"
+             "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in "
+             f"{HEAVY!r})))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT,
+                         check=True).stdout
+    return set(json.loads(out.splitlines()[-1]))
+
+
+def test_building_the_parser_imports_nothing_heavy():
+    code = "import coefpack.pipeline.cli as cli\ncli.make_parser()"
+    assert loaded_after(code) == set()
+
+
+def test_panel_run_imports_only_the_linear_algebra_it_uses():
+    code = ("import coefpack.pipeline.cli as cli\n"
+            f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25', '--n-chord', '3', "
+            "'--n-span', '8']) == 0")
+    loaded = loaded_after(code)
+    assert {m.split(".")[0] for m in loaded} <= {"scipy"}
+    # LU (scipy.linalg) and the incidence matrices (scipy.sparse) only: no optimizer without --cl.
+    assert not any(m.startswith("scipy.optimize") for m in loaded)
+    assert "scipy.linalg" in loaded
+
+
+def test_a_trim_still_finds_its_root_finder():
+    code = ("import coefpack.pipeline.cli as cli\n"
+            f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25', '--cl', '1.2', '--n-chord', "
+            "'3', '--n-span', '8']) == 0")
+    assert "scipy.optimize" in loaded_after(code)
