@@ -12,8 +12,9 @@ flow at awa = 0, the onset at ``AWA_DEG``). AeroSandbox gets sections at
 exactly coefpack's spanwise nodes (``spanwise_resolution=1``) and the same
 cosine chordwise spacing. No image plane (AeroSandbox has none).
 
-Figures (seconds are the minimum of ``REPEAT`` wall-clock runs: the machine is
-shared, and the minimum is the run least disturbed by other jobs):
+Figures: every time is ``{"min", "median", "max"}`` seconds over ``REPEAT`` wall-clock
+runs (quote the median; the spread says how busy the shared machine was), and
+``load_average`` gives the 1-, 5- and 15-minute load before and after the area ran:
 
 * ``coefpack.cold_s``: one cold case through the public path: lattice,
   solver (wake checks, influence matrix, LU factorization) and forces
@@ -21,7 +22,9 @@ shared, and the minimum is the run least disturbed by other jobs):
   nothing is kept between cold runs;
 * ``coefpack.breakdown_s``: the same cold case stage by stage, each stage
   timed on its own (``lattice``, ``wake_checks``, ``assembly``, ``lu``,
-  ``forces`` = the first ``forces.evaluate`` on a fresh solver, ``total``);
+  ``forces`` = the first ``forces.evaluate`` on a fresh solver, ``total`` of the
+  medians) and ``ratio_to_lu``: the cold median over the LU median, the LU of
+  ``n`` being the floor of any dense-matrix lattice (issue 19 asks for at most 2);
 * ``coefpack.warm_first_s``: the second onset on the same lattice (the
   factorization reused, forces by direct Biot-Savart), ``warm_matrix_s`` the
   third (it builds the bound-filament influence matrix, see
@@ -32,12 +35,16 @@ shared, and the minimum is the run least disturbed by other jobs):
   threads, beside ``dgemm``: a 2000 x 2000 matrix product (``2 n^3`` flops)
   in the same run, one thread and default threads, the machine's practical peak;
 * ``aerosandbox.run_s``: one ``VortexLatticeMethod.run()`` (its meshing,
-  influence matrix, dense solve and forces), the unit it offers per solve;
-  ``aerosandbox.paired_rounds``: each AeroSandbox run right after a coefpack
-  cold case, both times and their ratio (the same load for both);
-* ``speedup_cold`` (best AeroSandbox run / best coefpack cold case),
-  ``speedup_cold_paired_min`` (the worst paired round), ``speedup_warm``
-  and the lift agreement ``cl_relative_difference``;
+  influence matrix, dense solve and forces), the unit it offers per solve,
+  each right after a coefpack cold case (``aerosandbox.coefpack_cold_s``) so
+  that both see the same load; ``speedup_cold`` is the ratio of each such
+  pair (min/median/max over the pairs), ``speedup_warm`` the median
+  AeroSandbox run over the median further onset, and
+  ``cl_relative_difference`` the lift agreement;
+* ``cli``: ``coefpack panel sailplan.csv --awa-deg 25`` as a whole process
+  (interpreter start, imports, the default 10 x 40 lattice with the image
+  plane, printing) beside its anchor, a Python that imports numpy and exits,
+  alternated (``ratio`` per pair);
 * the twist-rate sweep of the demo rig (5 twists, each trimmed to a lift
   coefficient, at the pipeline's default 10 x 40 lattice with the water-plane image).
 """
@@ -45,6 +52,10 @@ shared, and the minimum is the run least disturbed by other jobs):
 from __future__ import annotations
 
 import json
+import os
+import statistics
+import subprocess
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -61,7 +72,7 @@ DEMO_CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
 N_CHORD, N_SPAN = 10, 100
 AWA_DEG = 8.0
 JIB_WINDWARD_M = 0.5
-REPEAT = 3
+REPEAT = 5
 N_DGEMM = 2000
 
 
@@ -76,24 +87,34 @@ def bench_sections() -> geometry.Sections:
     return replace(sec, surfaces=tuple(out))
 
 
-def _min_time(fn, repeat=REPEAT):
-    """``(seconds, value)``: the fastest of ``repeat`` runs and the last value."""
+def spread(values) -> dict:
+    """``{"min", "median", "max"}`` of a list of figures."""
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
+
+
+def _timed(fn, repeat=REPEAT):
+    """``(spread of the wall-clock seconds, the last value)`` of ``repeat`` runs of ``fn``."""
     times, value = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
         value = fn()
         times.append(time.perf_counter() - t0)
-    return min(times), value
+    return spread(times), value
+
+
+def load_average() -> list:
+    """The 1-, 5- and 15-minute load averages (what else the shared machine was doing)."""
+    return [round(x, 2) for x in os.getloadavg()]
 
 
 def dgemm_figures(n: int = N_DGEMM) -> dict:
-    """GFLOP/s of an ``n x n`` matrix product (``2 n^3`` flops), one BLAS thread and default."""
+    """GFLOP/s of an ``n x n`` matrix product (``2 n^3`` flops, median run), one BLAS thread and default."""
     a = np.random.default_rng(0).standard_normal((n, n))
     out = {"n": n}
     for name, limit in (("one_thread", 1), ("default_threads", None)):
         with threadpool_limits(limits=limit, user_api="blas"):
-            s, _ = _min_time(lambda: a @ a)
-        out[f"{name}_gflops"] = 2.0 * n ** 3 / s / 1e9
+            s, _ = _timed(lambda: a @ a)
+        out[f"{name}_gflops"] = 2.0 * n ** 3 / s["median"] / 1e9
     return out
 
 
@@ -104,34 +125,21 @@ def coefpack_cold(sections):
     return s, forces.evaluate(s, OnsetFlow(awa_deg=AWA_DEG))
 
 
-def coefpack_figures(sections) -> dict:
-    wake = OnsetFlow(awa_deg=0.0)
-    flow = OnsetFlow(awa_deg=AWA_DEG)
-    cold_s, (solver, result) = _min_time(lambda: coefpack_cold(sections))
-    # Onsets 2, 3, 4.. on the same lattice: direct forces, then the kept bound-filament matrix.
-    other = OnsetFlow(awa_deg=AWA_DEG + 1.0)
-    warm_first_s, _ = _min_time(lambda: forces.evaluate(solver, other), repeat=1)
-    warm_matrix_s, _ = _min_time(lambda: forces.evaluate(solver, other), repeat=1)
-    warm_s, warm = _min_time(lambda: forces.evaluate(solver, other))
+def lu_seconds(aic, factor) -> dict:
+    """Spread of in-place factorizations of fresh copies of ``aic`` (the copy is not timed)."""
+    times = []
+    for _ in range(REPEAT):
+        a = aic.copy()
+        t0 = time.perf_counter()
+        factor(a)
+        times.append(time.perf_counter() - t0)
+    return spread(times)
 
+
+def stage_seconds(sections, solver) -> dict:
+    """The cold case stage by stage (see the module docstring), each a spread."""
     lat = solver.lattice
-    lattice_s, _ = _min_time(lambda: geometry.build_lattice(sections, N_CHORD, N_SPAN))
-    checks_s, _ = _min_time(lambda: check_wakes(lat, solver.leg_dir))
-    assembly_s, aic = _min_time(lambda: solver.normal_influence(lat.collocation_m, lat.normal))
-
-    def lu_time(factor):
-        """Fastest in-place factorization of fresh copies (the copy is not timed)."""
-        times = []
-        for _ in range(REPEAT):
-            a = aic.copy()
-            t0 = time.perf_counter()
-            factor(a)
-            times.append(time.perf_counter() - t0)
-        return min(times)
-
-    lu_s = lu_time(factorize)
-    with threadpool_limits(limits=None, user_api="blas"):
-        lu_threads_s = lu_time(lambda a: la.lu_factor(a.T, overwrite_a=True, check_finite=False))
+    wake, flow = OnsetFlow(awa_deg=0.0), OnsetFlow(awa_deg=AWA_DEG)
 
     def fresh_forces():
         s = Solver(lat, wake, check_wake=False)
@@ -139,24 +147,37 @@ def coefpack_figures(sections) -> dict:
         forces.evaluate(s, flow)
         return time.perf_counter() - t0
 
-    forces_s = min(fresh_forces() for _ in range(REPEAT))
-    solve_s, _ = _min_time(lambda: solver.circulation(other), repeat=10)
-    n = lat.n_panels
+    assembly, aic = _timed(lambda: solver.normal_influence(lat.collocation_m, lat.normal))
+    return {"lattice": _timed(lambda: geometry.build_lattice(sections, N_CHORD, N_SPAN))[0],
+            "wake_checks": _timed(lambda: check_wakes(lat, solver.leg_dir))[0],
+            "assembly": assembly, "lu": lu_seconds(aic, factorize),
+            "forces": spread([fresh_forces() for _ in range(REPEAT)])}, aic
+
+
+def coefpack_figures(sections) -> dict:
+    cold_s, (solver, result) = _timed(lambda: coefpack_cold(sections))
+    # Onsets 2, 3, 4.. on the same lattice: direct forces, then the kept bound-filament matrix.
+    other = OnsetFlow(awa_deg=AWA_DEG + 1.0)
+    warm_first_s, _ = _timed(lambda: forces.evaluate(solver, other), repeat=1)
+    warm_matrix_s, _ = _timed(lambda: forces.evaluate(solver, other), repeat=1)
+    warm_s, warm = _timed(lambda: forces.evaluate(solver, other))
+    stages, aic = stage_seconds(sections, solver)
+    lu_s = stages["lu"]["median"]
+    with threadpool_limits(limits=None, user_api="blas"):
+        lu_threads_s = lu_seconds(aic, lambda a: la.lu_factor(a.T, overwrite_a=True, check_finite=False))
+    solve_s, _ = _timed(lambda: solver.circulation(other), repeat=10)
+    n = solver.lattice.n_panels
     flops = 2.0 * n ** 3 / 3.0
     dgemm = dgemm_figures()
-    stages = {"lattice": lattice_s, "wake_checks": checks_s, "assembly": assembly_s, "lu": lu_s,
-              "forces": forces_s}
     return {
-        "n_panels": n, "cold_s": cold_s,
-        "breakdown_s": {**stages, "total": sum(stages.values())},
-        "warm_first_s": warm_first_s, "warm_matrix_s": warm_matrix_s, "warm_s": warm_s,
-        "back_substitution_s": solve_s,
+        "n_panels": n, "cold_s": cold_s, "ratio_to_lu": cold_s["median"] / lu_s,
+        "breakdown_s": {**stages, "total": sum(v["median"] for v in stages.values())},
+        "warm_first_s": warm_first_s["median"], "warm_matrix_s": warm_matrix_s["median"],
+        "warm_s": warm_s, "back_substitution_s": solve_s,
         "lu": {"flops": flops, "one_thread_s": lu_s, "one_thread_gflops": flops / lu_s / 1e9,
-               "default_threads_s": lu_threads_s,
-               "default_threads_gflops": flops / lu_threads_s / 1e9,
-               "fraction_of_dgemm_one_thread": flops / lu_s / 1e9 / dgemm["one_thread_gflops"],
-               "fraction_of_dgemm_best": flops / lu_s / 1e9 / max(dgemm["one_thread_gflops"],
-                                                                  dgemm["default_threads_gflops"])},
+               "default_threads_s": lu_threads_s["median"],
+               "default_threads_gflops": flops / lu_threads_s["median"] / 1e9,
+               "fraction_of_dgemm_one_thread": flops / lu_s / 1e9 / dgemm["one_thread_gflops"]},
         "dgemm": dgemm, "cl": result.cl, "cdi": result.cdi, "cl_warm": warm.cl,
     }
 
@@ -178,8 +199,8 @@ def aerosandbox_airplane(sections):
 
 
 def aerosandbox_figures(sections) -> dict:
-    """One ``VortexLatticeMethod.run()``, alternating with coefpack cold cases so that both
-    see the same load of the shared machine (``paired_rounds``)."""
+    """``VortexLatticeMethod.run()`` right after a coefpack cold case, ``REPEAT`` pairs, so that
+    both see the same load of the shared machine; the ratio is taken pair by pair."""
     try:
         import aerosandbox as asb
     except ImportError as exc:
@@ -192,14 +213,30 @@ def aerosandbox_figures(sections) -> dict:
                                       spanwise_resolution=1, chordwise_resolution=N_CHORD)
         return vlm, vlm.run()
 
-    rounds = []
+    ours, theirs = [], []
     for _ in range(REPEAT):
-        ours_s, _ = _min_time(lambda: coefpack_cold(sections), repeat=1)
-        run_s, (vlm, out) = _min_time(one, repeat=1)
-        rounds.append({"aerosandbox_s": run_s, "coefpack_cold_s": ours_s, "ratio": run_s / ours_s})
+        ours.append(_timed(lambda: coefpack_cold(sections), repeat=1)[0]["median"])
+        run_s, (vlm, out) = _timed(one, repeat=1)
+        theirs.append(run_s["median"])
     return {"version": asb.__version__, "n_panels": int(len(vlm.vortex_strengths)),
-            "run_s": min(r["aerosandbox_s"] for r in rounds), "paired_rounds": rounds,
+            "run_s": spread(theirs), "coefpack_cold_s": spread(ours),
+            "ratio": spread([a / b for a, b in zip(theirs, ours)]),
             "cl": float(out["CL"]), "cdi_nearfield": float(out["CD"])}
+
+
+def cli_figures() -> dict:
+    """``coefpack panel`` end to end beside a Python that imports numpy, alternated."""
+    panel = [sys.executable, "-m", "coefpack.pipeline.cli", "panel", str(DEMO_CSV), "--awa-deg", "25"]
+    anchor = [sys.executable, "-c", "import numpy"]
+    ours, base = [], []
+    for _ in range(REPEAT):
+        for cmd, into in ((panel, ours), (anchor, base)):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, capture_output=True)
+            into.append(time.perf_counter() - t0)
+    return {"command": "coefpack panel raw_data/nacra17-demo/geometry/sailplan.csv --awa-deg 25",
+            "seconds": spread(ours), "anchor": "python -c 'import numpy'", "anchor_s": spread(base),
+            "ratio": spread([a / b for a, b in zip(ours, base)])}
 
 
 def twist_sweep_figures() -> dict:
@@ -212,27 +249,28 @@ def twist_sweep_figures() -> dict:
                                n_chord=10, n_span=40, cl_target=1.5) for t in twist]
         return [c.result for c in out], sum(c.factorizations for c in out)
 
-    sweep_s, (results, n_fact) = _min_time(sweep, repeat=1)
+    sweep_s, (results, n_fact) = _timed(sweep, repeat=1)
     cdi = np.array([r.cdi for r in results])
     vce = np.array([r.z_ce_m for r in results]) / 9.86
-    return {"twist_deg": twist.tolist(), "seconds": sweep_s, "factorizations": n_fact,
+    return {"twist_deg": twist.tolist(), "seconds": sweep_s["median"], "factorizations": n_fact,
             "dcdi_dtwist_per_deg": float(np.polyfit(twist, cdi, 1)[0]),
             "dvce_dtwist_per_deg": float(np.polyfit(twist, vce, 1)[0])}
 
 
 def run() -> dict:
+    before = load_average()
     sections = bench_sections()
     ours = coefpack_figures(sections)
     theirs = aerosandbox_figures(sections)
     out = {"lattice": {"n_chord": N_CHORD, "n_span": N_SPAN, "surfaces": ["main", "jib"],
                        "awa_deg": AWA_DEG, "image_plane": None},
-           "coefpack": ours, "aerosandbox": theirs, "twist_sweep": twist_sweep_figures()}
+           "coefpack": ours, "aerosandbox": theirs, "cli": cli_figures(),
+           "twist_sweep": twist_sweep_figures()}
     if "run_s" in theirs:
-        best_cold = min([ours["cold_s"]] + [r["coefpack_cold_s"] for r in theirs["paired_rounds"]])
-        out["speedup_cold"] = theirs["run_s"] / best_cold
-        out["speedup_cold_paired_min"] = min(r["ratio"] for r in theirs["paired_rounds"])
-        out["speedup_warm"] = theirs["run_s"] / ours["warm_s"]
+        out["speedup_cold"] = theirs["ratio"]
+        out["speedup_warm"] = theirs["run_s"]["median"] / ours["warm_s"]["median"]
         out["cl_relative_difference"] = ours["cl"] / theirs["cl"] - 1.0
+    out["load_average"] = {"before": before, "after": load_average()}
     return out
 
 

@@ -59,7 +59,9 @@ def machine() -> dict:
         pass
     return {"cpu": cpu, "cores": os.cpu_count(), "memory_gib": mem_gib, "os": platform.platform(),
             "python": platform.python_version(), "blas": blas,
-            "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE")}
+            "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE"),
+            # What else the shared machine was doing when the figures were taken (1, 5, 15 min).
+            "load_average": [round(x, 2) for x in os.getloadavg()]}
 
 
 def machine_slug(desc: dict) -> str:
