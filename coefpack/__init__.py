@@ -4,12 +4,21 @@
 It needs numpy only; the fitting pipeline lives in :mod:`coefpack.pipeline`.
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
 
-try:
-    __version__ = _version("coefpack")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0+unknown"
+
+def __getattr__(name):
+    # ``__version__`` is looked up on first use (PEP 562): importlib.metadata costs every command
+    # line start 30-130 ms, and only a build records the version.
+    if name != "__version__":
+        raise AttributeError(f"module 'coefpack' has no attribute {name!r}")
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        value = version("coefpack")
+    except PackageNotFoundError:  # running from a source tree that is not installed
+        value = "0+unknown"
+    globals()["__version__"] = value
+    return value
 
 
 def load_pack(path):

@@ -16,11 +16,11 @@ CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
 HEAVY = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "matplotlib", "jsonschema")
 
 
-def loaded_after(code: str) -> set:
-    """Top-level packages of ``HEAVY`` (and ``scipy.*`` submodules) loaded once ``code`` ran."""
+def loaded_after(code: str, watched=HEAVY) -> set:
+    """Modules of the packages ``watched`` (submodules included) loaded once ``code`` ran."""
     probe = (f"import sys\n{code}\nimport json\n"
              "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in "
-             f"{HEAVY!r})))")
+             f"{tuple(watched)!r} or m in {tuple(watched)!r})))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT,
                          check=True).stdout
     return set(json.loads(out.splitlines()[-1]))
@@ -29,6 +29,17 @@ def loaded_after(code: str) -> set:
 def test_building_the_parser_imports_nothing_heavy():
     code = "import coefpack.pipeline.cli as cli\ncli.make_parser()"
     assert loaded_after(code) == set()
+
+
+def test_the_version_is_read_on_first_use_only():
+    # importlib.metadata costs each command-line start 30-130 ms; only a build records the version.
+    assert loaded_after("import coefpack.pipeline.cli as cli\ncli.make_parser()",
+                        watched=("importlib.metadata",)) == set()
+    from importlib.metadata import version
+
+    import coefpack
+
+    assert coefpack.__version__ == version("coefpack")
 
 
 def test_panel_run_imports_only_the_linear_algebra_it_uses():
