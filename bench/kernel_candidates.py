@@ -4,25 +4,29 @@
 
 Issue 19 item 1 asks to fuse the elementwise passes of the influence and force
 kernels with numba, numexpr or blocked numpy, measuring each. The work that
-dominates both (``coefpack.panel.influence._factors``: about 60 % of the
-assembly's and 80 % of the first force evaluation's CPU time) is the node
-distances ``|p - q|`` and the finite-filament factor ``2 pi F`` (module doc of
-``influence``). Each candidate computes exactly that on the block size the
-solver uses (``BLOCK_ENTRIES`` point-node pairs, demo rig at 10 x 100):
+dominates both is ``coefpack.panel.influence._factors`` (about 60 % of the
+assembly's CPU time and 80 % of the first force evaluation's): the node
+distances ``|p - q|``, the finite-filament factors ``2 pi F`` and the legs'
+factors (module doc of ``influence``). On the block size the solver uses
+(``BLOCK_ENTRIES`` point-node pairs, demo rig at 10 x 100):
 
 * ``numpy``: the solver's kernels as they are (cache-blocked passes);
-* ``numexpr``: one fused expression each for the distances and the factor,
-  one numexpr thread (the solver's own threads already split the blocks);
-* ``numba``: one fused loop (``njit``, no fastmath, so the same IEEE operations);
+* ``numexpr``: one fused expression each for the distances and the spanwise
+  factor, one numexpr thread (the solver's own threads already split the blocks);
+* ``numba``: all of ``_factors`` as one loop per point (``njit``, no fastmath,
+  the same IEEE operations in the same order), on the block and in the bench's
+  whole cold case (``bench_panel.coefpack_cold``) with ``_factors`` replaced,
+  alternated with the solver as it is;
 * ``scipy_cdist``: the distances only, ``scipy.spatial.distance.cdist``.
 
 Per candidate: CPU milliseconds per block (``time.process_time``, median of
-``ROUNDS`` rounds of ``CALLS`` calls), the largest relative difference from
-numpy, and the seconds its import adds to a fresh interpreter that already has
-numpy and scipy.linalg (the panel command's floor), median of ``IMPORTS``
-subprocesses; numba also gives its first-call compile time. A candidate that is
-not installed (numexpr and numba are no dependency of coefpack) is reported as
-skipped: ``.venv/bin/pip install numexpr==2.14.2 numba==0.68.0`` to measure them.
+``ROUNDS`` rounds of ``CALLS`` calls), whether it agrees with numpy, and the
+seconds its import adds to a fresh interpreter that already has numpy and
+scipy.linalg (the panel command's floor), median of ``IMPORTS`` subprocesses,
+and its first call (numba compiles there). A candidate that is not installed
+(numexpr and numba are no dependency of coefpack) is reported as skipped:
+``.venv/bin/pip install numexpr==2.14.2 numba==0.68.0`` to measure them, and
+uninstall them after. Nothing here is used by coefpack itself.
 """
 
 from __future__ import annotations
@@ -33,6 +37,8 @@ import statistics
 import subprocess
 import sys
 import time
+
+from pathlib import Path
 
 import numpy as np
 
@@ -72,30 +78,68 @@ def numexpr_kernel():
     return run
 
 
-def numba_kernel():
+def numba_factors():
+    """``influence._factors`` as one numba loop per point (the same IEEE operations in the same
+    order, so the same bits), for the block and for a whole cold case."""
     import numba
 
-    on_filament = influence.ON_FILAMENT
+    @numba.njit(fastmath=False, nogil=True)
+    def filament(n1, n2, length2, c2, zero_on, on_filament):
+        reg, f = c2 * max(length2, 1e-300), n1 + n2
+        t = (f * f - length2) * (n1 * n2)
+        return 0.0 if zero_on and t < on_filament * reg else f / (t + reg)
 
-    @numba.njit(fastmath=False)
-    def run(p, q, len2, reg2):
-        nc, ns = q.shape[0], q.shape[1]
-        n = np.empty((nc, ns))
-        out = np.empty((p.shape[0], nc - 1, ns - 1))
-        for a in range(p.shape[0]):
-            for i in range(nc):
-                for j in range(ns):
+    @numba.njit(fastmath=False, nogil=True)
+    def loop(p, q, d, len2_s, len2_c, c2, core2, zero_on, on_filament):
+        nc1, ns1 = q.shape[0], q.shape[1]
+        f_s, f_c = np.empty((len(p), nc1 - 1, ns1 - 1)), np.empty((len(p), nc1 - 1, ns1))
+        f_l, n = np.empty((len(p), ns1)), np.empty((nc1, ns1))
+        for a in range(len(p)):
+            for i in range(nc1):
+                for j in range(ns1):
                     dx, dy, dz = p[a, 0] - q[i, j, 0], p[a, 1] - q[i, j, 1], p[a, 2] - q[i, j, 2]
                     n[i, j] = math.sqrt(dx * dx + dy * dy + dz * dz)
-            for i in range(nc - 1):
-                for j in range(ns - 1):
-                    n1, n2 = n[i, j], n[i, j + 1]
-                    f = n1 + n2
-                    t = (f * f - len2[i, j]) * (n1 * n2)
-                    out[a, i, j] = 0.0 if t < on_filament * reg2[i, j] else f / (t + reg2[i, j])
-        return out
+            for i in range(nc1 - 1):
+                for j in range(ns1 - 1):
+                    f_s[a, i, j] = filament(n[i, j], n[i, j + 1], len2_s[i, j], c2, zero_on, on_filament)
+                for j in range(ns1):
+                    f_c[a, i, j] = filament(n[i, j], n[i + 1, j], len2_c[i, j], c2, zero_on, on_filament)
+            for k in range(ns1):
+                dr = ((p[a, 0] - q[nc1 - 1, k, 0]) * d[k, 0] + (p[a, 1] - q[nc1 - 1, k, 1]) * d[k, 1]
+                      + (p[a, 2] - q[nc1 - 1, k, 2]) * d[k, 2])
+                f_l[a, k] = 1.0 / ((n[nc1 - 1, k] - dr) * n[nc1 - 1, k] + core2)
+        return f_s, f_c, f_l
 
-    return run
+    def factors(points_m, system, core_m, zero_on_filament):
+        if zero_on_filament:   # the same bounding-box test as influence._factors
+            lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
+            zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
+        return loop(np.ascontiguousarray(points_m), system.q_m, system.d, system.len2_s, system.len2_c,
+                    2.0 * core_m * core_m, core_m * core_m, zero_on_filament, influence.ON_FILAMENT)
+
+    return factors
+
+
+def cold_case_seconds(factors) -> dict:
+    """The bench's cold case (``bench_panel.coefpack_cold``) with ``influence._factors`` as it is
+    and replaced by ``factors``, alternated ``ROUNDS`` times; medians, and whether they agree."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_panel
+
+    sections, numpy_factors = bench_panel.bench_sections(), influence._factors
+    times, results = {"numpy": [], "candidate": []}, {}
+    try:
+        for _ in range(ROUNDS):
+            for name, fn in (("numpy", numpy_factors), ("candidate", factors)):
+                influence._factors = fn
+                t0 = time.perf_counter()
+                results[name] = bench_panel.coefpack_cold(sections)[1]
+                times[name].append(time.perf_counter() - t0)
+    finally:
+        influence._factors = numpy_factors
+    a, b = results["numpy"], results["candidate"]
+    return {"numpy_s": statistics.median(times["numpy"]), "candidate_s": statistics.median(times["candidate"]),
+            "same_cl_cdi_gamma": bool(a.cl == b.cl and a.cdi == b.cdi and np.array_equal(a.gamma, b.gamma))}
 
 
 def cdist_kernel():
@@ -126,7 +170,6 @@ def import_s(module: str) -> float:
 # name -> (factory of the kernel, module its import costs, what it computes)
 CANDIDATES = {
     "numexpr": (numexpr_kernel, "numexpr", "factor"),
-    "numba": (numba_kernel, "numba", "factor"),
     "scipy_cdist": (cdist_kernel, "scipy.spatial.distance", "distances"),
 }
 
@@ -151,7 +194,27 @@ def run() -> dict:
         out[name] = {f"{what}_cpu_ms": cpu_ms(kernel, args), "first_call_s": first_s,
                      "max_relative_difference": float(np.max(np.abs(value - ref[what]) / scale)),
                      "import_s": import_s(module)}
+    out["numba"] = numba_figures(args)
     return out
+
+
+def numba_figures(args) -> dict:
+    """The whole ``_factors`` (distances, both filament families, legs) on the block, and a cold case."""
+    p, q, len2, _ = args
+    system = influence.make_system(q, np.tile([-1.0, 0.0, 0.0], (q.shape[1], 1)), 1.0, 0, np.zeros(3))
+    core_m = 1e-7
+    try:
+        t0 = time.perf_counter()
+        factors = numba_factors()
+        value = factors(p, system, core_m, True)                   # compiles here
+        first_s = time.perf_counter() - t0
+    except ImportError as exc:
+        return {"skipped": str(exc)}
+    ref = influence._factors(p, system, core_m, True)
+    return {"factors_cpu_ms": cpu_ms(lambda *_: factors(p, system, core_m, True), args),
+            "numpy_factors_cpu_ms": cpu_ms(lambda *_: influence._factors(p, system, core_m, True), args),
+            "same_bits": all(np.array_equal(a, b) for a, b in zip(ref, value)),
+            "first_call_s": first_s, "import_s": import_s("numba"), "cold_case": cold_case_seconds(factors)}
 
 
 if __name__ == "__main__":
