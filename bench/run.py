@@ -117,10 +117,16 @@ def main() -> None:
         args.out.parent.mkdir(exist_ok=True)
     areas = {"build": bench_build}
     for path in sorted((ROOT / "bench").glob("bench_*.py")):
+        area = path.stem.removeprefix("bench_")
+        if args.only and area not in args.only:
+            continue  # not even imported: an area's imports can be slow or need the bench lock
         spec = importlib.util.spec_from_file_location(path.stem, path)
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
-        areas[path.stem.removeprefix("bench_")] = module.run
+        if not hasattr(module, "run"):
+            print(f"bench {area}: skipped, {path.name} has no run() (a script to run alone)", flush=True)
+            continue
+        areas[area] = module.run
     for area, run in areas.items():
         if args.only and area not in args.only:
             continue
