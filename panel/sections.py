@@ -199,6 +199,9 @@ def read_sections_csv(path) -> Sections:
         raise DataError(path, "no header row")
     rows = list(csv.reader(body))
     header = [h.strip() for h in rows[0]]
+    twice = next((h for k, h in enumerate(header) if h in header[:k]), None)
+    if twice is not None:
+        raise DataError(path, "this column is named twice in the header", line=lines[0], column=twice)
     data = rows[1:]
     for r, row in enumerate(data):
         if len(row) != len(header):

@@ -95,6 +95,14 @@ def test_sections_in_millimetres_are_converted(tmp_path):
     np.testing.assert_allclose(sec.surfaces[0].chord_m, [2.0, 1.0])
 
 
+def test_a_column_named_twice_is_refused_with_its_line(tmp_path):
+    path = tmp_path / "twice.csv"
+    path.write_text("# sail plan\nsurface,x_le_m,y_le_m,z_le_m,x_te_m,y_te_m,z_te_m,z_le_m\n"
+                    "main,0,0,1,-2,0,1,1\nmain,0,0,5,-1,0,5,5\n", encoding="utf-8")
+    with pytest.raises(DataError, match=r"twice.csv, line 2, column 'z_le_m': this column is named twice"):
+        geometry.read_sections_csv(path)
+
+
 @pytest.mark.parametrize("rows, line, message", [
     (["main,0,0,1,-2,0,1,0", "main,0,0,5,-1,0,5,0", "main,0,0,3,-1,0,3,0"], 5, "ordered foot to head"),
     (["main,0,0,1,-2,0,1,0", "main,0,0,3,0,0,3,0", "main,0,0,5,-1,0,5,0"], 4, "zero chord"),
