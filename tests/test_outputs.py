@@ -43,7 +43,7 @@ def sandbox(tmp_path_factory):
     assert main(["-q", "build", str(campaign), "--out", str(root / "pack")]) == 0
     (root / "fits" / "releases").mkdir(parents=True)
     assert main(["-q", "release", str(root / "pack"), "--version", "1.0.0",
-                 "--releases", str(root / "fits" / "releases")]) == 0
+                 "--releases", str(root / "fits" / "releases"), "--campaign-dir", str(campaign)]) == 0
     (root / "README.md").write_text("the user's own file\n")
     (root / "mydir").mkdir()
     (root / "mydir" / "notes.txt").write_text("the user's own notes\n")

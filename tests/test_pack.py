@@ -180,7 +180,7 @@ def test_a_build_never_replaces_a_release(tmp_path, mini_campaign):
     from coefpack.pipeline.report.release import release
 
     build, _ = build_campaign(mini_campaign, out_dir=tmp_path / "b", stages=())
-    released = release(build, "1.0.0", releases_dir=tmp_path / "rel")
+    released = release(build, "1.0.0", releases_dir=tmp_path / "rel", campaign_dir=mini_campaign)
     before = tree_digest(tmp_path / "rel")
     for target in (released, tmp_path / "fits" / "releases" / "mini" / "2.0.0"):
         result = run_cli("build", str(mini_campaign), "--out", str(target), "--no-cache")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import shutil
 
 import pytest
@@ -30,14 +31,14 @@ def builds(tmp_path_factory):
     perturb_case(raw_b, CHANGED_CASE, "lift_n", 1.5)
     a, _ = build_campaign(raw_a, out_dir=tmp / "a", stages=STAGES)
     b, _ = build_campaign(raw_b, out_dir=tmp / "b", stages=STAGES)
-    return {"a": a, "b": b, "raw_b": raw_b}
+    return {"a": a, "b": b, "raw_a": raw_a, "raw_b": raw_b}
 
 
 def test_release_content_and_changelog(builds, tmp_path):
     releases = tmp_path / "releases"
-    first = release(builds["a"], "1.0.0", releases)
+    first = release(builds["a"], "1.0.0", releases, campaign_dir=builds["raw_a"])
     before = tree_digest(first)
-    second = release(builds["b"], "1.1.0", releases)
+    second = release(builds["b"], "1.1.0", releases, campaign_dir=builds["raw_b"])
     assert tree_digest(first) == before  # releasing again touches nothing already released
     for folder, version in ((first, "1.0.0"), (second, "1.1.0")):
         verify_folder(folder)
@@ -72,12 +73,12 @@ def test_release_content_and_changelog(builds, tmp_path):
 
 def test_release_refusals_modify_nothing(builds, tmp_path):
     releases = tmp_path / "releases"
-    release(builds["a"], "1.2.0", releases)
+    release(builds["a"], "1.2.0", releases, campaign_dir=builds["raw_a"])
     digest = tree_digest(releases)
 
     def refused(build, version, match, error=CoefpackError):
         with pytest.raises(error, match=match):
-            release(build, version, releases)
+            release(build, version, releases, campaign_dir=builds["raw_b"])
         assert tree_digest(releases) == digest
         assert sorted(p.name for p in (releases / "nacra17-demo").iterdir()) == ["1.2.0"]  # no staging left
 
@@ -112,11 +113,11 @@ def test_release_refusals_modify_nothing(builds, tmp_path):
 def test_release_is_reproducible_byte_for_byte(builds, tmp_path):
     """Rebuild from raw data, release into a fresh folder holding the same previous release: same bytes."""
     one, two = tmp_path / "one", tmp_path / "two"
-    first = release(builds["a"], "1.0.0", one)
+    first = release(builds["a"], "1.0.0", one, campaign_dir=builds["raw_a"])
     shutil.copytree(first, two / "nacra17-demo" / "1.0.0")
     rebuilt, _ = build_campaign(builds["raw_b"], out_dir=tmp_path / "rebuilt", stages=STAGES)
-    a = release(builds["b"], "2.0.0", one)
-    b = release(rebuilt, "2.0.0", two)
+    a = release(builds["b"], "2.0.0", one, campaign_dir=builds["raw_b"])
+    b = release(rebuilt, "2.0.0", two, campaign_dir=builds["raw_b"])
     assert tree_digest(a) == tree_digest(b)
     assert tree_digest(one) == tree_digest(two)
 
@@ -159,7 +160,7 @@ def test_demo_release_reproduces(demo_build, tmp_path):
         releases_dir = tmp_path / "releases" / campaign
         for v in older:
             shutil.copytree(committed.parent / v, releases_dir / campaign / v)
-        ours = release(build, version, releases_dir)
+        ours = release(build, version, releases_dir, campaign_dir=raw, cache_dir=build.parent / "cache")
         assert tree_digest(ours) == tree_digest(committed)
 
 
@@ -191,15 +192,53 @@ def test_rebuild_on_other_blas_kernels_is_numerically_equivalent(builds, tmp_pat
 def test_changelog_of_a_rebuild_within_numerical_noise(builds, tmp_path):
     """A release whose models moved by 1e-13 relative only (other kernels) says so and lists no change."""
     releases = tmp_path / "releases"
-    release(builds["a"], "1.0.0", releases)
+    release(builds["a"], "1.0.0", releases, campaign_dir=builds["raw_a"])
     name = noisy_copy(builds["a"], tmp_path / "noisy")
-    log = (release(tmp_path / "noisy", "1.0.1", releases) / CHANGELOG).read_text()
+    log = (release(tmp_path / "noisy", "1.0.1", releases, campaign_dir=builds["raw_a"]) / CHANGELOG).read_text()
     assert "**same within numerical noise (largest relative change 1e-13)**" in log
     assert "## Changed models" not in log and "## Coefficients" not in log
     strict_releases = tmp_path / "strict"  # holding only 1.0.0: with no tolerance, the noise is a change
     shutil.copytree(releases / "nacra17-demo" / "1.0.0", strict_releases / "nacra17-demo" / "1.0.0")
     done = run_cli("release", str(tmp_path / "noisy"), "--version", "1.0.1", "--releases", str(strict_releases),
-                   "--rtol", "0", "--atol", "0")
+                   "--rtol", "0", "--atol", "0", "--campaign-dir", str(builds["raw_a"]))
     assert done.returncode == 0, done.stderr
     strict = (strict_releases / "nacra17-demo" / "1.0.1" / CHANGELOG).read_text()
     assert "**changed**" in strict and "- foil/rudder" in strict and f"coefficients/{name}" in strict
+
+
+def test_release_refuses_a_build_the_repository_does_not_rebuild(builds, tmp_path):
+    """Issue 16: a model edited by hand with its manifest recomputed verifies, but is never released;
+    nor is a build whose raw files or code changed since it was made."""
+    from coefpack.pipeline.pack.writer import manifest_for
+
+    def edited(name: str, change) -> Path:
+        folder = tmp_path / name
+        shutil.copytree(builds["a"], folder)
+        files = {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+        change(files)
+        files["manifest.json"] = manifest_for({k: v for k, v in files.items() if k != "manifest.json"})
+        write_folder(files, folder)
+        verify_folder(folder)  # a sound pack by its own hashes
+        return folder
+
+    def bump_coefficient(files):
+        doc = json.loads(files["models/foil-rudder.json"])
+        doc["coefficients"]["AL0"]["estimate"] *= 1.001
+        files["models/foil-rudder.json"] = json.dumps(doc, sort_keys=True).encode()
+
+    def other_code(files):
+        meta = json.loads(files["pack.json"])
+        meta["provenance"]["code_sha256"] = "0" * 64
+        files["pack.json"] = json.dumps(meta, sort_keys=True).encode()
+
+    releases = tmp_path / "releases"
+    cases = [(edited("hand-edited", bump_coefficient), builds["raw_a"], "models/foil-rudder.json/coefficients/AL0/estimate is not what"),
+             (edited("other-code", other_code), builds["raw_a"], "made by other code"),
+             (builds["a"], builds["raw_b"], r"raw file \S*/cfd/rudder.csv has changed since the build")]
+    for build, raw, words in cases:
+        with pytest.raises(CoefpackError, match=words):
+            release(build, "1.0.0", releases, campaign_dir=raw)
+        assert not releases.exists() or not any(releases.rglob("pack.json"))
+    done = run_cli("release", str(cases[0][0]), "--version", "1.0.0", "--releases", str(releases),
+                   "--campaign-dir", str(builds["raw_a"]))
+    assert done.returncode == 1 and done.stderr.count("\n") == 1 and "not what the raw data" in done.stderr

@@ -197,6 +197,13 @@ class Pack:
         self._index = {m["key"]: m for m in self.meta["models"]}
         self._cache: dict[str, object] = {}
 
+    @property
+    def files(self) -> Mapping[str, bytes]:
+        """Every file of the pack by its path inside it (read-only): what a release or a comparison copies."""
+        from types import MappingProxyType
+
+        return MappingProxyType(self._files)
+
     def __repr__(self) -> str:
         return (f"Pack({self.campaign!r}, version={self.version!r}, models={len(self._index)}, "
                 f"sha256={self.sha256[:12]}...)")

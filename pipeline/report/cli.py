@@ -25,7 +25,8 @@ def _report(args) -> int:
 def _release(args) -> int:
     from .release import release
 
-    target = release(args.build, args.version, args.releases, tolerance=_tolerance(args))
+    target = release(args.build, args.version, args.releases, tolerance=_tolerance(args),
+                     campaign_dir=args.campaign_dir, cache_dir=None if args.no_cache else args.cache)
     print(f"released {target}")
     return 0
 
@@ -150,6 +151,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--version", required=True, help="X.Y.Z, above the campaign's last release")
     p.add_argument("--releases", type=Path, default=Path("fits/releases"),
                    help="releases folder (default fits/releases)")
+    p.add_argument("--campaign-dir", type=Path,
+                   help="raw-data folder the build must be rebuilt from (default raw_data/<campaign>)")
+    p.add_argument("--cache", type=Path, default=Path("fits/.cache"),
+                   help="stage cache for the check's rebuild (default fits/.cache)")
+    p.add_argument("--no-cache", action="store_true", help="refit every stage for the check")
     _add_tolerance(p)
     p.set_defaults(func=_release)
 

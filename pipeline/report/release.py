@@ -23,6 +23,7 @@ from pathlib import Path
 from ..errors import CoefpackError
 from ..pack.format import MANIFEST, METADATA, SEMVER, canonical_json, parse_semver
 from ..pack.writer import fsync_folder, manifest_for, write_folder
+from .provenance import check_provenance
 
 CHANGELOG = "CHANGELOG.md"
 
@@ -114,7 +115,7 @@ def _g(v) -> str:
 
 def release_files(pack, version: str, log: str) -> dict[str, bytes]:
     """The files of the release: the build's, ``pack_version`` set, the changelog, a new manifest."""
-    files = {k: v for k, v in pack._files.items() if k != MANIFEST}
+    files = {k: v for k, v in pack.files.items() if k != MANIFEST}
     meta = json.loads(files[METADATA])
     meta["pack_version"] = version
     files[METADATA] = canonical_json(meta)
@@ -123,14 +124,21 @@ def release_files(pack, version: str, log: str) -> dict[str, bytes]:
     return files
 
 
-def release(build, version: str, releases_dir="fits/releases", tolerance=None) -> Path:
+def release(build, version: str, releases_dir="fits/releases", tolerance=None, *, campaign_dir=None,
+            cache_dir=None) -> Path:
     """Release the build folder ``build`` as ``version``; return the new release folder.
+
+    ``campaign_dir`` (default ``raw_data/<campaign>``) is the raw-data folder
+    the build must come from: :func:`provenance.check_provenance` checks its
+    raw files, this checkout's code, and a rebuild (through ``cache_dir``)
+    against the build before anything is written.
 
     Raises
     ------
     CoefpackError
-        The build fails verification or a QA gate, or the version exists, is
-        not X.Y.Z, or is not above the last release of the campaign.
+        The build fails verification or a QA gate, is not what ``campaign_dir``
+        and this code build today, or the version exists, is not X.Y.Z, or is
+        not above the last release of the campaign.
     """
     from coefpack import load_pack
 
@@ -146,6 +154,8 @@ def release(build, version: str, releases_dir="fits/releases", tolerance=None) -
     root = Path(releases_dir) / pack.campaign
     existing = releases_of(releases_dir, pack.campaign)
     check_version(version, existing)
+    check_provenance(pack, campaign_dir=Path("raw_data") / pack.campaign if campaign_dir is None else campaign_dir,
+                     cache_dir=cache_dir)
     previous = load_pack(root / existing[-1]) if existing else None
     files = release_files(pack, version, changelog(pack, version, previous, existing[-1] if existing else None,
                                                    tolerance=tolerance))

@@ -41,6 +41,7 @@ from threadpoolctl import threadpool_limits
 from .. import errors, records
 from ..pack import numerics
 from . import hull_fit, hull_qa
+from .covariance import covariance_factor
 
 MODEL = "hull"
 REQUIRED = ("case_id", "u_mps", "buoyancy_m3", "resistance_n")
@@ -167,7 +168,7 @@ def _fit_hull(table: records.Table, boat: records.BoatConfig) -> records.StageOu
     except hull_fit.InfeasibleError as exc:
         raise errors.FitError(MODEL, f"{table.path}: {exc}") from None
     noise_var = hull_fit.noise_variance(fit, cells, y)
-    factor = hull_fit.covariance_factor(hull_fit.coefficient_scale(fit, noise_var) * fit.cov_unit)
+    factor = covariance_factor(hull_fit.coefficient_scale(fit, noise_var) * fit.cov_unit)
     spline = numerics.TensorBSpline((model.tu, model.tw), (hull_fit.DEGREE,) * 2,
                                     fit.coef.reshape(*model.shape, 1))
     std_spline = numerics.TensorBSpline((model.tu, model.tw), (hull_fit.DEGREE,) * 2,

@@ -306,15 +306,6 @@ def coefficient_scale(fit: SplineFit, noise_var: float) -> float:
     return fit.scale2 if fit.interpolant else noise_var
 
 
-def covariance_factor(cov: np.ndarray) -> np.ndarray:
-    """``F`` with ``F F^T = cov`` (eigen-factor, rank-truncated, signs fixed for reproducible bytes)."""
-    s, v = np.linalg.eigh(0.5 * (cov + cov.T))
-    keep = s > 1e-12 * max(float(s[-1]), 1e-300)
-    v, s = v[:, keep][:, ::-1], s[keep][::-1]
-    sign = np.sign(v[np.argmax(np.abs(v), axis=0), np.arange(v.shape[1])])
-    return v * sign * np.sqrt(s)
-
-
 def replicate_variance(cells: np.ndarray, y: np.ndarray) -> tuple[float, int]:
     """Pooled within-cell variance of ``y`` over repeated cases and its degrees of freedom."""
     _, inverse, counts = np.unique(cells, return_inverse=True, return_counts=True)
