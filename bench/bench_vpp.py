@@ -1,22 +1,28 @@
-"""Benchmark of the compact VPP (vpp/) on the demo pack.
+"""Benchmark of the compact VPP (vpp/) on the demo pack, with and without warm starts in one run.
 
 ``run()`` builds the Nacra 17 demo campaign into a temporary folder (set
 ``COEFPACK_VPP_BENCH_PACK`` to a built pack to skip that), then times
 
 * ``one_point``: one optimized point (TWS 12 kts, TWA 60 deg, the boat file's
-  multistart), median of 3;
+  multistart), min/median/max of 3;
 * ``polar``: a polar of 8 TWS x 13 TWA (5-19 kts, 30-150 deg) with the boat
-  file's Sobol multistart, over a ``ProcessPoolExecutor`` on every core
-  (goal: under 60 s on a 2-core machine);
+  file's Sobol multistart on 2 workers (a ``ProcessPoolExecutor``), once with
+  every condition from the full multistart (``cold``, the solver before issue
+  19) and once with warm starts along TWA and TWS (``warm``,
+  :mod:`coefpack.vpp.warm`), alternated over the repeats so that both see the
+  same load (goal: 5 s on a quiet 2-core machine);
 
-and reports the points that were feasible, converged and limited by a model's
-validity range, the CPU seconds of the polar (this process and the pool's
-workers: on a busy machine wall time overstates the cost) and the load average. Run it with ``python bench/bench_vpp.py``; nothing is written
-outside the temporary folder.
+and reports min/median/max wall seconds, the CPU seconds of each polar (this
+process and the pool's workers: on a busy machine wall time overstates the
+cost), the local solves run, the points that were feasible, how far the warm
+polar's speeds are from the cold one's, and the load average. Run it with
+``python bench/bench_vpp.py [--repeats N]``; nothing is written outside the
+temporary folder.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import resource
@@ -30,6 +36,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 TWS_KTS = tuple(float(t) for t in range(5, 20, 2))          # 8 wind speeds
 TWA_DEG = tuple(float(a) for a in np.linspace(30.0, 150.0, 13))
+WORKERS = 2
 
 
 def _pack(tmp: Path):
@@ -51,40 +58,70 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def run() -> dict:
+def _spread(values) -> dict:
+    return {"min": round(min(values), 3), "median": round(statistics.median(values), 3),
+            "max": round(max(values), 3)}
+
+
+def _polar_once(models, boat, warm_start: bool):
+    from coefpack.vpp.polar import best_per_condition, check_tws, run_conditions, speed_conditions
+
+    t0, cpu0 = time.perf_counter(), _cpu_s()
+    check_tws(models, boat, TWS_KTS)
+    raw = run_conditions(models, boat, speed_conditions(boat, TWS_KTS, TWA_DEG), workers=WORKERS,
+                         warm_start=warm_start)
+    return time.perf_counter() - t0, _cpu_s() - cpu0, raw, best_per_condition(raw)
+
+
+def _speed_gap(cold, warm) -> dict:
+    """Largest difference of the best speeds of the two polars, kts and fraction, and the points that differ."""
+    a = np.array([r["u_kts"] if r["feasible"] else np.nan for r in cold])
+    b = np.array([r["u_kts"] if r["feasible"] else np.nan for r in warm])
+    both = np.isfinite(a) & np.isfinite(b)
+    d = np.abs(a - b)[both]
+    over = both & (np.abs(a - b) > 1e-3 * np.abs(a))
+    return {"max_kts": round(float(d.max()), 6) if d.size else 0.0,
+            "max_fraction": round(float((d / a[both]).max()), 6) if d.size else 0.0,
+            "over_0.1_percent": [{"tws_kts": cold[i]["tws_kts"], "twa_deg": cold[i]["twa_deg"],
+                                  "cold_kts": round(a[i], 4), "warm_kts": round(b[i], 4)}
+                                 for i in np.flatnonzero(over)],
+            "feasible_only_in_one": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
+
+
+def run(repeats: int = 1) -> dict:
     from coefpack.vpp.boat import default_boat_path, load_boat
     from coefpack.vpp.models import models_from_pack
-    from coefpack.vpp.polar import polar
     from coefpack.vpp.solve import Condition, solve
 
     boat = load_boat(default_boat_path())
     with tempfile.TemporaryDirectory() as tmp:
-        pack = _pack(Path(tmp))
-        models = models_from_pack(pack, boat)
+        models = models_from_pack(_pack(Path(tmp)), boat)
         times = []
         for _ in range(3):
             t0 = time.perf_counter()
             point = solve(models, boat, Condition(12.0, "upwind", twa_deg=60.0))
             times.append(time.perf_counter() - t0)
-        t0, cpu0 = time.perf_counter(), _cpu_s()
-        recs = polar(models, boat, TWS_KTS, TWA_DEG)
-        polar_s, polar_cpu_s = time.perf_counter() - t0, _cpu_s() - cpu0
-    return {
-        "one_point_s": round(statistics.median(times), 3),
-        "one_point_u_kts": round(point["u_kts"], 3),
-        "one_point_feasible": point["feasible"],
-        "polar_points": len(recs),
-        "polar_s": round(polar_s, 2),
-        "polar_cpu_s": round(polar_cpu_s, 2),
-        "polar_workers": os.cpu_count(),
-        "polar_starts_per_point": boat.solver_starts,
-        "polar_feasible": sum(r["feasible"] for r in recs),
-        "polar_converged": sum(r["converged"] for r in recs),
-        "polar_at_validity_bound": sum(bool(r["limited_by"]) for r in recs),
-        "twist_free": not any(r["twist_fixed"] for r in recs),
-        "load_average_1min": round(os.getloadavg()[0], 2),
-    }
+        runs = {"cold": [], "warm": []}
+        for _ in range(repeats):
+            for name in runs:
+                runs[name].append(_polar_once(models, boat, name == "warm"))
+    out = {"one_point_s": _spread(times), "one_point_u_kts": round(point["u_kts"], 3),
+           "one_point_feasible": point["feasible"], "polar_workers": WORKERS,
+           "polar_starts_per_point": boat.solver_starts, "polar_repeats": repeats}
+    for name, rs in runs.items():
+        _, _, raw, recs = rs[-1]
+        out[f"polar_{name}"] = {
+            "wall_s": _spread([r[0] for r in rs]), "cpu_s": _spread([r[1] for r in rs]),
+            "points": len(recs), "conditions": len(raw), "local_solves": sum(r["starts"] for r in raw),
+            "local_solves_of_infeasible_conditions": sum(r["starts"] for r in raw if not r["feasible"]),
+            "feasible": sum(r["feasible"] for r in recs), "converged": sum(r["converged"] for r in recs),
+            "at_validity_bound": sum(bool(r["limited_by"]) for r in recs)}
+    out["polar_warm_vs_cold_speed"] = _speed_gap(runs["cold"][-1][3], runs["warm"][-1][3])
+    out["load_average_1min"] = round(os.getloadavg()[0], 2)
+    return out
 
 
 if __name__ == "__main__":
-    print(json.dumps(run(), indent=1))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=1, help="polars of each kind (default 1)")
+    print(json.dumps(run(repeats=ap.parse_args().repeats), indent=1))

@@ -262,15 +262,18 @@ def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
 def _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
     """Add both hulls' buoyancy and resistance, each of its own immersion (fly height and heel)."""
     n, u = v["u_mps"].size, v["u_mps"]
-    for key, which in (("lee", +1), ("wind", -1)):
-        p_h = R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0])
-        immersion = -(v["fly_m"] + p_h[:, 2])
-        vol = hull_buoyancy(boat, immersion)
-        res_h = models.hull.resistance(u, vol, extrapolate=extrapolate)
-        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol], -1)
+    sides = (("lee", +1), ("wind", -1))
+    p_h = [R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0]) for _, which in sides]
+    immersion = [-(v["fly_m"] + p[:, 2]) for p in p_h]
+    vol = [hull_buoyancy(boat, d) for d in immersion]
+    # One model call for both hulls (stacked rows): a call costs about the same for 2n rows as for n.
+    res = models.hull.resistance(np.concatenate([u, u]), np.concatenate(vol), extrapolate=extrapolate)
+    for i, (key, _) in enumerate(sides):
+        res_h = res[i * n:(i + 1) * n]
+        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol[i]], -1)
         f_total += f_h
-        m_total += _cross(p_h, f_h)
-        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol, immersion
+        m_total += _cross(p_h[i], f_h)
+        out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol[i], immersion[i]
         out[f"hull_resistance_{key}_n"] = res_h
 
 

@@ -21,6 +21,7 @@ from .boat import Boat
 from .errors import RangeError
 from .models import Models
 from .solve import MODES, Condition, kts_to_mps, solve
+from .warm import solve_chain, unchain, warm_chains
 
 
 def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
@@ -101,22 +102,34 @@ def _solve_task(args):
 
 def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor | None = None,
                    workers: int | None = None, starts: int | None = None, seed: int | None = None,
-                   method: str | None = None) -> list[dict]:
+                   method: str | None = None, warm_start: bool = True) -> list[dict]:
     """Solve every condition; records in the order of ``conditions``.
 
     ``executor`` (any ``concurrent.futures.Executor``) is used as given and
     not shut down; without it a ``ProcessPoolExecutor(workers)`` is made
-    (``workers=1`` solves in this process).
+    (``workers=1`` solves in this process). ``warm_start`` solves
+    :func:`warm_chains` (each point from its neighbour's optimum, see
+    :func:`coefpack.vpp.solve.solve`); ``False`` solves every condition from
+    the full multistart alone.
     """
+    conditions = list(conditions)
+    if warm_start:
+        chains = warm_chains(conditions)
+        tasks = [(models, boat, [conditions[i] for i in ch], starts, seed, method) for ch in chains]
+        return unchain(chains, _map(solve_chain, tasks, executor, workers))
     tasks = [(models, boat, c, starts, seed, method) for c in conditions]
+    return _map(_solve_task, tasks, executor, workers)
+
+
+def _map(fn, tasks, executor, workers) -> list:
     if executor is not None:
-        return list(executor.map(_solve_task, tasks))
+        return list(executor.map(fn, tasks))
     workers = workers or os.cpu_count() or 1
     if workers <= 1 or len(tasks) <= 1:
-        return [_solve_task(t) for t in tasks]
+        return [fn(t) for t in tasks]
     with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
         # one task at a time: light-air points cost several times more than others
-        return list(pool.map(_solve_task, tasks))
+        return list(pool.map(fn, tasks))
 
 
 def best_per_condition(records: list[dict]) -> list[dict]:

@@ -339,8 +339,18 @@ def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
     return z if mode is None else z[0::2] if mode == "displacement" else z[1::2]
 
 
+#: Sobol starts that still follow a warm start whose local solve ended feasible (the rest are skipped).
+WARM_SOBOL_STARTS = 1
+
+
+def scaled(problem: Problem, variables) -> np.ndarray:
+    """``z`` of physical ``variables`` (a record or mapping with every free name), clipped to the unit box."""
+    x = np.array([float(variables[n]) for n in problem.free])
+    return np.clip((x - problem.lo) / problem.span, 0.0, 1.0)
+
+
 def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
-          seed: int | None = None, method: str | None = None) -> dict:
+          seed: int | None = None, method: str | None = None, warm_start=None) -> dict:
     """Optimize one condition from a Sobol multistart; the best feasible optimum.
 
     Parameters
@@ -349,28 +359,43 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     cond : Condition
     starts, seed, method : optional
         Override the boat file's ``[solver]`` settings.
+    warm_start : mapping, optional
+        The variables (physical units, :data:`TWA` and every name of
+        ``VARIABLES``) of a neighbouring condition's feasible optimum, e.g.
+        its record. Its local solve comes first; when that ends feasible only
+        :data:`WARM_SOBOL_STARTS` Sobol starts follow, otherwise the whole
+        multistart does.
 
     Returns
     -------
     dict
         A flat record (:func:`record`): condition, every variable, VMG, AWA,
         AWS, residuals (N, N m), heeling and righting moments, ``feasible``,
-        ``converged``, ``starts``, ``starts_converged``, ``limited_by``,
-        ``twist_fixed``, ``message``.
+        ``converged``, ``starts`` (local solves run), ``starts_converged``,
+        ``limited_by``, ``twist_fixed``, ``message``.
     """
     problem = Problem(models, boat, cond)
     starts = boat.solver_starts if starts is None else int(starts)
     seed = boat.solver_seed if seed is None else int(seed)
     method = method or boat.solver_method
     tol = boat.tolerance
-    best, best_key, n_ok = None, None, 0
-    fallback, fallback_v = None, np.inf
     if not problem.free:
         raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
     z_starts = start_points(problem, starts, seed)
-    starts = len(z_starts)
-    for z0 in z_starts:
-        z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, tol)
+    runs = []
+    if warm_start is not None:
+        runs.append(_local(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol))
+        if runs[0][2]:  # the neighbour's optimum led to a feasible one: a short multistart suffices
+            z_starts = z_starts[:WARM_SOBOL_STARTS]
+    runs += [_local(problem, z0, method, boat.solver_maxiter, tol) for z0 in z_starts]
+    return _best(problem, runs)
+
+
+def _best(problem: Problem, runs) -> dict:
+    """The record of the best feasible local optimum of ``runs`` (``_local`` results), else the least violation."""
+    best, best_key, n_ok = None, None, 0
+    fallback, fallback_v = None, np.inf
+    for z, success, feasible, msg in runs:
         if feasible:
             n_ok += success
             key = (problem.objective(z), not success)   # a faster equilibrium wins, converged or not
@@ -380,6 +405,7 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
             v = problem.violation(z)
             if v < fallback_v:
                 fallback, fallback_v = (z, success, msg), v
+    starts = len(runs)
     if best is not None:
         z, success, msg = best
         return record(problem, z, feasible=True, converged=success, starts=starts, n_ok=n_ok, message=msg)

@@ -1,0 +1,60 @@
+"""Warm starts along TWA and TWS: a polar's conditions solved in chains of neighbours.
+
+Neighbouring conditions of one sail set and mode have nearby optima, so each
+point of a chain starts its local solve from the previous point's feasible
+optimum and then runs only a short Sobol multistart
+(:func:`coefpack.vpp.solve.solve`, ``warm_start``); a point after an
+infeasible one runs the whole multistart. Chains hold a fixed number of wind
+speeds (:data:`WARM_CHAIN_TWS`), never a number that depends on the workers,
+so a polar is the same on any executor.
+"""
+
+from __future__ import annotations
+
+from .solve import solve
+
+
+#: TWS values per warm-start chain: a chain starts with a full multistart, so the polar's points do
+#: not depend on the number of workers, and several chains keep the workers busy.
+WARM_CHAIN_TWS = 2
+
+
+def warm_chains(conditions) -> list[list[int]]:
+    """Indices of ``conditions`` in warm-start chains: one sail set, mode, objective and tack per chain,
+    ordered by TWS and then TWA back and forth (each point next to its neighbour along TWA or TWS),
+    :data:`WARM_CHAIN_TWS` wind speeds per chain."""
+    groups: dict = {}
+    for i, c in enumerate(conditions):
+        key = (c.sail_set, c.mode, c.twa_deg is None, c.direction, c.side)
+        groups.setdefault(key, []).append(i)
+    chains = []
+    for idx in groups.values():
+        speeds = sorted({conditions[i].tws_kts for i in idx})
+        for k in range(0, len(speeds), WARM_CHAIN_TWS):
+            chain = []
+            for j, tws in enumerate(speeds[k:k + WARM_CHAIN_TWS]):
+                row = sorted((i for i in idx if conditions[i].tws_kts == tws),
+                             key=lambda i: conditions[i].twa_deg or 0.0, reverse=bool(j % 2))
+                chain += row
+            chains.append(chain)
+    return chains
+
+
+def solve_chain(args):
+    """Solve a chain in order, each point warm-started from the previous one when that was feasible."""
+    models, boat, conds, starts, seed, method = args
+    out, warm = [], None
+    for cond in conds:
+        rec = solve(models, boat, cond, starts=starts, seed=seed, method=method, warm_start=warm)
+        warm = rec if rec["feasible"] else None
+        out.append(rec)
+    return out
+
+
+def unchain(chains, records_per_chain) -> list[dict]:
+    """The records of :func:`solve_chain` over ``chains`` back in the order of the conditions."""
+    out = [None] * sum(len(ch) for ch in chains)
+    for ch, recs in zip(chains, records_per_chain):
+        for i, r in zip(ch, recs):
+            out[i] = r
+    return out
