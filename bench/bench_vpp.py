@@ -4,7 +4,8 @@
 ``COEFPACK_VPP_BENCH_PACK`` to a built pack to skip that), then times
 
 * ``one_point``: one optimized point (TWS 12 kts, TWA 60 deg, the boat file's
-  multistart), min/median/max of 3;
+  multistart), min/median/max of 3, and ``evaluation_ms``: one force-model call
+  at its optimum, with one row and with the forward-difference rows;
 * ``polar``: a polar of 8 TWS x 13 TWA (5-19 kts, 30-150 deg) with the boat
   file's Sobol multistart on 2 workers (a ``ProcessPoolExecutor``), once with
   every condition from the full multistart (``cold``, the solver before issue
@@ -88,6 +89,26 @@ def _speed_gap(cold, warm) -> dict:
             "feasible_only_in_one": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
 
 
+def _evaluation_ms(models, boat, cond, point) -> dict:
+    """ms per force-model call at the optimum ``point``: one row, and the point with its forward-difference
+    perturbations (what the solver evaluates), min/median/max of 5 blocks of 100 calls. Their ratio bounds
+    what analytic Jacobians could save per evaluation."""
+    from coefpack.vpp.solve import Problem, scaled
+
+    problem = Problem(models, boat, cond)
+    z = scaled(problem, point)
+    out = {}
+    for name, rows in (("one_row", z[None, :]), ("with_fd_rows", np.vstack([z, z + problem.STEP * np.eye(z.size)]))):
+        blocks = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(100):
+                problem.evaluate_rows(rows)
+            blocks.append((time.perf_counter() - t0) * 10.0)
+        out[name] = _spread(blocks)
+    return out
+
+
 def run(repeats: int = 1) -> dict:
     from coefpack.vpp.boat import default_boat_path, load_boat
     from coefpack.vpp.models import models_from_pack
@@ -101,13 +122,14 @@ def run(repeats: int = 1) -> dict:
             t0 = time.perf_counter()
             point = solve(models, boat, Condition(12.0, "upwind", twa_deg=60.0))
             times.append(time.perf_counter() - t0)
+        evaluation_ms = _evaluation_ms(models, boat, Condition(12.0, "upwind", twa_deg=60.0), point)
         runs = {"cold": [], "warm": []}
-        for _ in range(repeats):
+        for _ in range(max(1, repeats)):
             for name in runs:
                 runs[name].append(_polar_once(models, boat, name == "warm"))
     out = {"one_point_s": _spread(times), "one_point_u_kts": round(point["u_kts"], 3),
-           "one_point_feasible": point["feasible"], "polar_workers": WORKERS,
-           "polar_starts_per_point": boat.solver_starts, "polar_repeats": repeats}
+           "one_point_feasible": point["feasible"], "evaluation_ms": evaluation_ms, "polar_workers": WORKERS,
+           "polar_starts_per_point": boat.solver_starts, "polar_repeats": max(1, repeats)}
     for name, rs in runs.items():
         _, _, raw, recs = rs[-1]
         out[f"polar_{name}"] = {
@@ -116,6 +138,7 @@ def run(repeats: int = 1) -> dict:
             "local_solves_of_infeasible_conditions": sum(r["starts"] for r in raw if not r["feasible"]),
             "feasible": sum(r["feasible"] for r in recs), "converged": sum(r["converged"] for r in recs),
             "at_validity_bound": sum(bool(r["limited_by"]) for r in recs)}
+    out["twist_free"] = not any(r["twist_fixed"] for r in runs["warm"][-1][3])
     out["polar_warm_vs_cold_speed"] = _speed_gap(runs["cold"][-1][3], runs["warm"][-1][3])
     out["load_average_1min"] = round(os.getloadavg()[0], 2)
     return out
