@@ -427,8 +427,10 @@ def test_tws_the_pack_cannot_serve_is_refused(demo):
 
 def test_mirror_symmetric_tacks_give_identical_results(demo):
     _, boat, models = demo
-    a = solve(models, boat, Condition(10.0, "upwind", twa_deg=60.0, side=1), starts=3)
-    b = solve(models, boat, Condition(10.0, "upwind", twa_deg=60.0, side=-1), starts=3)
+    # Enough starts for both modes to find the global optimum: with 3 (one or two per mode) a tack
+    # can stop in a local optimum of the other mode, 2.7 % slower, which is the search's limit, not symmetry's.
+    a = solve(models, boat, Condition(10.0, "upwind", twa_deg=60.0, side=1), starts=8)
+    b = solve(models, boat, Condition(10.0, "upwind", twa_deg=60.0, side=-1), starts=8)
     assert a["feasible"] and b["feasible"]
     assert b["u_mps"] == pytest.approx(a["u_mps"], rel=1e-9)
     # the optimizer's path mirrors up to rounding, which the flat directions of the optimum amplify
