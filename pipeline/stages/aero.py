@@ -73,7 +73,7 @@ from coefpack.pipeline.stages.aero_smoothing import (  # noqa: F401  (the stage'
     reml_fit, smooth_coefficient, spline_knots)
 from coefpack.pipeline.stages.aero_qa import jsonable as _jsonable, qa_document
 from coefpack.pipeline.stages.aero_span import (  # noqa: F401
-    MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points)
+    MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points, uncertainty_document)
 
 # --------------------------------------------------------------------------- #
 # Settings (recorded in every model document)
@@ -358,6 +358,8 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                             "source_sail_set": src, "linear_awa_deg": [lo, hi], "fit": span.to_dict()},
             twist=_twist_doc(s, twist, twist_missing_reason, grid, curves["cl"]), settings=SMOOTHING_SETTINGS,
             smoothing={c: smooth[c].summary() for c in SMOOTHED})
+        models[key]["uncertainty"] = uncertainty_document(
+            span, {c: smooth[c].posterior_factor() for c in SMOOTHED}, cs["stderr"], models[key]["twist"])
         qa[key] = qa_document(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
                               pts[(pts["sail_set"].to_numpy() == s) & ~reference], (lo, hi))
         if np.min(profile) < 0:

@@ -164,6 +164,10 @@ class SmoothFit:
     constrained: bool = False
     lower_bound: float | None = None
     hat_columns: np.ndarray | None = field(default=None, repr=False)  # B (B'WB + lam P)^-1 B', (n, n)
+    #: Bayesian posterior covariance of the spline coefficients, ``sigma^2 (B'WB + lam P)^-1``
+    #: (Wahba 1983, JRSS B 45 "Bayesian confidence intervals for the cross-validated smoothing
+    #: spline"; Wood 2006, *Generalized Additive Models*, sec. 4.8), sigma = residual_std.
+    posterior_covariance: np.ndarray | None = field(default=None, repr=False)
 
     def __call__(self, awa_deg) -> np.ndarray:
         a = np.asarray(awa_deg, float)
@@ -182,6 +186,20 @@ class SmoothFit:
         gii = g[rows, rows]
         step = np.where(kept, self.residuals[rows] / np.clip(1.0 - gii, 1e-9, None), 0.0)
         return self.fitted[None, :] - (g[:, rows] * step[None, :]).T
+
+    def posterior_factor(self, rel_tol: float = 1e-10) -> np.ndarray:
+        """Low-rank factor ``F`` (coefficients x rank) with ``F F^T`` = :attr:`posterior_covariance`.
+
+        Eigenvectors scaled by the root of their eigenvalue; directions below
+        ``rel_tol`` of the largest are dropped (the curvature penalty leaves
+        few that matter). Each column's largest entry is made positive, so the
+        stored factor does not depend on the eigensolver's sign choice.
+        """
+        ev, vec = np.linalg.eigh(0.5 * (self.posterior_covariance + self.posterior_covariance.T))
+        keep = ev > rel_tol * max(float(ev[-1]), 1e-300)
+        f = vec[:, keep][:, ::-1] * np.sqrt(ev[keep][::-1])
+        sign = np.sign(f[np.argmax(np.abs(f), axis=0), np.arange(f.shape[1])])
+        return f * np.where(sign == 0, 1.0, sign)
 
     def summary(self) -> dict:
         kept = ~self.outlier
@@ -344,7 +362,7 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     spline = numerics.TensorBSpline((knots,), (DEGREE,), c.reshape(-1, 1))
     hat = b @ inv @ b.T
     return SmoothFit(spline, fitted, r, z, outlier, residual_std, sigma, float(lam), float(edf),
-                     float(crit), it, constrained, lower_bound, hat)
+                     float(crit), it, constrained, lower_bound, hat, residual_std ** 2 * inv)
 
 
 def _constrained_solve(b, y, w, pen, lam, lower_bound, c0):

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coefpack.pipeline import errors
+from coefpack.pipeline.pack.sample import block_diagonal
 
 MIN_SPAN_POINTS = 5      # points in linear_awa_deg needed for an own effective-span fit
 MAX_SPAN_REL_STDERR = 0.5  # slope of cd over cl**2 with a larger relative error is not a measurement
@@ -215,3 +216,42 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
     return SpanFit(slope, se_k, icpt, se_a, r2, int(inside.sum()), (float(x.min()), float(x.max())),
                    span, span_se, ce, se_k, span / geometric_span_m, span_se / geometric_span_m,
                    cls, cls_se, cl_r2, share, share_se, float(naive), res_std, se_ols, inside)
+
+
+def span_covariance(span: SpanFit) -> np.ndarray:
+    """Joint covariance of ``(S_E, CE)`` (m, 1), rank one: both are functions of the one slope ``k``.
+
+    ``CE = k`` and ``S_E = sqrt(A_ref / (pi k))`` (eq. 6-7), so by first-order
+    propagation ``C = se(k)^2 g g^T`` with ``g = (-S_E / (2 k), 1)``: the
+    correlation is -1 (a steeper drag line is a shorter span and a larger
+    induced-drag factor at once). Sampling them independently would be wrong.
+    """
+    g = np.array([-span.effective_span_m / (2.0 * span.slope), 1.0])
+    return span.slope_stderr ** 2 * np.outer(g, g)
+
+
+def uncertainty_document(span: SpanFit, curve_factors: dict, cs_stderr: float, twist: dict) -> dict:
+    """The ``uncertainty`` object of an aero model document (read by ``AeroModel.covariance``).
+
+    * ``parameters``: names and the covariance of ``S_E, CE`` (:func:`span_covariance`),
+      the twist rates and ``cs``. The twist rates are two separate line fits of the
+      lattice's output (docs/twist.md) and ``cs`` a mean of the tunnel points: their
+      blocks are diagonal, from the stored standard errors;
+    * ``curves``: per smoothed curve the factor ``F`` of its coefficients' posterior
+      covariance (``C = F F^T``, :meth:`SmoothFit.posterior_factor`), rows in the
+      order of the spline's coefficients. The five curves were smoothed separately
+      and are taken as independent.
+    """
+    names = ["effective_span_m", "ce"]
+    blocks = [span_covariance(span)]
+    if twist.get("available"):
+        names += ["dcd_dtwist_per_deg", "dvce_dtwist_per_deg"]
+        blocks.append(np.diag([twist["dcd_dtwist_stderr"] ** 2, twist["dvce_dtwist_stderr"] ** 2]))
+    names.append("cs")
+    blocks.append(np.array([[cs_stderr ** 2]]))
+    cov = block_diagonal(blocks)
+    return {"parameters": {"names": names, "covariance": cov.tolist()},
+            "curves": {c: {"factor": np.asarray(f, float).tolist(), "rank": int(np.shape(f)[1])}
+                       for c, f in sorted(curve_factors.items())},
+            "method": "S_E and CE: jackknife standard error of the drag-line slope, propagated (rank one); "
+                      "curves: Bayesian posterior of the penalized spline (Wahba 1983), cd's bound ignored"}

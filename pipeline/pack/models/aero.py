@@ -83,6 +83,7 @@ class AeroModel:
         self.span_ratio_stderr = float(span["span_ratio_stderr"])
         self.span_source = str(span["source_sail_set"])
         self._twist = dict(doc["twist"])
+        self._uncertainty = doc.get("uncertainty")  # absent in packs before 1.x bands and in tabulated sets
         self.units = dict(doc.get("units", {}))
 
     @classmethod
@@ -181,11 +182,86 @@ class AeroModel:
         pts = awa.reshape(-1, 1)
         out = {c: self._curves[c].evaluate(pts)[:, 0].reshape(awa.shape) for c in SMOOTHED}
         out["cs"] = np.full(awa.shape, self.cs)
+        return self._with_vce(out)
+
+    def _with_vce(self, tunnel: dict) -> dict:
         with np.errstate(divide="ignore", invalid="ignore"):
-            out["vce"] = self._vce_scale * out["md"] / out["cl"]
+            tunnel["vce"] = self._vce_scale * tunnel["md"] / tunnel["cl"]
+        return tunnel
+
+    def _depower(self, wt: dict, params: dict, fl, tw) -> dict:
+        """Eq. 9-13, 15-16 on tunnel values ``wt`` with ``ce`` and the twist rates of ``params``."""
+        out = {k: wt[k] * fl for k in ("cl", "cs", "ml", "md", "ms")}
+        # Profile drag kept, induced part CE cl**2 scaled by flat**2; 1 - 1 = 0 exactly,
+        # so flat = 1 returns the tunnel drag bit for bit.
+        out["cd"] = wt["cd"] - params["ce"] * wt["cl"] ** 2 * (1.0 - fl ** 2)
+        out["vce"] = wt["vce"]
+        dz = self.geometric_span_m * params["dvce_dtwist_per_deg"] * tw
+        if np.any(tw != 0.0):
+            out["cd"] = out["cd"] + params["dcd_dtwist_per_deg"] * tw
+            out["vce"] = out["vce"] + params["dvce_dtwist_per_deg"] * tw
+            # The moment corrections of eq. 15-16: the force moved by dz up the mast (S) adds
+            # dz S x F; in the sail axes S x D = -L and S x L = D, so md gains cl dz and ml
+            # loses cd dz (per sqrt(A_ref), the moments' extra length). md / cl then follows vce.
+            lever = dz / np.sqrt(self.reference_area_m2)
+            out["md"] = out["md"] + out["cl"] * lever
+            out["ml"] = out["ml"] - out["cd"] * lever
+        out["dz_ce_m"] = np.broadcast_to(dz, np.shape(wt["cl"])).copy()
         return out
 
-    def coefficients(self, awa_deg, *, extrapolate: bool = False) -> numerics.Evaluation:
+    # ------------------------------------------------------------ uncertainty
+    def _require_uncertainty(self) -> dict:
+        if self._uncertainty is None:
+            raise errors.ModelMissingError(
+                f"{self.name}: this pack stores no covariances for it (tabulated sets and packs built "
+                f"before docs/uncertainty.md's bands have none); with_std and covariance() need them")
+        return self._uncertainty
+
+    def covariance(self) -> tuple[tuple[str, ...], np.ndarray]:
+        """Parameter names and their joint covariance: ``effective_span_m, ce`` (rank one, correlation
+        -1: one line fit), the twist rates when the pack has them, and ``cs``."""
+        p = self._require_uncertainty()["parameters"]
+        return tuple(p["names"]), np.asarray(p["covariance"], float)
+
+    def curve_factor(self, curve: str) -> np.ndarray:
+        """Factor ``F`` of the posterior covariance of one curve's spline coefficients, ``C = F F^T``."""
+        if curve not in SMOOTHED:
+            raise KeyError(f"{self.name}: no smoothed curve {curve!r}; one of {', '.join(SMOOTHED)}")
+        return np.asarray(self._require_uncertainty()["curves"][curve]["factor"], float)
+
+    def _curve_std(self, curve: str, awa: np.ndarray) -> np.ndarray:
+        """Posterior standard deviation of one curve at ``awa``: ``|B(awa) F|`` (the basis rows times F)."""
+        sp = self._curves[curve]
+        along = numerics.TensorBSpline(sp.knots, sp.degrees, self.curve_factor(curve))
+        return np.linalg.norm(along.evaluate(awa.reshape(-1, 1)), axis=1).reshape(awa.shape)
+
+    def _sailed_std(self, awa: np.ndarray, wt: dict, params: dict, fl, tw) -> dict:
+        """``<name>_std`` of :meth:`_depower` by the delta method, one central difference per direction.
+
+        Directions: each curve's value at the point (its posterior SD), and the
+        principal axes of the covariance of ``ce``, the twist rates and ``cs``.
+        Differences of one standard deviation are exact for the terms linear or
+        quadratic in one direction (all but ``vce = md / cl``).
+        """
+        names, cov = self.covariance()
+        pick = [i for i, n in enumerate(names) if n in params or n == "cs"]
+        ev, vec = np.linalg.eigh(cov[np.ix_(pick, pick)])
+        steps = [({}, {c: self._curve_std(c, awa)}) for c in SMOOTHED]
+        for k in range(len(pick)):
+            shift = {names[i]: np.sqrt(max(ev[k], 0.0)) * vec[j, k] for j, i in enumerate(pick)}
+            steps.append((shift, {"cs": shift.pop("cs", 0.0)}))
+        var = {k: 0.0 for k in OUTPUTS}
+        for dp, dwt in steps:
+            ends = []
+            for sign in (1.0, -1.0):
+                p2 = {k: v + sign * dp.get(k, 0.0) for k, v in params.items()}
+                w2 = self._with_vce({k: (v + sign * dwt[k] if k in dwt else v) for k, v in wt.items() if k != "vce"})
+                ends.append(self._depower(w2, p2, fl, tw))
+            for k in OUTPUTS:
+                var[k] = var[k] + (0.5 * (ends[0][k] - ends[1][k])) ** 2
+        return {f"{k}_std": np.sqrt(v) for k, v in var.items()}
+
+    def coefficients(self, awa_deg, *, extrapolate: bool = False, with_std: bool = False) -> numerics.Evaluation:
         """Smoothed wind-tunnel coefficients at ``awa_deg`` (deg).
 
         Returns
@@ -193,7 +269,9 @@ class AeroModel:
         numerics.Evaluation
             ``cl, cd, cs, ml, md, ms`` (dimensionless) and ``vce`` (fraction
             of ``geometric_span_m``), arrays of the input's shape, plus the
-            ``extrapolated`` mask.
+            ``extrapolated`` mask; with ``with_std`` also ``<name>_std``, the
+            posterior standard deviation of each smoothed curve (of ``vce`` by
+            the delta method over ``md`` and ``cl``, taken as independent).
 
         Raises
         ------
@@ -203,9 +281,14 @@ class AeroModel:
         pts, shape = numerics.broadcast_inputs(("awa_deg",), (awa_deg,))
         mask = self.validity.check(pts, extrapolate, self.name)
         out = self._tunnel(pts[:, 0].reshape(shape))
-        return numerics.Evaluation({k: out[k] for k in OUTPUTS}, mask.reshape(shape))
+        res = {k: out[k] for k in OUTPUTS}
+        if with_std:
+            untwisted = {"ce": self.ce, "dcd_dtwist_per_deg": 0.0, "dvce_dtwist_per_deg": 0.0}
+            res.update(self._sailed_std(pts[:, 0].reshape(shape), out, untwisted, 1.0, 0.0))
+        return numerics.Evaluation(res, mask.reshape(shape))
 
-    def sailed(self, awa_deg, flat, twist_deg, *, extrapolate: bool = False) -> numerics.Evaluation:
+    def sailed(self, awa_deg, flat, twist_deg, *, extrapolate: bool = False,
+               with_std: bool = False) -> numerics.Evaluation:
         """Depowered coefficients (seed 000 eq. 9-13, induced drag as derived in docs/aero.md).
 
         Parameters
@@ -222,7 +305,9 @@ class AeroModel:
         numerics.Evaluation
             ``cl, cd, cs, ml, md, ms, vce`` and ``dz_ce_m`` (eq. 15-16 lever, m),
             broadcast over the inputs. ``flat = 1, twist_deg = 0`` gives exactly
-            :meth:`coefficients`.
+            :meth:`coefficients`. With ``with_std``, also ``<name>_std`` of each
+            (delta method over the curves' posterior, ``CE`` and the twist rates:
+            :meth:`covariance`).
 
         Raises
         ------
@@ -241,26 +326,14 @@ class AeroModel:
                 f"{self.name}: flat must lie in [0, 1] (got {fl[flat_out].ravel()[0]:g}); "
                 f"pass extrapolate=True to evaluate anyway (the result is then marked)")
         mask = mask | flat_out
-        twisted = np.any(tw != 0.0)
-        dcd = self.dcd_dtwist_per_deg if twisted else 0.0
-        dvce = self.dvce_dtwist_per_deg if twisted else 0.0
+        twisted = bool(np.any(tw != 0.0))
+        # the rates first: without them a twist is refused as missing, not as out of range
+        params = {"ce": self.ce, "dcd_dtwist_per_deg": self.dcd_dtwist_per_deg if twisted else 0.0,
+                  "dvce_dtwist_per_deg": self.dvce_dtwist_per_deg if twisted else 0.0}
         if twisted:
             mask = mask | self._check_twist(awa, tw, extrapolate)
         wt = self._tunnel(awa)
-        out = {k: wt[k] * fl for k in ("cl", "cs", "ml", "md", "ms")}
-        # Profile drag kept, induced part CE cl**2 scaled by flat**2; 1 - 1 = 0 exactly,
-        # so flat = 1 returns the tunnel drag bit for bit.
-        out["cd"] = wt["cd"] - self.ce * wt["cl"] ** 2 * (1.0 - fl ** 2)
-        out["vce"] = wt["vce"]
-        dz = self.geometric_span_m * dvce * tw
-        if twisted:
-            out["cd"] = out["cd"] + dcd * tw
-            out["vce"] = out["vce"] + dvce * tw
-            # The moment corrections of eq. 15-16: the force moved by dz up the mast (S) adds
-            # dz S x F; in the sail axes S x D = -L and S x L = D, so md gains cl dz and ml
-            # loses cd dz (per sqrt(A_ref), the moments' extra length). md / cl then follows vce.
-            lever = dz / np.sqrt(self.reference_area_m2)
-            out["md"] = out["md"] + out["cl"] * lever
-            out["ml"] = out["ml"] - out["cd"] * lever
-        out["dz_ce_m"] = dz
+        out = self._depower(wt, params, fl, tw)
+        if with_std:
+            out.update(self._sailed_std(awa, wt, params, fl, tw))
         return numerics.Evaluation(out, mask)

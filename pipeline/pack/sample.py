@@ -1,0 +1,167 @@
+"""Perturbed packs drawn from the covariances a pack stores (numpy only).
+
+What :mod:`coefpack.vpp.bands` samples and differentiates the polar with.
+Every model family that stores its uncertainty exposes it here as one
+*factor* ``G`` (parameters x directions) and a way to apply a change of its
+parameters to the model document: a draw is ``theta = theta_hat + G z`` with
+``z`` standard normal, so ``Cov(theta) = G G^T`` reproduces the stored
+covariance (docs/uncertainty.md):
+
+* ``foil/<name>``: per force area, the regression's parameter covariance
+  (``quantities.<area>.covariance``), its symmetric square root; the three
+  areas are independent, so ``G`` is block diagonal;
+* ``aero/<set>``: the joint covariance of ``S_E, CE``, the twist rates and
+  ``cs`` (``uncertainty.parameters``), and for each smoothed curve the stored
+  factor of its spline coefficients' posterior (``uncertainty.curves``);
+* ``hull``: when its document carries a ``std`` factor (not yet in this pack
+  format), nothing is sampled and :func:`uncertain_models` leaves it out.
+
+:class:`SampledPack` is a :class:`~coefpack.pipeline.pack.reader.Pack` whose
+model documents are replaced in memory: readers built from it are the
+ordinary ones, so a consumer cannot tell a draw from a pack it loaded.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from typing import Mapping
+
+import numpy as np
+
+from .reader import Pack
+
+
+def _sqrt_psd(cov: np.ndarray) -> np.ndarray:
+    """Factor ``G`` with ``G G^T = cov`` (eigen-decomposition; directions of zero variance dropped)."""
+    cov = np.asarray(cov, float)
+    ev, vec = np.linalg.eigh(0.5 * (cov + cov.T))
+    keep = ev > 1e-14 * max(float(ev[-1]), 1e-300)
+    return vec[:, keep] * np.sqrt(ev[keep])
+
+
+def block_diagonal(blocks) -> np.ndarray:
+    """The block-diagonal matrix of 2-D ``blocks`` (rectangular blocks allowed)."""
+    out = np.zeros((sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)))
+    i = j = 0
+    for b in blocks:
+        out[i:i + b.shape[0], j:j + b.shape[1]] = b
+        i, j = i + b.shape[0], j + b.shape[1]
+    return out
+
+
+class _Foil:
+    """Parameters of a foil document: every force area's regression coefficients, in covariance order."""
+
+    def __init__(self, doc: Mapping):
+        self.slots, blocks = [], []
+        for q in sorted(doc["quantities"]):
+            names = list(doc["quantities"][q]["covariance_order"])
+            self.slots += names
+            blocks.append(_sqrt_psd(np.asarray(doc["quantities"][q]["covariance"], float)))
+        self.factor = block_diagonal(blocks)
+        if len(set(self.slots)) != len(self.slots):
+            raise ValueError(f"foil/{doc['name']}: a coefficient is shared by two force areas; "
+                             "their covariances would need a joint block")
+
+    def apply(self, doc: dict, delta: np.ndarray) -> dict:
+        out = copy.deepcopy(doc)
+        for name, d in zip(self.slots, delta):
+            out["coefficients"][name]["estimate"] = float(out["coefficients"][name]["estimate"]) + float(d)
+        return out
+
+
+#: Where each parameter of ``uncertainty.parameters`` lives in an aero document.
+_AERO_SLOTS = {"effective_span_m": ("effective_span", "effective_span_m"), "ce": ("effective_span", "ce"),
+               "dcd_dtwist_per_deg": ("twist", "dcd_dtwist_per_deg"),
+               "dvce_dtwist_per_deg": ("twist", "dvce_dtwist_per_deg"), "cs": ("cs", "value")}
+
+
+class _Aero:
+    """Parameters of an aero document: ``uncertainty.parameters``, then each curve's spline coefficients."""
+
+    def __init__(self, doc: Mapping):
+        u = doc["uncertainty"]
+        self.names = list(u["parameters"]["names"])
+        blocks = [_sqrt_psd(np.asarray(u["parameters"]["covariance"], float))]
+        self.curves = []
+        for c in sorted(u["curves"]):
+            f = np.asarray(u["curves"][c]["factor"], float)
+            self.curves.append((c, f.shape[0]))
+            blocks.append(f)
+        self.factor = block_diagonal(blocks)
+
+    def apply(self, doc: dict, delta: np.ndarray) -> dict:
+        out = copy.deepcopy(doc)
+        for name, d in zip(self.names, delta):
+            block, key = _AERO_SLOTS[name]
+            out[block][key] = float(out[block][key]) + float(d)
+        i = len(self.names)
+        for c, n in self.curves:
+            coef = np.asarray(out["curves"][c]["coefficients"], float) + delta[i:i + n]
+            out["curves"][c]["coefficients"] = coef.tolist()
+            i += n
+        return out
+
+
+#: Model family -> its parameter view (the registry :func:`uncertain_models` reads).
+FAMILIES = {"foil": _Foil, "aero": _Aero}
+
+
+def _has_uncertainty(doc: Mapping) -> bool:
+    kind = doc.get("kind")
+    if kind == "foil":
+        return all("covariance" in q for q in doc.get("quantities", {}).values())
+    return kind == "aero" and "uncertainty" in doc
+
+
+def uncertain_models(pack: Pack, keys=None) -> dict:
+    """``{key: view}`` of the pack's models that store their uncertainty (``keys``: only those).
+
+    A view has ``factor`` (parameters x directions, ``G G^T`` the covariance)
+    and ``apply(doc, delta)`` (a new document with the parameters moved by ``delta``).
+    """
+    out = {}
+    for key in (pack.models if keys is None else keys):
+        doc = pack.document(key)
+        family = key.split("/")[0]
+        if family in FAMILIES and _has_uncertainty(doc):
+            out[key] = FAMILIES[family](doc)
+    return out
+
+
+class SampledPack(Pack):
+    """A pack with some model documents replaced in memory (a draw, or a step along a direction).
+
+    Everything else (metadata, tables, QA, the other models) is the base
+    pack's; ``sha256`` is the base's, and ``perturbed`` names the keys replaced.
+    """
+
+    def __init__(self, base: Pack, documents: Mapping[str, dict]):
+        files = dict(base._files)
+        for key, doc in documents.items():
+            files[base._index[key]["file"]] = json.dumps(doc, sort_keys=True).encode()
+        super().__init__(files, base._where)
+        self.perturbed = tuple(sorted(documents))
+
+
+def perturbed_pack(pack: Pack, changes: Mapping[str, np.ndarray], views: Mapping | None = None) -> SampledPack:
+    """The pack with model ``key``'s parameters moved by ``views[key].factor @ changes[key]``."""
+    views = uncertain_models(pack, list(changes)) if views is None else views
+    docs = {k: views[k].apply(pack.document(k), views[k].factor @ np.asarray(z, float)) for k, z in changes.items()}
+    return SampledPack(pack, docs)
+
+
+def sample_packs(pack: Pack, *, samples: int, seed: int, keys=None) -> list[SampledPack]:
+    """``samples`` packs with every uncertain model drawn from its stored covariance.
+
+    Seeded (``numpy.random.default_rng(seed)``), models in key order: the same
+    seed gives the same draws. ``keys`` restricts the models drawn (others stay nominal).
+    """
+    views = uncertain_models(pack, keys)
+    rng = np.random.default_rng(seed)
+    return [perturbed_pack(pack, {k: rng.standard_normal(v.factor.shape[1]) for k, v in sorted(views.items())},
+                           views) for _ in range(samples)]
+
+
+__all__ = ["FAMILIES", "SampledPack", "perturbed_pack", "sample_packs", "uncertain_models"]

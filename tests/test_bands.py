@@ -1,0 +1,124 @@
+"""Uncertainty from pack to polar (issue 14 items 1-3, 5): covariances in the pack, sampled packs, bands.
+
+Truths: the across-the-function coverage of a smoothing spline's Bayesian
+bands (Nychka 1988) on a known curve; the analytic propagation of the drag
+line's slope to ``S_E`` and ``CE``; Monte Carlo over the stored covariances
+for the reader's delta method; and, for the polar, two methods (re-solved
+finite differences, sampled packs) that must agree within the sampling error.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coefpack import load_pack
+from coefpack.pipeline.build import build_campaign
+from coefpack.pipeline.pack import numerics
+from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertain_models
+from coefpack.pipeline.stages.aero_smoothing import design_matrix, smooth_coefficient
+from coefpack.pipeline.stages.aero_span import fit_effective_span, span_covariance
+
+from test_report import copy_demo
+
+
+@pytest.fixture(scope="module")
+def pack(tmp_path_factory):
+    """The demo's twist, aero and foil models (the polar tests add the hull: see ``vpp_pack``)."""
+    tmp = tmp_path_factory.mktemp("bands")
+    raw = copy_demo(tmp / "raw")
+    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("twist", "aero", "foils", "hull"))
+    return load_pack(out)
+
+
+# --------------------------------------------------------------------------- #
+# 1. covariances in the pack
+# --------------------------------------------------------------------------- #
+def test_smoothing_posterior_bands_cover_a_known_curve_at_the_nominal_rate():
+    # Bayesian bands of a smoothing spline cover the truth at about their nominal rate on
+    # average over the function (Nychka 1988, JASA 83 "Bayesian confidence intervals for
+    # smoothing splines"), not at every point: the check is the average over angles and draws.
+    truth = lambda a: 1.6 * np.sin(np.radians(a) * 1.3) + 0.002 * a  # noqa: E731
+    angles = np.repeat(np.arange(20.0, 161.0, 10.0), 2)
+    grid = np.linspace(20.0, 160.0, 57)
+    hits, n = 0, 0
+    for seed in range(40):
+        y = truth(angles) + np.random.default_rng(seed).normal(0.0, 0.03, angles.size)
+        fit = smooth_coefficient(angles, y)
+        f = fit.posterior_factor()
+        np.testing.assert_allclose(f @ f.T, fit.posterior_covariance, atol=1e-12 * np.abs(f @ f.T).max())
+        b = design_matrix(grid, fit.spline.knots[0], 3)
+        sd = np.linalg.norm(b @ f, axis=1)
+        hits += int(np.sum(np.abs(fit(grid) - truth(grid)) <= 1.96 * sd))
+        n += grid.size
+    assert 0.90 <= hits / n <= 0.99, hits / n
+
+
+def test_span_and_ce_covariance_is_the_slopes_propagated_with_correlation_minus_one():
+    rng = np.random.default_rng(3)
+    awa = np.repeat(np.arange(20.0, 41.0, 4.0), 3)
+    cl = 0.05 * awa
+    cd = 0.02 + 0.08 * cl ** 2 + rng.normal(0, 0.002, awa.size)
+    fit = fit_effective_span(awa, cl, cl, cd, linear_awa_deg=(20.0, 40.0), reference_area_m2=20.0,
+                             geometric_span_m=9.0)
+    cov = span_covariance(fit)
+    k, se = fit.slope, fit.slope_stderr
+    assert cov[1, 1] == pytest.approx(se ** 2, rel=1e-12)
+    assert cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]) == pytest.approx(-1.0, abs=1e-12)
+    # S_E = sqrt(A / (pi k)) of draws of the slope: the propagated SD to first order
+    draws = np.sqrt(20.0 / (math.pi * rng.normal(k, se, 200_000)))
+    assert math.sqrt(cov[0, 0]) == pytest.approx(draws.std(), rel=0.02)
+
+
+def test_aero_reader_std_matches_monte_carlo_over_the_stored_covariances(pack):
+    """``with_std`` (delta method) against the SD of 600 aero documents drawn by the sampler."""
+    aero = pack.aero("upwind")
+    names, cov = aero.covariance()
+    assert names[:2] == ("effective_span_m", "ce") and cov[0, 1] < 0
+    v = aero.twist_validity
+    awa = np.linspace(max(v["awa_deg"][0], aero.validity.lower[0]), v["awa_deg"][1], 4)
+    flat, twist = 0.6, 0.5 * v["twist_deg"][1]
+    nominal = aero.sailed(awa, flat, twist, with_std=True)
+    draws = [p.aero("upwind").sailed(awa, flat, twist)
+             for p in sample_packs(pack, samples=600, seed=11, keys=["aero/upwind"])]
+    for k in ("cl", "cd", "md", "ml", "vce"):
+        values = np.array([d[k] for d in draws])
+        # SD of an SD estimate from 600 draws is 2.9 %; 12 % is four of those
+        np.testing.assert_allclose(values.std(axis=0, ddof=1), nominal[f"{k}_std"], rtol=0.12, err_msg=k)
+        np.testing.assert_allclose(values.mean(axis=0), nominal[k], atol=4 * nominal[f"{k}_std"].max() / 24)
+    plain = aero.coefficients(awa, with_std=True)
+    assert np.all(plain["cl_std"] > 0) and np.array_equal(plain["cl"], aero.coefficients(awa)["cl"])
+
+
+def test_sampler_is_seeded_and_leaves_the_base_pack_untouched(pack):
+    before = pack.document("foil/rudder")
+    a = sample_packs(pack, samples=2, seed=5)
+    b = sample_packs(pack, samples=2, seed=5)
+    assert a[0].document("foil/rudder") == b[0].document("foil/rudder")
+    assert a[0].document("foil/rudder") != a[1].document("foil/rudder")
+    assert pack.document("foil/rudder") == before
+    assert set(uncertain_models(pack)) >= {"aero/upwind", "aero/downwind", "foil/daggerboard", "foil/rudder"}
+
+
+def test_foil_draws_reproduce_the_readers_force_area_std(pack):
+    foil = pack.foil("daggerboard")
+    lo, hi = foil.validity.lower, foil.validity.upper
+    x = [np.full(3, v) for v in 0.5 * (lo + hi)]
+    x[0] = np.linspace(lo[0] * 1.1, hi[0] * 0.9, 3)
+    nominal = foil.force_areas(*x, with_std=True)
+    areas = np.array([p.foil("daggerboard").force_areas(*x).ad_m2
+                      for p in sample_packs(pack, samples=600, seed=2, keys=["foil/daggerboard"])])
+    np.testing.assert_allclose(areas.std(axis=0, ddof=1), nominal.ad_m2_std, rtol=0.12)
+
+
+def test_a_step_along_one_direction_moves_that_model_only(pack):
+    views = uncertain_models(pack, ["foil/rudder"])
+    z = np.zeros(views["foil/rudder"].factor.shape[1])
+    z[0] = 1.0
+    moved = perturbed_pack(pack, {"foil/rudder": z}, views)
+    assert moved.perturbed == ("foil/rudder",)
+    assert moved.document("foil/daggerboard") == pack.document("foil/daggerboard")
+    assert moved.document("foil/rudder") != pack.document("foil/rudder")
+    assert isinstance(moved.aero("upwind").validity, numerics.Validity)
