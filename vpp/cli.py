@@ -9,6 +9,11 @@ Registered in ``coefpack.pipeline.cli.PLUGINS``. Writes into ``--out``:
   twist, heel, crew and rudder against TWA), ``vmg.png`` (Fig. 18), ``trim.png``
   (Figs. 20-21).
 
+With ``--bands`` every row also carries ``u_kts_std, vmg_kts_std`` (linearized),
+``u_kts_std_mc, vmg_kts_std_mc`` (``--band-samples`` sampled packs) and
+``u_var_share_foils|sails|hull`` (:mod:`coefpack.vpp.bands`); the polar and VMG
+plots shade the 95 % bands.
+
 Points run in parallel: a ``ProcessPoolExecutor`` over ``--workers`` (default:
 every core), or a Dask cluster's executor with ``--scheduler ADDRESS``.
 Exit 1 with one line for bad input (pack, boat file, a TWS the pack cannot
@@ -44,6 +49,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=None, help="Sobol seed (default: the boat file's)")
     p.add_argument("--method", choices=("SLSQP", "trust-constr"), default=None,
                    help="optimizer (default: the boat file's)")
+    p.add_argument("--bands", action="store_true",
+                   help="standard deviations of boat speed and VMG from the pack's covariances, linearized "
+                        "and Monte Carlo (docs/uncertainty.md)")
+    p.add_argument("--band-samples", type=int, default=16, metavar="K",
+                   help="Monte Carlo packs drawn for --bands (default 16; 0: linearized only)")
+    p.add_argument("--band-seed", type=int, default=0, help="seed of the --bands draws (default 0)")
 
 
 def _dask_executor(address: str):
@@ -85,7 +96,18 @@ def _summary_line(r: dict) -> str:
     state = "flying" if r["flying"] else "hull in water"
     return (f"  TWS {r['tws_kts']:4.1f} {what}: {r['u_kts']:5.2f} kts ({r['speed_ratio']:.2f} TWS), "
             f"VMG {r['vmg_kts']:6.2f} kts, {state}, sail_set {r['sail_set']}, crew_y {r['crew_y_m']:+.2f} m, "
-            f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else ""))
+            f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else "") + _band_text(r))
+
+
+def _band_text(r: dict) -> str:
+    """`` +- SD`` of boat speed and VMG (linearized, Monte Carlo) and the largest variance share."""
+    if "u_kts_std" not in r or r["u_kts_std"] != r["u_kts_std"]:
+        return ""
+    shares = {k[len("u_var_share_"):]: v for k, v in r.items() if k.startswith("u_var_share_")}
+    top = max(sorted(shares), key=lambda k: shares[k]) if shares else None
+    mc = f" (MC {r['u_kts_std_mc']:.3f}/{r['vmg_kts_std_mc']:.3f})" if "u_kts_std_mc" in r else ""
+    return (f"; SD u/VMG {r['u_kts_std']:.3f}/{r['vmg_kts_std']:.3f} kts{mc}"
+            + (f", {100 * shares[top]:.0f} % of it {top}" if top else ""))
 
 
 def run(args) -> int:
@@ -99,6 +121,8 @@ def run(args) -> int:
     for name, v in (("--workers", args.workers), ("--starts", args.starts)):
         if v is not None and v < 1:
             raise VppError(f"{name} must be at least 1 (got {v})")
+    if args.band_samples < 0 or args.band_samples == 1:
+        raise VppError(f"--band-samples must be 0 (linearized only) or at least 2 (got {args.band_samples})")
     if not args.twa_deg and not args.vmg:
         raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
     boat = load_boat(args.boat)
@@ -114,6 +138,11 @@ def run(args) -> int:
         records = polar(models, boat, sorted(set(args.tws_kts)), sorted(set(args.twa_deg)), vmg=args.vmg,
                         executor=executor, workers=args.workers, starts=args.starts, seed=args.seed,
                         method=args.method)
+        if args.bands:
+            from .bands import polar_bands
+
+            records = polar_bands(pack, boat, records, samples=args.band_samples, seed=args.band_seed,
+                                  method=args.method, executor=executor, workers=args.workers)
     finally:
         if client is not None:
             client.close()

@@ -37,6 +37,14 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def _band(ax, x, y, std, color) -> None:
+    """Shade ``y -+ 2 std`` (the 95 % band of docs/uncertainty.md) where the records carry a band."""
+    sd = np.array([np.nan if v is None else v for v in std], float)
+    if np.isfinite(sd).any():
+        y = np.asarray(y, float)
+        ax.fill_between(x, y - 2.0 * sd, y + 2.0 * sd, color=color, alpha=0.2, lw=0)
+
+
 #: The polar's marker key: (marker, face colour, label) of each kind of point.
 POLAR_KEY = (("o", None, "flying"), ("s", "white", "hull in water"), ("x", None, "at a model's validity bound"),
              ("*", None, "VMG target"))
@@ -64,6 +72,7 @@ def plot_polar(records, path, title: str = "", vmg_records=()) -> Path:
         th = np.radians([r["twa_deg"] for r in rs])
         u = np.array([r["u_kts"] for r in rs])
         ax.plot(th, u, "-", color=c, label=f"{tws:g} kts")
+        _band(ax, th, u, [r.get("u_kts_std") for r in rs], c)
         fly = np.array([r["flying"] for r in rs], bool)
         lim = np.array([bool(r["limited_by"]) for r in rs], bool)
         ax.plot(th[fly & ~lim], u[fly & ~lim], "o", color=c, ms=5)
@@ -73,6 +82,8 @@ def plot_polar(records, path, title: str = "", vmg_records=()) -> Path:
             ax.plot(np.radians(r["twa_deg"]), r["u_kts"], "*", color=c, ms=11, mec="black", mew=0.5)
     ax.set_xlabel("TWA (deg); boat speed (kts) radial")
     key = "; ".join(f"{m} {label}" for m, _, label in POLAR_KEY[: 4 if targets else 3])
+    if any(r.get("u_kts_std") == r.get("u_kts_std") and "u_kts_std" in r for r in pts):
+        key += "; shaded: +-2 SD of boat speed (95 % band)"
     ax.set_title((f"{title}\n" if title else "Velocity polar\n") + key, fontsize=9)
     if ax.get_legend_handles_labels()[0]:  # nothing feasible: nothing to label
         ax.legend(loc="lower left", bbox_to_anchor=(0.85, 0.0), fontsize=8, title="TWS")
@@ -120,8 +131,10 @@ def plot_vmg(records, path, title: str = "") -> Path:
         rs, tws = _vmg_series(records, direction)
         if not rs:
             continue
-        axes[0].plot(tws, [r["u_kts"] for r in rs], style, label=f"boat speed, {label}")
-        axes[0].plot(tws, [abs(r["vmg_kts"]) for r in rs], style, alpha=0.5, label=f"|VMG|, {label}")
+        line, = axes[0].plot(tws, [r["u_kts"] for r in rs], style, label=f"boat speed, {label}")
+        _band(axes[0], tws, [r["u_kts"] for r in rs], [r.get("u_kts_std") for r in rs], line.get_color())
+        line, = axes[0].plot(tws, [abs(r["vmg_kts"]) for r in rs], style, alpha=0.5, label=f"|VMG|, {label}")
+        _band(axes[0], tws, [abs(r["vmg_kts"]) for r in rs], [r.get("vmg_kts_std") for r in rs], line.get_color())
         axes[1].plot(tws, [r["twa_deg"] for r in rs], style, label=label)
         axes[2].plot(tws, [1000.0 * r["fly_m"] for r in rs], style, label=label)
     axes[0].set_ylabel("kts")

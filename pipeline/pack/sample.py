@@ -29,6 +29,7 @@ from typing import Mapping
 
 import numpy as np
 
+from . import numerics
 from .reader import Pack
 
 
@@ -64,6 +65,11 @@ class _Foil:
             raise ValueError(f"foil/{doc['name']}: a coefficient is shared by two force areas; "
                              "their covariances would need a joint block")
 
+    def directions(self, awa_deg=None) -> list[tuple[str, np.ndarray]]:
+        """``(label, unit step in z)`` along every principal direction of the covariance (each column of
+        ``factor``); the same at every operating point."""
+        return [(f"direction {k}", z) for k, z in enumerate(np.eye(self.factor.shape[1]))]
+
     def apply(self, doc: dict, delta: np.ndarray) -> dict:
         out = copy.deepcopy(doc)
         for name, d in zip(self.slots, delta):
@@ -90,6 +96,31 @@ class _Aero:
             self.curves.append((c, f.shape[0]))
             blocks.append(f)
         self.factor = block_diagonal(blocks)
+        self._curve_factors = dict(zip((c for c, _ in self.curves), blocks[1:]))
+        self._splines = {c: numerics.TensorBSpline.from_dict(doc["curves"][c]) for c, _ in self.curves}
+        self._columns = np.cumsum([0] + [b.shape[1] for b in blocks])
+
+    def directions(self, awa_deg=None) -> list[tuple[str, np.ndarray]]:
+        """``(label, unit step in z)`` that move the model at ``awa_deg``: every principal direction of the
+        parameters, and per curve the one direction ``a / |a|``, ``a = F^T b(awa)``, that changes the
+        curve's value there (by its posterior SD; the others leave that value unchanged).
+
+        Without ``awa_deg``, every column of the factor. At an optimum only the values of the
+        models at the operating point move the optimum to first order (the envelope theorem),
+        so these few directions give the whole first-order variance of the objective.
+        """
+        n = self.factor.shape[1]
+        if awa_deg is None:
+            return [(f"direction {k}", z) for k, z in enumerate(np.eye(n))]
+        out = [(f"parameter direction {k}", z) for k, z in enumerate(np.eye(n)[:self._columns[1]])]
+        for i, (c, _) in enumerate(self.curves):
+            sp = self._splines[c]
+            lo, hi = self._columns[i + 1], self._columns[i + 2]
+            a = numerics.TensorBSpline(sp.knots, sp.degrees, self._curve_factors[c]).evaluate(np.array([[float(awa_deg)]]))[0]
+            z = np.zeros(n)
+            z[lo:hi] = a / max(float(np.linalg.norm(a)), 1e-300)
+            out.append((f"{c} at AWA {float(awa_deg)!r} deg", z))
+        return out
 
     def apply(self, doc: dict, delta: np.ndarray) -> dict:
         out = copy.deepcopy(doc)
