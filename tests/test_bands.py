@@ -25,12 +25,17 @@ from test_report import copy_demo
 
 
 @pytest.fixture(scope="module")
-def pack(tmp_path_factory):
-    """The demo's twist, aero and foil models (the polar tests add the hull: see ``vpp_pack``)."""
+def pack_dir(tmp_path_factory):
+    """The demo's twist, aero, foil and hull models (no sweeps: the VPP does not read them)."""
     tmp = tmp_path_factory.mktemp("bands")
     raw = copy_demo(tmp / "raw")
     out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("twist", "aero", "foils", "hull"))
-    return load_pack(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def pack(pack_dir):
+    return load_pack(pack_dir)
 
 
 # --------------------------------------------------------------------------- #
@@ -122,3 +127,58 @@ def test_a_step_along_one_direction_moves_that_model_only(pack):
     assert moved.document("foil/daggerboard") == pack.document("foil/daggerboard")
     assert moved.document("foil/rudder") != pack.document("foil/rudder")
     assert isinstance(moved.aero("upwind").validity, numerics.Validity)
+
+
+# --------------------------------------------------------------------------- #
+# 2-3. polar bands
+# --------------------------------------------------------------------------- #
+@pytest.fixture(scope="module")
+def vpp_points(pack):
+    from coefpack.vpp.bands import condition_of
+    from coefpack.vpp.boat import default_boat_path, load_boat
+    from coefpack.vpp.models import models_from_pack
+    from coefpack.vpp.polar import polar
+
+    boat = load_boat(default_boat_path())
+    recs = polar(models_from_pack(pack, boat), boat, [10.0], [90.0, 140.0], vmg=True, workers=2, starts=4)
+    recs = [r for r in recs if r["feasible"] and (r["objective"] == "speed" or r["direction"] == 1)]
+    assert len(recs) == 3
+    return boat, recs, [(condition_of(r, boat), r) for r in recs]
+
+
+def test_linearized_and_monte_carlo_bands_agree_within_the_sampling_error(pack, vpp_points):
+    from coefpack.vpp.bands import linear_bands, monte_carlo_bands
+
+    boat, recs, points = vpp_points
+    k = 80
+    lin = linear_bands(pack, boat, points, method="SLSQP", workers=2)
+    mc = monte_carlo_bands(pack, boat, points, samples=k, seed=3, method="SLSQP", workers=2)
+    rel = 3.0 / math.sqrt(2 * (k - 1))       # three standard errors of a sample SD
+    for r, a, b in zip(recs, lin, mc):
+        assert b["band_samples"] == k
+        # the speed points' objective is u; the VMG optimum's is VMG (its u_kts is checked in docs only)
+        q = "u_kts" if r["objective"] == "speed" else "vmg_kts"
+        assert a[f"{q}_std"] > 0.01
+        assert abs(a[f"{q}_std"] - b[f"{q}_std_mc"]) <= rel * b[f"{q}_std_mc"], (r["twa_deg"], a, b)
+        shares = [a[f"u_var_share_{g}"] for g in ("foils", "sails", "hull")]
+        assert sum(shares) == pytest.approx(1.0, abs=1e-12) and min(shares) >= 0.0
+
+
+def test_cli_bands_write_columns_and_refuse_one_sample(pack_dir, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from coefpack.pipeline.cli import main
+    from coefpack.vpp.boat import default_boat_path
+
+    args = ["vpp", str(pack_dir), "--boat", str(default_boat_path()), "--tws-kts", "10", "--twa-deg", "90",
+            "--starts", "2", "--workers", "1", "--bands"]
+    assert main(args + ["--band-samples", "1", "--out", str(tmp_path / "bad")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--band-samples" in err[0] and not (tmp_path / "bad").exists()
+    assert main(args + ["--band-samples", "3", "--out", str(tmp_path / "ok")]) == 0
+    t = pq.read_table(tmp_path / "ok" / "polar.parquet").to_pylist()
+    for col in ("u_kts_std", "vmg_kts_std", "u_kts_std_mc", "vmg_kts_std_mc", "u_var_share_sails", "band_samples"):
+        assert col in t[0], col
+    assert 0.0 < t[0]["u_kts_std"] < 1.0 and t[0]["band_samples"] == 3
+    assert (tmp_path / "ok" / "polar.png").stat().st_size > 0
+    assert "SD u/VMG" in capsys.readouterr().out
