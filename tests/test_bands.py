@@ -17,7 +17,7 @@ import pytest
 from coefpack import load_pack
 from coefpack.pipeline.build import build_campaign
 from coefpack.pipeline.pack import numerics
-from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertain_models
+from coefpack.pipeline.pack.sample import SampledPack, perturbed_pack, sample_packs, uncertain_models
 from coefpack.pipeline.stages.aero_smoothing import design_matrix, smooth_coefficient
 from coefpack.pipeline.stages.aero_span import fit_effective_span, span_covariance
 
@@ -182,3 +182,30 @@ def test_cli_bands_write_columns_and_refuse_one_sample(pack_dir, tmp_path, capsy
     assert 0.0 < t[0]["u_kts_std"] < 1.0 and t[0]["band_samples"] == 3
     assert (tmp_path / "ok" / "polar.png").stat().st_size > 0
     assert "SD u/VMG" in capsys.readouterr().out
+
+
+def test_band_verdict_is_the_two_sided_95_percent_test_of_the_difference():
+    from coefpack.vpp.compare import band_verdict
+
+    v = band_verdict(0.5, 0.15, 0.2)             # SD of B - A = 0.25; 0.5 > 1.96 x 0.25
+    assert v["band_sd_kts"] == pytest.approx(0.25) and v["outside_bands"] is True
+    assert band_verdict(0.48, 0.15, 0.2)["outside_bands"] is False
+    assert band_verdict(None, 0.15, 0.2)["outside_bands"] is None
+    assert band_verdict(0.1, math.nan, 0.2)["outside_bands"] is None
+
+
+def test_diff_boat_calls_a_large_sail_change_outside_the_bands_and_no_change_within(pack):
+    from coefpack.vpp.boat import default_boat_path, load_boat
+    from coefpack.vpp.compare import vmg_change
+
+    boat = load_boat(default_boat_path())
+    # the upwind set's lift curve 10 % higher everywhere: about 12 of its posterior SD
+    doc = pack.document("aero/upwind")
+    doc["curves"]["cl"]["coefficients"] = [1.1 * c for c in doc["curves"]["cl"]["coefficients"]]
+    lifted = SampledPack(pack, {"aero/upwind": doc})
+    rows = {r["direction"]: r for r in vmg_change(pack, lifted, boat, [10.0], bands=True, workers=2, starts=4)}
+    up, down = rows["upwind"], rows["downwind"]
+    assert up["change_kts"] > 0 and up["outside_bands"] is True, up
+    assert up["band_sd_kts"] == pytest.approx(math.hypot(up["vmg_a_std_kts"], up["vmg_b_std_kts"]))
+    # downwind sails the other set: nothing moved, so the change is far inside its band
+    assert down["outside_bands"] is False and abs(down["change_kts"]) < 0.1 * down["band_sd_kts"], down

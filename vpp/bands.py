@@ -103,7 +103,7 @@ def _good(rec: dict) -> bool:
     return bool(rec["feasible"])
 
 
-def linear_bands(pack, boat: Boat, points, *, method: str, **run) -> list[dict]:
+def linear_bands(pack, boat: Boat, points, *, method: str, objective_only: bool = False, **run) -> list[dict]:
     """First-order bands of every ``(condition, record)`` point: ``{u_kts_std, vmg_kts_std, u_var_share_*}``.
 
     Central differences, one standard deviation either way along every
@@ -111,13 +111,15 @@ def linear_bands(pack, boat: Boat, points, *, method: str, **run) -> list[dict]:
     speed point takes each aero curve's local direction only (the envelope
     theorem: boat speed is its objective); a VMG optimum takes every direction,
     because its boat speed is not the objective and moves with the curves'
-    slopes too. ``run`` goes to :func:`run_variants`.
+    slopes too; ``objective_only`` takes the local directions there as well
+    (then only ``vmg_kts_std`` of a VMG optimum is first-order complete:
+    ``coefpack diff --boat``). ``run`` goes to :func:`run_variants`.
     """
     views = uncertain_models(pack)
     variants, slots, shared = [], [], {}
     for i, (cond, rec) in enumerate(points):
         for key in _keys_of(rec, boat, views):
-            local = key.startswith("aero/") and rec["objective"] == "speed"
+            local = key.startswith("aero/") and (objective_only or rec["objective"] == "speed")
             for label, z in views[key].directions(rec["awa_deg"] if local else None):
                 ends = []
                 for sign in (1.0, -1.0):
@@ -174,14 +176,15 @@ def monte_carlo_bands(pack, boat: Boat, points, *, samples: int, seed: int, meth
 
 
 def polar_bands(pack, boat: Boat, records: list[dict], *, samples: int = 16, seed: int = 0,
-                method: str | None = None, **run) -> list[dict]:
+                method: str | None = None, objective_only: bool = False, **run) -> list[dict]:
     """``records`` (a polar) with band columns added to each: linearized ``u_kts_std, vmg_kts_std``,
     the variance shares ``u_var_share_foils|sails|hull``, and with ``samples`` > 0 the Monte Carlo
-    ``u_kts_std_mc, vmg_kts_std_mc, band_samples``. Infeasible points get NaN bands."""
+    ``u_kts_std_mc, vmg_kts_std_mc, band_samples``. Infeasible points get NaN bands.
+    ``objective_only``: see :func:`linear_bands`."""
     method = method or boat.solver_method
     idx = [i for i, r in enumerate(records) if _good(r)]
     points = [(condition_of(records[i], boat), records[i]) for i in idx]
-    lin = linear_bands(pack, boat, points, method=method, **run)
+    lin = linear_bands(pack, boat, points, method=method, objective_only=objective_only, **run)
     mc = monte_carlo_bands(pack, boat, points, samples=samples, seed=seed, method=method, **run) if samples else None
     blank = {**dict.fromkeys(lin[0] if lin else (), math.nan), **dict.fromkeys(mc[0] if mc else (), math.nan)}
     out = [dict(r, **blank) for r in records]

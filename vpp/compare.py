@@ -29,7 +29,7 @@ def _pack(p):
 
 
 def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, starts=None,
-               seed=None) -> list[dict]:
+               seed=None, bands: bool = False) -> list[dict]:
     """Optimal VMG upwind and downwind per TWS for two packs, and the change B - A.
 
     Parameters
@@ -42,6 +42,10 @@ def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, st
         True wind speeds, kts.
     executor, workers, starts, seed : optional
         As for :func:`coefpack.vpp.polar.run_conditions`.
+    bands : bool
+        Also the linearized standard deviation of each optimal VMG from its
+        pack's covariances (:func:`coefpack.vpp.bands.polar_bands`, objective
+        only) and the verdict :func:`band_verdict`.
 
     Returns
     -------
@@ -52,7 +56,9 @@ def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, st
         the optimal ``twa_a_deg, twa_b_deg`` and boat speeds ``u_a_kts,
         u_b_kts``, ``flying_a, flying_b``, ``feasible_a, feasible_b`` and
         ``limited_a, limited_b`` (the model validity bound at the optimum, or
-        ""). With an infeasible side the VMG and change are ``None``.
+        ""). With an infeasible side the VMG and change are ``None``. With
+        ``bands``: ``vmg_a_std_kts, vmg_b_std_kts, band_sd_kts`` and
+        ``outside_bands`` (None where a side has no band).
 
     Raises
     ------
@@ -64,9 +70,14 @@ def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, st
     tws = [float(t) for t in tws_kts]
     runs = []
     for p in (pack_a, pack_b):
-        models = models_from_pack(_pack(p), boat)
-        recs = polar(models, boat, tws, (), vmg=True, executor=executor, workers=workers, starts=starts,
-                     seed=seed)
+        pack = _pack(p)
+        recs = polar(models_from_pack(pack, boat), boat, tws, (), vmg=True, executor=executor, workers=workers,
+                     starts=starts, seed=seed)
+        if bands:
+            from .bands import polar_bands
+
+            recs = polar_bands(pack, boat, recs, samples=0, objective_only=True, executor=executor,
+                               workers=workers)
         runs.append({(r["tws_kts"], r["direction"]): r for r in recs})
     out = []
     for t in tws:
@@ -82,4 +93,27 @@ def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, st
                 "flying_a": a["flying"], "flying_b": b["flying"], "feasible_a": a["feasible"],
                 "feasible_b": b["feasible"], "limited_a": a["limited_by"], "limited_b": b["limited_by"],
             })
+            if bands:
+                out[-1].update(band_verdict(change, a.get("vmg_kts_std"), b.get("vmg_kts_std")))
     return out
+
+
+#: Two-sided 95 % normal quantile: a change beyond it is "outside the bands".
+Z95 = 1.959963984540054
+
+
+def band_verdict(change_kts, std_a_kts, std_b_kts) -> dict:
+    """Whether a VMG change lies outside the 95 % band of the difference of two packs' optima.
+
+    The two fits are taken as independent, ``SD(B - A) = sqrt(SD_A^2 + SD_B^2)``.
+    When B refits A's data plus new runs their errors are positively correlated
+    and the true SD of the difference is smaller: the verdict "outside" is
+    then conservative (a change called outside is outside), "within" may miss.
+    """
+    ok = [v is not None and v == v for v in (change_kts, std_a_kts, std_b_kts)]
+    if not all(ok):
+        return {"vmg_a_std_kts": std_a_kts if ok[1] else None, "vmg_b_std_kts": std_b_kts if ok[2] else None,
+                "band_sd_kts": None, "outside_bands": None}
+    sd = (std_a_kts ** 2 + std_b_kts ** 2) ** 0.5
+    return {"vmg_a_std_kts": std_a_kts, "vmg_b_std_kts": std_b_kts, "band_sd_kts": sd,
+            "outside_bands": bool(abs(change_kts) > Z95 * sd)}

@@ -70,7 +70,7 @@ def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
         raise CoefpackError(f"--boat needs coefpack.vpp.compare.vmg_change, which this coefpack lacks ({exc})")
     from coefpack.vpp.boat import load_boat
 
-    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts)
+    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts, bands=True)
 
 
 def _diff(args) -> int:
@@ -114,8 +114,16 @@ def _vmg_text(rows) -> str:
             lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: not feasible in one of the packs")
         else:
             lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: {r['vmg_a_kts']:.3f} -> {r['vmg_b_kts']:.3f} "
-                         f"kts ({r['change_kts']:+.4f} kts)")
+                         f"kts ({r['change_kts']:+.4f} kts)" + _verdict_text(r))
     return "\n".join(lines)
+
+
+def _verdict_text(r: dict) -> str:
+    """``, outside/within the 95 % band (SD of the change x kts)`` when the row has a band verdict."""
+    if r.get("outside_bands") is None:
+        return ""
+    where = "OUTSIDE" if r["outside_bands"] else "within"
+    return f", {where} the 95 % band (SD of the change {r['band_sd_kts']:.3f} kts, docs/uncertainty.md)"
 
 
 def _jsonable(value):
