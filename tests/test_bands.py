@@ -10,6 +10,7 @@ finite differences, sampled packs) that must agree within the sampling error.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -209,3 +210,23 @@ def test_diff_boat_calls_a_large_sail_change_outside_the_bands_and_no_change_wit
     assert up["band_sd_kts"] == pytest.approx(math.hypot(up["vmg_a_std_kts"], up["vmg_b_std_kts"]))
     # downwind sails the other set: nothing moved, so the change is far inside its band
     assert down["outside_bands"] is False and abs(down["change_kts"]) < 0.1 * down["band_sd_kts"], down
+
+
+# --------------------------------------------------------------------------- #
+# 5. coverage of the generator's truth (bench/bench_bands.py has the figures)
+# --------------------------------------------------------------------------- #
+def test_foil_bands_cover_a_correctly_specified_truth_at_the_nominal_rate():
+    """Data from eq. 18-20 alone (no model-form terms) with the demo's CFD noise, refitted 6 times:
+    the 95 % bands of the fitted mean hold the truth at about 95 % of (draw, case, area) and
+    ``|z|`` averages 0.80, its value for a right normal band. (With the demo's model-form terms
+    the coverage is far lower, and docs/uncertainty.md says so.)"""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_bands.py"
+    spec = importlib.util.spec_from_file_location("bench_bands", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    res = bench.foil_coverage("rudder", seeds=6, model_form=False)
+    coverage = np.mean([r["coverage"] for r in res.values()])
+    assert 0.90 <= coverage <= 0.99, res
+    assert 0.70 <= np.mean([r["mean_abs_z"] for r in res.values()]) <= 0.90, res
