@@ -230,3 +230,23 @@ def test_foil_bands_cover_a_correctly_specified_truth_at_the_nominal_rate():
     coverage = np.mean([r["coverage"] for r in res.values()])
     assert 0.90 <= coverage <= 0.99, res
     assert 0.70 <= np.mean([r["mean_abs_z"] for r in res.values()]) <= 0.90, res
+
+
+def test_hull_draws_reproduce_the_readers_resistance_std(pack):
+    hull = pack.hull()
+    u = np.array([2.0, 3.0, 4.0])
+    v = np.full(3, 0.1)
+    r, sd = hull.resistance_n(u, v, with_std=True)
+    draws = np.array([p.hull().resistance_n(u, v) for p in sample_packs(pack, samples=600, seed=4, keys=["hull"])])
+    # R = q exp(s): the draws' SD is the delta method's to first order in SD(s) (a few %)
+    np.testing.assert_allclose(draws.std(axis=0, ddof=1), sd, rtol=0.12)
+
+
+def test_local_directions_carry_the_whole_variance_at_the_points():
+    from coefpack.pipeline.pack.sample import local_directions
+
+    rows = np.random.default_rng(0).normal(size=(3, 40))
+    dirs = np.array(local_directions(rows))
+    assert dirs.shape == (3, 40)
+    np.testing.assert_allclose(dirs @ dirs.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose((rows @ dirs.T) @ (rows @ dirs.T).T, rows @ rows.T, atol=1e-10)

@@ -9,8 +9,10 @@ Two methods, which check each other (docs/uncertainty.md):
   optimum; with ``d_k`` half the difference of the two along unit direction
   ``k`` of ``z`` (``theta = theta_hat + G z``),
   ``var = sum_k d_k**2`` (first order, Var ``z_k`` = 1). At a speed point,
-  for the aero curves only the direction that moves the curve's value at the
-  point's AWA is taken: by the envelope theorem the optimal objective moves,
+  for the aero curves and the hull surface only the directions that move
+  their values at the point's AWA (at the wet hulls' speed and buoyancy)
+  are taken (:func:`~coefpack.pipeline.pack.sample.local_directions`): by
+  the envelope theorem the optimal objective moves,
   to first order, only with the models' values at the optimum (Milgrom & Segal,
   "Envelope theorems for arbitrary choice sets", Econometrica 70, 2002,
   Theorem 1). The variance splits into the share of each model family
@@ -94,9 +96,23 @@ def run_variants(variants, boat: Boat, *, method: str, executor: Executor | None
 
 
 def _keys_of(rec: dict, boat: Boat, views: dict) -> list[str]:
-    """The uncertain models a point evaluates: its sail set, the two foil models, the hull."""
-    keys = [f"aero/{rec['sail_set']}", f"foil/{boat.daggerboard.model}", f"foil/{boat.rudder.model}", "hull"]
+    """The uncertain models a point evaluates: its sail set, the two foil models, and the hull when
+    one is wet (a flying boat's hull resistance is zero whatever the surface: no variance)."""
+    keys = [f"aero/{rec['sail_set']}", f"foil/{boat.daggerboard.model}", f"foil/{boat.rudder.model}"]
+    keys += ["hull"] if not rec["flying"] else []
     return [k for k in dict.fromkeys(keys) if k in views]
+
+
+def _operating_point(key: str, rec: dict) -> dict | None:
+    """Where a speed point evaluates model ``key`` (for its local directions); None: everywhere."""
+    if rec["objective"] != "speed":
+        return None
+    if key.startswith("aero/"):
+        return {"awa_deg": [rec["awa_deg"]]}
+    if key == "hull":
+        wet = [rec[f"buoyancy_{s}_m3"] for s in ("lee", "wind") if rec[f"buoyancy_{s}_m3"] > 0.0]
+        return {"u_mps": [rec["u_mps"]] * len(wet), "buoyancy_m3": wet}
+    return None
 
 
 def _good(rec: dict) -> bool:
@@ -108,10 +124,10 @@ def linear_bands(pack, boat: Boat, points, *, method: str, objective_only: bool 
 
     Central differences, one standard deviation either way along every
     direction (variants are shared by the points that use the same one). A
-    speed point takes each aero curve's local direction only (the envelope
-    theorem: boat speed is its objective); a VMG optimum takes every direction,
-    because its boat speed is not the objective and moves with the curves'
-    slopes too; ``objective_only`` takes the local directions there as well
+    speed point takes the aero curves' and the hull's local directions only
+    (:func:`_operating_point`; the envelope theorem: boat speed is its
+    objective); a VMG optimum takes every direction, because its boat speed is
+    not the objective and moves with the curves' slopes too; ``objective_only`` takes the local directions there as well
     (then only ``vmg_kts_std`` of a VMG optimum is first-order complete:
     ``coefpack diff --boat``). ``run`` goes to :func:`run_variants`.
     """
@@ -119,11 +135,11 @@ def linear_bands(pack, boat: Boat, points, *, method: str, objective_only: bool 
     variants, slots, shared = [], [], {}
     for i, (cond, rec) in enumerate(points):
         for key in _keys_of(rec, boat, views):
-            local = key.startswith("aero/") and (objective_only or rec["objective"] == "speed")
-            for label, z in views[key].directions(rec["awa_deg"] if local else None):
+            at = _operating_point(key, dict(rec, objective="speed") if objective_only else rec)
+            for label, z in views[key].directions(at):
                 ends = []
                 for sign in (1.0, -1.0):
-                    tag = (key, label, sign)  # a curve's local label holds the AWA: one variant per angle
+                    tag = (key, label, sign)  # a local label holds its operating point: shared where equal
                     if tag not in shared:
                         shared[tag] = len(variants)
                         variants.append((perturbed_pack(pack, {key: sign * z}, views), []))

@@ -13,8 +13,9 @@ covariance (docs/uncertainty.md):
 * ``aero/<set>``: the joint covariance of ``S_E, CE``, the twist rates and
   ``cs`` (``uncertainty.parameters``), and for each smoothed curve the stored
   factor of its spline coefficients' posterior (``uncertainty.curves``);
-* ``hull``: when its document carries a ``std`` factor (not yet in this pack
-  format), nothing is sampled and :func:`uncertain_models` leaves it out.
+* ``hull``: the factor ``F`` of its spline coefficients' covariance
+  (``std.spline``, written by the hull stage); a document without it (packs
+  built before) is left out by :func:`uncertain_models`.
 
 :class:`SampledPack` is a :class:`~coefpack.pipeline.pack.reader.Pack` whose
 model documents are replaced in memory: readers built from it are the
@@ -41,6 +42,24 @@ def _sqrt_psd(cov: np.ndarray) -> np.ndarray:
     return vec[:, keep] * np.sqrt(ev[keep])
 
 
+def local_directions(rows: np.ndarray, rel_tol: float = 1e-9) -> list[np.ndarray]:
+    """Orthonormal basis of the row space of ``rows`` (points x directions of ``z``).
+
+    ``rows = B(x) F``: how each unit direction of ``z`` moves the model's value
+    at each point. A direction orthogonal to every row leaves all those values
+    unchanged; the basis (right singular vectors, one per singular value above
+    ``rel_tol`` of the largest) carries the whole variance of the values
+    (``sum_k (rows v_k)(rows v_k)^T = rows rows^T``).
+    """
+    rows = np.atleast_2d(np.asarray(rows, float))
+    _, sv, vt = np.linalg.svd(rows, full_matrices=False)
+    keep = sv > rel_tol * max(float(sv[0]) if sv.size else 0.0, 1e-300)
+    vt = vt[keep]
+    # sign fixed by the largest entry: the same rows give the same steps on any LAPACK
+    sign = np.sign(vt[np.arange(vt.shape[0]), np.argmax(np.abs(vt), axis=1)])
+    return list(vt * np.where(sign == 0, 1.0, sign)[:, None])
+
+
 def block_diagonal(blocks) -> np.ndarray:
     """The block-diagonal matrix of 2-D ``blocks`` (rectangular blocks allowed)."""
     out = np.zeros((sum(b.shape[0] for b in blocks), sum(b.shape[1] for b in blocks)))
@@ -65,9 +84,9 @@ class _Foil:
             raise ValueError(f"foil/{doc['name']}: a coefficient is shared by two force areas; "
                              "their covariances would need a joint block")
 
-    def directions(self, awa_deg=None) -> list[tuple[str, np.ndarray]]:
+    def directions(self, at=None) -> list[tuple[str, np.ndarray]]:
         """``(label, unit step in z)`` along every principal direction of the covariance (each column of
-        ``factor``); the same at every operating point."""
+        ``factor``), wherever the foil is evaluated (``at`` is not used)."""
         return [(f"direction {k}", z) for k, z in enumerate(np.eye(self.factor.shape[1]))]
 
     def apply(self, doc: dict, delta: np.ndarray) -> dict:
@@ -100,26 +119,30 @@ class _Aero:
         self._splines = {c: numerics.TensorBSpline.from_dict(doc["curves"][c]) for c, _ in self.curves}
         self._columns = np.cumsum([0] + [b.shape[1] for b in blocks])
 
-    def directions(self, awa_deg=None) -> list[tuple[str, np.ndarray]]:
-        """``(label, unit step in z)`` that move the model at ``awa_deg``: every principal direction of the
-        parameters, and per curve the one direction ``a / |a|``, ``a = F^T b(awa)``, that changes the
-        curve's value there (by its posterior SD; the others leave that value unchanged).
+    def directions(self, at=None) -> list[tuple[str, np.ndarray]]:
+        """``(label, unit step in z)`` that move the model where it is evaluated.
 
-        Without ``awa_deg``, every column of the factor. At an optimum only the values of the
-        models at the operating point move the optimum to first order (the envelope theorem),
-        so these few directions give the whole first-order variance of the objective.
+        ``at``: ``{"awa_deg": angles}`` of the operating point(s). Every principal
+        direction of the parameters, and per curve the orthonormal directions
+        that change its values at those angles (:func:`local_directions`); the
+        others leave those values unchanged. Without ``at``, every column of
+        the factor. At an optimum only the models' values at the operating
+        point move the optimum to first order (the envelope theorem), so these
+        few directions give the whole first-order variance of the objective.
         """
         n = self.factor.shape[1]
-        if awa_deg is None:
+        if at is None:
             return [(f"direction {k}", z) for k, z in enumerate(np.eye(n))]
+        awa = np.atleast_1d(np.asarray(at["awa_deg"], float))
         out = [(f"parameter direction {k}", z) for k, z in enumerate(np.eye(n)[:self._columns[1]])]
+        where = ", ".join(repr(float(a)) for a in awa)
         for i, (c, _) in enumerate(self.curves):
             sp = self._splines[c]
-            lo, hi = self._columns[i + 1], self._columns[i + 2]
-            a = numerics.TensorBSpline(sp.knots, sp.degrees, self._curve_factors[c]).evaluate(np.array([[float(awa_deg)]]))[0]
-            z = np.zeros(n)
-            z[lo:hi] = a / max(float(np.linalg.norm(a)), 1e-300)
-            out.append((f"{c} at AWA {float(awa_deg)!r} deg", z))
+            rows = numerics.TensorBSpline(sp.knots, sp.degrees, self._curve_factors[c]).evaluate(awa[:, None])
+            for k, d in enumerate(local_directions(rows)):
+                z = np.zeros(n)
+                z[self._columns[i + 1]:self._columns[i + 2]] = d
+                out.append((f"{c} at AWA {where} deg, direction {k}", z))
         return out
 
     def apply(self, doc: dict, delta: np.ndarray) -> dict:
@@ -135,14 +158,46 @@ class _Aero:
         return out
 
 
+class _Hull:
+    """Parameters of a hull document: the spline coefficients of ``ln(R / q)``, with the stored factor
+    ``std.spline`` (one output per column of ``F``, ``Cov c = F F^T``)."""
+
+    def __init__(self, doc: Mapping):
+        std = numerics.TensorBSpline.from_dict(doc["std"]["spline"])
+        self._std = std
+        self.factor = std.coefficients.reshape(-1, std.coefficients.shape[-1])
+
+    def directions(self, at=None) -> list[tuple[str, np.ndarray]]:
+        """Every column of ``F``; with ``at`` (``{"u_mps": ..., "buoyancy_m3": ...}`` of the wet hulls),
+        the directions that move the surface there (:func:`local_directions`). The surface's
+        input is ``ln buoyancy``, clipped to the grid as the reader does for its std."""
+        n = self.factor.shape[1]
+        if at is None:
+            return [(f"direction {k}", z) for k, z in enumerate(np.eye(n))]
+        xy = np.column_stack([np.atleast_1d(np.asarray(at["u_mps"], float)),
+                              np.log(np.atleast_1d(np.asarray(at["buoyancy_m3"], float)))])
+        lo = np.array([k[0] for k in self._std.knots])
+        hi = np.array([k[-1] for k in self._std.knots])
+        rows = self._std.evaluate(np.clip(xy, lo, hi))
+        where = "; ".join(f"{u!r} m/s, {np.exp(w)!r} m3" for u, w in xy)
+        return [(f"at {where}, direction {k}", z) for k, z in enumerate(local_directions(rows))]
+
+    def apply(self, doc: dict, delta: np.ndarray) -> dict:
+        out = copy.deepcopy(doc)
+        out["spline"]["coefficients"] = (np.asarray(out["spline"]["coefficients"], float) + delta).tolist()
+        return out
+
+
 #: Model family -> its parameter view (the registry :func:`uncertain_models` reads).
-FAMILIES = {"foil": _Foil, "aero": _Aero}
+FAMILIES = {"foil": _Foil, "aero": _Aero, "hull": _Hull}
 
 
 def _has_uncertainty(doc: Mapping) -> bool:
     kind = doc.get("kind")
     if kind == "foil":
         return all("covariance" in q for q in doc.get("quantities", {}).values())
+    if kind == "hull":
+        return doc.get("normalization", {}).get("kind") == "log-drag-area" and "std" in doc
     return kind == "aero" and "uncertainty" in doc
 
 
