@@ -43,7 +43,7 @@ from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertai
 from .boat import Boat
 from .models import models_from_pack
 from .polar import vmg_conditions
-from .solve import KNOT_MPS, Condition, Problem, _local, record
+from .solve import KNOT_MPS, Condition, Problem, _local, record, solve
 
 #: Model family of a pack key -> the group its variance share is reported under.
 GROUPS = {"foil": "foils", "aero": "sails", "hull": "hull"}
@@ -63,10 +63,18 @@ def condition_of(rec: dict, boat: Boat) -> Condition:
 
 
 def resolve(models, boat: Boat, cond: Condition, nominal: dict, method: str) -> dict:
-    """One local solve of ``cond`` from the nominal optimum ``nominal`` (a record); the new record."""
+    """One local solve of ``cond`` from the nominal optimum ``nominal`` (a record); the new record.
+
+    When that local solve ends infeasible, the condition's multistart (:func:`~coefpack.vpp.solve.solve`).
+    """
     problem = Problem(models, boat, cond)
     z0 = np.clip([(nominal[n] - lo) / span for n, lo, span in zip(problem.free, problem.lo, problem.span)], 0.0, 1.0)
     z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, boat.tolerance)
+    if not feasible:
+        # The nominal optimum can sit at a corner of the perturbed problem's constraints where
+        # SLSQP's first line search fails ("positive directional derivative"): then the
+        # condition's own multistart, as the polar solved it.
+        return solve(models, boat, cond, method=method)
     return record(problem, z, feasible=feasible, converged=success, starts=1, n_ok=int(success),
                   message="" if feasible else msg)
 

@@ -179,7 +179,7 @@ class _Hull:
         lo = np.array([k[0] for k in self._std.knots])
         hi = np.array([k[-1] for k in self._std.knots])
         rows = self._std.evaluate(np.clip(xy, lo, hi))
-        where = "; ".join(f"{u!r} m/s, {np.exp(w)!r} m3" for u, w in xy)
+        where = "; ".join(f"{float(u)!r} m/s, {float(np.exp(w))!r} m3" for u, w in xy)
         return [(f"at {where}, direction {k}", z) for k, z in enumerate(local_directions(rows))]
 
     def apply(self, doc: dict, delta: np.ndarray) -> dict:
