@@ -33,8 +33,7 @@ remove the second-order term a one-sided step of one SD would leave.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 
 import numpy as np
 
@@ -42,7 +41,7 @@ from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertai
 
 from .boat import Boat
 from .models import models_from_pack
-from .polar import vmg_conditions
+from .polar import map_tasks, vmg_conditions
 from .solve import KNOT_MPS, Condition, Problem, _local, record, solve
 
 #: Model family of a pack key -> the group its variance share is reported under.
@@ -94,13 +93,7 @@ def run_variants(variants, boat: Boat, *, method: str, executor: Executor | None
     ``ProcessPoolExecutor(workers)`` (``workers=1``: this process).
     """
     tasks = [(models_from_pack(p, boat), boat, jobs, method) for p, jobs in variants]
-    if executor is not None:
-        return list(executor.map(_variant_task, tasks))
-    workers = workers or os.cpu_count() or 1
-    if workers <= 1 or len(tasks) <= 1:
-        return [_variant_task(t) for t in tasks]
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
-        return list(pool.map(_variant_task, tasks))
+    return map_tasks(_variant_task, tasks, executor=executor, workers=workers)
 
 
 def _keys_of(rec: dict, boat: Boat, views: dict) -> list[str]:

@@ -109,14 +109,20 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     (``workers=1`` solves in this process).
     """
     tasks = [(models, boat, c, starts, seed, method) for c in conditions]
+    return map_tasks(_solve_task, tasks, executor=executor, workers=workers)
+
+
+def map_tasks(fn, tasks: list, *, executor: Executor | None = None, workers: int | None = None) -> list:
+    """``[fn(t) for t in tasks]`` on ``executor`` (used as given, not shut down), else on a
+    ``ProcessPoolExecutor(workers)`` made here (``workers=1`` or one task: in this process)."""
     if executor is not None:
-        return list(executor.map(_solve_task, tasks))
+        return list(executor.map(fn, tasks))
     workers = workers or os.cpu_count() or 1
     if workers <= 1 or len(tasks) <= 1:
-        return [_solve_task(t) for t in tasks]
+        return [fn(t) for t in tasks]
     with ProcessPoolExecutor(max_workers=min(workers, len(tasks))) as pool:
         # one task at a time: light-air points cost several times more than others
-        return list(pool.map(_solve_task, tasks))
+        return list(pool.map(fn, tasks))
 
 
 def best_per_condition(records: list[dict]) -> list[dict]:
@@ -152,4 +158,5 @@ def polar(models: Models, boat: Boat, tws_kts, twa_deg=(), *, vmg: bool = False,
     return best_per_condition(run_conditions(models, boat, conds, **kw))
 
 
-__all__ = ["speed_conditions", "vmg_conditions", "check_tws", "run_conditions", "best_per_condition", "polar"]
+__all__ = ["speed_conditions", "vmg_conditions", "check_tws", "run_conditions", "map_tasks", "best_per_condition",
+           "polar"]
