@@ -250,3 +250,18 @@ def test_local_directions_carry_the_whole_variance_at_the_points():
     assert dirs.shape == (3, 40)
     np.testing.assert_allclose(dirs @ dirs.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose((rows @ dirs.T) @ (rows @ dirs.T).T, rows @ rows.T, atol=1e-10)
+
+
+def test_bands_on_a_dask_cluster_are_the_local_ones_byte_for_byte(pack_dir, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    from coefpack.pipeline.cli import main
+    from coefpack.vpp.boat import default_boat_path
+
+    args = ["vpp", str(pack_dir), "--boat", str(default_boat_path()), "--tws-kts", "10", "--twa-deg", "140",
+            "--starts", "2", "--bands", "--band-samples", "2"]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        assert main(args + ["--out", str(tmp_path / "dask"), "--scheduler", cluster.scheduler_address]) == 0
+    assert main(args + ["--out", str(tmp_path / "local"), "--workers", "2"]) == 0
+    local = (tmp_path / "local" / "polar.csv").read_bytes()
+    assert (tmp_path / "dask" / "polar.csv").read_bytes() == local and b"u_kts_std_mc" in local
