@@ -116,12 +116,14 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     if warm_start:
         chains = warm_chains(conditions)
         tasks = [(models, boat, [conditions[i] for i in ch], starts, seed, method) for ch in chains]
-        return unchain(chains, _map(solve_chain, tasks, executor, workers))
+        return unchain(chains, map_tasks(solve_chain, tasks, executor=executor, workers=workers))
     tasks = [(models, boat, c, starts, seed, method) for c in conditions]
-    return _map(_solve_task, tasks, executor, workers)
+    return map_tasks(_solve_task, tasks, executor=executor, workers=workers)
 
 
-def _map(fn, tasks, executor, workers) -> list:
+def map_tasks(fn, tasks: list, *, executor: Executor | None = None, workers: int | None = None) -> list:
+    """``[fn(t) for t in tasks]`` on ``executor`` (used as given, not shut down), else on a
+    ``ProcessPoolExecutor(workers)`` made here (``workers=1`` or one task: in this process)."""
     if executor is not None:
         return list(executor.map(fn, tasks))
     workers = workers or os.cpu_count() or 1
@@ -165,4 +167,5 @@ def polar(models: Models, boat: Boat, tws_kts, twa_deg=(), *, vmg: bool = False,
     return best_per_condition(run_conditions(models, boat, conds, **kw))
 
 
-__all__ = ["speed_conditions", "vmg_conditions", "check_tws", "run_conditions", "best_per_condition", "polar"]
+__all__ = ["speed_conditions", "vmg_conditions", "check_tws", "run_conditions", "map_tasks", "best_per_condition",
+           "polar"]
