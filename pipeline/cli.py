@@ -1,4 +1,4 @@
-"""The ``coefpack`` command.
+"""coefpack: raw yacht-performance data to versioned, checksummed coefficient packs.
 
 Exit status: 0 success, 1 bad data or a failed check (the message names the
 file, line and column, no traceback), 2 wrong usage; ``coefpack diff`` also
@@ -24,6 +24,11 @@ log = logging.getLogger("coefpack")
 # themselves through add_parser(subparsers); run(args) -> int does the work.
 PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design")
 
+# The bare install (numpy) reads packs; every other command needs an extra
+# (pyproject.toml). A library missing at run time is named with the extra to install.
+EXTRA_OF_COMMAND = {"build": "build", "archive": "build", "sweep": "build", "panel": "build", "design": "build",
+                    "vpp": "vpp", "report": "report", "release": "report", "diff": "report"}
+
 
 def _build(args) -> int:
     from .build import build_campaign
@@ -45,8 +50,13 @@ def _build(args) -> int:
 def _verify(args) -> int:
     from .pack.verify import verify_folder
 
-    for line in verify_folder(args.pack):
-        print(f"ok  {line}")
+    checked = verify_folder(args.pack)
+    if args.json:
+        print(json.dumps({"pack": str(args.pack), "verified": True, "checked": checked}, indent=1))
+        return 0
+    if not args.quiet:
+        for line in checked:
+            print(f"ok  {line}")
     print(f"{args.pack}: verified")
     return 0
 
@@ -104,31 +114,44 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def make_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
+def _add_verbosity(parser: argparse.ArgumentParser, *, default) -> None:
+    # On the top-level parser and on every subcommand, so `coefpack -q build` and
+    # `coefpack build -q` both work; a subcommand's SUPPRESS default keeps the top-level value.
     verbosity = parser.add_mutually_exclusive_group()
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
-    verbosity.add_argument("-v", "--verbose", action="store_true", help="stage timings and details")
+    verbosity.add_argument("-q", "--quiet", action="store_true", default=default,
+                           help="only errors and each command's one-line result")
+    verbosity.add_argument("-v", "--verbose", action="store_true", default=default,
+                           help="stage timings and details")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    from coefpack import __version__
+
+    parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"coefpack {__version__}",
+                        help="print the version and exit")
+    _add_verbosity(parser, default=False)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("build", help="build a campaign folder into a pack")
-    p.add_argument("campaign_dir", type=Path)
+    p.add_argument("campaign_dir", type=Path, help="campaign folder (holds campaign.toml)")
     p.add_argument("--out", type=Path, help="pack folder to write (default fits/<campaign>/)")
     p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
     p.add_argument("--no-cache", action="store_true", help="run every stage")
     p.set_defaults(func=_build)
 
-    p = sub.add_parser("verify", help="verify a pack: manifest, schemas, models")
-    p.add_argument("pack", type=Path)
+    p = sub.add_parser("verify", help="verify a pack: manifest, schemas, models, conformance vectors")
+    p.add_argument("pack", type=Path, help="pack folder or archive (.zip)")
+    p.add_argument("--json", action="store_true", help="print what was checked as JSON")
     p.set_defaults(func=_verify)
 
     p = sub.add_parser("show", help="summarize a pack")
-    p.add_argument("pack", type=Path)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("pack", type=Path, help="pack folder or archive (.zip)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_show)
 
     p = sub.add_parser("archive", help="write a pack folder as one deterministic .zip file")
-    p.add_argument("pack", type=Path)
+    p.add_argument("pack", type=Path, help="pack folder to archive")
     p.add_argument("out", type=Path, help="archive to write (.zip)")
     p.set_defaults(func=_archive)
 
@@ -144,7 +167,18 @@ def make_parser() -> argparse.ArgumentParser:
         for command in set(sub.choices) - before:
             if sub.choices[command].get_default("func") is None:
                 sub.choices[command].set_defaults(func=module.run)
+    for command in sub.choices.values():
+        _add_verbosity(command, default=argparse.SUPPRESS)
     return parser
+
+
+def _missing_extra(command: str, exc: ModuleNotFoundError) -> str | None:
+    """One line naming the extra to install, when ``exc`` is a third-party library missing."""
+    library = (exc.name or "").split(".")[0]
+    if not library or library == "coefpack" or command not in EXTRA_OF_COMMAND:
+        return None
+    extra = EXTRA_OF_COMMAND[command]
+    return f"coefpack {command} needs {library}, which is not installed: pip install 'coefpack[{extra}]'"
 
 
 def main(argv=None) -> int:
@@ -162,6 +196,12 @@ def main(argv=None) -> int:
     except OSError as exc:  # unreadable input, full disk ...: the file and the reason, not a traceback
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except ModuleNotFoundError as exc:  # a command whose extra is not installed
+        message = _missing_extra(args.command, exc)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)

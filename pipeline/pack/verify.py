@@ -3,6 +3,9 @@
 The reader (``load_pack``) checks the manifest on every load; ``verify`` goes
 further and is what ``coefpack verify`` and every build run before a pack is
 installed.
+
+It needs numpy only: JSON Schemas are checked when jsonschema is importable and
+table contents when pyarrow is (the lines returned say when they were not).
 """
 
 from __future__ import annotations
@@ -12,12 +15,14 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-import jsonschema
-
 from ..errors import PackError
 from .format import MANIFEST, METADATA
 from .reader import load_pack
-from .tables import content_sha256, read_parquet
+
+try:  # the bare install (numpy only) still verifies the manifest and loads every model
+    import jsonschema
+except ModuleNotFoundError:
+    jsonschema = None
 
 
 @lru_cache(maxsize=None)
@@ -30,18 +35,8 @@ def verify_folder(path) -> list[str]:
     """Verify a pack and return what was checked; raise :class:`PackError` on the first failure."""
     pack = load_pack(path)  # manifest: every file present, unchanged, none extra
     files = pack._files
-    checked = [f"manifest: {len(files) - 1} files match their SHA-256"]
-    for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
-        errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(json.loads(files[name])),
-                        key=lambda e: list(map(str, e.absolute_path)))
-        if errors:
-            where = "/".join(map(str, errors[0].absolute_path)) or "top level"
-            raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
-    checked.append("pack.json and manifest.json match their JSON Schemas")
-    for entry in json.loads(files[MANIFEST])["files"]:
-        if "content_sha256" in entry and content_sha256(read_parquet(files[entry["path"]])) != entry["content_sha256"]:
-            raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
-    checked.append("table contents match their content hashes")
+    checked = [f"manifest: {len(files) - 1} files match their SHA-256",
+               _check_schemas(path, files), _check_tables(path, files)]
     for key in pack.models:
         kind = key.split("/")[0]
         name = key.split("/", 1)[1] if "/" in key else None
@@ -50,4 +45,40 @@ def verify_folder(path) -> list[str]:
         except Exception as exc:  # a model that does not load is a broken pack, whatever the cause
             raise PackError(f"{path}: model '{key}' does not load: {exc}") from None
     checked.append(f"{len(pack.models)} models load")
+    checked.append(_check_conformance(path, pack))
     return checked
+
+
+def _check_schemas(path, files) -> str:
+    if jsonschema is None:
+        return "JSON Schemas not checked: jsonschema is not installed (pip install 'coefpack[build]')"
+    for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
+        errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(json.loads(files[name])),
+                        key=lambda e: list(map(str, e.absolute_path)))
+        if errors:
+            where = "/".join(map(str, errors[0].absolute_path)) or "top level"
+            raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
+    return "pack.json and manifest.json match their JSON Schemas"
+
+
+def _check_tables(path, files) -> str:
+    try:
+        from .tables import content_sha256, read_parquet
+    except ModuleNotFoundError as exc:
+        return f"table contents not checked: {exc.name} is not installed (pip install 'coefpack[build]')"
+    for entry in json.loads(files[MANIFEST])["files"]:
+        if "content_sha256" in entry and content_sha256(read_parquet(files[entry["path"]])) != entry["content_sha256"]:
+            raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
+    return "table contents match their content hashes"
+
+
+def _check_conformance(path, pack) -> str:
+    from .conformance import FOLDER, check
+
+    if not any(name.startswith(f"{FOLDER}/") for name in pack._files):
+        return "no conformance vectors (a pack written before they were added)"
+    try:
+        n = check(pack)
+    except ValueError as exc:
+        raise PackError(f"{path}: conformance vectors: {exc}") from None
+    return f"conformance vectors: {n} points of {len(pack.models)} models match the reference reader"

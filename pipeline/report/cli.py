@@ -48,16 +48,15 @@ def _add_tolerance(p) -> None:
                    help=f"absolute tolerance, SI units (default {ATOL:g})")
 
 
-def _tws_list(text: str) -> list[float]:
+def _tws_kts(text: str) -> float:
+    """One wind speed of ``--tws-kts``: lists are space-separated on every command (as ``vpp``)."""
     import argparse
 
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of wind speeds in knots")
-    if not values or any(v <= 0 for v in values):
-        raise argparse.ArgumentTypeError(f"'{text}': wind speeds must be positive")
-    return values
+    from coefpack.cli_args import finite_float
+
+    if "," in text:
+        raise argparse.ArgumentTypeError(f"lists are space-separated (--tws-kts 8 12 16), not '{text}'")
+    return finite_float(0.0, 100.0, lo_open=True)(text)
 
 
 def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
@@ -159,8 +158,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", type=Path, help="write diff.html (curves overlaid) and diff.json here")
     p.add_argument("--json", action="store_true", help="print the diff as JSON")
     p.add_argument("--boat", type=Path, help="boat file: also report the VMG change (coefpack.vpp.compare)")
-    p.add_argument("--tws-kts", type=_tws_list, default=[8.0, 12.0, 16.0],
-                   help="true wind speeds for --boat, knots, comma separated (default 8,12,16)")
+    p.add_argument("--tws-kts", type=_tws_kts, nargs="+", default=[8.0, 12.0, 16.0], metavar="TWS",
+                   help="true wind speeds for --boat, kts, space-separated (default 8 12 16)")
     _add_tolerance(p)
     p.set_defaults(func=_diff)
 

@@ -1,0 +1,76 @@
+"""CLI manners (issue 17 item 2): --version, -q/-v anywhere, quiet verify, --json, one list syntax, plain help."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+
+from coefpack.pipeline.cli import main, make_parser
+
+RELEASE = Path(__file__).resolve().parents[1] / "fits" / "releases" / "nacra17-demo" / "1.0.0"
+
+
+def subcommands(parser):
+    return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+
+
+def test_version_prints_the_installed_distribution_version(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out == f"coefpack {version('coefpack')}\n"
+
+
+@pytest.mark.parametrize("flag, dest", [("-q", "quiet"), ("--quiet", "quiet"), ("-v", "verbose")])
+def test_verbosity_is_accepted_before_and_after_every_subcommand(flag, dest):
+    parser = make_parser()
+    before = parser.parse_args([flag, "verify", "p"])
+    after = parser.parse_args(["verify", "p", flag])
+    plain = parser.parse_args(["verify", "p"])
+    assert getattr(before, dest) is True and getattr(after, dest) is True and getattr(plain, dest) is False
+    for name, sub in subcommands(parser).choices.items():
+        options = {s for a in sub._actions for s in a.option_strings}
+        assert {"-q", "-v"} <= options, name
+
+
+def test_quiet_verify_prints_only_its_result_line(capsys):
+    assert main(["verify", str(RELEASE), "-q"]) == 0
+    assert capsys.readouterr().out == f"{RELEASE}: verified\n"
+    assert main(["verify", str(RELEASE)]) == 0
+    loud = capsys.readouterr().out.splitlines()
+    assert len(loud) >= 5 and all(line.startswith("ok  ") for line in loud[:-1])
+
+
+def test_verify_json_lists_what_was_checked(capsys):
+    assert main(["verify", str(RELEASE), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["verified"] is True and doc["pack"] == str(RELEASE)
+    assert any(line == "6 models load" for line in doc["checked"])
+
+
+def test_every_argument_has_a_help_text_without_rest_markup():
+    parser = make_parser()
+    assert "``" not in parser.description
+    for name, sub in subcommands(parser).choices.items():
+        for action in sub._actions:
+            assert action.help and "``" not in action.help, (name, action.dest)
+    for choice in subcommands(parser)._choices_actions:
+        assert choice.help and "``" not in choice.help, choice.dest
+
+
+def test_lists_are_space_separated_everywhere_and_the_comma_form_is_refused(capsys):
+    parser = make_parser()
+    assert parser.parse_args(["diff", "a", "b", "--tws-kts", "8", "12"]).tws_kts == [8.0, 12.0]
+    assert parser.parse_args(["diff", "a", "b"]).tws_kts == [8.0, 12.0, 16.0]
+    with pytest.raises(SystemExit) as done:
+        parser.parse_args(["diff", "a", "b", "--tws-kts", "8,12"])
+    assert done.value.code == 2
+    assert "lists are space-separated (--tws-kts 8 12 16), not '8,12'" in capsys.readouterr().err
+    for name, sub in subcommands(parser).choices.items():
+        for action in sub._actions:
+            if action.dest in ("tws_kts", "twa_deg"):  # the list options of every command
+                assert action.nargs in ("+", "*"), (name, action.dest)

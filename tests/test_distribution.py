@@ -1,0 +1,97 @@
+"""The bare install (``pip install coefpack``: numpy only) reads and verifies packs.
+
+A fresh venv per test run is too slow for ``make test`` on a shared machine, so
+the bare install is simulated: a subprocess whose import system refuses every
+library of the extras (``[build]``, ``[vpp]``, ``[report]``, ``[dask]``), as if
+they were not installed. ``verify`` and ``show`` must work on the committed demo
+release; a command that needs an extra must say which in one line, status 1.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
+EXTRA_LIBRARIES = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
+                   "tqdm", "threadpoolctl", "dask", "distributed")
+
+BLOCKER = f"""
+import importlib.abc, sys
+BLOCKED = {EXTRA_LIBRARIES!r}
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+sys.meta_path.insert(0, Block())
+from coefpack.pipeline.cli import main
+status = main(sys.argv[1:])
+loaded = sorted({{m.split(".")[0] for m in sys.modules}} & set(BLOCKED))
+print("LOADED", ",".join(loaded), file=sys.stderr)
+sys.exit(status)
+"""
+
+
+def bare(*args):
+    return subprocess.run([sys.executable, "-c", BLOCKER, *args], capture_output=True, text=True, timeout=600)
+
+
+def test_pyproject_base_dependencies_are_numpy_only_and_extras_cover_the_locks():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert [d.split(">")[0] for d in project["dependencies"]] == ["numpy"]
+    extras = project["optional-dependencies"]
+    assert set(extras) == {"build", "vpp", "report", "dask", "all"}
+    assert extras["all"] == ["coefpack[build,vpp,report,dask]"]
+    named = {d.split(">")[0].split("[")[0].lower() for deps in extras.values() for d in deps}
+    locked = {line.split("==")[0].lower() for line in (ROOT / "requirements.lock").read_text().splitlines()
+              if "==" in line}
+    # every library the code imports at its top is in some extra, and pinned in the runtime lock
+    for library in ("scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
+                    "tqdm", "threadpoolctl"):
+        assert library in named and library in locked, library
+
+
+def test_verify_works_with_numpy_only_and_says_what_it_skipped():
+    done = bare("verify", str(RELEASE))
+    assert done.returncode == 0, done.stderr
+    assert f"{RELEASE}: verified" in done.stdout
+    assert "JSON Schemas not checked: jsonschema is not installed" in done.stdout
+    assert "table contents not checked: " in done.stdout  # pandas or pyarrow, whichever the reader meets first
+    assert "6 models load" in done.stdout
+    assert "LOADED \n" in done.stderr or done.stderr.rstrip().endswith("LOADED")
+
+
+def test_verify_refuses_a_changed_pack_with_numpy_only(tmp_path):
+    pack = tmp_path / "pack"
+    subprocess.run(["cp", "-r", str(RELEASE), str(pack)], check=True)
+    doc = pack / "models" / "hull.json"
+    doc.write_text(doc.read_text().replace("1", "2", 1))
+    done = bare("verify", str(pack))
+    assert done.returncode == 1
+    assert done.stderr.splitlines()[0] == f"error: {pack}: 'models/hull.json' does not match its SHA-256 in the manifest (changed)"
+
+
+def test_show_works_with_numpy_only():
+    done = bare("show", "--json", str(RELEASE))
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["campaign"] == "nacra17-demo" and summary["version"] == "1.0.0"
+    assert len(summary["models"]) == 6
+
+
+@pytest.mark.parametrize("command, extra", [("build", "build"), ("archive", "build")])
+def test_a_command_whose_extra_is_missing_names_it_in_one_line(tmp_path, command, extra):
+    args = {"build": ["build", str(ROOT / "raw_data" / "nacra17-demo"), "--out", str(tmp_path / "p")],
+            "archive": ["archive", str(RELEASE), str(tmp_path / "a.zip")]}[command]
+    done = bare(*args)
+    assert done.returncode == 1
+    first, *rest = done.stderr.splitlines()
+    assert first.startswith(f"error: coefpack {command} needs ") and first.endswith(f"pip install 'coefpack[{extra}]'")
+    assert rest[0].startswith("LOADED")  # one line, then the blocker's own report: no traceback
+    assert not (tmp_path / "p").exists() and not (tmp_path / "a.zip").exists()
