@@ -53,12 +53,26 @@ def _check_schemas(path, files) -> str:
     if jsonschema is None:
         return "JSON Schemas not checked: jsonschema is not installed (pip install 'coefpack[build]')"
     for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
-        errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(json.loads(files[name])),
-                        key=lambda e: list(map(str, e.absolute_path)))
-        if errors:
-            where = "/".join(map(str, errors[0].absolute_path)) or "top level"
-            raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
-    return "pack.json and manifest.json match their JSON Schemas"
+        _check_document(path, name, json.loads(files[name]), doc_name)
+    documents = _model_documents(files)
+    for name, family in documents:
+        _check_document(path, name, json.loads(files[name]), f"{family}-v1.schema.json")
+    return f"pack.json, manifest.json and {len(documents)} model and conformance documents match their JSON Schemas"
+
+
+def _model_documents(files) -> list[tuple[str, str]]:
+    """(file, schema family) of every model document and conformance file."""
+    meta = json.loads(files[METADATA])
+    out = [(m["file"], m["kind"]) for m in meta["models"]]
+    return out + [(name, "conformance") for name in sorted(files) if name.startswith("conformance/")]
+
+
+def _check_document(path, name: str, doc, schema_name: str) -> None:
+    errors = sorted(jsonschema.Draft202012Validator(schema(schema_name)).iter_errors(doc),
+                    key=lambda e: list(map(str, e.absolute_path)))
+    if errors:
+        where = "/".join(map(str, errors[0].absolute_path)) or "top level"
+        raise PackError(f"{path}: {name} does not match its schema at {where}: {errors[0].message}")
 
 
 def _check_tables(path, files) -> str:

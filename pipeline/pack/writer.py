@@ -35,6 +35,7 @@ from pathlib import Path
 
 from ..errors import CoefpackError
 from ..outputs import file_mode, folder_mode
+from . import conformance
 from .format import MANIFEST, METADATA, canonical_json, sha256_hex
 from .tables import content_sha256, parquet_bytes, read_parquet
 
@@ -69,6 +70,8 @@ def assemble(metadata: dict, models: dict, qa: dict, tables: dict) -> dict[str, 
     files: dict[str, bytes] = {}
     for entry, doc in models.values():
         files[entry["file"]] = canonical_json(doc)
+    for path, doc in conformance.vector_files(models).items():  # what another reader tests itself against
+        files[path] = canonical_json(doc)
     for entry, doc in qa.values():
         files[entry["file"]] = canonical_json(doc)
     for path, frame in tables.items():
