@@ -18,6 +18,15 @@ def subcommands(parser):
     return next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
 
 
+def every_parser(parser, prefix="coefpack"):
+    """``(name, parser)`` of every subcommand, nested ones (``cache prune``) included."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield f"{prefix} {name}", sub
+                yield from every_parser(sub, f"{prefix} {name}")
+
+
 def test_version_prints_the_installed_distribution_version(capsys):
     with pytest.raises(SystemExit) as done:
         main(["--version"])
@@ -32,7 +41,7 @@ def test_verbosity_is_accepted_before_and_after_every_subcommand(flag, dest):
     after = parser.parse_args(["verify", "p", flag])
     plain = parser.parse_args(["verify", "p"])
     assert getattr(before, dest) is True and getattr(after, dest) is True and getattr(plain, dest) is False
-    for name, sub in subcommands(parser).choices.items():
+    for name, sub in every_parser(parser):
         options = {s for a in sub._actions for s in a.option_strings}
         assert {"-q", "-v"} <= options, name
 
@@ -55,7 +64,7 @@ def test_verify_json_lists_what_was_checked(capsys):
 def test_every_argument_has_a_help_text_without_rest_markup():
     parser = make_parser()
     assert "``" not in parser.description
-    for name, sub in subcommands(parser).choices.items():
+    for name, sub in every_parser(parser):
         for action in sub._actions:
             assert action.help and "``" not in action.help, (name, action.dest)
     for choice in subcommands(parser)._choices_actions:
@@ -70,7 +79,7 @@ def test_lists_are_space_separated_everywhere_and_the_comma_form_is_refused(caps
         parser.parse_args(["diff", "a", "b", "--tws-kts", "8,12"])
     assert done.value.code == 2
     assert "lists are space-separated (--tws-kts 8 12 16), not '8,12'" in capsys.readouterr().err
-    for name, sub in subcommands(parser).choices.items():
+    for name, sub in every_parser(parser):
         for action in sub._actions:
             if action.dest in ("tws_kts", "twa_deg"):  # the list options of every command
                 assert action.nargs in ("+", "*"), (name, action.dest)

@@ -16,7 +16,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..errors import PackError
-from .format import MANIFEST, METADATA
+from .format import MANIFEST, METADATA, load_json
 from .reader import load_pack
 
 try:  # the bare install (numpy only) still verifies the manifest and loads every model
@@ -53,16 +53,16 @@ def _check_schemas(path, files) -> str:
     if jsonschema is None:
         return "JSON Schemas not checked: jsonschema is not installed (pip install 'coefpack[build]')"
     for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
-        _check_document(path, name, json.loads(files[name]), doc_name)
+        _check_document(path, name, load_json(files[name], f"{path}: {name}"), doc_name)
     documents = _model_documents(files)
     for name, family in documents:
-        _check_document(path, name, json.loads(files[name]), f"{family}-v1.schema.json")
+        _check_document(path, name, load_json(files[name], f"{path}: {name}"), f"{family}-v1.schema.json")
     return f"pack.json, manifest.json and {len(documents)} model and conformance documents match their JSON Schemas"
 
 
 def _model_documents(files) -> list[tuple[str, str]]:
     """(file, schema family) of every model document and conformance file."""
-    meta = json.loads(files[METADATA])
+    meta = load_json(files[METADATA], f"{METADATA}")
     out = [(m["file"], m["kind"]) for m in meta["models"]]
     return out + [(name, "conformance") for name in sorted(files) if name.startswith("conformance/")]
 
@@ -77,11 +77,14 @@ def _check_document(path, name: str, doc, schema_name: str) -> None:
 
 def _check_tables(path, files) -> str:
     try:
-        from .tables import content_sha256, read_parquet
+        from .reader import read_table
+        from .tables import content_sha256
     except ModuleNotFoundError as exc:
         return f"table contents not checked: {exc.name} is not installed (pip install 'coefpack[build]')"
-    for entry in json.loads(files[MANIFEST])["files"]:
-        if "content_sha256" in entry and content_sha256(read_parquet(files[entry["path"]])) != entry["content_sha256"]:
+    for entry in load_json(files[MANIFEST], f"{path}: {MANIFEST}")["files"]:
+        if "content_sha256" not in entry:
+            continue
+        if content_sha256(read_table(files[entry["path"]], f"{path}: {entry['path']}")) != entry["content_sha256"]:
             raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
     return "table contents match their content hashes"
 
