@@ -83,3 +83,34 @@ def test_lists_are_space_separated_everywhere_and_the_comma_form_is_refused(caps
         for action in sub._actions:
             if action.dest in ("tws_kts", "twa_deg"):  # the list options of every command
                 assert action.nargs in ("+", "*"), (name, action.dest)
+
+
+BOAT = Path(__file__).resolve().parents[1] / "vpp" / "boats" / "nacra17.toml"
+
+
+def test_vpp_json_and_quiet(tmp_path, capsys):
+    args = ["vpp", str(RELEASE), "--boat", str(BOAT), "--tws-kts", "10", "--twa-deg", "90", "--workers", "1"]
+    assert main([*args, "--out", str(tmp_path / "a"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    (point,) = doc["points"]
+    assert point["tws_kts"] == 10.0 and point["twa_deg"] == 90.0 and point["feasible"] is True
+    csv_lines = (tmp_path / "a" / "polar.csv").read_text().splitlines()
+    header, row = csv_lines[0].split(","), csv_lines[1].split(",")
+    assert float(row[header.index("u_kts")]) == point["u_kts"]  # the JSON is the table, not a summary of it
+    assert sorted(doc["written"]) == sorted(str(p) for p in (tmp_path / "a").iterdir())
+    assert main([*args, "--out", str(tmp_path / "b"), "-q"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 1 and out[0].startswith("1 points: 1 feasible")
+
+
+def test_progress_executor_ticks_once_per_point_and_keeps_the_order():
+    import io
+
+    from coefpack.vpp.cli import ProgressExecutor
+
+    stream = io.StringIO()
+    bar = ProgressExecutor(None, enabled=True, file=stream)
+    assert list(bar.map(lambda a: a * a, [3, 1, 2])) == [9, 1, 4]
+    assert "0/3" in stream.getvalue()  # the bar knows the number of points from the start
+    silent = io.StringIO()
+    assert list(ProgressExecutor(None, enabled=False, file=silent).map(abs, [-1])) == [1] and not silent.getvalue()

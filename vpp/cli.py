@@ -18,6 +18,10 @@ serve); infeasible points do not fail the run, they are marked and counted.
 from __future__ import annotations
 
 import csv
+import json
+import math
+import os
+import sys
 from pathlib import Path
 
 from coefpack.pipeline.cli import finite_float
@@ -44,6 +48,36 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=None, help="Sobol seed (default: the boat file's)")
     p.add_argument("--method", choices=("SLSQP", "trust-constr"), default=None,
                    help="optimizer (default: the boat file's)")
+    p.add_argument("--json", action="store_true", help="print every point and the files written as JSON")
+
+
+class ProgressExecutor:
+    """``map`` of an executor (or of this process when ``inner`` is None) behind a tqdm bar over the points.
+
+    ``run_conditions`` only calls ``executor.map``; the bar ticks as each point's
+    result arrives, in order. The bar goes to stderr and only on a terminal.
+    """
+
+    def __init__(self, inner, *, total: int | None = None, enabled: bool, file=None):
+        self.inner, self.total, self.enabled, self.file = inner, total, enabled, file
+
+    def map(self, fn, *iterables):
+        from tqdm import tqdm
+
+        items = list(zip(*iterables))
+        results = self.inner.map(fn, *zip(*items)) if self.inner is not None else (fn(*a) for a in items)
+        with tqdm(total=len(items), desc="vpp", unit="point", disable=not self.enabled, leave=False,
+                  file=self.file) as bar:
+            for r in results:
+                bar.update(1)
+                yield r
+
+
+def _json_value(v):
+    # Infeasible points carry NaN; JSON has no NaN, so they are null.
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v.item() if hasattr(v, "item") else v
 
 
 def _dask_executor(address: str):
@@ -88,6 +122,18 @@ def _summary_line(r: dict) -> str:
             f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else ""))
 
 
+def _progress_executor(executor, workers, *, enabled: bool):
+    """``(pool to shut down or None, executor for polar)``: a bar over the points on a terminal."""
+    if not enabled:
+        return None, executor
+    if executor is None and (workers or os.cpu_count() or 1) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count())
+        return pool, ProgressExecutor(pool, enabled=True)
+    return None, ProgressExecutor(executor, enabled=True)
+
+
 def run(args) -> int:
     from coefpack import load_pack
 
@@ -107,14 +153,18 @@ def run(args) -> int:
     check_target(args.out, "polar")  # before the pack and any solve: a wrong --out fails at once
     pack = load_pack(args.pack)
     models = models_from_pack(pack, boat)
-    for note in models.notes:
+    quiet = args.quiet or args.json
+    for note in models.notes if not quiet else ():
         print(f"note: {note}")
     client, executor = _dask_executor(args.scheduler) if args.scheduler else (None, None)
+    pool, bar = _progress_executor(executor, args.workers, enabled=not quiet and sys.stderr.isatty())
     try:
         records = polar(models, boat, sorted(set(args.tws_kts)), sorted(set(args.twa_deg)), vmg=args.vmg,
-                        executor=executor, workers=args.workers, starts=args.starts, seed=args.seed,
+                        executor=bar, workers=args.workers, starts=args.starts, seed=args.seed,
                         method=args.method)
     finally:
+        if pool is not None:
+            pool.shutdown()
         if client is not None:
             client.close()
     out = Path(args.out)
@@ -131,7 +181,11 @@ def run(args) -> int:
         written += write_table(vmg, out / "vmg")
         written.append(plots.plot_vmg(vmg, out / "vmg.png", title=f"VMG optima: {title}"))
         written.append(plots.plot_trim(vmg, out / "trim.png", title=f"Trim at the VMG optima: {title}"))
-    for r in records:
+    if args.json:
+        print(json.dumps({"points": [{k: _json_value(v) for k, v in r.items()} for r in records],
+                          "written": [str(p) for p in written]}, indent=1, allow_nan=False))
+        return 0
+    for r in records if not args.quiet else ():
         print(_summary_line(r))
     n_bad = sum(not r["feasible"] for r in records)
     n_lim = sum(bool(r["limited_by"]) for r in records)
