@@ -26,8 +26,9 @@ help:
 venv: $(STAMP)
 $(STAMP): requirements.lock requirements-dev.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-dev.lock
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements-dev.lock
+	@# [all] = the locks above (tests/test_distribution.py checks that every extra is pinned there)
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e '.[all]'
 	@touch $@
 
 define campaign_rule
@@ -43,7 +44,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-bench.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements-bench.lock
 	$(PY) bench/run.py
 
 report: fits

@@ -10,6 +10,7 @@ release; a command that needs an extra must say which in one line, status 1.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -95,3 +96,44 @@ def test_a_command_whose_extra_is_missing_names_it_in_one_line(tmp_path, command
     assert first.startswith(f"error: coefpack {command} needs ") and first.endswith(f"pip install 'coefpack[{extra}]'")
     assert rest[0].startswith("LOADED")  # one line, then the blocker's own report: no traceback
     assert not (tmp_path / "p").exists() and not (tmp_path / "a.zip").exists()
+
+
+def lock_pins(name: str) -> dict[str, str]:
+    """``{package: sha256}`` of a lock file; every pin must carry exactly one hash."""
+    text = (ROOT / name).read_text().replace("\\\n", " ")
+    pins = {}
+    for line in text.splitlines():
+        if not line.strip() or line.startswith(("#", "-r ")):
+            continue
+        pin, *hashes = line.split()
+        assert "==" in pin and len(hashes) == 1 and re.fullmatch(r"--hash=sha256:[0-9a-f]{64}", hashes[0]), line
+        pins[pin.split("==")[0].lower()] = hashes[0]
+    return pins
+
+
+def test_locks_pin_every_package_with_its_hash_and_make_installs_with_require_hashes():
+    runtime, dev = lock_pins("requirements.lock"), lock_pins("requirements-dev.lock")
+    assert len(runtime) > 30 and "hypothesis" in dev and not set(runtime) & set(dev)
+    lock_pins("requirements-bench.lock")
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    for extra, deps in extras.items():  # `make venv` installs [all] from the locks: each library is there
+        for dep in deps:
+            name = re.split(r"[<>=\[]", dep)[0].lower()
+            assert name == "coefpack" or name in runtime or name in dev, (extra, dep)
+    makefile = (ROOT / "Makefile").read_text()
+    assert "--require-hashes -r requirements-dev.lock" in makefile and "-e '.[all]'" in makefile
+
+
+GENERATED = ["fits/nacra17-demo/manifest.json", "fits/.cache/ab/cd.json", "fits/reports/nacra17-demo/report.html",
+             "demo.zip", "vpp-out/polar.csv", "build/lib/coefpack/__init__.py", "dist/coefpack-0.1.0.whl",
+             ".hypothesis/examples/x", "bench/results.tmp", "coefpack.egg-info/PKG-INFO"]
+
+
+@pytest.mark.skipif(not (ROOT / ".git").exists(), reason="not a git checkout")
+def test_what_the_make_targets_and_commands_generate_is_ignored_and_releases_are_not():
+    # make fits, make report, coefpack archive at the root, coefpack vpp, pip install . (build/), make fuzz
+    done = subprocess.run(["git", "check-ignore", "--no-index", *GENERATED], cwd=ROOT, capture_output=True, text=True)
+    assert sorted(done.stdout.split()) == sorted(GENERATED)
+    kept = ["fits/releases/nacra17-demo/1.0.0/pack.json", "bench/results/some-machine-2c.json"]
+    done = subprocess.run(["git", "check-ignore", "--no-index", *kept], cwd=ROOT, capture_output=True, text=True)
+    assert done.stdout == ""  # releases and per-machine benchmark results (named by machine) are committed
