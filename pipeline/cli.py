@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK  (argcomplete looks for this marker near the top of the entry point's module)
 """coefpack: raw yacht-performance data to versioned, checksummed coefficient packs.
 
 Exit status: 0 success, 1 bad data or a failed check (the message names the
@@ -215,8 +216,21 @@ def _missing_extra(command: str, exc: ModuleNotFoundError) -> str | None:
     return f"coefpack {command} needs {library}, which is not installed: pip install 'coefpack[{extra}]'"
 
 
+def _complete(parser) -> None:
+    """Shell completion (argcomplete, in ``[build]``): ``eval "$(register-python-argcomplete coefpack)"``.
+
+    Does nothing unless the shell asked for completions, and nothing without argcomplete.
+    """
+    try:
+        import argcomplete
+    except ModuleNotFoundError:
+        return
+    argcomplete.autocomplete(parser)
+
+
 def main(argv=None) -> int:
     parser = make_parser()
+    _complete(parser)
     args = parser.parse_args(argv)
     level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)

@@ -114,3 +114,18 @@ def test_progress_executor_ticks_once_per_point_and_keeps_the_order():
     assert "0/3" in stream.getvalue()  # the bar knows the number of points from the start
     silent = io.StringIO()
     assert list(ProgressExecutor(None, enabled=False, file=silent).map(abs, [-1])) == [1] and not silent.getvalue()
+
+
+@pytest.mark.parametrize("line, expected", [("coefpack ver", {"verify"}), ("coefpack vpp --tw", {"--tws-kts", "--twa-deg"}),
+                                            ("coefpack cache p", {"prune"})])
+def test_shell_completion_offers_subcommands_and_options(tmp_path, line, expected):
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "completions"
+    env = dict(os.environ, _ARGCOMPLETE="1", COMP_LINE=line, COMP_POINT=str(len(line)),
+               _ARGCOMPLETE_STDOUT_FILENAME=str(out))
+    done = subprocess.run([sys.executable, "-m", "coefpack.pipeline.cli"], env=env, capture_output=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert {w.strip() for w in out.read_text().split("\x0b")} == expected

@@ -21,7 +21,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
 EXTRA_LIBRARIES = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
-                   "tqdm", "threadpoolctl", "dask", "distributed")
+                   "tqdm", "threadpoolctl", "dask", "distributed", "argcomplete")
 
 BLOCKER = f"""
 import importlib.abc, sys
@@ -54,7 +54,7 @@ def test_pyproject_base_dependencies_are_numpy_only_and_extras_cover_the_locks()
               if "==" in line}
     # every library the code imports at its top is in some extra, and pinned in the runtime lock
     for library in ("scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
-                    "tqdm", "threadpoolctl"):
+                    "tqdm", "threadpoolctl", "argcomplete"):
         assert library in named and library in locked, library
 
 
