@@ -118,7 +118,8 @@ import sys
 class _Block:
     def find_spec(self, name, path=None, target=None):
         if name.split('.')[0] in {blocked!r}:
-            raise ImportError('blocked for this test: ' + name)
+            # as a package that is not installed: ModuleNotFoundError naming it (the CLI names the extra)
+            raise ModuleNotFoundError('No module named ' + repr(name) + ' (blocked for this test)', name=name)
 sys.meta_path.insert(0, _Block())
 """
 

@@ -17,30 +17,26 @@ import tomllib
 from pathlib import Path
 
 import pytest
+from conftest import run_blocked
 
 ROOT = Path(__file__).resolve().parents[1]
 RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
 EXTRA_LIBRARIES = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
                    "tqdm", "threadpoolctl", "dask", "distributed", "argcomplete")
 
-BLOCKER = f"""
-import importlib.abc, sys
-BLOCKED = {EXTRA_LIBRARIES!r}
-class Block(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
-sys.meta_path.insert(0, Block())
+COMMAND = """
 from coefpack.pipeline.cli import main
 status = main(sys.argv[1:])
-loaded = sorted({{m.split(".")[0] for m in sys.modules}} & set(BLOCKED))
+loaded = sorted({m.split(".")[0] for m in sys.modules} & set(%r))
 print("LOADED", ",".join(loaded), file=sys.stderr)
 sys.exit(status)
-"""
+""" % (EXTRA_LIBRARIES,)
 
 
 def bare(*args):
-    return subprocess.run([sys.executable, "-c", BLOCKER, *args], capture_output=True, text=True, timeout=600)
+    """``coefpack ARGS`` in an interpreter where no library of the extras can be imported."""
+    code = f"import sys; sys.argv[1:] = {list(args)!r}\n" + COMMAND
+    return run_blocked(code, set(EXTRA_LIBRARIES))
 
 
 def test_pyproject_base_dependencies_are_numpy_only_and_extras_cover_the_locks():
