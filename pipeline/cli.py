@@ -1,4 +1,5 @@
-"""The ``coefpack`` command.
+# PYTHON_ARGCOMPLETE_OK  (argcomplete looks for this marker near the top of the entry point's module)
+"""coefpack: raw yacht-performance data to versioned, checksummed coefficient packs.
 
 Exit status: 0 success, 1 bad data or a failed check (the message names the
 file, line and column, no traceback), 2 wrong usage; ``coefpack diff`` also
@@ -26,6 +27,11 @@ log = logging.getLogger("coefpack")
 # themselves through add_parser(subparsers); run(args) -> int does the work.
 PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design")
 
+# The bare install (numpy) reads packs; every other command needs an extra
+# (pyproject.toml). A library missing at run time is named with the extra to install.
+EXTRA_OF_COMMAND = {"build": "build", "archive": "build", "sweep": "build", "panel": "build", "design": "build",
+                    "vpp": "vpp", "report": "report", "release": "report", "diff": "report"}
+
 
 def _build(args) -> int:
     from .build import build_campaign
@@ -47,8 +53,13 @@ def _build(args) -> int:
 def _verify(args) -> int:
     from .pack.verify import verify_folder
 
-    for line in verify_folder(args.pack):
-        print(f"ok  {line}")
+    checked = verify_folder(args.pack)
+    if args.json:
+        print(json.dumps({"pack": str(args.pack), "verified": True, "checked": checked}, indent=1))
+        return 0
+    if not args.quiet:
+        for line in checked:
+            print(f"ok  {line}")
     print(f"{args.pack}: verified")
     return 0
 
@@ -119,38 +130,52 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _add_verbosity(parser: argparse.ArgumentParser, *, default) -> None:
+    # On the top-level parser and on every subcommand, so `coefpack -q build` and
+    # `coefpack build -q` both work; a subcommand's SUPPRESS default keeps the top-level value.
+    verbosity = parser.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", default=default,
+                           help="only errors and each command's one-line result")
+    verbosity.add_argument("-v", "--verbose", action="store_true", default=default,
+                           help="stage timings and details")
+
+
 def make_parser() -> argparse.ArgumentParser:
+    from coefpack import __version__
+
     from .cache import DEFAULT_MAX_BYTES
 
     parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
-    verbosity = parser.add_mutually_exclusive_group()
-    verbosity.add_argument("-q", "--quiet", action="store_true", help="only errors")
-    verbosity.add_argument("-v", "--verbose", action="store_true", help="stage timings and details")
+    parser.add_argument("--version", action="version", version=f"coefpack {__version__}",
+                        help="print the version and exit")
+    _add_verbosity(parser, default=False)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("build", help="build a campaign folder into a pack")
-    p.add_argument("campaign_dir", type=Path)
+    p.add_argument("campaign_dir", type=Path, help="campaign folder (holds campaign.toml)")
     p.add_argument("--out", type=Path, help="pack folder to write (default fits/<campaign>/)")
     p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
     p.add_argument("--no-cache", action="store_true", help="run every stage")
     p.set_defaults(func=_build)
 
-    p = sub.add_parser("verify", help="verify a pack: manifest, schemas, models")
-    p.add_argument("pack", type=Path)
+    p = sub.add_parser("verify", help="verify a pack: manifest, schemas, models, conformance vectors")
+    p.add_argument("pack", type=Path, help="pack folder or archive (.zip)")
+    p.add_argument("--json", action="store_true", help="print what was checked as JSON")
     p.set_defaults(func=_verify)
 
     p = sub.add_parser("show", help="summarize a pack")
-    p.add_argument("pack", type=Path)
-    p.add_argument("--json", action="store_true")
+    p.add_argument("pack", type=Path, help="pack folder or archive (.zip)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=_show)
 
     p = sub.add_parser("archive", help="write a pack folder as one deterministic .zip file")
-    p.add_argument("pack", type=Path)
+    p.add_argument("pack", type=Path, help="pack folder to archive")
     p.add_argument("out", type=Path, help="archive to write (.zip)")
     p.set_defaults(func=_archive)
 
     p = sub.add_parser("cache", help="manage the stage cache")
-    cache_sub = p.add_subparsers(dest="cache_command", required=True, parser_class=_Parser)
+    cache_sub = p.add_subparsers(dest="cache_command", required=True, parser_class=_Parser,
+                                 help="what to do with the cache")
     p = cache_sub.add_parser("prune", help="remove least recently used entries beyond a size cap")
     p.add_argument("--cache", type=Path, default=Path("fits/.cache"), help="stage cache (default fits/.cache)")
     p.add_argument("--max-mb", type=finite_float(0.0, 1e9),
@@ -170,11 +195,42 @@ def make_parser() -> argparse.ArgumentParser:
         for command in set(sub.choices) - before:
             if sub.choices[command].get_default("func") is None:
                 sub.choices[command].set_defaults(func=module.run)
+    _add_verbosity_everywhere(sub)
     return parser
+
+
+def _add_verbosity_everywhere(sub) -> None:
+    for command in sub.choices.values():
+        _add_verbosity(command, default=argparse.SUPPRESS)
+        for action in command._actions:  # nested subcommands (`coefpack cache prune -q`)
+            if isinstance(action, argparse._SubParsersAction):
+                _add_verbosity_everywhere(action)
+
+
+def _missing_extra(command: str, exc: ModuleNotFoundError) -> str | None:
+    """One line naming the extra to install, when ``exc`` is a third-party library missing."""
+    library = (exc.name or "").split(".")[0]
+    if not library or library == "coefpack" or command not in EXTRA_OF_COMMAND:
+        return None
+    extra = EXTRA_OF_COMMAND[command]
+    return f"coefpack {command} needs {library}, which is not installed: pip install 'coefpack[{extra}]'"
+
+
+def _complete(parser) -> None:
+    """Shell completion (argcomplete, in ``[build]``): ``eval "$(register-python-argcomplete coefpack)"``.
+
+    Does nothing unless the shell asked for completions, and nothing without argcomplete.
+    """
+    try:
+        import argcomplete
+    except ModuleNotFoundError:
+        return
+    argcomplete.autocomplete(parser)
 
 
 def main(argv=None) -> int:
     parser = make_parser()
+    _complete(parser)
     args = parser.parse_args(argv)
     level = logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
@@ -200,6 +256,12 @@ def _run(args) -> int:
         return 1
     except OSError as exc:  # read-only target, permission denied, disk full ...: the path and the reason
         print(f"error: {_os_error_line(exc, getattr(args, 'out', None))}", file=sys.stderr)
+        return 1
+    except ModuleNotFoundError as exc:  # a command whose extra is not installed
+        message = _missing_extra(args.command, exc)
+        if message is None:
+            raise
+        print(f"error: {message}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted; nothing was installed", file=sys.stderr)
