@@ -24,12 +24,17 @@ def test_every_example_is_tested():
 CHECKS = {
     "vpp_inner_loop.py": ("board drag N", "refused as expected"),
     "design_next_runs.py": ("covariance reduction: designed",),
+    "polar_with_bands.py": ("+-", "of the variance from the"),
+    "compare_releases.py": ("-> nacra17-demo 0.0.0-unreleased", "same (identical values)"),
 }
+
+
+ARGS = {"compare_releases.py": lambda build: (str(build), str(build))}  # a pack against itself: same
 
 
 @pytest.mark.parametrize("name", sorted(CHECKS))
 def test_example_runs(demo_build, name):
-    r = run_example(name, str(demo_build))
+    r = run_example(name, *ARGS.get(name, lambda build: (str(build),))(demo_build))
     assert r.returncode == 0, r.stderr
     for text in CHECKS[name]:
         assert text in r.stdout
