@@ -26,8 +26,9 @@ help:
 venv: $(STAMP)
 $(STAMP): requirements.lock requirements-dev.lock pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-dev.lock
-	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements-dev.lock
+	@# [all] = the locks above (tests/test_distribution.py checks that every extra is pinned there)
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e '.[all]'
 	@touch $@
 
 define campaign_rule
@@ -43,7 +44,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements-bench.lock
+	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements-bench.lock
 	$(PY) bench/run.py
 
 report: fits
@@ -64,3 +65,14 @@ distclean: clean
 
 lock: $(STAMP)
 	$(PY) tools/lock.py
+
+# Fault injection (issue 16). `make fuzz`: a long random hypothesis run of the ingest fuzzing
+# (FUZZ_EXAMPLES per property; `make test` runs a few derandomized ones). `make faults`: kill,
+# race and disk-full cases (RLIMIT_FSIZE, no privileges), skipped by `make test`.
+FUZZ_EXAMPLES ?= 500
+.PHONY: fuzz faults
+fuzz: $(STAMP)
+	COEFPACK_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(PY) -m pytest -q -p no:warnings tests/test_faults_fuzz.py
+
+faults: $(STAMP)
+	COEFPACK_FAULTS=1 $(PY) -m pytest -q tests/test_faults_os.py

@@ -9,6 +9,11 @@ Registered in ``coefpack.pipeline.cli.PLUGINS``. Writes into ``--out``:
   twist, heel, crew and rudder against TWA), ``vmg.png`` (Fig. 18), ``trim.png``
   (Figs. 20-21).
 
+With ``--bands`` every row also carries ``u_kts_std, vmg_kts_std`` (linearized),
+``u_kts_std_mc, vmg_kts_std_mc`` (``--band-samples`` sampled packs) and
+``u_var_share_foils|sails|hull`` (:mod:`coefpack.vpp.bands`); the polar and VMG
+plots shade the 95 % bands.
+
 Points run in parallel: a ``ProcessPoolExecutor`` over ``--workers`` (default:
 every core), or a Dask cluster's executor with ``--scheduler ADDRESS``.
 Exit 1 with one line for bad input (pack, boat file, a TWS the pack cannot
@@ -18,6 +23,10 @@ serve); infeasible points do not fail the run, they are marked and counted.
 from __future__ import annotations
 
 import csv
+import json
+import math
+import os
+import sys
 from pathlib import Path
 
 from coefpack.pipeline.cli import finite_float
@@ -44,6 +53,42 @@ def add_parser(subparsers) -> None:
     p.add_argument("--seed", type=int, default=None, help="Sobol seed (default: the boat file's)")
     p.add_argument("--method", choices=("SLSQP", "trust-constr"), default=None,
                    help="optimizer (default: the boat file's)")
+    p.add_argument("--bands", action="store_true",
+                   help="standard deviations of boat speed and VMG from the pack's covariances, linearized "
+                        "and Monte Carlo (docs/uncertainty.md)")
+    p.add_argument("--band-samples", type=int, default=16, metavar="K",
+                   help="Monte Carlo packs drawn for --bands (default 16; 0: linearized only)")
+    p.add_argument("--band-seed", type=int, default=0, help="seed of the --bands draws (default 0)")
+    p.add_argument("--json", action="store_true", help="print every point and the files written as JSON")
+
+
+class ProgressExecutor:
+    """``map`` of an executor (or of this process when ``inner`` is None) behind a tqdm bar over the points.
+
+    ``run_conditions`` only calls ``executor.map``; the bar ticks as each point's
+    result arrives, in order. The bar goes to stderr and only on a terminal.
+    """
+
+    def __init__(self, inner, *, total: int | None = None, enabled: bool, file=None):
+        self.inner, self.total, self.enabled, self.file = inner, total, enabled, file
+
+    def map(self, fn, *iterables):
+        from tqdm import tqdm
+
+        items = list(zip(*iterables))
+        results = self.inner.map(fn, *zip(*items)) if self.inner is not None else (fn(*a) for a in items)
+        with tqdm(total=len(items), desc="vpp", unit="point", disable=not self.enabled, leave=False,
+                  file=self.file) as bar:
+            for r in results:
+                bar.update(1)
+                yield r
+
+
+def _json_value(v):
+    # Infeasible points carry NaN; JSON has no NaN, so they are null.
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v.item() if hasattr(v, "item") else v
 
 
 def _dask_executor(address: str):
@@ -85,7 +130,30 @@ def _summary_line(r: dict) -> str:
     state = "flying" if r["flying"] else "hull in water"
     return (f"  TWS {r['tws_kts']:4.1f} {what}: {r['u_kts']:5.2f} kts ({r['speed_ratio']:.2f} TWS), "
             f"VMG {r['vmg_kts']:6.2f} kts, {state}, sail_set {r['sail_set']}, crew_y {r['crew_y_m']:+.2f} m, "
-            f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else ""))
+            f"rudder {r['rudder_angle_deg']:+.1f} deg" + (f" [{'; '.join(flags)}]" if flags else "") + _band_text(r))
+
+
+def _band_text(r: dict) -> str:
+    """`` +- SD`` of boat speed and VMG (linearized, Monte Carlo) and the largest variance share."""
+    if "u_kts_std" not in r or r["u_kts_std"] != r["u_kts_std"]:
+        return ""
+    shares = {k[len("u_var_share_"):]: v for k, v in r.items() if k.startswith("u_var_share_")}
+    top = max(sorted(shares), key=lambda k: shares[k]) if shares else None
+    mc = f" (MC {r['u_kts_std_mc']:.3f}/{r['vmg_kts_std_mc']:.3f})" if "u_kts_std_mc" in r else ""
+    return (f"; SD u/VMG {r['u_kts_std']:.3f}/{r['vmg_kts_std']:.3f} kts{mc}"
+            + (f", {100 * shares[top]:.0f} % of it {top}" if top else ""))
+
+
+def _progress_executor(executor, workers, *, enabled: bool):
+    """``(pool to shut down or None, executor for polar)``: a bar over the points on a terminal."""
+    if not enabled:
+        return None, executor
+    if executor is None and (workers or os.cpu_count() or 1) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        pool = ProcessPoolExecutor(max_workers=workers or os.cpu_count())
+        return pool, ProgressExecutor(pool, enabled=True)
+    return None, ProgressExecutor(executor, enabled=True)
 
 
 def run(args) -> int:
@@ -99,6 +167,8 @@ def run(args) -> int:
     for name, v in (("--workers", args.workers), ("--starts", args.starts)):
         if v is not None and v < 1:
             raise VppError(f"{name} must be at least 1 (got {v})")
+    if args.band_samples < 0 or args.band_samples == 1:
+        raise VppError(f"--band-samples must be 0 (linearized only) or at least 2 (got {args.band_samples})")
     if not args.twa_deg and not args.vmg:
         raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
     boat = load_boat(args.boat)
@@ -107,14 +177,23 @@ def run(args) -> int:
     check_target(args.out, "polar")  # before the pack and any solve: a wrong --out fails at once
     pack = load_pack(args.pack)
     models = models_from_pack(pack, boat)
-    for note in models.notes:
+    quiet = args.quiet or args.json
+    for note in models.notes if not quiet else ():
         print(f"note: {note}")
     client, executor = _dask_executor(args.scheduler) if args.scheduler else (None, None)
+    pool, bar = _progress_executor(executor, args.workers, enabled=not quiet and sys.stderr.isatty())
     try:
         records = polar(models, boat, sorted(set(args.tws_kts)), sorted(set(args.twa_deg)), vmg=args.vmg,
-                        executor=executor, workers=args.workers, starts=args.starts, seed=args.seed,
+                        executor=bar, workers=args.workers, starts=args.starts, seed=args.seed,
                         method=args.method)
+        if args.bands:
+            from .bands import polar_bands
+
+            records = polar_bands(pack, boat, records, samples=args.band_samples, seed=args.band_seed,
+                                  method=args.method, executor=executor, workers=args.workers)
     finally:
+        if pool is not None:
+            pool.shutdown()
         if client is not None:
             client.close()
     out = Path(args.out)
@@ -131,7 +210,11 @@ def run(args) -> int:
         written += write_table(vmg, out / "vmg")
         written.append(plots.plot_vmg(vmg, out / "vmg.png", title=f"VMG optima: {title}"))
         written.append(plots.plot_trim(vmg, out / "trim.png", title=f"Trim at the VMG optima: {title}"))
-    for r in records:
+    if args.json:
+        print(json.dumps({"points": [{k: _json_value(v) for k, v in r.items()} for r in records],
+                          "written": [str(p) for p in written]}, indent=1, allow_nan=False))
+        return 0
+    for r in records if not args.quiet else ():
         print(_summary_line(r))
     n_bad = sum(not r["feasible"] for r in records)
     n_lim = sum(bool(r["limited_by"]) for r in records)

@@ -25,7 +25,8 @@ def _report(args) -> int:
 def _release(args) -> int:
     from .release import release
 
-    target = release(args.build, args.version, args.releases, tolerance=_tolerance(args))
+    target = release(args.build, args.version, args.releases, tolerance=_tolerance(args),
+                     campaign_dir=args.campaign_dir, cache_dir=None if args.no_cache else args.cache)
     print(f"released {target}")
     return 0
 
@@ -48,16 +49,15 @@ def _add_tolerance(p) -> None:
                    help=f"absolute tolerance, SI units (default {ATOL:g})")
 
 
-def _tws_list(text: str) -> list[float]:
+def _tws_kts(text: str) -> float:
+    """One wind speed of ``--tws-kts``: lists are space-separated on every command (as ``vpp``)."""
     import argparse
 
-    try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of wind speeds in knots")
-    if not values or any(v <= 0 for v in values):
-        raise argparse.ArgumentTypeError(f"'{text}': wind speeds must be positive")
-    return values
+    from coefpack.cli_args import finite_float
+
+    if "," in text:
+        raise argparse.ArgumentTypeError(f"lists are space-separated (--tws-kts 8 12 16), not '{text}'")
+    return finite_float(0.0, 100.0, lo_open=True)(text)
 
 
 def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
@@ -70,7 +70,7 @@ def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
         raise CoefpackError(f"--boat needs coefpack.vpp.compare.vmg_change, which this coefpack lacks ({exc})")
     from coefpack.vpp.boat import load_boat
 
-    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts)
+    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts, bands=True)
 
 
 def _diff(args) -> int:
@@ -114,8 +114,16 @@ def _vmg_text(rows) -> str:
             lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: not feasible in one of the packs")
         else:
             lines.append(f"  vmg {r['tws_kts']:g} kts {r['direction']}: {r['vmg_a_kts']:.3f} -> {r['vmg_b_kts']:.3f} "
-                         f"kts ({r['change_kts']:+.4f} kts)")
+                         f"kts ({r['change_kts']:+.4f} kts)" + _verdict_text(r))
     return "\n".join(lines)
+
+
+def _verdict_text(r: dict) -> str:
+    """``, outside/within the 95 % band (SD of the change x kts)`` when the row has a band verdict."""
+    if r.get("outside_bands") is None:
+        return ""
+    where = "OUTSIDE" if r["outside_bands"] else "within"
+    return f", {where} the 95 % band (SD of the change {r['band_sd_kts']:.3f} kts, docs/uncertainty.md)"
 
 
 def _jsonable(value):
@@ -150,6 +158,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--version", required=True, help="X.Y.Z, above the campaign's last release")
     p.add_argument("--releases", type=Path, default=Path("fits/releases"),
                    help="releases folder (default fits/releases)")
+    p.add_argument("--campaign-dir", type=Path,
+                   help="raw-data folder the build must be rebuilt from (default raw_data/<campaign>)")
+    p.add_argument("--cache", type=Path, default=Path("fits/.cache"),
+                   help="stage cache for the check's rebuild (default fits/.cache)")
+    p.add_argument("--no-cache", action="store_true", help="refit every stage for the check")
     _add_tolerance(p)
     p.set_defaults(func=_release)
 
@@ -159,8 +172,8 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", type=Path, help="write diff.html (curves overlaid) and diff.json here")
     p.add_argument("--json", action="store_true", help="print the diff as JSON")
     p.add_argument("--boat", type=Path, help="boat file: also report the VMG change (coefpack.vpp.compare)")
-    p.add_argument("--tws-kts", type=_tws_list, default=[8.0, 12.0, 16.0],
-                   help="true wind speeds for --boat, knots, comma separated (default 8,12,16)")
+    p.add_argument("--tws-kts", type=_tws_kts, nargs="+", default=[8.0, 12.0, 16.0], metavar="TWS",
+                   help="true wind speeds for --boat, kts, space-separated (default 8 12 16)")
     _add_tolerance(p)
     p.set_defaults(func=_diff)
 
