@@ -17,20 +17,21 @@ class Unit:
     suffix: str
     dimension: str
     to_si: float  # multiply a value in this unit by to_si to get SI
+    symbol: str   # how a pack's ``units`` index writes it (``"m/s"`` for ``mps``)
 
 
 UNITS: dict[str, Unit] = {u.suffix: u for u in (
-    Unit("deg", "angle", math.pi / 180.0),
-    Unit("rad", "angle", 1.0),
-    Unit("mps", "speed", 1.0),
-    Unit("kts", "speed", 1852.0 / 3600.0),
-    Unit("m", "length", 1.0),
-    Unit("mm", "length", 1e-3),
-    Unit("m2", "area", 1.0),
-    Unit("m3", "volume", 1.0),
-    Unit("n", "force", 1.0),
-    Unit("nm", "moment", 1.0),
-    Unit("kgm3", "density", 1.0),
+    Unit("deg", "angle", math.pi / 180.0, "deg"),
+    Unit("rad", "angle", 1.0, "rad"),
+    Unit("mps", "speed", 1.0, "m/s"),
+    Unit("kts", "speed", 1852.0 / 3600.0, "kn"),
+    Unit("m", "length", 1.0, "m"),
+    Unit("mm", "length", 1e-3, "mm"),
+    Unit("m2", "area", 1.0, "m^2"),
+    Unit("m3", "volume", 1.0, "m^3"),
+    Unit("n", "force", 1.0, "N"),
+    Unit("nm", "moment", 1.0, "N m"),
+    Unit("kgm3", "density", 1.0, "kg/m^3"),
 )}
 
 

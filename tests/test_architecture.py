@@ -106,3 +106,46 @@ def test_module_level_scan_skips_function_bodies_only(tmp_path):
 
 def test_pack_reader_imports_no_fitting_library_at_module_level():
     assert offending(files(*READER), FITTING_LIBRARIES, module_level_only=True) == []
+
+
+# -- the stage table and the model-family table (pipeline/stages, pipeline/pack/models) ---------------
+def test_stage_table_runs_every_stage_after_the_stages_it_needs():
+    from coefpack.pipeline.stages import STAGE_NAMES, STAGES
+
+    for i, stage in enumerate(STAGES):
+        assert set(stage.needs) <= set(STAGE_NAMES[:i]), f"{stage.name} runs before what it needs"
+    assert len(set(STAGE_NAMES)) == len(STAGES)
+
+
+def test_every_stage_module_exists_and_every_model_stage_has_a_reader_family():
+    from importlib.util import find_spec
+
+    from coefpack.pipeline.pack.models import FAMILY
+    from coefpack.pipeline.stages import STAGES
+
+    assert [s.module for s in STAGES if find_spec(s.module) is None] == []
+    # twist makes QA documents only; every other stage makes models some reader must load.
+    assert sorted(s.family for s in STAGES if s.family not in FAMILY) == ["twist"]
+    assert sorted(FAMILY) == sorted(s.family for s in STAGES if s.family != "twist")
+
+
+def test_family_table_agrees_with_each_reader_module():
+    from importlib import import_module
+
+    from coefpack.pipeline.pack.models import FAMILIES
+
+    for row in FAMILIES:
+        module = import_module(f"coefpack.pipeline.pack.models.{row.module}")
+        assert callable(row.reader_class().from_dict)
+        # The version the table promises is the one the reader module checks.
+        constant = {"version": "SUPPORTED_VERSION", "form_version": "FORM_VERSION"}.get(row.version_field)
+        assert (getattr(module, constant) if constant else None) == row.supported_version, row.family
+
+
+def test_family_table_refuses_an_unknown_family_by_name():
+    from coefpack.pipeline.pack.models import family_of
+
+    assert family_of("foil/rudder").key("rudder") == "foil/rudder"
+    assert family_of("hull").key() == "hull"
+    with pytest.raises(KeyError, match="no reader for model family 'keel'"):
+        family_of("keel/fin")

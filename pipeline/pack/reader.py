@@ -109,6 +109,17 @@ class Pack:
         """Keys of every model in the pack (``aero/upwind``, ``foil/rudder``, ``hull`` ...)."""
         return sorted(self._index)
 
+    @property
+    def files(self) -> dict[str, bytes]:
+        """Every file of the pack by its path inside it (a copy, so the loaded pack stays as verified)."""
+        return dict(self._files)
+
+    def entry(self, key: str) -> dict:
+        """The ``pack.json`` index entry of model ``key`` (``kind``, ``name``, ``file``, ``validity``)."""
+        if key not in self._index:
+            self.document(key)  # raises ModelMissingError with the reason
+        return dict(self._index[key])
+
     def document(self, key: str) -> dict:
         """The JSON document of model ``key``."""
         if key not in self._index:
@@ -141,35 +152,30 @@ class Pack:
 
         return read_parquet(self._files[entries[name]["file"]])
 
-    def _model(self, key: str, factory):
+    def model(self, key: str):
+        """The reader object of model ``key``, from its family's row in ``models.FAMILIES`` (cached)."""
+        from .models import family_of
+
         if key not in self._cache:
-            self._cache[key] = factory(self.document(key))
+            self._cache[key] = family_of(key).reader_class().from_dict(self.document(key))
         return self._cache[key]
 
     # -- the reader contract ----------------------------------------------------
     def aero(self, sail_set: str):
         """Smoothed sail coefficients and the depowering model of one sail set."""
-        from .models.aero import AeroModel
-
-        return self._model(f"aero/{sail_set}", AeroModel.from_dict)
+        return self.model(f"aero/{sail_set}")
 
     def foil(self, name: str):
         """Force-area regression of one foil (seed 000 eq. 18-20)."""
-        from .models.foil import FoilModel
-
-        return self._model(f"foil/{name}", FoilModel.from_dict)
+        return self.model(f"foil/{name}")
 
     def hull(self):
         """Hull resistance surface over speed and buoyancy."""
-        from .models.hull import HullModel
-
-        return self._model("hull", HullModel.from_dict)
+        return self.model("hull")
 
     def surface(self, name: str):
         """Response surface of one sweep."""
-        from .models.surface import ResponseSurface
-
-        return self._model(f"surface/{name}", ResponseSurface.from_dict)
+        return self.model(f"surface/{name}")
 
 
 def load_pack(path: str | Path) -> Pack:

@@ -29,7 +29,7 @@ def schema(name: str) -> dict:
 def verify_folder(path) -> list[str]:
     """Verify a pack and return what was checked; raise :class:`PackError` on the first failure."""
     pack = load_pack(path)  # manifest: every file present, unchanged, none extra
-    files = pack._files
+    files = pack.files
     checked = [f"manifest: {len(files) - 1} files match their SHA-256"]
     for name, doc_name in ((METADATA, "pack-v1.schema.json"), (MANIFEST, "manifest-v1.schema.json")):
         errors = sorted(jsonschema.Draft202012Validator(schema(doc_name)).iter_errors(json.loads(files[name])),
@@ -43,10 +43,8 @@ def verify_folder(path) -> list[str]:
             raise PackError(f"{path}: table contents of '{entry['path']}' do not match the manifest")
     checked.append("table contents match their content hashes")
     for key in pack.models:
-        kind = key.split("/")[0]
-        name = key.split("/", 1)[1] if "/" in key else None
         try:
-            {"aero": pack.aero, "foil": pack.foil, "surface": pack.surface}.get(kind, lambda _: pack.hull())(name)
+            pack.model(key)  # through the family table (pipeline/pack/models/__init__.py)
         except Exception as exc:  # a model that does not load is a broken pack, whatever the cause
             raise PackError(f"{path}: model '{key}' does not load: {exc}") from None
     checked.append(f"{len(pack.models)} models load")

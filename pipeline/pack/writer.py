@@ -31,11 +31,14 @@ import tempfile
 import time
 import zipfile
 from contextlib import contextmanager
+from dataclasses import asdict
 from pathlib import Path
 
 from ..errors import CoefpackError
 from ..outputs import file_mode, folder_mode
-from .format import MANIFEST, METADATA, canonical_json, sha256_hex
+from ..units import UNITS, split_unit
+from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
+                     sha256_hex)
 from .tables import content_sha256, parquet_bytes, read_parquet
 
 LOCK_WAIT_S = 60.0   # a second writer waits this long for the first, then refuses
@@ -76,6 +79,74 @@ def assemble(metadata: dict, models: dict, qa: dict, tables: dict) -> dict[str, 
     files[METADATA] = canonical_json(metadata)
     files[MANIFEST] = manifest_for(files)
     return files
+
+
+def _input_tables(campaign) -> tuple[dict, list]:
+    """The validated input tables (path in the pack -> DataFrame with ``source_line``) and their index."""
+    named = [(f"windtunnel-{Path(t.path).stem}", t) for t in campaign.windtunnel]
+    named += [(f"foil-{name}", t) for name, t in campaign.foils.items()]
+    named += [("hull", campaign.hull)] if campaign.hull is not None else []
+    named += [(f"sweep-{name}", t) for name, t in campaign.sweeps.items()]
+    tables, index = {}, []
+    for name, table in named:
+        frame = table.frame.copy()
+        frame.insert(0, "source_line", table.lines.astype("int64"))
+        path = f"tables/{name}.parquet"
+        tables[path] = frame
+        index.append({"name": name, "file": path, "source": table.path, "rows": int(len(frame))})
+    return tables, index
+
+
+def pack_files(*, campaign, outputs: dict, missing: list, gates: list, provenance: dict) -> dict[str, bytes]:
+    """Every file of a pack from a build: the layout of ``pack.json`` lives here.
+
+    Parameters
+    ----------
+    campaign : records.Campaign
+        The validated campaign (configuration, input tables, exclusions).
+    outputs : dict
+        Stage label -> :class:`~coefpack.pipeline.records.StageOutput`.
+    missing : list of dict
+        ``{"stage", "reason"}`` of every stage that did not run.
+    gates : list of dict
+        QA gate verdicts (``pipeline/qa.py``).
+    provenance : dict
+        Raw-file hashes, code hash, package versions, platform, settings.
+    """
+    cfg = campaign.config
+    models, qa = {}, {}
+    for out in outputs.values():
+        for key, doc in out.models.items():
+            entry = {"key": key, "kind": doc["kind"], "name": doc.get("name", key), "file": model_file(key),
+                     "validity": doc.get("validity")}
+            models[key] = (entry, doc)
+        for key, doc in out.qa.items():
+            qa[key] = ({"key": key, "file": qa_file(key)}, doc)
+    tables, table_index = _input_tables(campaign)
+    units = {}
+    for frame in tables.values():
+        for column in frame.columns:
+            _, suffix = split_unit(column)
+            if suffix in UNITS:
+                units[column] = UNITS[suffix].symbol
+    for _, doc in models.values():
+        units.update(doc.get("units", {}))
+    metadata = {
+        "format_version": FORMAT_VERSION,
+        "pack_version": UNRELEASED_VERSION,
+        "campaign": {"name": cfg.name, "title": cfg.title, "synthetic": cfg.synthetic},
+        "boat": cfg.boat.to_pack_dict(),
+        "units": dict(sorted(units.items())),
+        "models": [models[k][0] for k in sorted(models)],
+        "qa": [qa[k][0] for k in sorted(qa)],
+        "tables": sorted(table_index, key=lambda t: t["name"]),
+        "missing": sorted(missing, key=lambda m: m["stage"]),
+        "exclusions": [asdict(e) for e in campaign.exclusions],
+        "gates": gates,
+        "notes": sorted(n for out in outputs.values() for n in out.notes),
+        "provenance": provenance,
+    }
+    return assemble(metadata, models, qa, tables)
 
 
 def write_folder(files: dict[str, bytes], folder: Path) -> None:

@@ -172,6 +172,17 @@ def coefficient_changes(key: str, doc_a: dict, doc_b: dict, tolerance: Tolerance
 # --------------------------------------------------------------------------- #
 # surfaces, through the pack readers
 # --------------------------------------------------------------------------- #
+# Family -> how to evaluate its reader object on a mapping of input arrays (all with extrapolate=True);
+# the rows follow the family table of pipeline/pack/models/__init__.py.
+EVALUATORS = {
+    "aero": lambda m, p: dict(m.coefficients(p["awa_deg"], extrapolate=True)),
+    "foil": lambda m, p: m.force_areas(p["u_mps"], p["leeway_deg"], p["pitch_deg"], p["fly_mm"],
+                                       extrapolate=True)._asdict(),
+    "hull": lambda m, p: {"resistance_n": m.resistance_n(p["u_mps"], p["buoyancy_m3"], extrapolate=True)},
+    "surface": lambda m, p: dict(m.predict(extrapolate=True, **p)),
+}
+
+
 def evaluator(pack, key: str):
     """``(validity, f)`` of a model: ``f(mapping of input arrays) -> mapping of output arrays``.
 
@@ -179,22 +190,10 @@ def evaluator(pack, key: str):
     ``validity`` (a box, possibly cut to the data's convex hull).
     """
     family = key.split("/")[0]
-    name = key.split("/", 1)[1] if "/" in key else None
-    if family == "aero":
-        m = pack.aero(name)
-        return m.validity, lambda p: dict(m.coefficients(p["awa_deg"], extrapolate=True))
-    if family == "foil":
-        m = pack.foil(name)
-        return m.validity, lambda p: m.force_areas(p["u_mps"], p["leeway_deg"], p["pitch_deg"], p["fly_mm"],
-                                                   extrapolate=True)._asdict()
-    if family == "hull":
-        m = pack.hull()
-        return m.validity, lambda p: {"resistance_n": m.resistance_n(p["u_mps"], p["buoyancy_m3"],
-                                                                     extrapolate=True)}
-    if family == "surface":
-        m = pack.surface(name)
-        return m.validity, lambda p: dict(m.predict(extrapolate=True, **p))
-    raise KeyError(f"no reader for model family '{family}'")
+    if family not in EVALUATORS:
+        raise KeyError(f"no reader for model family '{family}'")
+    model = pack.model(key)
+    return model.validity, lambda points: EVALUATORS[family](model, points)
 
 
 def inside(validity, points: dict) -> np.ndarray:
@@ -210,26 +209,34 @@ def _grid(inputs, lower, upper) -> dict:
     return {name: g.ravel() for name, g in zip(inputs, mesh)}
 
 
+def _surface_scales(qa: dict) -> dict:
+    out = {}
+    for o, d in qa["outputs"].items():
+        cv = d.get("candidates", {}).get(d.get("chosen"), {}).get("cv_rmse")
+        if cv:
+            out[o] = cv
+    return out
+
+
+# Family -> (QA field that must be a mapping, its scales per output, what the scale is).
+QA_SCALES = {
+    "aero": ("residual_std", lambda qa: dict(qa["residual_std"]), "residual std of the smoothing fit"),
+    "foil": ("fit", lambda qa: {q: s["residual_std_m2"] for q, s in qa["fit"].items() if "residual_std_m2" in s},
+             "residual std of the regression"),
+    "surface": ("outputs", _surface_scales, "CV RMSE of the chosen form"),
+}
+
+
 def _scales(pack, key: str) -> tuple[dict, str]:
     """Residual standard deviation of each output of the fit, from its QA document."""
     try:
         qa = pack.qa(key)
     except KeyError:
         return {}, ""
-    family = key.split("/")[0]
-    if family == "aero" and isinstance(qa.get("residual_std"), dict):
-        return dict(qa["residual_std"]), "residual std of the smoothing fit"
-    if family == "foil" and isinstance(qa.get("fit"), dict):
-        return ({q: s["residual_std_m2"] for q, s in qa["fit"].items() if "residual_std_m2" in s},
-                "residual std of the regression")
-    if family == "surface" and isinstance(qa.get("outputs"), dict):
-        out = {}
-        for o, d in qa["outputs"].items():
-            cv = d.get("candidates", {}).get(d.get("chosen"), {}).get("cv_rmse")
-            if cv:
-                out[o] = cv
-        return out, "CV RMSE of the chosen form"
-    return {}, ""
+    row = QA_SCALES.get(key.split("/")[0])
+    if row is None or not isinstance(qa.get(row[0]), dict):
+        return {}, ""
+    return row[1](qa), row[2]
 
 
 def common_box(pa, key: str, pb):
