@@ -58,7 +58,7 @@ def _show(args) -> int:
     summary = {
         "campaign": pack.campaign, "title": pack.title, "version": pack.version,
         "format_version": pack.format_version, "synthetic": pack.synthetic, "sha256": pack.sha256,
-        "models": {k: pack._index[k]["validity"] for k in pack.models},
+        "models": {k: pack.entry(k)["validity"] for k in pack.models},
         "missing": pack.missing,
         "exclusions": pack.meta["exclusions"],
         "provenance": pack.provenance,
@@ -71,7 +71,7 @@ def _show(args) -> int:
     print(f"sha256 {pack.sha256}")
     print("models:")
     for key in pack.models:
-        validity = pack._index[key]["validity"] or {}
+        validity = pack.entry(key)["validity"] or {}
         ranges = ", ".join(f"{n} {lo:g}..{hi:g}" for n, lo, hi in
                            zip(validity.get("inputs", []), validity.get("lower", []), validity.get("upper", [])))
         print(f"  {key:28s} {ranges}")
@@ -86,12 +86,12 @@ def _show(args) -> int:
 
 def _archive(args) -> int:
     from .outputs import check_target
-    from .pack.reader import _read_files, load_pack
+    from .pack.reader import load_pack, read_files
     from .pack.writer import archive_bytes, write_file_atomic
 
     check_target(args.out, "archive")
     load_pack(args.pack)  # verifies the manifest: only an intact pack is archived
-    data = archive_bytes(_read_files(args.pack))
+    data = archive_bytes(read_files(args.pack))
     write_file_atomic(data, args.out, verify=load_pack)
     print(f"wrote {args.out} ({len(data)} bytes)")
     return 0

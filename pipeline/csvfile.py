@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from coefpack.units import UNITS, conversion_factor, known_suffixes, split_unit
+
 from .errors import DataError
-from .units import UNITS, conversion_factor, known_suffixes, split_unit
 
 
 @dataclass(frozen=True)

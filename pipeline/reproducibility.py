@@ -170,7 +170,7 @@ def compare_packs(files_a: dict, files_b: dict, *, tolerance: Tolerance = POLICY
                   ignored=IGNORED) -> Comparison:
     """Compare two packs' files by value: JSON documents walked, Parquet tables column by column.
 
-    ``files_*`` map paths inside the pack to bytes (``Pack._files``). QA documents (``qa/``) are
+    ``files_*`` map paths inside the pack to bytes (``Pack.files``). QA documents (``qa/``) are
     compared with ``atol`` at least ``qa_atol``. The manifest and a release's changelog are
     bookkeeping (they hold hashes of the bytes) and are not compared; ``ignored`` maps a file to
     JSON paths left out.

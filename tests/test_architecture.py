@@ -108,6 +108,92 @@ def test_pack_reader_imports_no_fitting_library_at_module_level():
     assert offending(files(*READER), FITTING_LIBRARIES, module_level_only=True) == []
 
 
+# -- the forbidden arrows of docs/architecture.md, static and lazy imports alike ------------------
+PLUGINS = ("panel/cli.py", "vpp/cli.py", "pipeline/report/cli.py", "pipeline/design.py")
+# What the VPP may read of the pipeline: the public reader and the error family, nothing that fits.
+VPP_MAY_IMPORT = ("coefpack.pipeline.pack.reader", "coefpack.pipeline.pack.numerics",
+                  "coefpack.pipeline.pack.models", "coefpack.pipeline.errors", "coefpack.pipeline.outputs")
+
+
+def test_the_pipeline_never_imports_the_vpp():
+    assert offending(files("pipeline/**/*.py"), ("coefpack.vpp", "vpp")) == []
+
+
+def test_panel_never_imports_the_vpp():
+    assert offending(files("panel/**/*.py"), ("coefpack.vpp", "vpp")) == []
+
+
+@pytest.mark.parametrize("path", PLUGINS)
+def test_plugins_do_not_import_back_from_the_cli_that_loads_them(path):
+    # pipeline/cli.py imports every plugin of PLUGINS; an import back is a loop.
+    assert offending(files(path), ("coefpack.pipeline.cli",)) == []
+
+
+def test_the_vpp_reads_packs_only_through_the_public_reader():
+    found = [f"{p.relative_to(ROOT)}:{line} -> {mod}" for p in files("vpp/**/*.py") for line, mod in imports(p)
+             if mod.startswith("coefpack.pipeline") and not any(mod == a or mod.startswith(a + ".")
+                                                               for a in VPP_MAY_IMPORT)]
+    assert found == []
+
+
+def _private_names_read_across_modules(path: Path) -> list[str]:
+    """``from project import _name`` and ``module_alias._name`` where the alias is a project module."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    where = path.relative_to(ROOT) if ROOT in path.parents else path.name
+    project_aliases, out = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("coefpack")):
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    out.append(f"{where}:{node.lineno} imports {alias.name}")
+                project_aliases.add(alias.asname or alias.name)
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.attr.startswith("_")
+                and not node.attr.startswith("__")
+                and (node.value.id in project_aliases or node.value.id == "pack")):
+            out.append(f"{where}:{node.lineno} reads {node.value.id}.{node.attr}")
+    return out
+
+
+def test_no_private_names_are_read_across_modules():
+    found = [hit for p in files("coefpack/*.py", "pipeline/**/*.py", "panel/**/*.py", "vpp/**/*.py")
+             for hit in _private_names_read_across_modules(p)]
+    assert found == []
+
+
+def test_the_private_name_scan_sees_both_forms(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text("from .pack.reader import _read_files\nfrom .stages import aero\n"
+                     "def f(pack):\n    return pack._files, aero._twist_doc, pack.files\n", encoding="utf-8")
+    assert _private_names_read_across_modules(probe) == [
+        "probe.py:1 imports _read_files", "probe.py:4 reads pack._files", "probe.py:4 reads aero._twist_doc"]
+
+
+def test_pack_table_needs_pyarrow_but_not_pandas(tmp_path):
+    # A child interpreter in which pandas cannot be imported reads a table of a minimal pack.
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "class NoPandas:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] == 'pandas':\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, NoPandas())\n"
+            "import pyarrow as pa, pyarrow.parquet as pq\n"
+            "from coefpack.pipeline.pack.reader import Pack\n"
+            "sink = pa.BufferOutputStream(); pq.write_table(pa.table({'u_mps': [1.5, 2.5]}), sink)\n"
+            "files = {'pack.json': b'{\"format_version\": \"1.0\", \"pack_version\": \"0\", \"campaign\": "
+            "{\"name\": \"c\", \"title\": \"t\", \"synthetic\": true}, \"boat\": {}, \"units\": {}, "
+            "\"provenance\": {}, \"missing\": [], \"models\": [], \"qa\": [], "
+            "\"tables\": [{\"name\": \"t\", \"file\": \"tables/t.parquet\"}]}', "
+            "'manifest.json': b'{}', 'tables/t.parquet': sink.getvalue().to_pybytes()}\n"
+            "print(Pack(files, 'probe').table('t').column('u_mps').to_pylist())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[1.5, 2.5]"
+
+
 # -- the stage table and the model-family table (pipeline/stages, pipeline/pack/models) ---------------
 def test_stage_table_runs_every_stage_after_the_stages_it_needs():
     from coefpack.pipeline.stages import STAGE_NAMES, STAGES

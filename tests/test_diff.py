@@ -55,7 +55,7 @@ def test_a_pack_against_itself_is_same(packs, tmp_path):
     d = diff_packs(load_pack(a), load_pack(a))
     assert d.status == "same" and not d.coefficients and not d.changed
     archive = tmp_path / "a.zip"
-    archive.write_bytes(archive_bytes(load_pack(a)._files))
+    archive.write_bytes(archive_bytes(load_pack(a).files))
     done = run_cli("diff", str(a), str(archive))
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith("same:")
@@ -141,10 +141,10 @@ def _leaves(doc):
 def noisy_copy(pack, dst, relative: float = 1e-13) -> str:
     """A copy of ``pack`` with one rudder coefficient moved by ``relative`` (as other BLAS kernels would);
     returns the coefficient's name."""
-    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.pack.reader import read_files
     from coefpack.pipeline.pack.writer import manifest_for, write_folder
 
-    files = _read_files(pack)
+    files = read_files(pack)
     doc = json.loads(files["models/foil-rudder.json"])
     name = sorted(doc["coefficients"])[0]
     doc["coefficients"][name]["estimate"] *= 1 + relative

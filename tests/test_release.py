@@ -141,7 +141,7 @@ def test_demo_release_reproduces(demo_build, tmp_path):
     hash and platform excluded), and byte for byte where the release was made on this platform.
     ``demo_build`` (conftest) rebuilds raw_data/nacra17-demo with an empty stage cache.
     """
-    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.pack.reader import read_files
     from coefpack.pipeline.reproducibility import compare_packs, platform_id
 
     releases = newest_releases()
@@ -152,7 +152,7 @@ def test_demo_release_reproduces(demo_build, tmp_path):
         assert (raw / "campaign.toml").is_file(), f"{committed} has no campaign {raw} to rebuild it from"
         build = demo_build if campaign == "nacra17-demo" else build_campaign(
             raw, out_dir=tmp_path / campaign, cache_dir=tmp_path / "cache")[0]
-        comparison = compare_packs(_read_files(build), _read_files(committed))
+        comparison = compare_packs(read_files(build), read_files(committed))
         assert comparison.same, f"{campaign} {version}: {comparison.differences[:5]}"
         if load_pack(committed).provenance.get("platform") != platform_id():
             continue  # another machine made these bytes (or did not say which): values are the contract
@@ -173,7 +173,7 @@ def test_rebuild_on_other_blas_kernels_is_numerically_equivalent(builds, tmp_pat
     import subprocess
     import sys
 
-    from coefpack.pipeline.pack.reader import _read_files
+    from coefpack.pipeline.pack.reader import read_files
     from coefpack.pipeline.reproducibility import compare_packs
 
     raw = copy_demo(tmp_path / "raw")
@@ -184,7 +184,7 @@ def test_rebuild_on_other_blas_kernels_is_numerically_equivalent(builds, tmp_pat
         done = subprocess.run([sys.executable, "-c", code, str(raw), str(tmp_path / core)], env=env,
                               capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
-        comparison = compare_packs(_read_files(builds["a"]), _read_files(tmp_path / core))
+        comparison = compare_packs(read_files(builds["a"]), read_files(tmp_path / core))
         assert comparison.same, (core, comparison.differences[:5])
 
 

@@ -169,7 +169,7 @@ def test_summary_shows_missing_stages_gates_and_synthetic(tmp_path):
 
 def test_unknown_and_incomplete_qa_documents_degrade(demo_build, tmp_path):
     pack = load_pack(demo_build)
-    files = {k: v for k, v in pack._files.items() if k != "manifest.json"}
+    files = {k: v for k, v in pack.files.items() if k != "manifest.json"}
     meta = json.loads(files["pack.json"])
     aero = json.loads(files["qa/aero-upwind.json"])
     del aero["drag_polar"]

@@ -22,7 +22,7 @@ import pytest
 from coefpack import load_pack
 from coefpack.pipeline.errors import CoefpackError, PackError
 from coefpack.pipeline.pack import writer
-from coefpack.pipeline.pack.reader import _read_files
+from coefpack.pipeline.pack.reader import read_files
 
 from conftest import CAMPAIGN_TOML, write_campaign
 
@@ -134,7 +134,7 @@ def test_timed_kills_of_a_real_build(setup):
 
 def test_a_second_writer_waits_then_refuses_in_one_line(setup):
     _, _, out = setup
-    files = _read_files(out)
+    files = read_files(out)
     with writer.output_lock(out):
         t0 = time.monotonic()
         with pytest.raises(CoefpackError, match="another coefpack process is writing it") as info:
@@ -150,7 +150,7 @@ def test_readers_see_the_old_pack_or_the_new_one(setup, tmp_path):
         pytest.fail("this Linux libc has no renameat2: readers can see a missing pack in the two-rename fallback")
     old, new, out = setup
     assert cli("build", str(new), "--out", str(tmp_path / "other")).returncode == 0
-    versions = [_read_files(out), _read_files(tmp_path / "other")]
+    versions = [read_files(out), read_files(tmp_path / "other")]
     stop, errors = threading.Event(), []
 
     def rewrite():

@@ -20,13 +20,23 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from coefpack.pipeline.cli import finite_float
+from coefpack.cli_args import finite_float
+from coefpack.hooks import register
 
 from .errors import VppError
 
 
+def _vmg_change(pack_a, pack_b, boat_path: Path, tws_kts) -> list:
+    """The ``diff.vmg_change`` hook of ``coefpack diff --boat`` (coefpack/hooks.py)."""
+    from .boat import load_boat
+    from .compare import vmg_change
+
+    return vmg_change(pack_a, pack_b, load_boat(boat_path), tws_kts)
+
+
 def add_parser(subparsers) -> None:
-    """Register ``vpp`` on the ``coefpack`` command."""
+    """Register ``vpp`` on the ``coefpack`` command, and the VMG comparison ``coefpack diff --boat`` asks for."""
+    register("diff.vmg_change", _vmg_change)
     p = subparsers.add_parser("vpp", help="velocity prediction from a pack: polar, VMG, trim (docs/vpp.md)")
     p.add_argument("pack", type=Path, help="pack folder or archive")
     p.add_argument("--boat", type=Path, required=True, help="boat file (TOML, docs/vpp.md)")

@@ -43,12 +43,14 @@ import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
 
+from coefpack.units import UNITS
+
 from . import physics
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
 
-KNOT_MPS = 1852.0 / 3600.0
+KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 #: Free variable that joins the others for VMG optimization (eq. 25).
 TWA = "twa_deg"
 #: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.

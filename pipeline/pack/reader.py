@@ -3,6 +3,11 @@
 Needs numpy only (and pyarrow for :meth:`Pack.table`, which the models never
 use). Loading verifies the manifest: a pack with a changed, missing or extra
 file does not load.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ from .format import FORMAT_VERSION, MANIFEST, METADATA, sha256_hex
 SUPPORTED_MAJOR = int(FORMAT_VERSION.split(".")[0])
 
 
-def _read_files(path: Path) -> dict[str, bytes]:
+def read_files(path: Path) -> dict[str, bytes]:
+    """Every file of a pack folder or ``.zip`` archive by its path inside the pack, not verified."""
     if path.is_dir():
         files = {}
         for p in sorted(path.rglob("*")):
@@ -188,7 +194,7 @@ def load_pack(path: str | Path) -> Pack:
         is not one this reader knows.
     """
     path = Path(path)
-    files = _read_files(path)
+    files = read_files(path)
     problems = verify_files(files, str(path))
     if problems:
         raise PackError("; ".join(problems[:5]) + (f" (+{len(problems) - 5} more)" if len(problems) > 5 else ""))

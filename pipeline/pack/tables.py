@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import hashlib
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 _WRITE_OPTIONS = dict(compression="zstd", compression_level=9, use_dictionary=False,
                       write_statistics=False, data_page_version="2.0", version="2.6")
@@ -22,6 +26,8 @@ _WRITE_OPTIONS = dict(compression="zstd", compression_level=9, use_dictionary=Fa
 
 def to_arrow(frame: pd.DataFrame) -> pa.Table:
     """Arrow table of ``frame``: text columns as strings, numbers as float64 or int64."""
+    import pandas as pd  # here, not at the top: Pack.table reads through this module with pyarrow alone
+
     arrays, names = [], []
     for name in frame.columns:
         col = frame[name]

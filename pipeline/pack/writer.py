@@ -34,9 +34,10 @@ from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
 
+from coefpack.units import UNITS, split_unit
+
 from ..errors import CoefpackError
 from ..outputs import file_mode, folder_mode
-from ..units import UNITS, split_unit
 from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
                      sha256_hex)
 from .tables import content_sha256, parquet_bytes, read_parquet

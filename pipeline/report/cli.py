@@ -8,7 +8,6 @@ traceback), 2 wrong usage.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 SAME, CHANGED = 0, 3
@@ -38,7 +37,7 @@ def _tolerance(args):
 
 def _add_tolerance(p) -> None:
     """``--rtol``/``--atol``: numbers closer than ``atol + rtol * max(|a|, |b|)`` are numerical noise."""
-    from coefpack.pipeline.cli import finite_float
+    from coefpack.cli_args import finite_float
 
     from ..reproducibility import ATOL, RTOL
 
@@ -61,16 +60,11 @@ def _tws_list(text: str) -> list[float]:
 
 
 def vmg_change(pack_a, pack_b, boat_path: Path, tws_kts):
-    """``coefpack.vpp.compare.vmg_change`` (imported here: the VPP is optional for diff)."""
-    from coefpack.pipeline.errors import CoefpackError
+    """The VMG change between two packs, from the VPP's ``diff.vmg_change`` hook (the pipeline never imports
+    the VPP: its CLI plugin registers the hook, coefpack/hooks.py)."""
+    from coefpack.hooks import hook
 
-    try:
-        from coefpack.vpp.compare import vmg_change as compare
-    except ImportError as exc:
-        raise CoefpackError(f"--boat needs coefpack.vpp.compare.vmg_change, which this coefpack lacks ({exc})")
-    from coefpack.vpp.boat import load_boat
-
-    return compare(pack_a, pack_b, load_boat(boat_path), tws_kts)
+    return hook("diff.vmg_change", needed_for="--boat")(pack_a, pack_b, boat_path, tws_kts)
 
 
 def _diff(args) -> int:
@@ -168,9 +162,3 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     """Run the subcommand ``args`` was parsed for."""
     return int(args.func(args) or 0)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from coefpack.pipeline.cli import main
-
-    sys.exit(main())

@@ -58,7 +58,7 @@ def check_build(build) -> "object":
     failed = [g for g in pack.meta.get("gates", []) if gate_status(g) == "failed"]
     if failed:
         raise CoefpackError(f"{build}: {len(failed)} QA gate(s) failed: " + "; ".join(g["message"] for g in failed))
-    if CHANGELOG in pack._files:
+    if CHANGELOG in pack.files:
         raise CoefpackError(f"{build}: already holds a {CHANGELOG}; release a build, not a release")
     return pack
 
@@ -114,7 +114,7 @@ def _g(v) -> str:
 
 def release_files(pack, version: str, log: str) -> dict[str, bytes]:
     """The files of the release: the build's, ``pack_version`` set, the changelog, a new manifest."""
-    files = {k: v for k, v in pack._files.items() if k != MANIFEST}
+    files = {k: v for k, v in pack.files.items() if k != MANIFEST}
     meta = json.loads(files[METADATA])
     meta["pack_version"] = version
     files[METADATA] = canonical_json(meta)

@@ -98,7 +98,7 @@ def summary_html(pack, secs: list) -> str:
         parts.append("<p>none</p>")
     if meta.get("notes"):
         parts.append("<h3>Build notes</h3><ul>" + "".join(f"<li>{esc(n)}</li>" for n in meta["notes"]) + "</ul>")
-    changelog = pack._files.get("CHANGELOG.md")  # a release (pipeline/report/release.py) carries one
+    changelog = pack.files.get("CHANGELOG.md")  # a release (pipeline/report/release.py) carries one
     if changelog is not None:
         parts.append(f"<h3>Changelog of this release</h3><pre>{esc(changelog.decode('utf-8'))}</pre>")
     prov = pack.provenance

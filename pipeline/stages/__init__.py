@@ -17,7 +17,7 @@ every stage module into a pack's provenance.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 from ..records import Campaign, StageOutput, TwistRates
@@ -48,7 +48,7 @@ class Stage:
     module: str
     absent: Callable[[Campaign], str | None]
     tasks: Callable[[Campaign, dict], list[Task]]
-    output: Callable[[dict], StageOutput] = field(default=None)
+    output: Callable[[dict], StageOutput]
     needs: tuple[str, ...] = ()
 
 

@@ -57,6 +57,14 @@ Depowering (eq. 11-13)
     writes ``S_E`` there but defines it as "the distance from the main headboard
     to the water surface", which is ``S_G``, the length ``vce`` is normalized
     by; the effective span would under-correct by ``1 - S_E/S_G`` (28 %).
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
+* seed 002: C. Boehm and K. Graf, "Coupling of RANSE-CFD with VPP methods: from the numerical
+    tank to virtual boat testing", 2nd Int. Conf. on Innovation in High Performance Sailing Yachts,
+    Lorient, 2010.
 """
 
 from __future__ import annotations
@@ -65,13 +73,14 @@ import math
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from coefpack.pipeline import errors, records
 from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.stages.aero_smoothing import (  # noqa: F401  (the stage's public names)
     COEFFICIENTS, SMOOTHED, DEGREE, GRID_STEP_DEG, HUBER_C, MAX_SEGMENTS, OUTLIER_Z, SmoothFit, curvature_penalty, design_matrix,
     reml_fit, smooth_coefficient, spline_knots)
-from coefpack.pipeline.stages.aero_qa import jsonable as _jsonable, qa_document
+from coefpack.pipeline.stages.aero_qa import qa_document
 from coefpack.pipeline.stages.aero_span import (  # noqa: F401
     MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points)
 
@@ -240,23 +249,6 @@ def fit_vce(cl: SmoothFit, md: SmoothFit, awa_range, *, reference_area_m2: float
 
 
 # --------------------------------------------------------------------------- #
-# Depowering (eq. 11-13), shared with the reader
-# --------------------------------------------------------------------------- #
-def depower(coef: dict, ce: float, flat, twist_deg, dcd_dtwist_per_deg: float = 0.0,
-            dvce_dtwist_per_deg: float = 0.0) -> dict:
-    """Sailed coefficients from wind-tunnel ones (eq. 11-13 as derived in the module docstring).
-
-    The reader implements the same formulas (numpy only); this copy serves QA.
-    """
-    flat = np.asarray(flat, float)
-    twist = np.asarray(twist_deg, float)
-    out = {k: coef[k] * flat for k in ("cl", "cs", "ml", "md", "ms")}
-    out["cd"] = coef["cd"] - ce * coef["cl"] ** 2 * (1.0 - flat ** 2) + dcd_dtwist_per_deg * twist
-    out["vce"] = coef["vce"] + dvce_dtwist_per_deg * twist
-    return out
-
-
-# --------------------------------------------------------------------------- #
 # The stage
 # --------------------------------------------------------------------------- #
 DEFAULT_TWIST_MISSING = ("the vortex-lattice stage did not run or gave no twist rates "
@@ -313,6 +305,13 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
     errors.DataError
         Bad rows (see :func:`reduce_forces`).
     """
+    # One BLAS thread, as in every fit: sums do not depend on the core count (docs/architecture.md).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _fit_sail_sets(tables, boat, config, twist, twist_missing_reason)
+
+
+def _fit_sail_sets(tables, boat, config, twist, twist_missing_reason) -> records.StageOutput:
+    """:func:`fit_aero` inside its thread limit."""
     if config.noise_free:  # published tables: fitted exactly, never smoothed (aero_table.py)
         from coefpack.pipeline.stages.aero_table import fit_tabulated
 
@@ -356,10 +355,12 @@ def fit_aero(tables: tuple[records.Table, ...], boat: records.BoatConfig,
                             "ce": span.ce, "ce_stderr": span.ce_stderr,
                             "span_ratio": span.span_ratio, "span_ratio_stderr": span.span_ratio_stderr,
                             "source_sail_set": src, "linear_awa_deg": [lo, hi], "fit": span.to_dict()},
-            twist=_twist_doc(s, twist, twist_missing_reason, grid, curves["cl"]), settings=SMOOTHING_SETTINGS,
+            twist=twist_document(s, twist, twist_missing_reason, grid, curves["cl"]), settings=SMOOTHING_SETTINGS,
             smoothing={c: smooth[c].summary() for c in SMOOTHED})
-        qa[key] = qa_document(s, p, smooth, span, src, grid, curves, vce["vce"], cs, profile,
-                              pts[(pts["sail_set"].to_numpy() == s) & ~reference], (lo, hi))
+        qa[key] = qa_document(sail_set=s, points=p, smoothers=smooth, span=span, span_source_sail_set=src,
+                              awa_grid_deg=grid, curves=curves, vce_curve=vce["vce"], cs=cs, profile_cd=profile,
+                              depowered_points=pts[(pts["sail_set"].to_numpy() == s) & ~reference],
+                              linear_awa_deg=(lo, hi))
         if np.min(profile) < 0:
             notes.append(f"{key}: cd - CE cl**2 is negative (min {np.min(profile):.3g}) somewhere in "
                          f"[{rng[0]:g}, {rng[1]:g}] deg: full flattening would remove more drag than measured")
@@ -461,7 +462,7 @@ def twist_awa_range(awa_deg, cl, cl_range) -> tuple[float, float] | None:
     return float(a[start]), float(a[end])
 
 
-def _twist_doc(sail_set: str, twist: dict | None, reason: str | None, grid, cl) -> dict:
+def twist_document(sail_set: str, twist: dict | None, reason: str | None, grid, cl) -> dict:
     """The ``twist`` object of one set's model document: its own rates and where they hold, or why none."""
     if twist is None:
         return {"available": False, "missing_reason": reason or DEFAULT_TWIST_MISSING}

@@ -1,4 +1,10 @@
-"""QA document of a smoothed aero sail set: the points, curves and drag polar the report draws (docs/aero.md sec. 6)."""
+"""QA document of a smoothed aero sail set: the points, curves and drag polar the report draws (docs/aero.md sec. 6).
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
+"""
 
 from __future__ import annotations
 
@@ -12,8 +18,18 @@ def jsonable(a) -> list:
     return [float(v) for v in np.asarray(a, float).ravel()]
 
 
-def qa_document(s, p, smooth, span, src, grid, curves, vce, cs, profile, depowered, linear) -> dict:
-    """The QA document of one smoothed sail set (docs/aero.md sec. 6: seed 000 Fig. 5-7)."""
+def qa_document(*, sail_set: str, points, smoothers: dict, span, span_source_sail_set: str, awa_grid_deg,
+                curves: dict, vce_curve, cs: dict, profile_cd, depowered_points, linear_awa_deg) -> dict:
+    """The QA document of one smoothed sail set (docs/aero.md sec. 6: seed 000 Fig. 5-7).
+
+    ``points`` are the set's reference-trim rows (``file``, ``line``, ``awa_deg`` and the
+    coefficients), ``smoothers`` the fitted smoothing spline of each smoothed coefficient,
+    ``span`` the effective-span fit (eq. 6-8) from ``span_source_sail_set``; ``curves``,
+    ``vce_curve`` and ``profile_cd`` are evaluated on ``awa_grid_deg``; ``depowered_points``
+    are the rows left out of the fits; ``linear_awa_deg`` is the AWA range of eq. 6.
+    """
+    s, p, smooth, src, grid, linear = sail_set, points, smoothers, span_source_sail_set, awa_grid_deg, linear_awa_deg
+    vce, profile, depowered = vce_curve, profile_cd, depowered_points
     outliers = []
     for c in SMOOTHED:
         f = smooth[c]

@@ -59,6 +59,7 @@ import pandas as pd
 from coefpack.pipeline import errors, records
 from coefpack.pipeline.pack import numerics
 from coefpack.pipeline.stages import aero
+from coefpack.pipeline.stages.aero_qa import jsonable
 from coefpack.pipeline.stages.aero_span import fit_effective_span, has_span_points, span_points
 
 REFINE_DEG = 1.0          # largest breakpoint spacing of the stored curves (exact for sums of PCHIPs)
@@ -332,7 +333,7 @@ def fit_tabulated_set(p: pd.DataFrame, sail_set: str, boat: records.BoatConfig,
     doc = aero.model_document(
         sail_set, rng, splines, cs, vce["scale"], boat, config,
         effective_span={**{k: v for k, v in span.items() if k != "fit"}, "source_sail_set": sail_set},
-        twist=aero._twist_doc(sail_set, twist, twist_missing_reason, grid, curves["cl"]), settings=settings)
+        twist=aero.twist_document(sail_set, twist, twist_missing_reason, grid, curves["cl"]), settings=settings)
     if profile:
         doc["settings"]["cd"] = "table cd (profile) + CE cl**2 (induced, eq. 1 and 7)"
     inside = on_table & (x >= rng[0]) & (x <= rng[1])
@@ -347,20 +348,20 @@ def _table_qa(sail_set, sails, splines, span, grid, curves, vce, x, cd_p, on_tab
         a = s.rows["awa_deg"].to_numpy()
         fit = {c: pchip_jet(a, s.rows[c], a).v for c in ("cl", "cd")}
         per_sail[s.name] = {"file": [str(v) for v in s.rows["file"]], "line": [int(v) for v in s.rows["line"]],
-                            "area_fraction": s.weight, "awa_deg": aero._jsonable(a),
-                            **{c: aero._jsonable(s.rows[c]) for c in ("cl", "cd")},
+                            "area_fraction": s.weight, "awa_deg": jsonable(a),
+                            **{c: jsonable(s.rows[c]) for c in ("cl", "cd")},
                             "max_abs_reproduction_error": {
                                 c: float(np.max(np.abs(fit[c] - s.rows[c].to_numpy()))) for c in ("cl", "cd")}}
     doc = {"kind": "aero-qa", "sail_set": sail_set, "method": "tabulated (noise-free): exact PCHIP",
            "sails": per_sail,
            # The set's values at the table angles (each sail's value, or its PCHIP where only the other
            # sail has a point there), combined by area: what the report plots as the set's points.
-           "points": {"awa_deg": aero._jsonable(x[on_table]), "cl": aero._jsonable(cl.v[on_table]),
-                      "cd": aero._jsonable(_evaluate(splines["cd"], x[on_table])),
-                      "cd_table": aero._jsonable(cd_p.v[on_table]),
+           "points": {"awa_deg": jsonable(x[on_table]), "cl": jsonable(cl.v[on_table]),
+                      "cd": jsonable(_evaluate(splines["cd"], x[on_table])),
+                      "cd_table": jsonable(cd_p.v[on_table]),
                       "note": "sails combined by area at every table angle inside the validity range"},
-           "curves": {"awa_deg": aero._jsonable(grid), **{c: aero._jsonable(curves[c]) for c in aero.SMOOTHED},
-                      "vce": aero._jsonable(vce), "profile_cd": aero._jsonable(curves["cd"] - span["ce"] * curves["cl"] ** 2)},
+           "curves": {"awa_deg": jsonable(grid), **{c: jsonable(curves[c]) for c in aero.SMOOTHED},
+                      "vce": jsonable(vce), "profile_cd": jsonable(curves["cd"] - span["ce"] * curves["cl"] ** 2)},
            "effective_span": {k: v for k, v in span.items() if k != "fit"},
            "outliers": []}
     if "fit" in span:

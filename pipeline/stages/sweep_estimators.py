@@ -8,6 +8,11 @@ conventions: hyper-parameters and what it must know about the whole data set
 (``pipeline/pack/models/surface.py``) evaluates. ``X`` is ``(n, n_inputs)``
 in the inputs' units, ``Y`` ``(n, n_outputs)``. No estimator draws random
 numbers.
+
+References
+----------
+* seed 001: Hamburg University of Technology, panMARE group (the seed's text names no authors),
+    "AC75 Aerodynamic Performance Prediction via BEM", c. 2024.
 """
 
 from __future__ import annotations
@@ -33,10 +38,6 @@ POLYNOMIAL_DEGREES = (1, 2, 3, 4)
 #: Highest spline degree per input; fewer stations lower it (3 stations: the
 #: parabola the seed asks for, seed 001 sec. 6.2).
 SPLINE_MAX_DEGREE = 3
-
-
-def _float(x) -> float:
-    return float(x)
 
 
 def unit_box(X: np.ndarray, input_offset=None, input_scale=None) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +234,7 @@ class RBFSurface:
         it = self.interpolator_
         n = it.y.shape[0]
         return [{"form": "rbf", "outputs": list(outputs), "kernel": it.kernel,
-                "epsilon": _float(it.epsilon), "input_offset": self.offset_.tolist(),
+                "epsilon": float(it.epsilon), "input_offset": self.offset_.tolist(),
                 "input_scale": self.scale_.tolist(), "centers": it.y.tolist(),
                 "weights": it._coeffs[:n].tolist(), "tail_exponents": np.asarray(it.powers).tolist(),
                 "tail_shift": np.asarray(it._shift).tolist(), "tail_scale": np.asarray(it._scale).tolist(),

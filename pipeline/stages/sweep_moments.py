@@ -3,6 +3,11 @@
 Split from :mod:`sweeps`: the rigid-body transfer ``M_new = M_old + (r_old -
 r_new) x F`` applied to the data before any surface is fitted, and the unit
 of a column from its name's suffix (docs/raw-data.md).
+
+References
+----------
+* seed 001: Hamburg University of Technology, panMARE group (the seed's text names no authors),
+    "AC75 Aerodynamic Performance Prediction via BEM", c. 2024.
 """
 
 from __future__ import annotations
@@ -17,11 +22,6 @@ from .. import errors
 _FORCES = {"coefficient": ("cfx", "cfy", "cfz"), "dimensional": ("fx_n", "fy_n", "fz_n")}
 _MOMENTS = {"coefficient": ("cmx", "cmy", "cmz"), "dimensional": ("mx_nm", "my_nm", "mz_nm")}
 # Unit of a column from its suffix (docs/raw-data.md); no suffix: dimensionless.
-_UNITS = {"_deg": "deg", "_rad": "rad", "_mps": "m/s", "_kts": "kn", "_mm": "mm", "_m2": "m^2",
-          "_m3": "m^3", "_nm": "N m", "_n": "N", "_kgm3": "kg/m^3", "_m": "m",
-          # dimensionless, kept as given (docs/raw-data.md): percent, and a value times 1000
-          "_pct": "%", "_x1000": "1e-3"}
-
 MOMENT_CONVENTION = (
     "Boat axes: x forward along the centreline, y to port, z up (right-handed, "
     "docs/raw-data.md). A moment about point P is sum (r - P) x F; moving the "
@@ -30,17 +30,6 @@ MOMENT_CONVENTION = (
     "cf = F / (q A)) the lever is divided by reference_length_m: "
     "cm_new = cm_old + ((r_old - r_new) / L) x cf. Positive cmx heels to "
     "starboard, so a side force to port above the origin gives cmx < 0.")
-
-
-def _unit(name: str) -> str:
-    for suffix in sorted(_UNITS, key=len, reverse=True):
-        if name.endswith(suffix):
-            return _UNITS[suffix]
-    return "1"
-
-
-def _float(x) -> float:
-    return float(x)
 
 
 def transfer_moments(values: Mapping[str, np.ndarray], moment_point_m: Sequence[float],

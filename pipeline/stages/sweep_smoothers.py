@@ -37,7 +37,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline
 
 from ..pack import numerics
-from .sweep_estimators import _float, unit_box
+from .sweep_estimators import unit_box
 
 #: Largest sweep the GP is tried on: its fit is O(n^3) per optimizer step and
 #: its stored inverse Cholesky factor n^2 numbers (2,500 points: 50 MB).
@@ -107,11 +107,11 @@ class GPSurface:
 
     def _stored(self, gp) -> dict:
         k = gp.kernel_
-        return {"amplitude": _float(k.k1.k1.constant_value),
+        return {"amplitude": float(k.k1.k1.constant_value),
                 "length_scale": np.atleast_1d(k.k1.k2.length_scale).astype(float).tolist(),
-                "noise": _float(k.k2.noise_level),
-                "y_mean": _float(np.atleast_1d(gp._y_train_mean)[0]),
-                "y_scale": _float(np.atleast_1d(gp._y_train_std)[0])}
+                "noise": float(k.k2.noise_level),
+                "y_mean": float(np.atleast_1d(gp._y_train_mean)[0]),
+                "y_scale": float(np.atleast_1d(gp._y_train_std)[0])}
 
     def to_parts(self, outputs: Sequence[str]) -> list:
         parts = []

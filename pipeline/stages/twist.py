@@ -40,6 +40,11 @@ already made.
 
 The water plane ``mirror_z_m`` is the image plane of the lattice (the foot
 endplate); heights are from the contract's origin (z up from the water plane).
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -50,8 +55,8 @@ import numpy as np
 
 from coefpack.pipeline.errors import DataError, FitError
 from coefpack.pipeline.records import BoatConfig, Sailplan, SailplanConfig, TwistRates
-
-MODEL = "twist"
+from coefpack.pipeline.stages.twist_lines import MODEL, line_summary, loo_outliers, polynomial_fit  # noqa: F401
+from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, point_row, wake_directions
 
 #: Reference lift coefficient (on ``A_ref``) at which the rates are computed.
 #: The rates are used by the VPP when the crew depowers upwind: the sails are
@@ -71,7 +76,6 @@ N_TWIST = 9                 # twist values over the range (a line, its curvature
 N_CHORD, N_SPAN = 8, 30     # panels per surface, cosine spaced: demo rates within 1 % of 12 x 45
 AWA_START_DEG = 20.0        # first guess of the trim: an upwind onset angle
 SPAN_CL_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)  # cl / cl_ref of the slope-based effective span
-NODE_DECIMALS = 4           # lattice nodes in the QA doc to 0.1 mm
 
 
 PUBLISHED_NACRA17 = {
@@ -79,121 +83,6 @@ PUBLISHED_NACRA17 = {
     "dvce_dtwist_per_deg": -2.42e-3,
     "source": "seed 000 sec. 4.4 (Nacra 17 rig, lifting-surface method of Graf 2014); for comparison only",
 }
-
-
-# --------------------------------------------------------------------------- #
-# Least squares
-# --------------------------------------------------------------------------- #
-def polynomial_fit(x, y, degree: int) -> dict:
-    """Least-squares polynomial ``y = sum_k c_k x**k`` with standard errors.
-
-    Parameters
-    ----------
-    x, y : array_like
-        Abscissae (here twist, deg) and values.
-    degree : int
-        1 for the rate (a line), 2 for the curvature check.
-
-    Returns
-    -------
-    dict
-        ``coef`` and ``stderr`` (ascending powers; units of ``y`` per unit of
-        ``x**k``; ``cov = s^2 (X^T X)^-1`` with ``s^2 = RSS / (n - degree - 1)``),
-        ``residuals`` (``y - fit``), ``r2`` and ``rms``. For a deterministic
-        computation the residuals are lack of fit, not noise, and the standard
-        errors say how well a polynomial of this degree describes the points.
-
-    Raises
-    ------
-    FitError
-        Fewer than ``degree + 2`` points.
-    """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    dof = len(x) - degree - 1
-    if dof < 1:
-        raise FitError(MODEL, f"a degree-{degree} fit needs at least {degree + 2} points, got {len(x)}")
-    X = np.vander(x, degree + 1, increasing=True)
-    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-    residuals = y - X @ coef
-    rss = float(residuals @ residuals)
-    cov = rss / dof * np.linalg.inv(X.T @ X)
-    tss = float(np.sum((y - y.mean()) ** 2))
-    return {"coef": coef, "stderr": np.sqrt(np.diag(cov)), "residuals": residuals,
-            "r2": 1.0 - rss / tss if tss > 0.0 else 1.0, "rms": float(np.sqrt(rss / len(x)))}
-
-
-def loo_outliers(x, y, degree: int = 2, threshold: float = 5.0) -> list[int]:
-    """Points that a degree-``degree`` fit to all the *other* points does not predict.
-
-    A sweep of a smooth computation lies on a smooth curve; a point off it
-    flags a solver hiccup (a trim on the wrong branch, a wake grazing another
-    sail). Point ``i`` is an outlier when its leave-one-out prediction error
-    exceeds ``threshold`` times the RMS residual of that same fit without it
-    (a deleted residual: an outlier cannot mask itself), floored at 1e-3 of
-    the spread of ``y`` so that round-off on an almost exact curve is not flagged.
-
-    Returns
-    -------
-    list of int
-        Indices of the outlying points.
-    """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    n = len(x)
-    if n < degree + 3:
-        return []
-    floor = max(1e-3 * float(np.ptp(y)), 1e-300)
-    out = []
-    for i in range(n):
-        keep = np.arange(n) != i
-        c = np.polyfit(x[keep], y[keep], degree)
-        rms = float(np.sqrt(np.mean((y[keep] - np.polyval(c, x[keep])) ** 2)))
-        if abs(y[i] - np.polyval(c, x[i])) > threshold * max(rms, floor):
-            out.append(i)
-    return out
-
-
-def line_summary(twist_deg, values, name: str) -> dict:
-    """Linear rate, its standard error, R², residuals, curvature and outliers of one quantity.
-
-    Parameters
-    ----------
-    twist_deg : array_like
-        Twist values (deg).
-    values : array_like
-        ``cdi`` or ``vce`` at each twist.
-    name : str
-        Quantity name, for the keys (``"cd"``, ``"vce"``).
-    """
-    t = np.asarray(twist_deg, dtype=float)
-    y = np.asarray(values, dtype=float)
-    line = polynomial_fit(t, y, 1)
-    quad = polynomial_fit(t, y, 2)
-    rate = float(line["coef"][1])
-    change = abs(rate) * float(t[-1] - t[0])
-    ends = quad["coef"][1] + 2.0 * quad["coef"][2] * t[[0, -1]]
-    max_dev = float(np.max(np.abs(line["residuals"])))
-    return {
-        f"d{name}_dtwist_per_deg": rate,
-        "stderr_per_deg": float(line["stderr"][1]),
-        "intercept": float(line["coef"][0]),
-        "r2": float(line["r2"]),
-        "residuals": [float(v) for v in line["residuals"]],
-        "rms_residual": line["rms"],
-        "quadratic": {
-            "coef": [float(v) for v in quad["coef"]],
-            "stderr": [float(v) for v in quad["stderr"]],
-            "curvature_per_deg2": float(quad["coef"][2]),
-            "r2": float(quad["r2"]),
-            "rate_at_range_start_per_deg": float(ends[0]),
-            "rate_at_range_end_per_deg": float(ends[1]),
-        },
-        # How far the line misses the points, as a fraction of the change it predicts over the range.
-        "max_deviation_from_line": max_dev,
-        "nonlinearity": max_dev / change if change > 0.0 else float(max_dev > 0.0),
-        "outliers": [{"twist_deg": float(t[i]), "value": float(y[i])} for i in loo_outliers(t, y)],
-    }
 
 
 # --------------------------------------------------------------------------- #
@@ -375,12 +264,6 @@ def wake_clearance_deg(point: TwistPoint, step_deg: float = 0.25, max_deg: float
     return None
 
 
-def _directions(awa_deg: float):
-    """Flow and lift directions of the contract for an onset angle (deg)."""
-    a = np.radians(awa_deg)
-    return np.array([-np.cos(a), np.sin(a), 0.0]), np.array([np.sin(a), np.cos(a), 0.0])
-
-
 def cl_sensitivity(first: TwistPoint, last: TwistPoint, *, cl_ref: float, d_cl: float,
                    reference_area_m2: float, geometric_span_m: float) -> list[dict]:
     """Secant rates between the two ends of the range at ``cl_ref - d_cl``, ``cl_ref``, ``cl_ref + d_cl``.
@@ -451,7 +334,7 @@ def effective_span(case, *, cl_ref: float, reference_area_m2: float, geometric_s
     for f in SPAN_CL_FACTORS:
         delta = forces.solve_delta_for_cl(cl_of, f * cl_ref)
         trimmed = flow.rotated(delta)
-        d, _ = _directions(case.result.awa_deg + delta)
+        d, _ = wake_directions(case.result.awa_deg + delta)
         gamma = solver.circulation(trimmed)
         cl.append(cl_of(delta))
         cdi.append(forces.trefftz_drag_n(solver, gamma, d, flow.rho_kgm3) / (q * reference_area_m2))
@@ -472,61 +355,6 @@ def effective_span(case, *, cl_ref: float, reference_area_m2: float, geometric_s
         "span_efficiency_definition": "e = L_sys^2 / (pi q D_sys b_sys^2) of the sail plan with its image "
                                       "(b_sys = 2 (z_top - mirror_z_m))",
     }
-
-
-# --------------------------------------------------------------------------- #
-# QA document
-# --------------------------------------------------------------------------- #
-def _floats(a, decimals: int | None = None) -> list:
-    a = np.asarray(a, dtype=float)
-    if decimals is not None:
-        a = np.round(a, decimals) + 0.0  # + 0.0: no "-0.0" in the document
-    return a.tolist()
-
-
-def lattice_summary(points: list[TwistPoint], sections) -> dict:
-    """Surfaces, panel counts and the lattice nodes at the two ends of the range (to draw it)."""
-    lat = points[0].case.solver.lattice
-    areas = lat.surface_area_m2()
-    surfaces = [{"name": name, "sections": int(len(s.chord_m)), "panels": int(lat.n_chord * lat.n_span),
-                 "area_m2": float(areas[i]), "z_foot_m": float(s.le_m[0, 2]), "z_head_m": float(s.le_m[-1, 2])}
-                for i, (name, s) in enumerate(zip(lat.names, sections.surfaces))]
-
-    def nodes(point: TwistPoint) -> dict:
-        c = point.case
-        d, _ = _directions(c.result.awa_deg)
-        return {"twist_deg": point.twist_deg,
-                "grid_m": {name: _floats(g, NODE_DECIMALS) for name, g in zip(c.solver.lattice.names,
-                                                                              c.solver.lattice.grid_m)},
-                "wake_direction": _floats(d)}
-
-    return {
-        "surfaces": surfaces, "n_chord": int(lat.n_chord), "n_span": int(lat.n_span),
-        "n_panels": int(lat.n_panels), "spacing": "cosine chordwise and spanwise (Katz & Plotkin vortex rings)",
-        "nodes": [nodes(points[0]), nodes(points[-1])],
-        "nodes_layout": "grid_m[surface] is (n_chord + 1) x (n_span + 1) x 3 panel corners in m, boat "
-                        "axes, chordwise row first (leading edge row 0), foot to head; the trailing legs "
-                        "run from the last row along wake_direction; the image is mirrored in z = mirror_z_m",
-    }
-
-
-def loading(point: TwistPoint) -> dict:
-    """Spanwise loading of one case: per surface, strip heights and ``c cl`` (m) and ``cl``."""
-    out = {"twist_deg": point.twist_deg, "awa_deg": float(point.case.result.awa_deg), "surfaces": {}}
-    for name, d in point.case.result.loading.items():
-        out["surfaces"][name] = {"z_m": _floats(d["z_m"], 6), "cl_c_m": _floats(d["cl_c_m"], 8),
-                                 "cl_local": _floats(d["cl_local"], 8)}
-    return out
-
-
-def _point_row(point: TwistPoint, geometric_span_m: float) -> dict:
-    r = point.case.result
-    return {"twist_deg": point.twist_deg, "awa_deg": float(r.awa_deg), "cl": float(r.cl),
-            "cdi": float(r.cdi), "cdi_nearfield": float(r.cdi_nearfield), "z_ce_m": float(r.z_ce_m),
-            "vce": float(r.z_ce_m / geometric_span_m), "span_efficiency": float(r.span_efficiency),
-            "effective_span_m": float(r.effective_span_m),
-            "lift_share": {k: float(v) for k, v in sorted(r.lift_share.items())},
-            "factorizations": int(point.case.factorizations)}
 
 
 # --------------------------------------------------------------------------- #
@@ -616,7 +444,7 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
                                  n_chord=n_chord, n_span=n_span,
                                  conventions={"wake": config.wake, "forces": config.forces})
-    rows = [_point_row(p, s_g) for p in points]
+    rows = [point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
     sensitivity = cl_sensitivity(points[0], points[-1], cl_ref=cl_ref, d_cl=CL_SENSITIVITY,

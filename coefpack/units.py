@@ -1,9 +1,11 @@
-"""Unit suffixes of the raw-data contract and conversion to canonical units.
+"""Unit suffixes of the raw-data contract and conversion to canonical units: the one unit table (ground floor).
 
 A dimensional column name ends in its unit (``u_mps``, ``fly_mm``). The
 contract fixes one canonical unit per required column; any other suffix of the
 same dimension is converted on read (``u_kts`` -> ``u_mps``, ``leeway_rad`` ->
-``leeway_deg``, ``fly_m`` -> ``fly_mm``).
+``leeway_deg``, ``fly_m`` -> ``fly_mm``). Every part reads units from here:
+ingest (conversion), the pack writer and the sweep stage (``symbol`` for a
+pack's ``units``), the VPP (knots). This module imports no part of coefpack.
 """
 
 from __future__ import annotations
@@ -33,6 +35,19 @@ UNITS: dict[str, Unit] = {u.suffix: u for u in (
     Unit("nm", "moment", 1.0, "N m"),
     Unit("kgm3", "density", 1.0, "kg/m^3"),
 )}
+
+
+#: Dimensionless suffixes kept as given (docs/raw-data.md): a percentage, and a value times 1000.
+#: Not in UNITS: nothing converts to or from them, and a table column with them names no unit.
+DIMENSIONLESS: dict[str, str] = {"pct": "%", "x1000": "1e-3"}
+
+
+def unit_symbol(column: str) -> str:
+    """The unit of ``column`` as a pack's ``units`` writes it (``"cd_x1000"`` -> ``"1e-3"``); ``"1"`` without one."""
+    _, suffix = split_unit(column)
+    if suffix in UNITS:
+        return UNITS[suffix].symbol
+    return DIMENSIONLESS.get(suffix, "1")
 
 
 def split_unit(column: str) -> tuple[str, str | None]:
