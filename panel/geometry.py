@@ -6,5 +6,5 @@ from .lattice import (Lattice, build_lattice, check_intersections, collocation_n
                       cosine_spacing, ring_collocation, span_collocation_fraction, stations,
                       surface_grid)
 from .sections import (MIN_CHORD_M, SECTION_COLUMNS, Sections, Surface, elliptic_wing_sections,  # noqa: F401
-                       make_surface, read_sections_csv, reflected, rotate, rotated_about_z,
+                       make_surface, read_sections_csv, reflected, rotate,
                        sections_from_frame, twist_fraction, twisted, wing_sections)

@@ -292,19 +292,6 @@ def reflected(sections: Sections, axis: str, plane_m: float = 0.0) -> Sections:
     return replace(sections, surfaces=tuple(out))
 
 
-def rotated_about_z(sections: Sections, angle_deg: float, origin_m=(0.0, 0.0, 0.0)) -> Sections:
-    """Rotate the whole sail plan rigidly about a vertical axis through ``origin_m``."""
-    a = np.radians(angle_deg)
-    axis = np.array([0.0, 0.0, 1.0])
-    o = np.asarray(origin_m, dtype=float)
-    out = []
-    for s in sections.surfaces:
-        ang = np.full(len(s.chord_m), a)
-        out.append(replace(s, le_m=rotate(s.le_m - o, axis, ang) + o,
-                           direction=rotate(s.direction, axis, ang)))
-    return replace(sections, surfaces=tuple(out))
-
-
 # --------------------------------------------------------------------------- #
 # Reference planforms (validation, benchmarks)
 # --------------------------------------------------------------------------- #

@@ -199,6 +199,15 @@ def case(request, demo_pack):
     return request.param, request.param.get(demo_pack)
 
 
+# Only the models that offer a gradient: a test generated for the others could only skip.
+GRADIENT_CASES = [c for c in CASES if c.gradient is not None]
+
+
+@pytest.fixture(params=GRADIENT_CASES, ids=[c.id for c in GRADIENT_CASES])
+def gradient_case(request, demo_pack):
+    return request.param, request.param.get(demo_pack)
+
+
 # --------------------------------------------------------------------------- #
 # The battery
 # --------------------------------------------------------------------------- #
@@ -268,10 +277,8 @@ def test_non_finite_inputs_are_refused_naming_the_input(case, bad):
                 c.call(m, as_inputs(c, m, Q), extrapolate)
 
 
-def test_gradients_match_central_differences(case):
-    c, m = case
-    if c.gradient is None:
-        pytest.skip(f"{c.id} offers no gradient")
+def test_gradients_match_central_differences(gradient_case):
+    c, m = gradient_case
     P = inside_points(c, m, n=16, seed=3)
     names = c.inputs(m)
     grad = c.gradient(m, as_inputs(c, m, P))

@@ -147,18 +147,6 @@ class AeroModel:
         self._rate("dcd_dtwist_per_deg")
         return {k: v for k, v in self._twist.items() if k != "available"}
 
-    def twist_moment_arm_m(self, twist_deg) -> np.ndarray:
-        """Height change of the centre of effort by twist, ``S_G dvce/dtwist twist``, m.
-
-        The lever of seed 000 eq. 15-16: ``M_x' += F_y' * arm``, ``M_y' += F_x' * arm``
-        (the paper's ``S_E`` there is defined as headboard to water, i.e. ``S_G``,
-        the length ``vce`` is normalized by). Zero twist needs no rates.
-        """
-        t = np.asarray(twist_deg, float)
-        if not np.any(t != 0):
-            return np.zeros_like(t)
-        return self.geometric_span_m * self.dvce_dtwist_per_deg * t
-
     def _check_twist(self, awa: np.ndarray, tw: np.ndarray, extrapolate: bool) -> np.ndarray:
         """Mask of twisted points outside :attr:`twist_validity`; raises there unless ``extrapolate``."""
         v = self.twist_validity

@@ -17,6 +17,11 @@ by leeway), ``as_m2`` (S) the spanwise force, which for these foils is the
 vertical lift of the horizontal tip (driven mostly by pitch), and ``ad_m2`` the
 drag. The quadratic drag coefficients multiply ``LW**2``, ``pitch**2`` and
 ``LW*pitch`` directly, as written in eq. 20.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -240,15 +245,6 @@ class FoilModel:
             raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
         pts, _, _ = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
         return self._parameter_jacobian(quantity, self._parts(pts))
-
-    def forces_n(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
-        """Lift, drag and spanwise forces ``0.5 rho u^2 A`` (eq. 17), N, as a ForceAreas tuple."""
-        areas = self.force_areas(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate=extrapolate)
-        q = 0.5 * self.rho_water_kgm3 * np.asarray(u_mps, dtype=float) ** 2
-        out = [a * q for a in areas]
-        if extrapolate:
-            out = [numerics.FlaggedArray(np.asarray(v), areas.extrapolated) for v in out]
-        return ForceAreas(*out)
 
     def gradient(self, quantity: str, u_mps, leeway_deg, pitch_deg, fly_mm, *,
                  extrapolate: bool = False) -> ForceAreaGradient:
