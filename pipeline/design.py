@@ -32,6 +32,11 @@ geometric-mean standard error shrinks, squared.
 
 The model is seed 000's foil regression (eq. 18-20): "VPP-driven sail and
 foil trim optimization for the Nacra 17 foiling catamaran".
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

@@ -4,6 +4,11 @@ Configuration records mirror ``campaign.toml`` (see docs/raw-data.md); table
 records carry a validated pandas DataFrame in canonical units together with the
 source file and the line number of every row, so that any later stage can still
 point a user at the offending line.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

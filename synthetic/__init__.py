@@ -6,6 +6,13 @@
 * :mod:`coefpack.synthetic.write`: deterministic writers, ``generate(out_dir)``.
 
 Regenerate byte-identically with ``python -m coefpack.synthetic raw_data/nacra17-demo``.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
+* seed 001: Hamburg University of Technology, panMARE group (the seed's text names no authors),
+    "AC75 Aerodynamic Performance Prediction via BEM", c. 2024.
 """
 
 from .write import generate

@@ -22,6 +22,11 @@ Conventions (those of ``docs/raw-data.md``):
 * coefficients: forces ``c = F / (q A_ref)``, moments
   ``m = M / (q A_ref**1.5)`` (seed 000 eq. 3-5), at model scale with
   ``A_ref_model = A_ref / model_scale**2``.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

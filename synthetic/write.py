@@ -20,6 +20,13 @@ Determinism: one root seed, one child stream per file
 (``numpy.random.default_rng([SEED, k])``), rows in a fixed order, floats
 written with ``%.6g`` in CSV and rounded to 10 significant digits in JSON,
 ``\\n`` line endings, JSON with sorted keys.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
+* seed 001: Hamburg University of Technology, panMARE group (the seed's text names no authors),
+    "AC75 Aerodynamic Performance Prediction via BEM", c. 2024.
 """
 
 from __future__ import annotations

@@ -6,4 +6,9 @@
 * :func:`coefpack.vpp.polar.polar` -- polars and VMG over many conditions, in parallel;
 * :func:`coefpack.vpp.compare.vmg_change` -- the change in optimal VMG between two packs;
 * ``coefpack vpp`` (:mod:`coefpack.vpp.cli`) -- tables and plots.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """

@@ -13,6 +13,11 @@ keel-line height (the height of the foil origins), so at ``fly = 0`` it lies in
 the water plane. Lateral positions of paired items (daggerboards, rudders,
 hull) are given as magnitudes ``|y|``; the VPP places the leeward and the
 windward one on either side.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

@@ -22,6 +22,11 @@ validity range, ``True`` evaluates there):
 Each model has ``name`` (the pack model it stands for, e.g.
 ``"foil/rudder"``) and ``ranges``: input name -> ``(lower, upper)`` of its
 validity box, which the optimizer uses as bounds and constraints.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

@@ -6,6 +6,11 @@ Student's t intervals, Koenker's studentized Breusch-Pagan test (Koenker 1981,
 "A note on studentizing a test for heteroscedasticity", J. Econometrics 17),
 external studentized residuals, seeded k-fold cross validation, residual
 trends per input level.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

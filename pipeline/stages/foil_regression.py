@@ -6,6 +6,11 @@ non-negative over the validity box, exact cutting planes) is described in
 :mod:`coefpack.pipeline.stages.foils`, which composes it. Reference:
 "VPP-driven sail and foil trim optimization for the Nacra 17 foiling
 catamaran" (seed 000), eq. 17-20.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

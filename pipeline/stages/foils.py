@@ -77,6 +77,11 @@ not converge is a FitError, never a silently accepted iterate.
 Validity range: the box of the data in ``(u, LW, pitch, fly)``, cut to the
 data's convex hull unless the cases form a full factorial (then the hull is the
 box); the fraction of the box inside the hull is reported.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

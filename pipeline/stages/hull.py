@@ -31,6 +31,11 @@ std: ``std q(x) = ||F(x)||`` and ``std R = R std q``.
 Non-grid input (a missing combination) is refused with a message that lists
 the missing (speed, buoyancy) pairs: silently filling a hole would invent
 measurements.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

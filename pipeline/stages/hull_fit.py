@@ -42,6 +42,11 @@ improper prior, Wahba 1990 sec. 4.8):
 ``Cov c = tau2 Z (Z^T P Z)^-1 Z^T`` with ``Z`` spanning the coefficients the
 data do not fix. Both ignore the shape constraints (they can only narrow the
 band), so the stated std is conservative where a constraint is active.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

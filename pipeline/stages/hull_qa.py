@@ -14,6 +14,11 @@ reader (what the VPP evaluates):
   pair, the one further from the surface) and those whose residual exceeds
   three noise std, each by case_id and line, with why;
 * the surface and its std on a grid through the data levels (seed 000 Fig. 15).
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations

@@ -23,6 +23,11 @@ of a factor ``F`` of the coefficient covariance (``Cov c = F F^T``), so
 (first-order propagation through the exponential). Beyond the grid (only
 with ``extrapolate=True``) the std of the nearest grid point is returned.
 ``noise_std_rel`` is the estimated relative noise of one measured case.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
