@@ -235,3 +235,24 @@ def test_family_table_refuses_an_unknown_family_by_name():
     assert family_of("hull").key() == "hull"
     with pytest.raises(KeyError, match="no reader for model family 'keel'"):
         family_of("keel/fin")
+
+
+def test_pack_schema_knows_exactly_the_families_of_the_table():
+    import json
+
+    from coefpack.pipeline.pack.models import FAMILY
+
+    schema = json.loads((ROOT / "pipeline" / "pack" / "schema" / "pack-v1.schema.json").read_text(encoding="utf-8"))
+    kinds = [node["kind"]["enum"] for node in _walk_json(schema) if isinstance(node.get("kind"), dict)
+             and "enum" in node["kind"]]
+    assert kinds and all(sorted(k) == sorted(FAMILY) for k in kinds)
+
+
+def _walk_json(node):
+    if isinstance(node, dict):
+        yield node
+        for value in node.values():
+            yield from _walk_json(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _walk_json(value)
