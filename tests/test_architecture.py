@@ -256,3 +256,31 @@ def _walk_json(node):
     elif isinstance(node, list):
         for value in node:
             yield from _walk_json(value)
+
+
+@pytest.mark.parametrize("family, doc, match", [
+    ("foil", {"kind": "hull"}, "not a 'foil' model document"),
+    ("foil", {"kind": "foil", "version": 2}, "foil model version 2 is not one this reader reads"),
+    ("hull", {"kind": "hull", "version": "1"}, "hull model version '1' is not one this reader reads"),
+    ("hull", {"kind": "hull", "version": True}, "hull model version True"),
+    ("surface", {"kind": "surface"}, "surface model form_version None"),
+    ("surface", {"kind": "surface", "form_version": 0}, "surface model form_version 0"),
+    ("aero", {"kind": "foil"}, "not a 'aero' model document"),
+])
+def test_one_header_check_refuses_every_bad_header(family, doc, match):
+    from coefpack.pipeline.pack.models import FAMILY
+
+    with pytest.raises(ValueError, match=match):
+        FAMILY[family].check_header(doc)
+    with pytest.raises(ValueError, match=match):  # and each reader runs that same check
+        FAMILY[family].reader_class().from_dict(doc)
+
+
+def test_one_header_check_accepts_documents_older_than_their_version_field():
+    from coefpack.pipeline.pack.models import FAMILY
+
+    for family in ("foil", "hull"):
+        FAMILY[family].check_header({"kind": family})          # written before "version" existed
+        FAMILY[family].check_header({"kind": family, "version": 1})
+    FAMILY["surface"].check_header({"kind": "surface", "form_version": 1})
+    FAMILY["aero"].check_header({"kind": "aero"})

@@ -71,6 +71,6 @@ def check_provenance(pack, *, campaign_dir, cache_dir=None) -> None:
 
 
 def _stages() -> tuple[str, ...]:
-    from ..build import STAGES
+    from ..stages import STAGE_NAMES  # the stage table (pipeline/stages/__init__.py)
 
-    return tuple(STAGES)
+    return STAGE_NAMES

@@ -38,6 +38,9 @@ class Family:
         has no version yet.
     supported_version : int or None
         The newest version of ``version_field`` this reader reads.
+    version_optional : bool
+        Whether a document without ``version_field`` counts as version 1
+        (documents written before the field existed).
     """
 
     family: str
@@ -46,6 +49,21 @@ class Family:
     named: bool
     version_field: str | None
     supported_version: int | None
+    version_optional: bool = False
+
+    def check_header(self, doc) -> None:
+        """The one header check of every reader: ``kind`` is this family, the version one this reader reads.
+
+        Raises ``ValueError`` (``Pack.model`` reports it as a :class:`PackError` naming the pack and key).
+        """
+        if doc.get("kind") != self.family:
+            raise ValueError(f"not a '{self.family}' model document (kind={doc.get('kind')!r})")
+        if self.version_field is None:
+            return
+        version = doc.get(self.version_field, 1 if self.version_optional else None)
+        if isinstance(version, bool) or not isinstance(version, int) or not 1 <= version <= self.supported_version:
+            raise ValueError(f"{self.family} model {self.version_field} {version!r} is not one this reader reads "
+                             f"(1 to {self.supported_version}); update coefpack")
 
     def reader_class(self):
         """The reader class (imports its module on first use)."""
@@ -58,8 +76,10 @@ class Family:
 
 FAMILIES: tuple[Family, ...] = (
     Family("aero", "aero", "AeroModel", named=True, version_field=None, supported_version=None),
-    Family("foil", "foil", "FoilModel", named=True, version_field="version", supported_version=1),
-    Family("hull", "hull", "HullModel", named=False, version_field="version", supported_version=1),
+    Family("foil", "foil", "FoilModel", named=True, version_field="version", supported_version=1,
+           version_optional=True),
+    Family("hull", "hull", "HullModel", named=False, version_field="version", supported_version=1,
+           version_optional=True),
     Family("surface", "surface", "ResponseSurface", named=True, version_field="form_version", supported_version=1),
 )
 FAMILY: dict[str, Family] = {f.family: f for f in FAMILIES}

@@ -35,6 +35,7 @@ import numpy as np
 
 from coefpack.pipeline import errors
 from coefpack.pipeline.pack import numerics
+from coefpack.pipeline.pack.models import FAMILY
 
 SMOOTHED = ("cl", "cd", "ml", "md", "ms")
 OUTPUTS = ("cl", "cd", "cs", "ml", "md", "ms", "vce")
@@ -88,8 +89,7 @@ class AeroModel:
     @classmethod
     def from_dict(cls, doc: Mapping) -> "AeroModel":
         """Load a model document (``models/aero-<sail_set>.json`` of a pack)."""
-        if doc.get("kind") != "aero":
-            raise errors.PackError(f"not an aero model document (kind {doc.get('kind')!r})")
+        FAMILY["aero"].check_header(doc)
         return cls(doc)
 
     def __repr__(self) -> str:

@@ -31,6 +31,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from .. import numerics
+from . import FAMILY
 
 KIND = "foil"
 SUPPORTED_VERSION = 1
@@ -106,11 +107,7 @@ class FoilModel:
     """
 
     def __init__(self, doc: Mapping):
-        if doc.get("kind") != KIND:
-            raise ValueError(f"not a foil model document (kind={doc.get('kind')!r})")
-        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
-            raise ValueError(f"foil model version {doc.get('version')} is newer than this reader "
-                             f"({SUPPORTED_VERSION}); update coefpack")
+        FAMILY[KIND].check_header(doc)
         self.name: str = str(doc["name"])
         self.validity = numerics.Validity.from_dict(doc["validity"])
         self.units: dict = dict(doc["units"])

@@ -37,6 +37,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from .. import numerics
+from . import FAMILY
 
 KIND = "hull"
 SUPPORTED_VERSION = 1
@@ -62,11 +63,7 @@ class HullModel:
     """
 
     def __init__(self, doc: Mapping):
-        if doc.get("kind") != KIND:
-            raise ValueError(f"not a hull model document (kind={doc.get('kind')!r})")
-        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
-            raise ValueError(f"hull model version {doc.get('version')} is newer than this reader "
-                             f"({SUPPORTED_VERSION}); update coefpack")
+        FAMILY[KIND].check_header(doc)
         norm = doc["normalization"]
         self.normalization = str(norm.get("kind"))
         if self.normalization not in _NORMALIZATIONS:

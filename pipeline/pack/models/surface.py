@@ -39,7 +39,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .. import numerics
-from . import surface_smooth
+from . import FAMILY, surface_smooth
 
 #: Version of the ``surface`` document layout this reader understands.
 FORM_VERSION = 1
@@ -319,12 +319,7 @@ class ResponseSurface:
         ValueError
             If the document is not a ``surface`` document of a known version.
         """
-        if doc.get("kind") != "surface":
-            raise ValueError(f"not a surface document (kind={doc.get('kind')!r})")
-        version = doc.get("form_version")
-        if version != FORM_VERSION:
-            raise ValueError(f"surface/{doc.get('name')}: form_version {version!r} is not "
-                             f"supported by this reader (knows {FORM_VERSION})")
+        FAMILY["surface"].check_header(doc)
         inputs, outputs = list(doc["inputs"]), list(doc["outputs"])
         validity = numerics.Validity.from_dict(doc["validity"])
         if list(validity.names) != inputs:
