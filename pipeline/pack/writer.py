@@ -38,6 +38,7 @@ from coefpack.units import UNITS, split_unit
 
 from ..errors import CoefpackError
 from ..outputs import file_mode, folder_mode
+from . import conformance
 from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
                      sha256_hex)
 from .tables import content_sha256, parquet_bytes, read_parquet
@@ -73,6 +74,8 @@ def assemble(metadata: dict, models: dict, qa: dict, tables: dict) -> dict[str, 
     files: dict[str, bytes] = {}
     for entry, doc in models.values():
         files[entry["file"]] = canonical_json(doc)
+    for path, doc in conformance.vector_files(models).items():  # what another reader tests itself against
+        files[path] = canonical_json(doc)
     for entry, doc in qa.values():
         files[entry["file"]] = canonical_json(doc)
     for path, frame in tables.items():

@@ -82,7 +82,7 @@ from coefpack.pipeline.stages.aero_smoothing import (  # noqa: F401  (the stage'
     reml_fit, smooth_coefficient, spline_knots)
 from coefpack.pipeline.stages.aero_qa import qa_document
 from coefpack.pipeline.stages.aero_span import (  # noqa: F401
-    MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points)
+    MIN_SPAN_POINTS, SpanFit, fit_effective_span, has_span_points, span_points, uncertainty_document)
 
 # --------------------------------------------------------------------------- #
 # Settings (recorded in every model document)
@@ -357,6 +357,8 @@ def _fit_sail_sets(tables, boat, config, twist, twist_missing_reason) -> records
                             "source_sail_set": src, "linear_awa_deg": [lo, hi], "fit": span.to_dict()},
             twist=twist_document(s, twist, twist_missing_reason, grid, curves["cl"]), settings=SMOOTHING_SETTINGS,
             smoothing={c: smooth[c].summary() for c in SMOOTHED})
+        models[key]["uncertainty"] = uncertainty_document(
+            span, {c: smooth[c].posterior_factor() for c in SMOOTHED}, cs["stderr"], models[key]["twist"])
         qa[key] = qa_document(sail_set=s, points=p, smoothers=smooth, span=span, span_source_sail_set=src,
                               awa_grid_deg=grid, curves=curves, vce_curve=vce["vce"], cs=cs, profile_cd=profile,
                               depowered_points=pts[(pts["sail_set"].to_numpy() == s) & ~reference],
