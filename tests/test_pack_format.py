@@ -133,7 +133,7 @@ EVALUATE = {("aero", "sailed"): lambda d, x: sailed(d, x["awa_deg"], x["flat"], 
 def pack_with_vectors(tmp_path_factory):
     """The committed demo release with the conformance files the writer now adds, re-manifested."""
     pack = load_pack(RELEASE)
-    models = {k: (pack._index[k], pack.document(k)) for k in pack.models}
+    models = {k: (pack.entry(k), pack.document(k)) for k in pack.models}
     files = {n: b for n, b in pack._files.items() if n != "manifest.json"}
     files.update({n: (json.dumps(d, sort_keys=True, indent=1) + "\n").encode()
                   for n, d in conformance.vector_files(models).items()})
@@ -186,7 +186,7 @@ def test_content_hash_recomputed_from_the_page_matches_every_manifest_entry():
 
 def test_the_writer_puts_one_conformance_file_beside_every_model_and_verify_checks_them(pack_with_vectors):
     pack = load_pack(RELEASE)
-    models = {k: (pack._index[k], pack.document(k)) for k in pack.models}
+    models = {k: (pack.entry(k), pack.document(k)) for k in pack.models}
     files = assemble(pack.meta | {"models": pack.meta["models"]}, models, {}, {})
     assert sorted(n for n in files if n.startswith("conformance/")) == sorted(
         f"conformance/{k.replace('/', '-')}.json" for k in pack.models)
