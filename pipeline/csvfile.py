@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from coefpack.units import UNITS, conversion_factor, known_suffixes, split_unit
+
 from .errors import DataError
-from .units import UNITS, conversion_factor, known_suffixes, split_unit
 
 
 #: Largest magnitude a measured value may have, in SI, by the dimension of its

@@ -112,8 +112,8 @@ REPLACER = """
 import sys
 from pathlib import Path
 from coefpack.pipeline.pack.writer import write_atomic
-from coefpack.pipeline.pack.reader import _read_files
-packs = [_read_files(Path(p)) for p in sys.argv[2:4]]
+from coefpack.pipeline.pack.reader import read_files
+packs = [read_files(Path(p)) for p in sys.argv[2:4]]
 for i in range(int(sys.argv[4])):
     write_atomic(packs[i % 2], Path(sys.argv[1]))
 """

@@ -42,7 +42,7 @@ from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertai
 from .boat import Boat
 from .models import models_from_pack
 from .polar import map_tasks, vmg_conditions
-from .solve import KNOT_MPS, Condition, Problem, _local, record, solve
+from .solve import KNOT_MPS, Condition, Problem, local_solve, record, solve
 
 #: Model family of a pack key -> the group its variance share is reported under.
 GROUPS = {"foil": "foils", "aero": "sails", "hull": "hull"}
@@ -68,7 +68,7 @@ def resolve(models, boat: Boat, cond: Condition, nominal: dict, method: str) -> 
     """
     problem = Problem(models, boat, cond)
     z0 = np.clip([(nominal[n] - lo) / span for n, lo, span in zip(problem.free, problem.lo, problem.span)], 0.0, 1.0)
-    z, success, feasible, msg = _local(problem, z0, method, boat.solver_maxiter, boat.tolerance)
+    z, success, feasible, msg = local_solve(problem, z0, method, boat.solver_maxiter, boat.tolerance)
     if not feasible:
         # The nominal optimum can sit at a corner of the perturbed problem's constraints where
         # SLSQP's first line search fails ("positive directional derivative"): then the

@@ -43,12 +43,14 @@ import numpy as np
 from scipy import optimize
 from scipy.stats import qmc
 
+from coefpack.units import UNITS
+
 from . import physics
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
 
-KNOT_MPS = 1852.0 / 3600.0
+KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 #: Free variable that joins the others for VMG optimization (eq. 25).
 TWA = "twa_deg"
 #: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.
@@ -265,7 +267,7 @@ class _OutOfBudget(Exception):
     """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
 
 
-def _local(problem: Problem, z0, method: str, maxiter: int, tol: float):
+def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float):
     """One local solve from ``z0``: ``(z, success, feasible, message)``.
 
     Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
@@ -384,15 +386,15 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     z_starts = start_points(problem, starts, seed)
     runs = []
     if warm_start is not None:
-        runs.append(_local(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol))
+        runs.append(local_solve(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol))
         if runs[0][2]:  # the neighbour's optimum led to a feasible one: a short multistart suffices
             z_starts = z_starts[:WARM_SOBOL_STARTS]
-    runs += [_local(problem, z0, method, boat.solver_maxiter, tol) for z0 in z_starts]
+    runs += [local_solve(problem, z0, method, boat.solver_maxiter, tol) for z0 in z_starts]
     return _best(problem, runs)
 
 
 def _best(problem: Problem, runs) -> dict:
-    """The record of the best feasible local optimum of ``runs`` (``_local`` results), else the least violation."""
+    """The record of the best feasible local optimum of ``runs`` (``local_solve`` results), else the least violation."""
     best, best_key, n_ok = None, None, 0
     fallback, fallback_v = None, np.inf
     for z, success, feasible, msg in runs:

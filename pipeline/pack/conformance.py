@@ -72,12 +72,9 @@ METHODS: dict[str, tuple[Method, ...]] = {
 
 
 def _factory(family: str):
-    from .models.aero import AeroModel
-    from .models.foil import FoilModel
-    from .models.hull import HullModel
-    from .models.surface import ResponseSurface
+    from .models import FAMILY  # the family table (pipeline/pack/models/__init__.py)
 
-    return {"aero": AeroModel, "foil": FoilModel, "hull": HullModel, "surface": ResponseSurface}[family].from_dict
+    return FAMILY[family].reader_class().from_dict
 
 
 def recurrence_points(*, n_points: int, n_inputs: int, start: int = 0) -> np.ndarray:
@@ -139,11 +136,11 @@ def check(pack) -> int:
     """
     n = 0
     for key in pack.models:
-        entry = pack._index[key]
+        entry = pack.entry(key)
         name = conformance_file(entry["file"])
-        if name not in pack._files:
+        if name not in pack.files:
             raise ValueError(f"model '{key}' has no conformance vectors ({name})")
-        doc = json.loads(pack._files[name])
+        doc = json.loads(pack.files[name])
         model = _factory(entry["kind"])(pack.document(key))
         methods = {m.name: m for m in METHODS[entry["kind"]]}
         for case in doc["cases"]:

@@ -3,6 +3,11 @@
 Needs numpy only (and pyarrow for :meth:`Pack.table`, which the models never
 use). Loading verifies the manifest: a pack with a changed, missing or extra
 file does not load.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ from .format import (FORMAT_VERSION, MANIFEST, MAX_JSON_BYTES, MAX_MEMBER_BYTES,
 SUPPORTED_MAJOR = int(FORMAT_VERSION.split(".")[0])
 
 
-def _read_files(path: Path) -> dict[str, bytes]:
+def read_files(path: Path) -> dict[str, bytes]:
+    """Every file of a pack folder or ``.zip`` archive by its path inside the pack, not verified."""
     if path.is_dir():
         return _read_folder(path)
     if path.is_file() and zipfile.is_zipfile(path):
@@ -214,6 +220,12 @@ class Pack:
         """Keys of every model in the pack (``aero/upwind``, ``foil/rudder``, ``hull`` ...)."""
         return sorted(self._index)
 
+    def entry(self, key: str) -> dict:
+        """The ``pack.json`` index entry of model ``key`` (``kind``, ``name``, ``file``, ``validity``)."""
+        if key not in self._index:
+            self.document(key)  # raises ModelMissingError with the reason
+        return dict(self._index[key])
+
     def document(self, key: str) -> dict:
         """The JSON document of model ``key``."""
         if key not in self._index:
@@ -249,9 +261,15 @@ class Pack:
                                     f"tables: {', '.join(sorted(entries))}")
         return read_table(self._files[entries[name]["file"]], f"{self._where}: {entries[name]['file']}")
 
-    def _model(self, key: str, factory):
-        """The one place a document becomes a reader object: a bad document is a :class:`PackError`."""
+    def model(self, key: str):
+        """The reader object of model ``key``, from its family's row in ``models.FAMILIES`` (cached).
+
+        The one place a document becomes a reader object: a bad document is a :class:`PackError`.
+        """
+        from .models import family_of
+
         if key not in self._cache:
+            factory = family_of(key).reader_class().from_dict
             doc = self.document(key)
             try:
                 self._cache[key] = factory(doc)
@@ -265,27 +283,19 @@ class Pack:
     # -- the reader contract ----------------------------------------------------
     def aero(self, sail_set: str):
         """Smoothed sail coefficients and the depowering model of one sail set."""
-        from .models.aero import AeroModel
-
-        return self._model(f"aero/{sail_set}", AeroModel.from_dict)
+        return self.model(f"aero/{sail_set}")
 
     def foil(self, name: str):
         """Force-area regression of one foil (seed 000 eq. 18-20)."""
-        from .models.foil import FoilModel
-
-        return self._model(f"foil/{name}", FoilModel.from_dict)
+        return self.model(f"foil/{name}")
 
     def hull(self):
         """Hull resistance surface over speed and buoyancy."""
-        from .models.hull import HullModel
-
-        return self._model("hull", HullModel.from_dict)
+        return self.model("hull")
 
     def surface(self, name: str):
         """Response surface of one sweep."""
-        from .models.surface import ResponseSurface
-
-        return self._model(f"surface/{name}", ResponseSurface.from_dict)
+        return self.model(f"surface/{name}")
 
 
 def load_pack(path: str | Path) -> Pack:
@@ -298,7 +308,7 @@ def load_pack(path: str | Path) -> Pack:
         is not one this reader knows.
     """
     path = Path(path)
-    files = _read_files(path)
+    files = read_files(path)
     problems = verify_files(files, str(path))
     if problems:
         raise PackError("; ".join(problems[:5]) + (f" (+{len(problems) - 5} more)" if len(problems) > 5 else ""))

@@ -34,14 +34,12 @@ def schema(name: str) -> dict:
 def verify_folder(path) -> list[str]:
     """Verify a pack and return what was checked; raise :class:`PackError` on the first failure."""
     pack = load_pack(path)  # manifest: every file present, unchanged, none extra
-    files = pack._files
+    files = pack.files
     checked = [f"manifest: {len(files) - 1} files match their SHA-256",
                _check_schemas(path, files), _check_tables(path, files)]
     for key in pack.models:
-        kind = key.split("/")[0]
-        name = key.split("/", 1)[1] if "/" in key else None
         try:
-            {"aero": pack.aero, "foil": pack.foil, "surface": pack.surface}.get(kind, lambda _: pack.hull())(name)
+            pack.model(key)  # through the family table (pipeline/pack/models/__init__.py)
         except Exception as exc:  # a model that does not load is a broken pack, whatever the cause
             raise PackError(f"{path}: model '{key}' does not load: {exc}") from None
     checked.append(f"{len(pack.models)} models load")
@@ -92,7 +90,7 @@ def _check_tables(path, files) -> str:
 def _check_conformance(path, pack) -> str:
     from .conformance import FOLDER, check
 
-    if not any(name.startswith(f"{FOLDER}/") for name in pack._files):
+    if not any(name.startswith(f"{FOLDER}/") for name in pack.files):
         return "no conformance vectors (a pack written before they were added)"
     try:
         n = check(pack)

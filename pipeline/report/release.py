@@ -59,7 +59,7 @@ def check_build(build) -> "object":
     failed = [g for g in pack.meta.get("gates", []) if gate_status(g) == "failed"]
     if failed:
         raise CoefpackError(f"{build}: {len(failed)} QA gate(s) failed: " + "; ".join(g["message"] for g in failed))
-    if CHANGELOG in pack._files:
+    if CHANGELOG in pack.files:
         raise CoefpackError(f"{build}: already holds a {CHANGELOG}; release a build, not a release")
     return pack
 

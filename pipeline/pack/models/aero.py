@@ -35,6 +35,7 @@ import numpy as np
 
 from coefpack.pipeline import errors
 from coefpack.pipeline.pack import numerics
+from coefpack.pipeline.pack.models import FAMILY
 
 SMOOTHED = ("cl", "cd", "ml", "md", "ms")
 OUTPUTS = ("cl", "cd", "cs", "ml", "md", "ms", "vce")
@@ -89,8 +90,7 @@ class AeroModel:
     @classmethod
     def from_dict(cls, doc: Mapping) -> "AeroModel":
         """Load a model document (``models/aero-<sail_set>.json`` of a pack)."""
-        if doc.get("kind") != "aero":
-            raise errors.PackError(f"not an aero model document (kind {doc.get('kind')!r})")
+        FAMILY["aero"].check_header(doc)
         return cls(doc)
 
     def __repr__(self) -> str:
@@ -147,18 +147,6 @@ class AeroModel:
         """Everything the vortex-lattice stage stored (rates, standard errors, reference state)."""
         self._rate("dcd_dtwist_per_deg")
         return {k: v for k, v in self._twist.items() if k != "available"}
-
-    def twist_moment_arm_m(self, twist_deg) -> np.ndarray:
-        """Height change of the centre of effort by twist, ``S_G dvce/dtwist twist``, m.
-
-        The lever of seed 000 eq. 15-16: ``M_x' += F_y' * arm``, ``M_y' += F_x' * arm``
-        (the paper's ``S_E`` there is defined as headboard to water, i.e. ``S_G``,
-        the length ``vce`` is normalized by). Zero twist needs no rates.
-        """
-        t = np.asarray(twist_deg, float)
-        if not np.any(t != 0):
-            return np.zeros_like(t)
-        return self.geometric_span_m * self.dvce_dtwist_per_deg * t
 
     def _check_twist(self, awa: np.ndarray, tw: np.ndarray, extrapolate: bool) -> np.ndarray:
         """Mask of twisted points outside :attr:`twist_validity`; raises there unless ``extrapolate``."""

@@ -17,6 +17,11 @@ by leeway), ``as_m2`` (S) the spanwise force, which for these foils is the
 vertical lift of the horizontal tip (driven mostly by pitch), and ``ad_m2`` the
 drag. The quadratic drag coefficients multiply ``LW**2``, ``pitch**2`` and
 ``LW*pitch`` directly, as written in eq. 20.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from .. import numerics
+from . import FAMILY
 
 KIND = "foil"
 SUPPORTED_VERSION = 1
@@ -101,11 +107,7 @@ class FoilModel:
     """
 
     def __init__(self, doc: Mapping):
-        if doc.get("kind") != KIND:
-            raise ValueError(f"not a foil model document (kind={doc.get('kind')!r})")
-        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
-            raise ValueError(f"foil model version {doc.get('version')} is newer than this reader "
-                             f"({SUPPORTED_VERSION}); update coefpack")
+        FAMILY[KIND].check_header(doc)
         self.name: str = str(doc["name"])
         self.validity = numerics.Validity.from_dict(doc["validity"])
         self.units: dict = dict(doc["units"])
@@ -240,15 +242,6 @@ class FoilModel:
             raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
         pts, _, _ = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
         return self._parameter_jacobian(quantity, self._parts(pts))
-
-    def forces_n(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False) -> ForceAreas:
-        """Lift, drag and spanwise forces ``0.5 rho u^2 A`` (eq. 17), N, as a ForceAreas tuple."""
-        areas = self.force_areas(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate=extrapolate)
-        q = 0.5 * self.rho_water_kgm3 * np.asarray(u_mps, dtype=float) ** 2
-        out = [a * q for a in areas]
-        if extrapolate:
-            out = [numerics.FlaggedArray(np.asarray(v), areas.extrapolated) for v in out]
-        return ForceAreas(*out)
 
     def gradient(self, quantity: str, u_mps, leeway_deg, pitch_deg, fly_mm, *,
                  extrapolate: bool = False) -> ForceAreaGradient:

@@ -23,6 +23,11 @@ of a factor ``F`` of the coefficient covariance (``Cov c = F F^T``), so
 (first-order propagation through the exponential). Beyond the grid (only
 with ``extrapolate=True``) the std of the nearest grid point is returned.
 ``noise_std_rel`` is the estimated relative noise of one measured case.
+
+References
+----------
+* seed 000: University of Applied Sciences Kiel (the seed's text names no authors), "VPP-Driven Sail
+    and Foil Trim Optimization for the Olympic NACRA 17 Foiling Catamaran", c. 2024.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from .. import numerics
+from . import FAMILY
 
 KIND = "hull"
 SUPPORTED_VERSION = 1
@@ -57,11 +63,7 @@ class HullModel:
     """
 
     def __init__(self, doc: Mapping):
-        if doc.get("kind") != KIND:
-            raise ValueError(f"not a hull model document (kind={doc.get('kind')!r})")
-        if int(doc.get("version", 1)) > SUPPORTED_VERSION:
-            raise ValueError(f"hull model version {doc.get('version')} is newer than this reader "
-                             f"({SUPPORTED_VERSION}); update coefpack")
+        FAMILY[KIND].check_header(doc)
         norm = doc["normalization"]
         self.normalization = str(norm.get("kind"))
         if self.normalization not in _NORMALIZATIONS:
