@@ -156,7 +156,7 @@ def summary_blocks(pack, secs: list):
     if meta.get("notes"):
         summary.h("Build notes")
         summary.items(meta["notes"])
-    changelog = pack._files.get("CHANGELOG.md")  # a release (pipeline/report/release.py) carries one
+    changelog = pack.files.get("CHANGELOG.md")  # a release (pipeline/report/release.py) carries one
     if changelog is not None:
         summary.h("Changelog of this release")
         summary.blocks.append({"kind": "p", "text": changelog.decode("utf-8"), "cls": "pre"})

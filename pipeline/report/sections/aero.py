@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import figures as fg
 from ..html import fmt
-from .common import Section, _get, ci95, fit_metrics, metrics_table, records_table, validity_table
+from .common import Section, lookup, ci95, fit_metrics, metrics_table, records_table, validity_table
 
 
 AERO_SMOOTHED = ("cl", "cd", "ml", "md", "ms")
@@ -130,7 +130,7 @@ def _parity_and_statistics(sec: Section, points: dict, fitted: dict, masks: dict
     for c in qs:
         inl = ~masks[c]
         m = fit_metrics(np.asarray(points[c], float)[inl], fitted[c][inl])
-        gcv = _get(smoothing, c, "gcv")
+        gcv = lookup(smoothing, c, "gcv")
         if gcv is not None:
             m["cv_rmse"] = float(np.sqrt(gcv))
             m["cv_method"] = "sqrt(GCV score) of the penalized spline (leave-one-out estimate)"
@@ -144,7 +144,7 @@ def _coefficients_table(sec: Section, qa: dict, polar, model_doc) -> None:
     """Effective span, induced-drag factor, spanwise force and twist rates with 95 % intervals."""
     sec.h("Coefficients with standard errors and 95 % intervals")
     rows = []
-    fit = _get(polar, "fit") or _get(model_doc, "effective_span", "fit") or {}
+    fit = lookup(polar, "fit") or lookup(model_doc, "effective_span", "fit") or {}
     dof = int(fit["n_points"]) - 2 if "n_points" in fit else None
     for name, est, se, unit in (("effective_span_m (S_E, eq. 6)", "effective_span_m", "effective_span_stderr_m", "m"),
                                 ("span_ratio (S_E / S_G, eq. 8)", "span_ratio", "span_ratio_stderr", "1"),
@@ -155,11 +155,11 @@ def _coefficients_table(sec: Section, qa: dict, polar, model_doc) -> None:
         if est in fit:
             lo, hi = ci95(fit[est], fit.get(se, 0.0), dof)
             rows.append([name, unit, fit[est], fit.get(se), lo, hi])
-    cs = qa.get("cs") or _get(model_doc, "cs")
+    cs = qa.get("cs") or lookup(model_doc, "cs")
     if cs:
         lo, hi = ci95(cs["value"], cs["stderr"], cs.get("n_points", 0) - 1)
         rows.append(["cs (averaged, seed 000 sec. 4.2)", "1", cs["value"], cs["stderr"], lo, hi])
-    twist = _get(model_doc, "twist") or {}
+    twist = lookup(model_doc, "twist") or {}
     if twist.get("available"):
         for rate, se in (("dcd_dtwist_per_deg", "dcd_dtwist_stderr"), ("dvce_dtwist_per_deg", "dvce_dtwist_stderr")):
             if rate in twist:
@@ -178,7 +178,7 @@ def _coefficients_table(sec: Section, qa: dict, polar, model_doc) -> None:
         v = twist["validity"]
         sec.p(f"twist rates of this set's own sails ({' + '.join(twist.get('surfaces', []))}) hold for AWA "
               f"{v['awa_deg']} deg, twist {v['twist_deg']} deg, cl {v['cl']}; twist is 0 elsewhere")
-    if isinstance(_get(model_doc, "effective_span", "source"), str):
+    if isinstance(lookup(model_doc, "effective_span", "source"), str):
         sec.p(f"effective span: {model_doc['effective_span']['source']}")
 
 
@@ -193,5 +193,5 @@ def _outliers_and_exclusions(sec: Section, qa: dict, dep: dict, awa, model_doc) 
         records_table(sec, sec.exclusions)
     else:
         sec.p("none")
-    validity_table(sec, _get(model_doc, "validity") or {"inputs": ["awa_deg"], "lower": [float(awa.min())],
+    validity_table(sec, lookup(model_doc, "validity") or {"inputs": ["awa_deg"], "lower": [float(awa.min())],
                                                           "upper": [float(awa.max())]})

@@ -134,19 +134,19 @@ def _flat_items(record: dict, prefix: str = ""):
         if isinstance(v, dict):
             yield from _flat_items(v, f"{prefix}{k}/")
         else:
-            yield f"{prefix}{k}", _cell(v)
+            yield f"{prefix}{k}", cell(v)
 
 
-def _cell(v):
+def cell(v):
     """A table cell of a nested value, never Python's repr: a list as its items (numbers at 4 digits),
     a dict as ``k: v``."""
     from ..html import fmt
 
     if isinstance(v, list):  # a list of lists: each inner one in parentheses, "(9, 12); (0, 0.5)"
-        return "; ".join(f"({_cell(x)})" for x in v) if v and all(isinstance(x, list) for x in v) else \
-            ", ".join(_cell(x) if isinstance(x, (list, dict)) else fmt(x) for x in v)
+        return "; ".join(f"({cell(x)})" for x in v) if v and all(isinstance(x, list) for x in v) else \
+            ", ".join(cell(x) if isinstance(x, (list, dict)) else fmt(x) for x in v)
     if isinstance(v, dict):
-        return "; ".join(f"{k}: {_cell(x) if isinstance(x, (list, dict)) else fmt(x)}" for k, x in sorted(v.items()))
+        return "; ".join(f"{k}: {cell(x) if isinstance(x, (list, dict)) else fmt(x)}" for k, x in sorted(v.items()))
     return v
 
 
@@ -159,7 +159,7 @@ def validity_table(sec: Section, validity) -> None:
                                             zip(validity["inputs"], validity["lower"], validity["upper"])])
 
 
-def _get(doc, *path):
+def lookup(doc, *path):
     for key in path:
         if not isinstance(doc, dict) or key not in doc:
             return None
@@ -168,14 +168,14 @@ def _get(doc, *path):
 
 
 
-def _leaves(doc, path=()):
+def leaves(doc, path=()):
     if isinstance(doc, dict):
         for k in sorted(doc):
-            yield from _leaves(doc[k], path + (k,))
+            yield from leaves(doc[k], path + (k,))
     elif not isinstance(doc, list):
         yield "/".join(path), doc
 
 
 
-def _is_number(v) -> bool:
+def is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)

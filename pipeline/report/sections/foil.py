@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import figures as fg
-from .common import Section, _get, fit_metrics, metrics_table, records_table, validity_table
+from .common import Section, lookup, fit_metrics, metrics_table, records_table, validity_table
 
 
 def render_foil(pack, key: str, qa: dict) -> Section:
@@ -13,7 +13,7 @@ def render_foil(pack, key: str, qa: dict) -> Section:
     cases = qa["cases"]
     quantities = [q for q in ("al_m2", "ad_m2", "as_m2") if q in cases and f"{q}_fit" in cases]
     quantities += sorted(q[:-4] for q in cases if q.endswith("_fit") and q[:-4] not in quantities and q[:-4] in cases)
-    validity = qa.get("validity") or _get(pack.document(key) if key in pack.models else None, "validity")
+    validity = qa.get("validity") or lookup(pack.document(key) if key in pack.models else None, "validity")
     inputs = [i for i in (validity or {}).get("inputs", ["u_mps", "leeway_deg", "pitch_deg", "fly_mm"]) if i in cases]
     ids = np.asarray(cases.get("case_id", []), dtype=object)
     sec.outliers = list(qa.get("outliers", []))
@@ -44,7 +44,7 @@ def render_foil(pack, key: str, qa: dict) -> Section:
     sec.h("Fit statistics")
     metrics_table(sec, lambda q: "m²" if q.endswith("_m2") else "")
 
-    coefs = qa.get("coefficients") or _get(pack.document(key) if key in pack.models else None, "coefficients")
+    coefs = qa.get("coefficients") or lookup(pack.document(key) if key in pack.models else None, "coefficients")
     sec.h("Coefficients (eq. 18-20) with standard errors and 95 % intervals")
     if coefs:
         sec.table(["coefficient", "quantity", "unit", "estimate", "stderr", "95 % low", "95 % high", "at a bound"],

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import figures as fg
-from .common import Section, _leaves
+from .common import Section, leaves
 
 
 def _array_groups(doc, path=()):
@@ -38,12 +38,12 @@ def render_generic(pack, key: str, qa: dict, why: str = "") -> Section:
         for ax, y in zip(axes, ys):
             fg.data_and_curve(ax, group[x], group[y], xlabel=x, ylabel=y)
         sec.figure(fig, f"{key}: {where}: {', '.join(ys)} against {x}")
-    leaves = [(p, v) for p, v in _leaves(qa) if not isinstance(v, dict)]
+    values = [(p, v) for p, v in leaves(qa) if not isinstance(v, dict)]
     sec.h("Values")
-    sec.table(["entry", "value"], leaves[:300], left=1)
-    if len(leaves) > 300:
-        sec.p(f"... {len(leaves) - 300} more")
-    r2 = [(p, v) for p, v in leaves if p.split("/")[-1] == "r2" and isinstance(v, (int, float))]
+    sec.table(["entry", "value"], values[:300], left=1)
+    if len(values) > 300:
+        sec.p(f"... {len(values) - 300} more")
+    r2 = [(p, v) for p, v in values if p.split("/")[-1] == "r2" and isinstance(v, (int, float))]
     for p, v in r2:
         sec.metrics[p] = {"n": None, "r2": float(v), "rmse": None, "max_abs_error": None}
     if isinstance(qa.get("outliers"), list):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import figures as fg
-from .common import T975_NORMAL, Section, _cell, fit_metrics, metrics_table, records_table, validity_table
+from .common import T975_NORMAL, Section, cell, fit_metrics, metrics_table, records_table, validity_table
 
 
 def render_hull(pack, key: str, qa: dict) -> Section:
@@ -44,7 +44,7 @@ def render_hull(pack, key: str, qa: dict) -> Section:
     else:
         sec.lack("fit method and cross-validation (document of an older stage)")
     if fit:
-        sec.table(["statistic", "value"], sorted((k, _cell(v)) for k, v in fit.items()))
+        sec.table(["statistic", "value"], sorted((k, cell(v)) for k, v in fit.items()))
     _hull_cross_validation(sec, cv)
     sec.outliers = list(qa.get("outliers", []))
     sec.exclusions = list(qa.get("exclusions", []))

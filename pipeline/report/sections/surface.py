@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import figures as fg
-from .common import Section, _cell, _get, fit_metrics, metrics_table, records_table, validity_table
+from .common import Section, cell, lookup, fit_metrics, metrics_table, records_table, validity_table
 
 
 def _surface_grouped(sec: Section, qa: dict) -> None:
@@ -23,7 +23,7 @@ def _surface_grouped(sec: Section, qa: dict) -> None:
         rows.append([o, e.get("chosen"), "coefpack (chosen)", e.get("grouped_cv_rmse"), e.get("rowwise_cv_rmse"),
                      e.get("heldout_coverage_95")])
         for name, b in sorted(grouped.get("baselines", {}).items()):
-            rows.append([o, name, b.get("model"), _get(b, o, "cv_rmse"), None, None])
+            rows.append([o, name, b.get("model"), lookup(b, o, "cv_rmse"), None, None])
     sec.table(["output", "model", "what", "RMSE, design held out", f"RMSE, {grouped.get('rowwise_folds')}-fold rows",
                "95 % band coverage, design held out"], rows, left=3)
     sec.p("The row-wise error keeps each design's other points in training and measures interpolation "
@@ -58,13 +58,13 @@ def render_surface(pack, key: str, qa: dict) -> Section:
     for label, value in (("grid", qa.get("grid")), ("moments", qa.get("moments"))):
         if isinstance(value, dict):
             sec.h(label)
-            sec.table(["", "value"], [[k, _cell(v)]
+            sec.table(["", "value"], [[k, cell(v)]
                                       for k, v in sorted(value.items())], left=2)
     _surface_grouped(sec, qa)
     sec.h("Merged duplicate runs (excluded as separate points)")
     sec.exclusions = list(qa.get("merged_duplicates", []))
     records_table(sec, [d if isinstance(d, dict) else {"run": d} for d in sec.exclusions])
-    validity_table(sec, _get(pack.document(key), "validity") if key in pack.models else None)
+    validity_table(sec, lookup(pack.document(key), "validity") if key in pack.models else None)
     return sec
 
 
@@ -90,7 +90,7 @@ def _parity_and_residuals(sec: Section, pack, qa: dict, cv: dict) -> None:
             fg.parity(ax, measured, fitted, o)
             m = fit_metrics(measured, fitted)
             chosen = outputs[o].get("chosen")
-            cvr = _get(outputs[o], "candidates", chosen, "cv_rmse")
+            cvr = lookup(outputs[o], "candidates", chosen, "cv_rmse")
             if cvr is not None:
                 m["cv_rmse"] = cvr
                 m["cv_method"] = f"{cv.get('folds', 'k')}-fold CV of {chosen}"

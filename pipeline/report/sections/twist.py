@@ -7,7 +7,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .. import figures as fg
 from ..html import fmt
-from .common import Section, _is_number, _leaves, ci95, fit_metrics, metrics_table, records_table
+from .common import Section, is_number, leaves, ci95, fit_metrics, metrics_table, records_table
 
 
 def render_twist(pack, key: str, qa: dict) -> Section:
@@ -127,11 +127,11 @@ def _rates(sec: Section, qa: dict, pts) -> None:
     if isinstance(qa.get("cl_sensitivity"), list):
         sec.h("Sensitivity of the rates to cl_ref (end points of the twist range)")
         nodes = (qa.get("lattice") or {}).get("nodes") or []
-        _sensitivity_table(sec, qa["cl_sensitivity"], [n["twist_deg"] for n in nodes if _is_number(n.get("twist_deg"))])
+        _sensitivity_table(sec, qa["cl_sensitivity"], [n["twist_deg"] for n in nodes if is_number(n.get("twist_deg"))])
     span = qa.get("effective_span")
     if isinstance(span, dict):
         sec.h("Effective span of the lattice (compare with the wind tunnel's, aero sections)")
-        sec.table(["", "value"], [(k, v) for k, v in _leaves(span) if _is_number(v)], left=1)
+        sec.table(["", "value"], [(k, v) for k, v in leaves(span) if is_number(v)], left=1)
     sec.h("Outliers")
     records_table(sec, sec.outliers)
 
