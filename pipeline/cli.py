@@ -140,14 +140,24 @@ def _add_verbosity(parser: argparse.ArgumentParser, *, default) -> None:
                            help="stage timings and details")
 
 
-def make_parser() -> argparse.ArgumentParser:
-    from coefpack import __version__
+class _VersionAction(argparse.Action):
+    """``--version``, the installed version looked up only when asked (importlib.metadata is slow to import)."""
 
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import coefpack
+
+        print(f"coefpack {coefpack.__version__}")
+        parser.exit()
+
+
+def make_parser() -> argparse.ArgumentParser:
     from .cache import DEFAULT_MAX_BYTES
 
     parser = _Parser(prog="coefpack", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"coefpack {__version__}",
-                        help="print the version and exit")
+    parser.add_argument("--version", action=_VersionAction, help="print the version and exit")
     _add_verbosity(parser, default=False)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -219,8 +229,13 @@ def _missing_extra(command: str, exc: ModuleNotFoundError) -> str | None:
 def _complete(parser) -> None:
     """Shell completion (argcomplete, in ``[build]``): ``eval "$(register-python-argcomplete coefpack)"``.
 
-    Does nothing unless the shell asked for completions, and nothing without argcomplete.
+    Does nothing unless the shell asked for completions (argcomplete's own ``_ARGCOMPLETE``
+    variable: the import alone costs every command importlib.metadata), and nothing without argcomplete.
     """
+    import os
+
+    if "_ARGCOMPLETE" not in os.environ:
+        return
     try:
         import argcomplete
     except ModuleNotFoundError:

@@ -115,7 +115,8 @@ def test_the_sweep_file_is_a_raw_data_sweep_the_stage_fits(local_run):
 
     inputs, outputs = ("awa_deg", "twist_deg"), ("cl", "cdi", "z_ce_m")
     table = read_sweep(str(local_run), local_run.read_bytes(), inputs, outputs)
-    out = fit_sweep(table, SweepConfig(name="lattice", file="bem/lattice.csv", inputs=inputs, outputs=outputs))
+    out = fit_sweep(table, SweepConfig(name="lattice", file="bem/lattice.csv", inputs=inputs, outputs=outputs,
+                                       independent=True))  # a deterministic solver: independent points
     qa = out.qa["surface/lattice"]
     assert "surface/lattice" in out.models and qa["points"] == 25
     # The lattice's cl over (awa, twist) is smooth: the chosen surface predicts held-out points

@@ -222,8 +222,9 @@ def test_release_refuses_a_build_the_repository_does_not_rebuild(builds, tmp_pat
         return folder
 
     def bump_coefficient(files):
+        # a standard error: verify's conformance vectors re-evaluate the model, not its uncertainty
         doc = json.loads(files["models/foil-rudder.json"])
-        doc["coefficients"]["AL0"]["estimate"] *= 1.001
+        doc["coefficients"]["AL0"]["stderr"] *= 0.5
         files["models/foil-rudder.json"] = json.dumps(doc, sort_keys=True).encode()
 
     def other_code(files):
@@ -232,7 +233,7 @@ def test_release_refuses_a_build_the_repository_does_not_rebuild(builds, tmp_pat
         files["pack.json"] = json.dumps(meta, sort_keys=True).encode()
 
     releases = tmp_path / "releases"
-    cases = [(edited("hand-edited", bump_coefficient), builds["raw_a"], "models/foil-rudder.json/coefficients/AL0/estimate is not what"),
+    cases = [(edited("hand-edited", bump_coefficient), builds["raw_a"], "models/foil-rudder.json/coefficients/AL0/stderr is not what"),
              (edited("other-code", other_code), builds["raw_a"], "made by other code"),
              (builds["a"], builds["raw_b"], r"raw file \S*/cfd/rudder.csv has changed since the build")]
     for build, raw, words in cases:

@@ -79,7 +79,7 @@ def test_campaign_toml_shape(config):
                                   "sail_set": [{"name": "upwind", "surfaces": ["main", "jib"]}]}
     (sw,) = config["sweep"]
     assert set(sw) == {"name", "file", "inputs", "outputs", "moment_point_m", "vpp_origin_m",
-                       "reference_area_m2", "reference_length_m"}
+                       "reference_area_m2", "reference_length_m", "independent"}
     assert sw["inputs"] == ["awa_deg", "m_tv", "m_hr", "j_tv", "j_hr"]
     assert sw["outputs"] == ["cfx", "cfy", "cfz", "cmx", "cmy", "cmz"]
     assert sw["moment_point_m"] != sw["vpp_origin_m"]

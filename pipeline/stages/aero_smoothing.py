@@ -37,6 +37,7 @@ import numpy as np
 
 from coefpack.pipeline import errors
 from coefpack.pipeline.pack import numerics
+from coefpack.pipeline.stages.covariance import covariance_factor
 
 DEGREE = 3               # cubic B-splines: C2 curves, continuous curvature for the VPP optimizer
 NULL_DIM = 2             # the curvature penalty leaves straight lines unpenalized
@@ -187,19 +188,13 @@ class SmoothFit:
         step = np.where(kept, self.residuals[rows] / np.clip(1.0 - gii, 1e-9, None), 0.0)
         return self.fitted[None, :] - (g[:, rows] * step[None, :]).T
 
-    def posterior_factor(self, rel_tol: float = 1e-10) -> np.ndarray:
-        """Low-rank factor ``F`` (coefficients x rank) with ``F F^T`` = :attr:`posterior_covariance`.
+    def posterior_factor(self) -> np.ndarray:
+        """Factor ``F`` with ``F F^T`` = :attr:`posterior_covariance`: its symmetric square root.
 
-        Eigenvectors scaled by the root of their eigenvalue; directions below
-        ``rel_tol`` of the largest are dropped (the curvature penalty leaves
-        few that matter). Each column's largest entry is made positive, so the
-        stored factor does not depend on the eigensolver's sign choice.
+        The one factor that is unique, so the stored numbers do not depend on
+        the eigensolver's choices of sign or basis (``stages/covariance.py``).
         """
-        ev, vec = np.linalg.eigh(0.5 * (self.posterior_covariance + self.posterior_covariance.T))
-        keep = ev > rel_tol * max(float(ev[-1]), 1e-300)
-        f = vec[:, keep][:, ::-1] * np.sqrt(ev[keep][::-1])
-        sign = np.sign(f[np.argmax(np.abs(f), axis=0), np.arange(f.shape[1])])
-        return f * np.where(sign == 0, 1.0, sign)
+        return covariance_factor(self.posterior_covariance)
 
     def summary(self) -> dict:
         kept = ~self.outlier
