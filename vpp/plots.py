@@ -33,7 +33,7 @@ def _pyplot():
 
 def _save(fig, path: Path) -> Path:
     fig.savefig(path, dpi=110, metadata=_PNG_META)
-    fig.clf()
+    _pyplot().close(fig)  # clf() alone leaves the figure registered with pyplot: a polar run leaked one per plot
     return path
 
 

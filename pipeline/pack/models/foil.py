@@ -38,6 +38,12 @@ SUPPORTED_VERSION = 1
 _KEYS = ("al_m2", "ad_m2", "as_m2")
 
 
+def _extrapolated_mask(values) -> np.ndarray:
+    """The ``.extrapolated`` mask of a FlaggedArray, all False for a plain array."""
+    mask = getattr(values, "extrapolated", None)
+    return np.zeros(np.shape(values), dtype=bool) if mask is None else mask
+
+
 class ForceAreas(NamedTuple):
     """Lift, drag and spanwise force areas, m^2, in the foil's DLS axes.
 
@@ -53,8 +59,7 @@ class ForceAreas(NamedTuple):
 
     @property
     def extrapolated(self) -> np.ndarray:
-        mask = getattr(self.al_m2, "extrapolated", None)
-        return np.zeros(np.shape(self.al_m2), dtype=bool) if mask is None else mask
+        return _extrapolated_mask(self.al_m2)
 
 
 class ForceAreaGradient(NamedTuple):
@@ -83,8 +88,7 @@ class ForceAreasWithStd(NamedTuple):
 
     @property
     def extrapolated(self) -> np.ndarray:
-        mask = getattr(self.al_m2, "extrapolated", None)
-        return np.zeros(np.shape(self.al_m2), dtype=bool) if mask is None else mask
+        return _extrapolated_mask(self.al_m2)
 
 
 class _Term(NamedTuple):
