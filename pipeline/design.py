@@ -317,10 +317,9 @@ def run(args) -> int:
     if family != "foil" or not name:
         raise CoefpackError(f"design: --model {args.model}: only foil/<name> models can be designed for "
                             "(the aero tunnel angles and sweeps are not built yet)")
-    if args.out.exists():
-        raise CoefpackError(f"{args.out}: exists; design writes a new file and never replaces one")
-    if not args.out.parent.is_dir():
-        raise CoefpackError(f"{args.out.parent}: no such folder")
+    from .outputs import check_target
+
+    check_target(args.out, "cases")  # before any work; never a file that exists, never in fits/releases/
     pack = load_pack(args.pack)
     candidates = _read_candidates(args.candidates) if args.candidates else None
     design = design_foil(pack, name=name, runs=args.runs, candidates=candidates)

@@ -110,6 +110,8 @@ KINDS = {k.name: k for k in (
                _only_files(frozenset({"polar.parquet", "polar.csv", "polar.png", "vmg.parquet", "vmg.csv",
                                       "vmg.png", "trim.png"}))),
     OutputKind("archive", "an archive", "a pack archive (.zip)", True, is_pack_archive),
+    # The next runs to pay for (coefpack design): sent to a CFD team, so never replaced once written.
+    OutputKind("cases", "a case list", "a new CSV of designed cases (never replaced)", True, lambda path: False),
 )}
 
 

@@ -153,7 +153,11 @@ def test_cli_writes_the_cases_in_the_raw_data_contract(foil_pack, tmp_path):
     assert len(frame) == 8 and frame[["lift_n", "drag_n", "side_n"]].isna().all().all()
     again = run_cli("design", str(foil_pack["pack"]), "--model", "foil/daggerboard", "--runs", "8",
                     "--out", str(out))
-    assert again.returncode == 1 and "exists" in again.stderr and len(again.stderr.strip().splitlines()) == 1
+    assert again.returncode == 1 and str(out) in again.stderr and len(again.stderr.strip().splitlines()) == 1
+    (tmp_path / "fits" / "releases").mkdir(parents=True)
+    into_releases = run_cli("design", str(foil_pack["pack"]), "--model", "foil/daggerboard", "--runs", "8",
+                            "--out", str(tmp_path / "fits" / "releases" / "x.csv"))
+    assert into_releases.returncode == 1 and not (tmp_path / "fits" / "releases" / "x.csv").exists()
     bad = run_cli("design", str(foil_pack["pack"]), "--model", "foil/keel", "--runs", "8", "--out",
                   str(tmp_path / "x.csv"))
     assert bad.returncode == 1 and "Traceback" not in bad.stderr and not (tmp_path / "x.csv").exists()
