@@ -173,7 +173,7 @@ def test_a_release_or_a_damaged_release_is_never_rebuilt_over(sandbox, tmp_path)
     (copy / "pack.json").write_text("{ damaged")
     with pytest.raises(OutputRefused, match="not a pack folder"):
         check_target(copy, "pack")
-    assert set(KINDS) == {"pack", "report", "diff", "polar", "archive"}
+    assert set(KINDS) == {"pack", "report", "diff", "polar", "archive", "cases"}
 
 
 @pytest.mark.parametrize("rel, words", [("fits/releases/cache", "releases"), ("raw/mini/cache", "campaign folder"),

@@ -172,4 +172,7 @@ def test_readers_see_the_old_pack_or_the_new_one(setup, tmp_path):
         stop.set()
         thread.join()
     assert titles <= {"OLD", "NEW"} and titles
-    assert all("does not match" in e or "not in the manifest" in e for e in errors), errors[:3]
+    # A load straddling two replaces is refused as a whole, in one line naming the pack: the manifest
+    # and a file from different versions, or a file of the old version gone by the time it is read.
+    straddled = ("does not match", "not in the manifest", "vanished while the pack was read", "does not hold")
+    assert all(any(w in e for w in straddled) and str(out) in e and "\n" not in e for e in errors), errors[:3]
