@@ -12,7 +12,6 @@ import logging
 import platform
 import time
 from dataclasses import asdict, dataclass, field
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from .cache import StageCache, code_sha256, stage_key
@@ -21,21 +20,9 @@ from .ingest import ingest
 from .records import Campaign
 from .reproducibility import platform_id
 from .stages import STAGE_NAMES, STAGES, Stage, Task
+from .uptodate import open_digests, package_versions, save_record
 
 log = logging.getLogger("coefpack.build")
-
-PACKAGES = ("numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema")
-
-
-def package_versions() -> dict[str, str]:
-    out = {}
-    for name in PACKAGES:
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
 
 @dataclass
 class BuildResult:
@@ -102,6 +89,7 @@ class Build:
 
         from .qa import apply_gates
 
+        digests = open_digests(self.cache.folder)  # code hashes skip unchanged source files
         result = BuildResult(files={}, campaign=ingest(self.campaign_dir))
         runnable = [stage for stage in STAGES if self._runnable(result, stage)]
         docs: dict[str, dict] = {}  # stage name -> document of its last task, for the stages that need it
@@ -117,6 +105,7 @@ class Build:
                 bar.update()
         result.gates = apply_gates(result.campaign.config, result.outputs)
         result.files = self.assemble(result)
+        digests.save()
         return result
 
     # -- pack assembly ---------------------------------------------------------------
@@ -173,4 +162,6 @@ def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, s
         raise CoefpackError("QA gate failed: " + "; ".join(g["message"] for g in failed))
     check_target(out, "pack", make_parents=default)
     write_atomic(result.files, out, verify=verify_folder)
+    save_record(campaign_dir=campaign_dir, cache_dir=cache_dir, out=out,
+                stages=STAGE_NAMES if stages is None else stages, result=result)
     return out, result

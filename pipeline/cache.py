@@ -30,6 +30,7 @@ from functools import lru_cache
 from importlib.util import find_spec
 from pathlib import Path
 
+from .digests import FileDigests
 from .errors import CoefpackError
 from .pack.format import canonical_json
 
@@ -50,39 +51,84 @@ ENTRY_NAME = re.compile(r"^[0-9a-f]{64}\.json$")
 STALE_TMP_SECONDS = 3600.0
 
 
+@lru_cache(maxsize=None)
+def _locate(name: str) -> tuple[str | None, tuple[str, ...]]:
+    """(source file, package folders) of module ``name``, found without executing any project module.
+
+    ``importlib.util.find_spec`` imports a submodule's parents, and the stage
+    packages' parents pull in the fitting libraries: a cached build would pay
+    seconds to hash code it never runs. So only the top-level packages
+    (``coefpack``, ``coefpack.pipeline`` ...: the editable install's mapping)
+    go through ``find_spec``; below them modules are looked up in their
+    parent's folders as the path finder would.
+    """
+    parent, _, last = name.rpartition(".")
+    if parent.count(".") == 0:
+        try:
+            spec = find_spec(name)
+        except (ImportError, ValueError):
+            return None, ()
+        if spec is None:
+            return None, ()
+        origin = spec.origin if spec.origin and spec.origin.endswith(".py") else None
+        return origin, tuple(spec.submodule_search_locations or ())
+    _, folders = _locate(parent)
+    for folder in folders:
+        package = Path(folder) / last
+        if (package / "__init__.py").is_file():
+            return str(package / "__init__.py"), (str(package),)
+        if (Path(folder) / f"{last}.py").is_file():
+            return str(Path(folder) / f"{last}.py"), ()
+    return None, ()
+
+
 def _module_file(name: str) -> Path | None:
-    try:
-        spec = find_spec(name)
-    except (ImportError, ValueError):
-        return None
-    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
-        return None
-    return Path(spec.origin)
+    origin = _locate(name)[0]
+    return Path(origin) if origin else None
 
 
-def _imports(module: str, path: Path) -> set[str]:
+def _imported_names(source: bytes) -> list:
+    """Every module name an import statement of ``source`` may refer to, as written (levels kept)."""
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found.update((0, a.name) for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            prefix = node.module or ""
+            found.add((node.level, prefix))
+            found.update((node.level, f"{prefix}.{a.name}" if prefix else a.name) for a in node.names)
+    return sorted(found)
+
+
+def _imports(module: str, path: Path, digests: FileDigests | None = None) -> set[str]:
     """Project modules imported by ``module`` (absolute or relative imports)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = (digests or DIGESTS).derived(path, "imports", _imported_names)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - node.level + 1]
-                prefix = ".".join(base + ([node.module] if node.module else []))
-            else:
-                prefix = node.module or ""
-            found.add(prefix)
-            found.update(f"{prefix}.{a.name}" for a in node.names)
+    for level, name in names:
+        if level:
+            base = package.split(".")
+            base = base[: len(base) - level + 1]
+            name = ".".join(base + ([name] if name else []))
+        found.add(name)
     return {m for m in found if m.startswith("coefpack")}
+
+
+#: Digests of the project's source, shared by every code hash of this process; a build
+#: points it at its cache folder (``use_digests``) so the next build skips unchanged files.
+DIGESTS = FileDigests()
+
+
+def use_digests(digests: FileDigests) -> None:
+    """Hash code through ``digests`` from now on (the build's memo, kept in its cache folder)."""
+    global DIGESTS
+    DIGESTS = digests
+    code_sha256.cache_clear()
 
 
 @lru_cache(maxsize=None)
 def code_sha256(module: str) -> str:
-    """SHA-256 over the source of ``module`` and every project module it imports."""
+    """SHA-256 over the names and source digests of ``module`` and every project module it imports."""
     seen: dict[str, Path] = {}
     todo = [module]
     while todo:
@@ -96,7 +142,7 @@ def code_sha256(module: str) -> str:
         todo.extend(_imports(name, path))
     h = hashlib.sha256()
     for name in sorted(seen):
-        h.update(name.encode() + b"\x00" + seen[name].read_bytes() + b"\x00")
+        h.update(name.encode() + b"\x00" + DIGESTS.sha256(seen[name]).encode() + b"\x00")
     return h.hexdigest()
 
 

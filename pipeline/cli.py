@@ -15,6 +15,7 @@ import json
 import logging
 import sys
 import warnings
+from dataclasses import asdict
 from pathlib import Path
 
 from coefpack.cli_args import finite_float  # noqa: F401  (re-exported: older plugins import it from here)
@@ -34,20 +35,37 @@ EXTRA_OF_COMMAND = {"build": "build", "archive": "build", "sweep": "build", "pan
 
 
 def _build(args) -> int:
+    if not args.no_cache:
+        from .outputs import check_cache_dir, check_target
+        from .stages import STAGE_NAMES
+        from .uptodate import find_record
+
+        check_cache_dir(args.cache)
+        found = find_record(campaign_dir=args.campaign_dir, cache_dir=args.cache, out_dir=args.out,
+                            stages=STAGE_NAMES)
+        if found is not None:
+            out, record = found
+            check_target(out, "pack")  # the guard's verdict holds for a pack left in place too
+            _log_build(record["gates"], record["exclusions"], record["missing"])
+            print(f"{out} is up to date ({record['outputs']} stages; nothing fitted or written)")
+            return 0
     from .build import build_campaign
 
     out, result = build_campaign(args.campaign_dir, out_dir=args.out, cache_dir=None if args.no_cache else args.cache,
                                  progress=not args.quiet and sys.stderr.isatty())
-    stats = f"{len(result.outputs)} stages ({len(result.cache_hits)} from cache)"
-    for gate in result.gates:
+    _log_build(result.gates, [asdict(m) for m in result.campaign.exclusions], result.missing)
+    print(f"built {out} ({len(result.outputs)} stages ({len(result.cache_hits)} from cache))")
+    return 0
+
+
+def _log_build(gates, exclusions, missing) -> None:
+    for gate in gates:
         if gate["status"] == "failed":
             log.warning("QA gate (warn): %s", gate["message"])
-    for m in result.campaign.exclusions:
-        log.info("excluded %s line %d case %s: %s", m.path, m.line, m.case_id, m.reason)
-    for m in result.missing:
+    for m in exclusions:
+        log.info("excluded %s line %d case %s: %s", m["path"], m["line"], m["case_id"], m["reason"])
+    for m in missing:
         log.info("skipped %s: %s", m["stage"], m["reason"])
-    print(f"built {out} ({stats})")
-    return 0
 
 
 def _verify(args) -> int:

@@ -14,9 +14,11 @@ References
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:  # annotations only: the no-op build reads records without loading pandas
+    import numpy as np
+    import pandas as pd
 
 
 # --------------------------------------------------------------------------- #
