@@ -93,12 +93,17 @@ def bench_build() -> dict:
                 subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
                                            f"{tmp}/cache"], check=True)
 
-            def cached_build():
+            def cached_build():  # nothing changed: the build record says the pack is up to date
                 subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
                                            f"{tmp}/cache"], check=True)
 
+            def rewrite_build():  # every stage cached, the pack gone: ingest, assemble, write
+                shutil.rmtree(Path(tmp) / "pack", ignore_errors=True)
+                cached_build()
+
             out[name] = {"build_from_clean_s": _median_seconds(clean_build, 2),
-                         "build_all_stages_cached_s": _median_seconds(cached_build, 3)}
+                         "build_all_stages_cached_s": _median_seconds(cached_build, 3),
+                         "build_stages_cached_pack_rewritten_s": _median_seconds(rewrite_build, 3)}
     subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True)
     out["make_fits_noop_s"] = _median_seconds(
         lambda: subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True, capture_output=True), 5)

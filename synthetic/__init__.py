@@ -3,7 +3,9 @@
 * :mod:`coefpack.synthetic.nacra17`: the physical models (sails, foils, hull,
   sail plan) with Nacra 17 proportions, seed 000;
 * :mod:`coefpack.synthetic.ac75`: the AC75-style trim-sweep model, seed 001;
-* :mod:`coefpack.synthetic.write`: deterministic writers, ``generate(out_dir)``.
+* :mod:`coefpack.synthetic.write`: deterministic writers, ``generate(out_dir)``;
+* :mod:`coefpack.synthetic.campaign_toml`: the campaign file, from the models' constants;
+* :mod:`coefpack.synthetic.files`: the formatting that makes regenerations byte-identical.
 
 Regenerate byte-identically with ``python -m coefpack.synthetic raw_data/nacra17-demo``.
 
