@@ -23,6 +23,7 @@ import jsonschema
 from .errors import DataError
 from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailConfig, SailplanConfig,
                       SailSetConfig, SweepConfig, WindtunnelConfig)
+from .records import OnsetConfig
 
 CAMPAIGN_FILE = "campaign.toml"
 # The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
@@ -229,6 +230,9 @@ def load_campaign_config(root: Path) -> CampaignConfig:
                                   mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
 
         sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
+        if "onset" in s:
+            sailplan = replace(sailplan, onset=_onset_config(
+                s["onset"], source, line("sailplan", "onset") or line("sailplan.onset", "profile")))
 
     sweeps = []
     for s in doc.get("sweep", []):
@@ -277,3 +281,21 @@ def _unique(names: list[str], section: str, source: str, text: str) -> None:
             raise DataError(source, f"two [[{section}]] sections are named '{name}'",
                             line=headers[i] if i < len(headers) else None)
         seen.add(name)
+
+
+#: The shape parameter each wind-gradient law of ``[sailplan.onset]`` needs (coefpack.panel.onset.PROFILES).
+ONSET_SHAPES = {"power": "alpha", "log": "z0_m"}
+
+
+def _onset_config(o: dict, source: str, line: int | None) -> OnsetConfig:
+    """``[sailplan.onset]`` as a record: the law's own shape key must be given, the other's not."""
+    shape, other = ONSET_SHAPES[o["profile"]], [k for k in ONSET_SHAPES.values() if k != ONSET_SHAPES[o["profile"]]]
+    if shape not in o or any(k in o for k in other):
+        raise DataError(source, f"[sailplan.onset] profile = '{o['profile']}' takes '{shape}' "
+                        f"(not {', '.join(repr(k) for k in other)})", line=line)
+    if o["profile"] == "log" and not o["z0_m"] < o["z_ref_m"]:
+        raise DataError(source, f"[sailplan.onset] z0_m = {o['z0_m']:g} must lie below z_ref_m = {o['z_ref_m']:g}",
+                        line=line)
+    return OnsetConfig(profile=o["profile"], shape=float(o[shape]), z_ref_m=float(o["z_ref_m"]),
+                       tws_mps=float(o["tws_mps"]), twa_deg=float(o["twa_deg"]),
+                       boat_speed_mps=float(o["boat_speed_mps"]))

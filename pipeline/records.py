@@ -103,6 +103,21 @@ class SailplanConfig:
     forces: str = field(default="all", kw_only=True)
     mirror_z_m: float | None = None
     sail_sets: tuple["SailSetConfig", ...] = ()  # which surfaces make each sail set (its own twist rates)
+    onset: "OnsetConfig | None" = None  # [sailplan.onset]: the wind gradient; None: uniform onset
+
+
+@dataclass(frozen=True)
+class OnsetConfig:
+    """``[sailplan.onset]``: the true wind's gradient and the sailing condition of the twisted onset
+    (:func:`coefpack.panel.onset.twisted_onset`); ``shape`` is the power law's ``alpha`` or the log
+    law's ``z0_m``."""
+
+    profile: str
+    shape: float
+    z_ref_m: float
+    tws_mps: float
+    twa_deg: float
+    boat_speed_mps: float
 
 
 @dataclass(frozen=True)

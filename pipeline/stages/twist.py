@@ -58,7 +58,7 @@ from coefpack.pipeline.records import BoatConfig, Sailplan, SailplanConfig, Twis
 from coefpack.pipeline.stages.twist_lines import MODEL, line_summary, loo_outliers, polynomial_fit  # noqa: F401
 from coefpack.pipeline.stages.twist_checks import (SPAN_CL_FACTORS, cl_sensitivity, effective_span,  # noqa: F401
                                                   trim_error, wake_clearance_deg)
-from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, point_row
+from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, onset_summary, point_row
 
 #: Reference lift coefficient (on ``A_ref``) at which the rates are computed.
 #: The rates are used by the VPP when the crew depowers upwind: the sails are
@@ -123,7 +123,30 @@ def twist_grid(twist_deg, n_twist: int = N_TWIST) -> np.ndarray:
     return np.linspace(lo, hi, n_twist)
 
 
-def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, twist_deg: float) -> float:
+def onset_at(onset, awa_ref_deg: float, rho_kgm3: float, lattice):
+    """The onset whose angle at the lattice's reference height is ``awa_ref_deg``: uniform without a
+    profile, else the profile ``onset`` (an ``OnsetFlow`` varying with height) turned as a whole."""
+    from coefpack.panel.solver import OnsetFlow
+
+    if onset is None:
+        return OnsetFlow(awa_deg=float(awa_ref_deg), rho_kgm3=rho_kgm3)
+    _, awa, _ = onset.reference(float(max(g[..., 2].max() for g in lattice.grid_m)))
+    return onset.rotated(float(awa_ref_deg) - awa)
+
+
+def onset_profile(config: SailplanConfig, rho_kgm3: float):
+    """The twisted onset of ``[sailplan.onset]`` (:func:`coefpack.panel.onset.twisted_onset`), or ``None``."""
+    if config.onset is None:
+        return None
+    from coefpack.panel.onset import twisted_onset
+
+    o = config.onset
+    return twisted_onset(profile=o.profile, tws_ref_mps=o.tws_mps, z_ref_m=o.z_ref_m, shape=o.shape,
+                         twa_deg=o.twa_deg, boat_speed_mps=o.boat_speed_mps, rho_kgm3=rho_kgm3)
+
+
+def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, twist_deg: float,
+                     onset=None) -> float:
     """Onset angle (deg) that trims ``lattice`` to ``cl_ref``, legs along the starting onset.
 
     Only a starting value: the wake check is left to the solver whose numbers
@@ -131,9 +154,9 @@ def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, t
     otherwise refuse a sail plan that trims well clear of it).
     """
     from coefpack.panel import forces
-    from coefpack.panel.solver import OnsetFlow, Solver
+    from coefpack.panel.solver import Solver
 
-    flow = OnsetFlow(awa_deg=AWA_START_DEG, rho_kgm3=rho_kgm3)
+    flow = onset_at(onset, AWA_START_DEG, rho_kgm3, lattice)
     solver = Solver(lattice, flow, mirror_z_m, check_wake=False)
     try:
         delta = forces.solve_delta_for_cl(forces.lift_curve(solver, flow, reference_area_m2), cl_ref)
@@ -164,7 +187,7 @@ def lift_weighted_twist_fraction(case, sections) -> float:
 
 def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
                 mirror_z_m: float | None, rho_kgm3: float, n_chord: int = N_CHORD,
-                n_span: int = N_SPAN, conventions: dict | None = None
+                n_span: int = N_SPAN, conventions: dict | None = None, onset=None
                 ) -> tuple[list[TwistPoint], int]:
     """Twist, trim to ``cl_ref`` and solve at every twist of ``twist_deg``.
 
@@ -187,6 +210,9 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
     conventions : dict, optional
         The lattice's ``wake`` and ``forces`` conventions (:class:`coefpack.panel.solver.Solver`,
         docs/panel.md); default the solver's.
+    onset : coefpack.panel.solver.OnsetFlow, optional
+        A profile varying with height (:func:`onset_profile`), turned as a whole by the trim;
+        default a uniform onset.
 
     Returns
     -------
@@ -201,14 +227,14 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
         Bad geometry, or a wake running along another sail at the trimmed angle.
     """
     from coefpack.panel import forces, geometry
-    from coefpack.panel.solver import IllPosedWakeError, OnsetFlow
+    from coefpack.panel.solver import IllPosedWakeError
 
     grid = np.asarray(twist_deg, dtype=float)
     cases, awa, n_fact = [], [], 0
     for k, t in enumerate(grid):
         lattice = geometry.build_lattice(geometry.twisted(sections, float(t)), n_chord, n_span)
         if k == 0:
-            guess = _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, float(t))
+            guess = _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, float(t), onset)
             n_fact += 1
         elif k == 1:
             guess = awa[0] + (t - grid[0]) * lift_weighted_twist_fraction(cases[0].case, sections)
@@ -217,7 +243,7 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
             # wake tolerance, so no second factorization is needed to re-align the legs.
             guess = awa[-1] + (awa[-1] - awa[-2]) * (t - grid[k - 1]) / (grid[k - 1] - grid[k - 2])
         try:
-            case = forces.run_case(lattice, OnsetFlow(awa_deg=float(guess), rho_kgm3=rho_kgm3),
+            case = forces.run_case(lattice, onset_at(onset, guess, rho_kgm3, lattice),
                                    mirror_z_m=mirror_z_m, cl_target=cl_ref,
                                    reference_area_m2=reference_area_m2, **(conventions or {}))
         except IllPosedWakeError as exc:
@@ -322,7 +348,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
                                  n_chord=n_chord, n_span=n_span,
-                                 conventions={"wake": config.wake, "forces": config.forces})
+                                 conventions={"wake": config.wake, "forces": config.forces},
+                                 onset=onset_profile(config, boat.rho_air_kgm3))
     rows = [point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
@@ -357,8 +384,7 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
                          "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
         "reference_area_m2": a_ref, "geometric_span_m": s_g,
         "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
-        "onset": {"kind": "uniform (no gradient: the rates are increments on the twisted-flow tunnel data)",
-                  "rho_kgm3": float(boat.rho_air_kgm3), "aws_mps": 1.0},
+        "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
         "twist_range_deg": [float(grid[0]), float(grid[-1])],
         "twisted_surfaces": [s.name for s in sections.surfaces],
         "points": rows,

@@ -111,8 +111,7 @@ def effective_span(case, *, cl_ref: float, reference_area_m2: float, geometric_s
 
     solver, flow = case.solver, case.flow
     cl_of = forces.lift_curve(solver, flow, reference_area_m2)
-    _, _, aws = flow.reference(0.0)
-    q = 0.5 * flow.rho_kgm3 * aws ** 2
+    q = 0.5 * flow.rho_kgm3 * case.result.aws_mps ** 2   # at the reference height (twisted onset)
     cl, cdi = [], []
     for f in SPAN_CL_FACTORS:
         delta = forces.solve_delta_for_cl(cl_of, f * cl_ref)

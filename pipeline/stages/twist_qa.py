@@ -71,3 +71,25 @@ def point_row(point: TwistPoint, geometric_span_m: float) -> dict:
             "effective_span_m": float(r.effective_span_m),
             "lift_share": {k: float(v) for k, v in sorted(r.lift_share.items())},
             "factorizations": int(point.case.factorizations)}
+
+
+def onset_summary(onset, point: "TwistPoint", rho_kgm3: float) -> dict:
+    """The onset of the rates: uniform, or ``[sailplan.onset]`` with the twist and shear it makes over the rig.
+
+    ``awa_twist_deg`` is AWA at the top of the lattice minus AWA at its lowest
+    trailing-edge node, ``aws_ratio`` their speed ratio (at zero added twist).
+    """
+    if onset is None:
+        return {"kind": "uniform (no gradient: the rates are increments on the twisted-flow tunnel data)",
+                "rho_kgm3": float(rho_kgm3), "aws_mps": 1.0}
+    from dataclasses import asdict
+
+    from coefpack.panel.onset import onset_twist_deg
+
+    lat, flow = point.case.solver.lattice, point.case.flow
+    z_low, z_top = float(lat.te_m[:, 2].min()), float(max(g[..., 2].max() for g in lat.grid_m))
+    twist, ratio = onset_twist_deg(flow, z_low_m=z_low, z_high_m=z_top)
+    return {"kind": f"twisted: {onset.profile}-law true wind gradient and the apparent wind of the boat speed "
+                    "(seed 000 eq. 14); the trim turns the whole profile", **asdict(onset),
+            "rho_kgm3": float(rho_kgm3), "z_low_m": z_low, "z_top_m": z_top, "awa_twist_deg": twist,
+            "aws_ratio": ratio}
