@@ -238,6 +238,9 @@ class TwistRates:
     sail_set: str = ""                    # the wind-tunnel sail set whose sails were in the lattice
     surfaces: tuple[str, ...] = ()        # those sails (sail-plan surface names)
     cl_range: tuple[float, float] = ()    # lifts the rates hold for (cl_ref -+ the sensitivity step)
+    # cov(dcd/dtwist, dvce/dtwist) per deg^2 from the two line fits of the same lattice runs
+    # (twist_lines.joint_slope_covariance); 0 in rates made before it was stored
+    dcd_dvce_dtwist_covariance: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -234,9 +234,9 @@ def uncertainty_document(span: SpanFit, curve_factors: dict, cs_stderr: float, t
     """The ``uncertainty`` object of an aero model document (read by ``AeroModel.covariance``).
 
     * ``parameters``: names and the covariance of ``S_E, CE`` (:func:`span_covariance`),
-      the twist rates and ``cs``. The twist rates are two separate line fits of the
-      lattice's output (docs/twist.md) and ``cs`` a mean of the tunnel points: their
-      blocks are diagonal, from the stored standard errors;
+      the twist rates and ``cs``. The twist rates are two line fits of the same lattice
+      runs (docs/twist.md): their block is their joint covariance (standard errors and
+      ``dcd_dvce_dtwist_covariance``); ``cs`` is a mean of the tunnel points;
     * ``curves``: per smoothed curve the factor ``F`` of its coefficients' posterior
       covariance (``C = F F^T``, :meth:`SmoothFit.posterior_factor`), rows in the
       order of the spline's coefficients. The five curves were smoothed separately
@@ -246,7 +246,9 @@ def uncertainty_document(span: SpanFit, curve_factors: dict, cs_stderr: float, t
     blocks = [span_covariance(span)]
     if twist.get("available"):
         names += ["dcd_dtwist_per_deg", "dvce_dtwist_per_deg"]
-        blocks.append(np.diag([twist["dcd_dtwist_stderr"] ** 2, twist["dvce_dtwist_stderr"] ** 2]))
+        # joint: both rates are line fits of the same lattice runs (twist_lines.joint_slope_covariance)
+        c12 = float(twist.get("dcd_dvce_dtwist_covariance", 0.0))
+        blocks.append(np.array([[twist["dcd_dtwist_stderr"] ** 2, c12], [c12, twist["dvce_dtwist_stderr"] ** 2]]))
     names.append("cs")
     blocks.append(np.array([[cs_stderr ** 2]]))
     cov = block_diagonal(blocks)

@@ -55,7 +55,8 @@ import numpy as np
 
 from coefpack.pipeline.errors import DataError, FitError
 from coefpack.pipeline.records import BoatConfig, Sailplan, SailplanConfig, TwistRates
-from coefpack.pipeline.stages.twist_lines import MODEL, line_summary, loo_outliers, polynomial_fit  # noqa: F401
+from coefpack.pipeline.stages.twist_lines import (MODEL, joint_slope_covariance, line_summary,  # noqa: F401
+                                                 loo_outliers, polynomial_fit)
 from coefpack.pipeline.stages.twist_checks import (SPAN_CL_FACTORS, cl_sensitivity, effective_span,  # noqa: F401
                                                   trim_error, wake_clearance_deg)
 from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, onset_summary, point_row
@@ -110,6 +111,12 @@ def load_sections(sailplan: Sailplan):
         # errors name the campaign's file, not the absolute path.
         return replace(sections_from_mesh(sailplan.mesh_path), path=sailplan.path)
     return geometry.sections_from_frame(sailplan.sections, sailplan.path, lines=sailplan.lines)
+
+
+def rates_correlation(cov) -> float:
+    """Correlation of the two rates from their joint covariance (0 when either variance is 0)."""
+    d = float(cov[0, 0] * cov[1, 1])
+    return float(cov[0, 1] / np.sqrt(d)) if d > 0.0 else 0.0
 
 
 def twist_grid(twist_deg, n_twist: int = N_TWIST) -> np.ndarray:
@@ -353,6 +360,7 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     rows = [point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
+    rates_cov = joint_slope_covariance(grid, [[r["cdi"] for r in rows], [r["vce"] for r in rows]])
     sensitivity = cl_sensitivity(points[0], points[-1], cl_ref=cl_ref, d_cl=CL_SENSITIVITY,
                                  reference_area_m2=a_ref, geometric_span_m=s_g)
     span = effective_span(points[0].case, cl_ref=cl_ref, reference_area_m2=a_ref, geometric_span_m=s_g)
@@ -362,7 +370,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
         twist_range_deg=(float(grid[0]), float(grid[-1])), sail_set=sail_set,
         surfaces=tuple(s.name for s in sections.surfaces),
-        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY))
+        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY),
+        dcd_dvce_dtwist_covariance=float(rates_cov[0, 1]))
     qa = {
         "model": MODEL,
         "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
@@ -370,7 +379,9 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
                   "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
         "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
                   "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
-                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr},
+                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
+                  "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
+                  "correlation": rates_correlation(rates_cov)},
         "published_nacra17": dict(PUBLISHED_NACRA17),
         "ratio_to_published": {
             "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],

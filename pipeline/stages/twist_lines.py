@@ -57,6 +57,45 @@ def polynomial_fit(x, y, degree: int) -> dict:
             "r2": 1.0 - rss / tss if tss > 0.0 else 1.0, "rms": float(np.sqrt(rss / len(x)))}
 
 
+def joint_slope_covariance(x, ys) -> np.ndarray:
+    """Joint covariance of the slopes of several least-squares lines fitted over the same abscissae.
+
+    The lines ``y_k = a_k + b_k x`` share the design ``X = [1, x]``, so the
+    coefficient vectors are those of one multivariate regression, whose
+    covariance is ``Sigma (x) (X^T X)^-1`` with ``Sigma`` the covariance of the
+    residuals of the ``k`` quantities at one point, estimated without bias by
+    ``R^T R / (n - 2)`` (``R`` the residuals, one column per line; e.g.
+    K. V. Mardia, J. T. Kent and J. M. Bibby, "Multivariate Analysis", 1979, ch. 6). For the
+    slopes::
+
+        cov(b_i, b_j) = (r_i . r_j) / (n - 2) / sum (x - mean x)^2
+
+    Its diagonal is :func:`polynomial_fit`'s ``stderr[1]**2``. The twist
+    stage's two rates come from the same lattice runs, so their misfits at
+    each twist are correlated, and this is their joint covariance.
+
+    Parameters
+    ----------
+    x : array_like
+        Abscissae (n,), here twist (deg).
+    ys : sequence of array_like
+        The ``k`` quantities (each (n,)) the lines are fitted to.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(k, k)`` covariance of the slopes (units of ``y_i y_j`` per unit of ``x**2``).
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.column_stack([np.asarray(v, dtype=float) for v in ys])
+    if len(x) < 3:
+        raise FitError(MODEL, f"a joint line fit needs at least 3 points, got {len(x)}")
+    X = np.vander(x, 2, increasing=True)
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    r = y - X @ coef
+    return (r.T @ r) / (len(x) - 2) / float(np.sum((x - x.mean()) ** 2))
+
+
 def loo_outliers(x, y, degree: int = 2, threshold: float = 5.0) -> list[int]:
     """Points that a degree-``degree`` fit to all the *other* points does not predict.
 

@@ -207,7 +207,9 @@ class AeroModel:
 
     def covariance(self) -> tuple[tuple[str, ...], np.ndarray]:
         """Parameter names and their joint covariance: ``effective_span_m, ce`` (rank one, correlation
-        -1: one line fit), the twist rates when the pack has them, and ``cs``."""
+        -1: one line fit), the twist rates when the pack has them (jointly: two line fits of the same
+        lattice runs, their covariance ``twist.dcd_dvce_dtwist_covariance``; packs made before it was
+        stored hold them as independent), and ``cs``."""
         p = self._require_uncertainty()["parameters"]
         return tuple(p["names"]), np.asarray(p["covariance"], float)
 
