@@ -23,7 +23,7 @@ import jsonschema
 from .errors import DataError
 from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailConfig, SailplanConfig,
                       SailSetConfig, SweepConfig, WindtunnelConfig)
-from .records import OnsetConfig
+from .records import OnsetConfig, PanelSweepConfig
 
 CAMPAIGN_FILE = "campaign.toml"
 # The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
@@ -250,10 +250,11 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             model=s.get("model"), groups=tuple(s.get("groups", ())),
             independent=bool(s.get("independent", False))))
     _unique([s.name for s in sweeps], "sweep", source, text)
+    panel_sweeps = _panel_sweeps(doc, sailplan, [s.name for s in sweeps], source, line)
 
     return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,
                           windtunnel=windtunnel, foils=foils, hull=hull, sailplan=sailplan,
-                          sweeps=tuple(sweeps), qa=doc.get("qa", {}))
+                          sweeps=tuple(sweeps), qa=doc.get("qa", {}), panel_sweeps=panel_sweeps)
 
 
 def _boat(doc: dict, source: str, text: str) -> BoatConfig:
@@ -299,3 +300,35 @@ def _onset_config(o: dict, source: str, line: int | None) -> OnsetConfig:
     return OnsetConfig(profile=o["profile"], shape=float(o[shape]), z_ref_m=float(o["z_ref_m"]),
                        tws_mps=float(o["tws_mps"]), twa_deg=float(o["twa_deg"]),
                        boat_speed_mps=float(o["boat_speed_mps"]))
+
+
+def _panel_sweeps(doc: dict, sailplan, sweep_names: list, source: str, line) -> tuple:
+    """``[[panel_sweep]]``: the grid parsed as ``coefpack sweep --grid`` parses it, on the ``[sailplan]``.
+
+    A panel sweep's surface is ``surface/<name>`` like a ``[[sweep]]``'s, so the names share one space.
+    """
+    from coefpack.panel.sweep import OUTPUTS, parse_grid
+
+    out, seen = [], set(sweep_names)
+    for s in doc.get("panel_sweep", []):
+        where = line("panel_sweep", "grid")
+        if sailplan is None:
+            raise DataError(source, f"[[panel_sweep]] '{s['name']}' needs a [sailplan]: it runs the lattice on "
+                            "its sail plan", line=line("panel_sweep", "name"))
+        if s["name"] in seen:
+            raise DataError(source, f"[[panel_sweep]] '{s['name']}': a [[sweep]] or [[panel_sweep]] already has "
+                            "this name (both make surface/<name>)", line=line("panel_sweep", "name"))
+        seen.add(s["name"])
+        try:
+            grid = dict(parse_grid(g) for g in s["grid"])
+        except ValueError as exc:
+            raise DataError(source, f"[[panel_sweep]] '{s['name']}' grid: {exc}", line=where) from None
+        short = [k for k in ("awa_deg", "twist_deg") if len(grid.get(k, ())) < 2]
+        if short:
+            raise DataError(source, f"[[panel_sweep]] '{s['name']}' grid: needs awa_deg and twist_deg with at "
+                            f"least 2 values each (the surface's inputs), not {', '.join(short)}", line=where)
+        out.append(PanelSweepConfig(name=s["name"], awa_deg=grid["awa_deg"], twist_deg=grid["twist_deg"],
+                                    outputs=tuple(s.get("outputs", OUTPUTS)), n_chord=int(s.get("n_chord", 10)),
+                                    n_span=int(s.get("n_span", 40)), wake=s.get("wake", sailplan.wake),
+                                    forces=s.get("forces", sailplan.forces), model=s.get("model")))
+    return tuple(out)

@@ -147,6 +147,22 @@ class SweepConfig:
 
 
 @dataclass(frozen=True)
+class PanelSweepConfig:
+    """``[[panel_sweep]]``: the campaign's sail plan through the vortex lattice over a trim grid
+    (``coefpack.panel.sweep``), fitted by the sweeps stage into ``surface/<name>``."""
+
+    name: str
+    awa_deg: tuple[float, ...]
+    twist_deg: tuple[float, ...]
+    outputs: tuple[str, ...]
+    n_chord: int = 10
+    n_span: int = 40
+    wake: str = "onset"
+    forces: str = "all"
+    model: str | None = None  # force a surface family, as a [[sweep]]'s model
+
+
+@dataclass(frozen=True)
 class CampaignConfig:
     """The whole of ``campaign.toml``, validated. Absent sections are ``None`` / empty."""
 
@@ -160,6 +176,7 @@ class CampaignConfig:
     sailplan: SailplanConfig | None = None
     sweeps: tuple[SweepConfig, ...] = ()
     qa: dict = field(default_factory=dict)  # [qa] gates, as written (see docs/qa.md)
+    panel_sweeps: tuple[PanelSweepConfig, ...] = ()
 
 
 # --------------------------------------------------------------------------- #

@@ -210,9 +210,10 @@ def test_every_stage_module_exists_and_every_model_stage_has_a_reader_family():
     from coefpack.pipeline.stages import STAGES
 
     assert [s.module for s in STAGES if find_spec(s.module) is None] == []
-    # twist makes QA documents only; every other stage makes models some reader must load.
-    assert sorted(s.family for s in STAGES if s.family not in FAMILY) == ["twist"]
-    assert sorted(FAMILY) == sorted(s.family for s in STAGES if s.family != "twist")
+    # twist and panel_sweep make QA documents only (their numbers feed aero and sweeps); every other
+    # stage makes models some reader must load.
+    assert sorted(s.family for s in STAGES if s.family not in FAMILY) == ["panel_sweep", "twist"]
+    assert sorted(FAMILY) == sorted(s.family for s in STAGES if s.family not in ("panel_sweep", "twist"))
 
 
 def test_family_table_agrees_with_each_reader_module():

@@ -137,13 +137,39 @@ SWEEP_SEED = 0
 
 
 def _sweep_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
-    from . import sweeps
+    from . import panel_sweep, sweeps
 
     def task(sweep) -> Task:
         return Task(f"surface/{sweep.name}", {"file": campaign.raw_sha256[sweep.file]},
                     {"sweep": asdict(sweep), "seed": SWEEP_SEED},
                     lambda: output_to_json(sweeps.fit_sweep(campaign.sweeps[sweep.name], sweep, seed=SWEEP_SEED)))
-    return [task(sweep) for sweep in campaign.config.sweeps]
+    # [[panel_sweep]]: the panel_sweep stage's generated tables, fitted as a [[sweep]] of them would be
+    generated = (upstream.get("panel_sweep") or (None, None))[0] or {"tables": {}}
+
+    def panel_task(config) -> Task:
+        doc = generated["tables"][config.name]
+        return Task(f"surface/{config.name}", {"panel_sweep": panel_sweep.table_sha256(doc)},
+                    {"sweep": asdict(panel_sweep.sweep_config(config, doc)), "seed": SWEEP_SEED},
+                    lambda: output_to_json(sweeps.fit_sweep(panel_sweep.sweep_table(config, doc),
+                                                            panel_sweep.sweep_config(config, doc), seed=SWEEP_SEED)))
+    return [task(sweep) for sweep in campaign.config.sweeps] + [
+        panel_task(c) for c in campaign.config.panel_sweeps if c.name in generated["tables"]]
+
+
+# -- panel_sweep: the lattice over each [[panel_sweep]]'s trim grid (fitted by sweeps) -----
+def _panel_sweep_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
+    from . import panel_sweep
+
+    cfg = campaign.config
+    if not cfg.panel_sweeps:
+        return []
+    return [Task("panel_sweep", {"sailplan": campaign.raw_sha256[cfg.sailplan.file]},
+                 {"sailplan": asdict(cfg.sailplan), "panel_sweeps": [asdict(c) for c in cfg.panel_sweeps]},
+                 lambda: panel_sweep.run_panel_sweeps(campaign))]
+
+
+def _panel_sweep_output(doc: dict) -> StageOutput:
+    return StageOutput(qa={f"panel-sweep/{k}": v for k, v in doc["tables"].items()})
 
 
 def _missing_section(attribute: str, section: str) -> Callable[[Campaign], str | None]:
@@ -161,7 +187,11 @@ STAGES: tuple[Stage, ...] = (
           _missing_section("foils", "[[foil]]"), _foil_tasks, output=output_from_json),
     Stage("hull", "hull", "[hull]", "coefpack.pipeline.stages.hull",
           _missing_section("hull", "[hull]"), _hull_tasks, output=output_from_json),
+    # Runs (with no task) on every campaign without [[panel_sweep]], so it is never listed as missing.
+    Stage("panel_sweep", "panel_sweep", "[[panel_sweep]]", "coefpack.pipeline.stages.panel_sweep",
+          lambda campaign: None, _panel_sweep_tasks, output=_panel_sweep_output),
     Stage("sweeps", "surface", "[[sweep]]", "coefpack.pipeline.stages.sweeps",
-          _missing_section("sweeps", "[[sweep]]"), _sweep_tasks, output=output_from_json),
+          lambda c: None if c.config.panel_sweeps else _missing_section("sweeps", "[[sweep]]")(c), _sweep_tasks,
+          output=output_from_json, needs=("panel_sweep",)),
 )
 STAGE_NAMES: tuple[str, ...] = tuple(s.name for s in STAGES)
