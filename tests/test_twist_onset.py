@@ -235,3 +235,24 @@ def test_bad_campaign_onset_is_a_one_line_data_error(tmp_path, onset, words):
     with pytest.raises(DataError, match=words) as exc:
         load_campaign_config(root)
     assert "campaign.toml" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_campaign_with_a_gradient_builds_twist_rates_in_the_twisted_onset(tmp_path):
+    """End to end through the build: the twist stage reads [sailplan] onset, says so in its QA
+    document, and the demo's rates fall against the uniform onset's (docs/twist.md: -15 % and -9 %)."""
+    from coefpack import load_pack
+    from coefpack.pipeline.build import build_campaign
+
+    root = _demo_copy(tmp_path, 'onset = {profile = "power", alpha = 0.11, z_ref_m = 10.0, tws_mps = 5.0, '
+                                'twa_deg = 45.0, boat_speed_mps = 5.0}')
+    out, _ = build_campaign(root, out_dir=tmp_path / "pack", cache_dir=None, stages=("twist",))
+    qa = load_pack(out).qa("twist/upwind")
+    assert qa["onset"]["profile"] == "power" and qa["onset"]["awa_twist_deg"] == pytest.approx(2.97, abs=0.01)
+    import json
+    from pathlib import Path
+
+    release = Path(__file__).resolve().parents[1] / "fits" / "releases" / "nacra17-demo" / "1.1.0"
+    rates = json.loads((release / "qa" / "twist-upwind.json").read_text())["rates"]   # the uniform onset's
+    uniform = {"dcd": rates["dcd_dtwist_per_deg"], "dvce": rates["dvce_dtwist_per_deg"]}
+    assert qa["rates"]["dcd_dtwist_per_deg"] == pytest.approx(0.850 * uniform["dcd"], rel=0.01)
+    assert qa["rates"]["dvce_dtwist_per_deg"] == pytest.approx(0.906 * uniform["dvce"], rel=0.01)
