@@ -147,9 +147,13 @@ def _sweep_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
     generated = (upstream.get("panel_sweep") or (None, None))[0] or {"tables": {}}
 
     def panel_task(config) -> Task:
+        from ..cache import code_sha256
+
         doc = generated["tables"][config.name]
+        # the key holds the code that turns the rows into a table too (the stage key hashes sweeps' only)
         return Task(f"surface/{config.name}", {"panel_sweep": panel_sweep.table_sha256(doc)},
-                    {"sweep": asdict(panel_sweep.sweep_config(config, doc)), "seed": SWEEP_SEED},
+                    {"sweep": asdict(panel_sweep.sweep_config(config, doc)), "seed": SWEEP_SEED,
+                     "table_code": code_sha256("coefpack.pipeline.stages.panel_sweep")},
                     lambda: output_to_json(sweeps.fit_sweep(panel_sweep.sweep_table(config, doc),
                                                             panel_sweep.sweep_config(config, doc), seed=SWEEP_SEED)))
     return [task(sweep) for sweep in campaign.config.sweeps] + [
