@@ -105,6 +105,21 @@ class SailplanConfig:
     forces: str = field(default="all", kw_only=True)
     mirror_z_m: float | None = None
     sail_sets: tuple["SailSetConfig", ...] = ()  # which surfaces make each sail set (its own twist rates)
+    onset: "OnsetConfig | None" = None  # [sailplan.onset]: the wind gradient; None: uniform onset
+
+
+@dataclass(frozen=True)
+class OnsetConfig:
+    """``[sailplan.onset]``: the true wind's gradient and the sailing condition of the twisted onset
+    (:func:`coefpack.panel.onset.twisted_onset`); ``shape`` is the power law's ``alpha`` or the log
+    law's ``z0_m``."""
+
+    profile: str
+    shape: float
+    z_ref_m: float
+    tws_mps: float
+    twa_deg: float
+    boat_speed_mps: float
 
 
 @dataclass(frozen=True)
@@ -134,6 +149,22 @@ class SweepConfig:
 
 
 @dataclass(frozen=True)
+class PanelSweepConfig:
+    """``[[panel_sweep]]``: the campaign's sail plan through the vortex lattice over a trim grid
+    (``coefpack.panel.sweep``), fitted by the sweeps stage into ``surface/<name>``."""
+
+    name: str
+    awa_deg: tuple[float, ...]
+    twist_deg: tuple[float, ...]
+    outputs: tuple[str, ...]
+    n_chord: int = 10
+    n_span: int = 40
+    wake: str = "onset"
+    forces: str = "all"
+    model: str | None = None  # force a surface family, as a [[sweep]]'s model
+
+
+@dataclass(frozen=True)
 class CampaignConfig:
     """The whole of ``campaign.toml``, validated. Absent sections are ``None`` / empty."""
 
@@ -147,6 +178,7 @@ class CampaignConfig:
     sailplan: SailplanConfig | None = None
     sweeps: tuple[SweepConfig, ...] = ()
     qa: dict = field(default_factory=dict)  # [qa] gates, as written (see docs/qa.md)
+    panel_sweeps: tuple[PanelSweepConfig, ...] = ()
 
 
 # --------------------------------------------------------------------------- #
@@ -225,6 +257,9 @@ class TwistRates:
     sail_set: str = ""                    # the wind-tunnel sail set whose sails were in the lattice
     surfaces: tuple[str, ...] = ()        # those sails (sail-plan surface names)
     cl_range: tuple[float, float] = ()    # lifts the rates hold for (cl_ref -+ the sensitivity step)
+    # cov(dcd/dtwist, dvce/dtwist) per deg^2 from the two line fits of the same lattice runs
+    # (twist_lines.joint_slope_covariance); 0 in rates made before it was stored
+    dcd_dvce_dtwist_covariance: float = 0.0
 
 
 @dataclass(frozen=True)

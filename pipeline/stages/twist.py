@@ -55,8 +55,11 @@ import numpy as np
 
 from coefpack.pipeline.errors import DataError, FitError
 from coefpack.pipeline.records import BoatConfig, Sailplan, SailplanConfig, TwistRates
-from coefpack.pipeline.stages.twist_lines import MODEL, line_summary, loo_outliers, polynomial_fit  # noqa: F401
-from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, point_row, wake_directions
+from coefpack.pipeline.stages.twist_lines import (MODEL, joint_slope_covariance, line_summary,  # noqa: F401
+                                                 loo_outliers, polynomial_fit)
+from coefpack.pipeline.stages.twist_checks import (SPAN_CL_FACTORS, cl_sensitivity, effective_span,  # noqa: F401
+                                                  trim_error, wake_clearance_deg)
+from coefpack.pipeline.stages.twist_qa import lattice_summary, loading, onset_summary, point_row
 
 #: Reference lift coefficient (on ``A_ref``) at which the rates are computed.
 #: The rates are used by the VPP when the crew depowers upwind: the sails are
@@ -75,7 +78,6 @@ CL_SENSITIVITY = 0.2
 N_TWIST = 9                 # twist values over the range (a line, its curvature and residuals)
 N_CHORD, N_SPAN = 8, 30     # panels per surface, cosine spaced: demo rates within 1 % of 12 x 45
 AWA_START_DEG = 20.0        # first guess of the trim: an upwind onset angle
-SPAN_CL_FACTORS = (0.8, 0.9, 1.0, 1.1, 1.2)  # cl / cl_ref of the slope-based effective span
 
 
 PUBLISHED_NACRA17 = {
@@ -111,6 +113,12 @@ def load_sections(sailplan: Sailplan):
     return geometry.sections_from_frame(sailplan.sections, sailplan.path, lines=sailplan.lines)
 
 
+def rates_correlation(cov) -> float:
+    """Correlation of the two rates from their joint covariance (0 when either variance is 0)."""
+    d = float(cov[0, 0] * cov[1, 1])
+    return float(cov[0, 1] / np.sqrt(d)) if d > 0.0 else 0.0
+
+
 def twist_grid(twist_deg, n_twist: int = N_TWIST) -> np.ndarray:
     """``n_twist`` evenly spaced twists (deg) over ``twist_deg = (lo, hi)``."""
     lo, hi = (float(v) for v in twist_deg)
@@ -122,12 +130,30 @@ def twist_grid(twist_deg, n_twist: int = N_TWIST) -> np.ndarray:
     return np.linspace(lo, hi, n_twist)
 
 
-def _trim_error(exc, cl_ref: float, twist: float) -> FitError:
-    return FitError(MODEL, f"the sail plan cannot be trimmed to cl_ref = {cl_ref:g} (on A_ref) at "
-                    f"twist {twist:g} deg: {exc}")
+def onset_at(onset, awa_ref_deg: float, rho_kgm3: float, lattice):
+    """The onset whose angle at the lattice's reference height is ``awa_ref_deg``: uniform without a
+    profile, else the profile ``onset`` (an ``OnsetFlow`` varying with height) turned as a whole."""
+    from coefpack.panel.solver import OnsetFlow
+
+    if onset is None:
+        return OnsetFlow(awa_deg=float(awa_ref_deg), rho_kgm3=rho_kgm3)
+    _, awa, _ = onset.reference(float(max(g[..., 2].max() for g in lattice.grid_m)))
+    return onset.rotated(float(awa_ref_deg) - awa)
 
 
-def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, twist_deg: float) -> float:
+def onset_profile(config: SailplanConfig, rho_kgm3: float):
+    """The twisted onset of ``[sailplan.onset]`` (:func:`coefpack.panel.onset.twisted_onset`), or ``None``."""
+    if config.onset is None:
+        return None
+    from coefpack.panel.onset import twisted_onset
+
+    o = config.onset
+    return twisted_onset(profile=o.profile, tws_ref_mps=o.tws_mps, z_ref_m=o.z_ref_m, shape=o.shape,
+                         twa_deg=o.twa_deg, boat_speed_mps=o.boat_speed_mps, rho_kgm3=rho_kgm3)
+
+
+def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, twist_deg: float,
+                     onset=None) -> float:
     """Onset angle (deg) that trims ``lattice`` to ``cl_ref``, legs along the starting onset.
 
     Only a starting value: the wake check is left to the solver whose numbers
@@ -135,14 +161,14 @@ def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, t
     otherwise refuse a sail plan that trims well clear of it).
     """
     from coefpack.panel import forces
-    from coefpack.panel.solver import OnsetFlow, Solver
+    from coefpack.panel.solver import Solver
 
-    flow = OnsetFlow(awa_deg=AWA_START_DEG, rho_kgm3=rho_kgm3)
+    flow = onset_at(onset, AWA_START_DEG, rho_kgm3, lattice)
     solver = Solver(lattice, flow, mirror_z_m, check_wake=False)
     try:
         delta = forces.solve_delta_for_cl(forces.lift_curve(solver, flow, reference_area_m2), cl_ref)
     except FitError as exc:
-        raise _trim_error(exc, cl_ref, twist_deg) from exc
+        raise trim_error(exc, cl_ref, twist_deg) from exc
     return AWA_START_DEG + delta
 
 
@@ -168,7 +194,7 @@ def lift_weighted_twist_fraction(case, sections) -> float:
 
 def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
                 mirror_z_m: float | None, rho_kgm3: float, n_chord: int = N_CHORD,
-                n_span: int = N_SPAN, conventions: dict | None = None
+                n_span: int = N_SPAN, conventions: dict | None = None, onset=None
                 ) -> tuple[list[TwistPoint], int]:
     """Twist, trim to ``cl_ref`` and solve at every twist of ``twist_deg``.
 
@@ -191,6 +217,9 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
     conventions : dict, optional
         The lattice's ``wake`` and ``forces`` conventions (:class:`coefpack.panel.solver.Solver`,
         docs/panel.md); default the solver's.
+    onset : coefpack.panel.solver.OnsetFlow, optional
+        A profile varying with height (:func:`onset_profile`), turned as a whole by the trim;
+        default a uniform onset.
 
     Returns
     -------
@@ -205,14 +234,14 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
         Bad geometry, or a wake running along another sail at the trimmed angle.
     """
     from coefpack.panel import forces, geometry
-    from coefpack.panel.solver import IllPosedWakeError, OnsetFlow
+    from coefpack.panel.solver import IllPosedWakeError
 
     grid = np.asarray(twist_deg, dtype=float)
     cases, awa, n_fact = [], [], 0
     for k, t in enumerate(grid):
         lattice = geometry.build_lattice(geometry.twisted(sections, float(t)), n_chord, n_span)
         if k == 0:
-            guess = _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, float(t))
+            guess = _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, float(t), onset)
             n_fact += 1
         elif k == 1:
             guess = awa[0] + (t - grid[0]) * lift_weighted_twist_fraction(cases[0].case, sections)
@@ -221,14 +250,14 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
             # wake tolerance, so no second factorization is needed to re-align the legs.
             guess = awa[-1] + (awa[-1] - awa[-2]) * (t - grid[k - 1]) / (grid[k - 1] - grid[k - 2])
         try:
-            case = forces.run_case(lattice, OnsetFlow(awa_deg=float(guess), rho_kgm3=rho_kgm3),
+            case = forces.run_case(lattice, onset_at(onset, guess, rho_kgm3, lattice),
                                    mirror_z_m=mirror_z_m, cl_target=cl_ref,
                                    reference_area_m2=reference_area_m2, **(conventions or {}))
         except IllPosedWakeError as exc:
             raise DataError(exc.path, f"twist stage, twist {t:g} deg trimmed to cl_ref = {cl_ref:g}: "
                             f"{exc.reason}", line=exc.line, column=exc.column) from exc
         except FitError as exc:
-            raise _trim_error(exc, cl_ref, float(t)) from exc
+            raise trim_error(exc, cl_ref, float(t)) from exc
         r = case.result
         for key in ("cl", "cdi", "z_ce_m", "effective_span_m"):
             if not np.isfinite(getattr(r, key)):
@@ -238,123 +267,6 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
         awa.append(r.awa_deg)
         n_fact += case.factorizations
     return cases, n_fact
-
-
-def wake_clearance_deg(point: TwistPoint, step_deg: float = 0.25, max_deg: float = 5.0) -> float | None:
-    """How far (deg) the onset of a trimmed case may close before a wake runs along another sail.
-
-    The wake check of :func:`coefpack.panel.solver.check_wakes` is repeated
-    with the legs turned towards the bow in ``step_deg`` steps; the result is
-    the last clear angle below the trimmed one (``None``: clear for all of
-    ``max_deg``, or a single surface). A small value means ``cl_ref`` sits
-    just above the range where this sail plan is ill-posed for a lattice.
-    """
-    from coefpack.panel.solver import IllPosedWakeError, check_wakes
-
-    lattice, flow = point.case.solver.lattice, point.case.flow
-    if len(lattice.names) < 2:
-        return None
-    clear = 0.0
-    for delta in np.arange(step_deg, max_deg + 1e-9, step_deg):
-        try:
-            check_wakes(lattice, flow.rotated(-delta).direction(lattice.te_m))
-        except IllPosedWakeError:
-            return float(clear)
-        clear = float(delta)
-    return None
-
-
-def cl_sensitivity(first: TwistPoint, last: TwistPoint, *, cl_ref: float, d_cl: float,
-                   reference_area_m2: float, geometric_span_m: float) -> list[dict]:
-    """Secant rates between the two ends of the range at ``cl_ref - d_cl``, ``cl_ref``, ``cl_ref + d_cl``.
-
-    Re-trimming a solved twist to another lift only changes the right-hand
-    side, so this reuses the two end cases' factorizations (their legs stay
-    along the ``cl_ref`` onset, a few degrees off).
-
-    Parameters
-    ----------
-    first, last : TwistPoint
-        Trimmed cases at the start and the end of the twist range.
-    """
-    from coefpack.panel import forces
-
-    levels = (cl_ref - d_cl, cl_ref, cl_ref + d_cl)
-    ends = []   # per end of the range: results at each level
-    for point in (first, last):
-        case = point.case
-        cl_of = forces.lift_curve(case.solver, case.flow, reference_area_m2)
-        row = []
-        for cl in levels:
-            if cl == cl_ref:
-                row.append(case.result)
-                continue
-            try:
-                delta = forces.solve_delta_for_cl(cl_of, cl)
-            except FitError as exc:
-                raise _trim_error(exc, cl, point.twist_deg) from exc
-            row.append(forces.evaluate(case.solver, case.flow.rotated(delta),
-                                       reference_area_m2=reference_area_m2))
-        ends.append(row)
-    span_deg = last.twist_deg - first.twist_deg
-    out = []
-    for k, cl in enumerate(levels):
-        r0, r1 = ends[0][k], ends[1][k]
-        cdi = [float(r0.cdi), float(r1.cdi)]
-        vce = [float(r0.z_ce_m / geometric_span_m), float(r1.z_ce_m / geometric_span_m)]
-        out.append({"cl": float(cl), "awa_deg": [float(r0.awa_deg), float(r1.awa_deg)], "cdi": cdi, "vce": vce,
-                    "dcd_dtwist_per_deg": (cdi[1] - cdi[0]) / span_deg,
-                    "dvce_dtwist_per_deg": (vce[1] - vce[0]) / span_deg})
-    return out
-
-
-def effective_span(case, *, cl_ref: float, reference_area_m2: float, geometric_span_m: float) -> dict:
-    """The solver's inviscid effective span of the rig, two ways.
-
-    * Point value at ``cl_ref``: ``S_E = sqrt(L^2 / (pi q D_i))`` with the
-      Trefftz-plane induced drag (the definition of eq. 6-7 applied to one
-      case, ``cdi = cl^2 A_ref / (pi S_E^2)``).
-    * Slope value, as the wind tunnel measures it (eq. 6): the line of ``cdi``
-      over ``cl^2`` for lifts ``SPAN_CL_FACTORS * cl_ref`` of the same
-      geometry, ``S_E = sqrt(A_ref / (pi dcdi/dcl^2))``. Each lift is a new
-      right-hand side on the case's factorization (legs along the ``cl_ref``
-      onset).
-
-    The wind-tunnel ``S_E`` also carries the profile drag that grows with
-    ``cl^2`` and the hull's interference, so the lattice value is an upper
-    bound for it.
-    """
-    from coefpack.panel import forces
-
-    solver, flow = case.solver, case.flow
-    cl_of = forces.lift_curve(solver, flow, reference_area_m2)
-    _, _, aws = flow.reference(0.0)
-    q = 0.5 * flow.rho_kgm3 * aws ** 2
-    cl, cdi = [], []
-    for f in SPAN_CL_FACTORS:
-        delta = forces.solve_delta_for_cl(cl_of, f * cl_ref)
-        trimmed = flow.rotated(delta)
-        d, _ = wake_directions(case.result.awa_deg + delta)
-        gamma = solver.circulation(trimmed)
-        cl.append(cl_of(delta))
-        cdi.append(forces.trefftz_drag_n(solver, gamma, d, flow.rho_kgm3) / (q * reference_area_m2))
-    line = polynomial_fit(np.square(cl), cdi, 1)
-    slope = float(line["coef"][1])
-    s_e_slope = float(np.sqrt(reference_area_m2 / (np.pi * slope))) if slope > 0.0 else None
-    r = case.result
-    return {
-        "at_cl_ref": {"S_E_m": float(r.effective_span_m),
-                      "S_E_over_S_G": float(r.effective_span_m / geometric_span_m),
-                      "span_efficiency": float(r.span_efficiency),
-                      "CE": float(r.cdi / r.cl ** 2)},
-        "from_slope": {"cl": [float(v) for v in cl], "cdi": [float(v) for v in cdi],
-                       "dcdi_dcl2": slope, "r2": float(line["r2"]), "S_E_m": s_e_slope,
-                       "S_E_over_S_G": None if s_e_slope is None else s_e_slope / geometric_span_m},
-        "definition": "S_E = sqrt(L^2 / (pi q D_i)) = sqrt(A_ref cl^2 / (pi cdi)) (seed 000 eq. 6-7 on one "
-                      "case); from_slope: S_E = sqrt(A_ref / (pi dcdi/dcl^2)) as in the wind tunnel",
-        "span_efficiency_definition": "e = L_sys^2 / (pi q D_sys b_sys^2) of the sail plan with its image "
-                                      "(b_sys = 2 (z_top - mirror_z_m))",
-    }
 
 
 # --------------------------------------------------------------------------- #
@@ -443,10 +355,12 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
                                  n_chord=n_chord, n_span=n_span,
-                                 conventions={"wake": config.wake, "forces": config.forces})
+                                 conventions={"wake": config.wake, "forces": config.forces},
+                                 onset=onset_profile(config, boat.rho_air_kgm3))
     rows = [point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
+    rates_cov = joint_slope_covariance(grid, [[r["cdi"] for r in rows], [r["vce"] for r in rows]])
     sensitivity = cl_sensitivity(points[0], points[-1], cl_ref=cl_ref, d_cl=CL_SENSITIVITY,
                                  reference_area_m2=a_ref, geometric_span_m=s_g)
     span = effective_span(points[0].case, cl_ref=cl_ref, reference_area_m2=a_ref, geometric_span_m=s_g)
@@ -456,7 +370,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
         twist_range_deg=(float(grid[0]), float(grid[-1])), sail_set=sail_set,
         surfaces=tuple(s.name for s in sections.surfaces),
-        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY))
+        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY),
+        dcd_dvce_dtwist_covariance=float(rates_cov[0, 1]))
     qa = {
         "model": MODEL,
         "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
@@ -464,7 +379,9 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
                   "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
         "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
                   "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
-                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr},
+                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
+                  "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
+                  "correlation": rates_correlation(rates_cov)},
         "published_nacra17": dict(PUBLISHED_NACRA17),
         "ratio_to_published": {
             "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
@@ -478,8 +395,7 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
                          "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
         "reference_area_m2": a_ref, "geometric_span_m": s_g,
         "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
-        "onset": {"kind": "uniform (no gradient: the rates are increments on the twisted-flow tunnel data)",
-                  "rho_kgm3": float(boat.rho_air_kgm3), "aws_mps": 1.0},
+        "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
         "twist_range_deg": [float(grid[0]), float(grid[-1])],
         "twisted_surfaces": [s.name for s in sections.surfaces],
         "points": rows,
