@@ -120,27 +120,32 @@ def trefftz_drag_n(solver: Solver, gamma, d, rho_kgm3: float) -> float:
     if solver.wake == "body":
         d = BODY_AFT
     lat = solver.lattice
-    legs = lat.leg_incidence @ gamma
-    p = _traces(lat.te_m, solver.leg_dir, d)
+    legs = lat.legs_incidence @ gamma
+    p = _traces(lat.legs_m, solver.legs_dir, d)
     pts, strengths = p, legs
     if solver.mirror_z_m is not None:
-        img = lat.te_m.copy()
+        img = lat.legs_m.copy()
         img[:, 2] = 2.0 * solver.mirror_z_m - img[:, 2]
-        pi = _traces(img, solver.leg_dir * [1.0, 1.0, -1.0], d)
+        pi = _traces(img, solver.legs_dir * [1.0, 1.0, -1.0], d)
         pts, strengths = np.concatenate([p, pi]), np.concatenate([legs, -legs])
-    n0, n1 = lat.te_strip_nodes[:, 0], lat.te_strip_nodes[:, 1]
-    # Evaluate where the collocation points sit spanwise (cosine mid-angle of the strip): on
-    # the cosine lattice that is where the discrete downwash is consistent with the strip
-    # circulations, so the quadrature of Gamma w converges like 1/n^2.
-    f = np.tile(span_collocation_fraction(lat.n_span), len(lat.names))[:, None]
-    mid = p[n0] + f * (p[n1] - p[n0])
-    s = p[n1] - p[n0]
-    r = mid[:, None, :] - pts[None]
-    r2 = np.einsum("msc,msc->ms", r, r)
-    # A line vortex along +d of strength G induces G/(2 pi) (d x r)/|r|^2 in the plane.
-    w = np.einsum("ms,msc->mc", strengths[None] / (2.0 * np.pi * r2), np.cross(d, r))
-    g_strip = gamma[lat.te_panel]
-    return float(-0.5 * rho_kgm3 * np.sum(g_strip * np.einsum("mc,mc->m", w, np.cross(d, s))))
+    # Ring lattice: evaluate where the collocation points sit spanwise (cosine mid-angle of the
+    # strip): on the cosine lattice that is where the discrete downwash is consistent with the
+    # strip circulations, so the quadrature of Gamma w converges like 1/n^2. Horseshoes: one
+    # element per panel, at its middle like its collocation point (lattice.trace_elements).
+    pairs, panel, f = lat.trace_elements()
+    total = 0.0
+    # Blocks of elements: a horseshoe lattice has one per panel and a leg per node, and the
+    # (elements x legs x 3) table of 2,000 panels would take 0.2 GB at once.
+    for start in range(0, len(panel), 512):
+        sl = slice(start, start + 512)
+        n0, n1 = pairs[sl, 0], pairs[sl, 1]
+        mid = p[n0] + f[sl, None] * (p[n1] - p[n0])
+        r = mid[:, None, :] - pts[None]
+        r2 = np.einsum("msc,msc->ms", r, r)
+        # A line vortex along +d of strength G induces G/(2 pi) (d x r)/|r|^2 in the plane.
+        w = np.einsum("ms,msc->mc", strengths[None] / (2.0 * np.pi * r2), np.cross(d, r))
+        total += np.sum(gamma[panel[sl]] * np.einsum("mc,mc->m", w, np.cross(d, p[n1] - p[n0])))
+    return float(-0.5 * rho_kgm3 * total)
 
 
 def evaluate(solver: Solver, flow: OnsetFlow, gamma=None, reference_area_m2: float | None = None
@@ -176,7 +181,7 @@ def evaluate(solver: Solver, flow: OnsetFlow, gamma=None, reference_area_m2: flo
         loading[name] = {
             "z_m": lat.strip_mid_m[m, 2], "lift_per_length_npm": lpl,
             "cl_c_m": lpl / q, "cl_local": lpl / (q * lat.strip_chord_m[m]),
-            "gamma_m2ps": gamma[lat.te_panel[m]],
+            "gamma_m2ps": lat.strip_circulation(gamma)[m],
         }
         share[name] = float(lift_strip[m].sum() / lift) if lift != 0.0 else float("nan")
     b = _span_m(solver)
@@ -296,7 +301,7 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
              n_chord: int = 10, n_span: int = 40, cl_target: float | None = None,
              reference_area_m2: float | None = None, wake_tolerance_deg: float = 0.01,
              max_wake_iterations: int = 6, interpolation: str = "linear", wake: str = "onset",
-             forces: str = "all") -> Case:
+             forces: str = "all", lattice: str | None = None) -> Case:
     """Build, solve and reduce one case; with ``cl_target``, trim the onset angle to it.
 
     With ``wake="onset"`` the trailing legs follow the free stream of the onset
@@ -305,10 +310,16 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
     trimmed onset until the angle moves by less than ``wake_tolerance_deg``.
     With ``wake="body"`` the legs run aft whatever the onset: one factorization.
     ``forces`` chooses the filaments whose forces are booked (see
-    :class:`coefpack.panel.solver.Solver`).
+    :class:`coefpack.panel.solver.Solver`). ``lattice`` is the lattice's kind,
+    ``"ring"`` (default) or the peers' ``"horseshoe"`` (:mod:`coefpack.panel.horseshoe`);
+    a lattice already built must be of that kind.
     """
-    lattice = sections if isinstance(sections, Lattice) else build_lattice(
-        sections, n_chord, n_span, interpolation)
+    if isinstance(sections, Lattice):
+        if lattice is not None and lattice != sections.kind:
+            raise ValueError(f"run_case: lattice={lattice!r}, but a {sections.kind} lattice was given")
+        lattice = sections
+    else:
+        lattice = build_lattice(sections, n_chord, n_span, interpolation, kind=lattice or "ring")
     if cl_target is not None and not np.isfinite(cl_target):
         raise FitError("panel/trim", f"the target lift coefficient must be finite, not {cl_target:g}")
     wake_flow = flow

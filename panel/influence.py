@@ -46,6 +46,13 @@ over the (points x filaments) block costs about the same):
   regularization stands for (the direct formula leaves rounding noise of
   ~1e-5 per unit circulation there).
 
+A *horseshoe system* (``horseshoe=True``, :func:`make_horseshoe_system`) is
+AeroSandbox's and AVL's lattice instead: ``q`` (``(nc, ns+1, 3)``) holds the
+panels' quarter-chord nodes only, every row has its spanwise bound legs, there
+are no chordwise filaments, and a semi-infinite leg leaves *every* node along
+``d`` (``(nc*(ns+1), 3)``). Horseshoe ``(i, j)`` is ``S[i, j] + L[i, j+1] - L[i, j]``:
+its legs run straight from its own quarter chord, over the panels behind it.
+
 Callers feed cache-sized blocks of points (:func:`blocks`).
 """
 
@@ -135,6 +142,7 @@ class System:
     mom_l: np.ndarray
     len2_s: np.ndarray
     len2_c: np.ndarray
+    horseshoe: bool = False
 
     @property
     def n_nodes(self) -> int:
@@ -142,7 +150,7 @@ class System:
 
     @property
     def n_rings(self) -> int:
-        return (self.q_m.shape[0] - 1) * (self.q_m.shape[1] - 1)
+        return (self.q_m.shape[0] - (0 if self.horseshoe else 1)) * (self.q_m.shape[1] - 1)
 
 
 def make_system(q_m, d, sign: float, offset: int, origin_m) -> System:
@@ -162,6 +170,24 @@ def make_system(q_m, d, sign: float, offset: int, origin_m) -> System:
     return System(q_m=q_m, d=d, sign=float(sign), offset=int(offset), origin_m=origin_m,
                   tan_s=tan_s, mom_s=mom_s, tan_c=tan_c, mom_c=mom_c, tan_l=-d / FOUR_PI,
                   mom_l=np.cross(qo[-1], d) / FOUR_PI, len2_s=len2_s, len2_c=len2_c)
+
+
+def make_horseshoe_system(q_m, d, sign: float, offset: int, origin_m) -> System:
+    """A horseshoe :class:`System` (see the module doc) from the quarter-chord nodes ``q_m``
+    (``(nc, ns+1, 3)``, m) and the unit leg direction at every node ``d`` (``(nc*(ns+1), 3)``)."""
+    q_m = np.ascontiguousarray(q_m, dtype=float)
+    origin_m = np.asarray(origin_m, dtype=float)
+    qo = q_m - origin_m
+    a, b = q_m[:, :-1], q_m[:, 1:]
+    len2_s = np.einsum("ijk,ijk->ij", a - b, a - b)
+    d = np.ascontiguousarray(np.reshape(d, (-1, 3)), dtype=float)
+    empty = np.zeros((0, 3))
+    return System(q_m=q_m, d=d, sign=float(sign), offset=int(offset), origin_m=origin_m,
+                  tan_s=(a - b).reshape(-1, 3) / (2.0 * np.pi),
+                  mom_s=np.cross(qo[:, :-1], qo[:, 1:]).reshape(-1, 3) / (2.0 * np.pi),
+                  tan_c=empty, mom_c=empty, tan_l=-d / FOUR_PI,
+                  mom_l=np.cross(qo.reshape(-1, 3), d) / FOUR_PI, len2_s=len2_s,
+                  len2_c=np.zeros((q_m.shape[0], 0)), horseshoe=True)
 
 
 def _node_distances(points_m, q_m):
@@ -208,11 +234,18 @@ def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
         zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
     # The floor keeps a filament of zero length (the nodes of a pointed tip) at F = 0 for a
     # point on its node, instead of 0 / 0; its vectors are zero, so it adds nothing anyway.
-    f_s = _factor(n[:, :-1, :-1], n[:, :-1, 1:], system.len2_s, c2 * np.maximum(system.len2_s, 1e-300),
-                  zero_on_filament)
-    f_c = _factor(n[:, :-1], n[:, 1:], system.len2_c, c2 * np.maximum(system.len2_c, 1e-300),
-                  zero_on_filament)
-    q, d = system.q_m[-1], system.d
+    if system.horseshoe:
+        # Bound legs on every row, no chordwise filaments, a leg from every node.
+        f_s = _factor(n[:, :, :-1], n[:, :, 1:], system.len2_s,
+                      c2 * np.maximum(system.len2_s, 1e-300), zero_on_filament)
+        f_c = np.zeros((len(points_m), system.q_m.shape[0], 0))
+        q, d, nl = system.q_m.reshape(-1, 3), system.d, n.reshape(len(points_m), -1)
+    else:
+        f_s = _factor(n[:, :-1, :-1], n[:, :-1, 1:], system.len2_s,
+                      c2 * np.maximum(system.len2_s, 1e-300), zero_on_filament)
+        f_c = _factor(n[:, :-1], n[:, 1:], system.len2_c, c2 * np.maximum(system.len2_c, 1e-300),
+                      zero_on_filament)
+        q, d, nl = system.q_m[-1], system.d, n[:, -1]
     dr = points_m[:, 0, None] - q[None, :, 0]
     dr *= d[:, 0]
     t = points_m[:, 1, None] - q[None, :, 1]
@@ -221,7 +254,6 @@ def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     np.subtract(points_m[:, 2, None], q[None, :, 2], out=t)
     t *= d[:, 2]
     dr += t
-    nl = n[:, -1]
     np.subtract(nl, dr, out=t)
     t *= nl
     t += core_m * core_m
@@ -234,12 +266,13 @@ def _split(system: System):
             (system.tan_l, system.mom_l))
 
 
-def _rings(ws, wc, wl, out=None, sign=1.0):
+def _rings(ws, wc, wl, out=None, sign=1.0, horseshoe=False):
     """Ring influence (m, nc * ns) from filament influences of one component (see module doc).
 
     Each filament enters the two rings it separates. With ``out`` (an
     ``(m, nc * ns)`` view, e.g. one surface's columns of a larger matrix) the
-    result times ``sign`` is added to it in place, without a temporary.
+    result times ``sign`` is added to it in place, without a temporary. With
+    ``horseshoe`` the panels are horseshoes: bound leg plus the legs of its two nodes.
     """
     m, nc, ns = ws.shape
     if out is None:
@@ -248,6 +281,11 @@ def _rings(ws, wc, wl, out=None, sign=1.0):
     o.shape = (m, nc, ns)                      # a view: raises rather than copy
     add, sub = (np.add, np.subtract) if sign > 0 else (np.subtract, np.add)
     add(o, ws, out=o)
+    if horseshoe:
+        wl = wl.reshape(m, nc, ns + 1)
+        add(o, wl[:, :, 1:], out=o)
+        sub(o, wl[:, :, :-1], out=o)
+        return out
     sub(o[:, :-1], ws[:, 1:], out=o[:, :-1])
     add(o, wc[:, :, 1:], out=o)
     sub(o, wc[:, :, :-1], out=o)
@@ -268,7 +306,7 @@ def add_ring_normal_influence(out, points_m, normals, system: System, core_m) ->
     nrm = np.hstack([np.cross(normals, points_m - system.origin_m), normals])   # (m, 6)
     for f, (tan, mom) in zip(factors, _split(system)):
         f *= (nrm @ np.hstack([tan, mom]).T).reshape(f.shape)
-    _rings(*factors, out=out, sign=system.sign)
+    _rings(*factors, out=out, sign=system.sign, horseshoe=system.horseshoe)
 
 
 # Component k of r1 x r2 = p' x t + w is [p'_i, -p'_j, 1] . [t_j, t_i, w_k] with (k, i, j) cyclic.
@@ -289,16 +327,24 @@ def add_ring_velocity_influence(out, points_m, system: System, core_m) -> None:
             c = (pk @ np.column_stack([tan[:, j], tan[:, i], mom[:, k]]).T).reshape(f.shape)
             c *= f
             w.append(c)
-        _rings(*w, out=out[k], sign=system.sign)
+        _rings(*w, out=out[k], sign=system.sign, horseshoe=system.horseshoe)
 
 
-def filament_strengths(gamma_ring):
+def filament_strengths(gamma_ring, horseshoe: bool = False):
     """Spanwise, chordwise and leg circulations from ring circulations ``(nc, ns, k)``.
 
     Returns ``(nc, ns, k)``, ``(nc, ns+1, k)`` and ``(ns+1, k)`` arrays; a
-    filament carries the difference of the two rings it separates.
+    filament carries the difference of the two rings it separates. With
+    ``horseshoe`` (horseshoe circulations): ``(nc, ns, k)``, ``(nc, 0, k)`` and
+    ``(nc, ns+1, k)``, each bound leg its own horseshoe's, each node's leg the
+    difference of its row's two horseshoes.
     """
     g = gamma_ring
+    if horseshoe:
+        leg = np.zeros((g.shape[0], g.shape[1] + 1) + g.shape[2:])
+        leg[:, 1:] += g
+        leg[:, :-1] -= g
+        return g.copy(), np.zeros((g.shape[0], 0) + g.shape[2:]), leg
     s = g.copy()
     s[1:] -= g[:-1]
     c = np.zeros((g.shape[0], g.shape[1] + 1) + g.shape[2:])
@@ -314,9 +360,9 @@ def weighted_filaments(system: System, strengths):
     :func:`filament_strengths`."""
     out = []
     for (tan, mom), g in zip(_split(system), strengths):
-        g = g.reshape(len(tan), 1, -1)
+        g = g.reshape(len(tan), 1, g.shape[-1])
         out.append(np.concatenate([tan[:, :, None] * g, mom[:, :, None] * g], axis=1)
-                   .reshape(len(tan), -1))
+                   .reshape(len(tan), 6 * g.shape[-1]))
     return out
 
 

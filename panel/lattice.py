@@ -156,6 +156,34 @@ class Lattice:
     station_incidence: dict = field(default_factory=dict)
     path: str = ""
     section_lines: tuple = ()
+    kind: str = "ring"
+    legs_m: np.ndarray | None = None
+    legs_incidence: sp.csr_matrix | None = None
+
+    @property
+    def horseshoe(self) -> bool:
+        return self.kind == "horseshoe"
+
+    def strip_circulation(self, gamma) -> np.ndarray:
+        """Circulation (m^2/s) each strip sheds into the wake: its trailing-edge ring's, or the
+        sum of its horseshoes'."""
+        gamma = np.asarray(gamma)
+        if not self.horseshoe:
+            return gamma[self.te_panel]
+        g = gamma.reshape((len(self.names), self.n_chord, self.n_span) + gamma.shape[1:])
+        return g.sum(axis=1).reshape((-1,) + gamma.shape[1:])
+
+    def trace_elements(self):
+        """``(pairs, panel, fraction)`` of the Trefftz-plane sum: the two semi-infinite legs
+        (rows of ``legs_m``) bounding each element of the wake, the panel whose circulation it
+        carries, and where between its legs the downwash is taken (the collocation points'
+        spanwise fraction). Ring lattice: one element per strip; horseshoes: one per panel."""
+        if not self.horseshoe:
+            return (self.te_strip_nodes, self.te_panel,
+                    np.tile(span_collocation_fraction(self.n_span), len(self.names)))
+        nodes = np.arange(len(self.names) * self.n_chord * (self.n_span + 1)).reshape(-1, self.n_span + 1)
+        pairs = np.column_stack([nodes[:, :-1].ravel(), nodes[:, 1:].ravel()])
+        return pairs, np.arange(self.n_panels), np.full(self.n_panels, 0.5)
 
     @property
     def n_panels(self) -> int:
@@ -304,8 +332,8 @@ def check_intersections(sections: Sections, interpolation: str = "linear", n_cho
 
 
 def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
-                  interpolation: str = "linear") -> Lattice:
-    """Mesh every surface of ``sections`` into a vortex-ring lattice.
+                  interpolation: str = "linear", kind: str = "ring") -> Lattice:
+    """Mesh every surface of ``sections`` into a vortex lattice.
 
     Parameters
     ----------
@@ -316,10 +344,17 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     interpolation : {"linear", "ruled"}
         Between sections: leading edge, chord and incidence linear (default),
         or a ruled surface between the edges (only to compare).
+    kind : {"ring", "horseshoe"}
+        Vortex rings on the surface (default, this module's doc), or the peers'
+        horseshoes (:mod:`coefpack.panel.horseshoe`, ``LATTICES``).
     """
     if n_chord < 1 or n_span < 1:
         raise ValueError("n_chord and n_span must be at least 1")
+    if kind not in LATTICES:
+        raise ValueError(f"lattice must be one of {sorted(LATTICES)}, not {kind!r}")
     check_intersections(sections, interpolation)
+    if kind != "ring":
+        return LATTICES[kind](sections, n_chord, n_span, interpolation)
     xi = cosine_spacing(n_chord)
     eta = cosine_spacing(n_span)
     grids, coll, normals, areas = [], [], [], []
@@ -413,4 +448,16 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         strip_width_m=np.concatenate(strip_width), strip_chord_m=np.concatenate(strip_chord),
         station_incidence=incidence, path=sections.path,
         section_lines=tuple(s.lines for s in sections.surfaces),
+        legs_m=np.concatenate(te_nodes), legs_incidence=leg_inc,
     )
+
+
+def _horseshoe_lattice(sections, n_chord, n_span, interpolation):
+    from .horseshoe import build_horseshoe_lattice
+
+    return build_horseshoe_lattice(sections, n_chord, n_span, interpolation)
+
+
+# The lattice kinds (issue 18 item 1): "ring" is Katz & Plotkin's vortex rings on the surface,
+# "horseshoe" AeroSandbox's VortexLatticeMethod and AVL's construction.
+LATTICES = {"ring": None, "horseshoe": _horseshoe_lattice}

@@ -141,6 +141,15 @@ FORCE_CONVENTIONS = {
 }
 
 
+def leg_directions(lattice: Lattice, flow: OnsetFlow, wake: str, te_dir: np.ndarray) -> np.ndarray:
+    """Unit direction of every semi-infinite leg, at ``lattice.legs_m``: ``te_dir`` itself for a
+    ring lattice (its legs start at the trailing edge), the wake convention at every
+    quarter-chord node for horseshoes."""
+    if not lattice.horseshoe:
+        return te_dir
+    return convention(WAKE_CONVENTIONS, wake, "wake")(flow, lattice.legs_m)
+
+
 def convention(table: dict, name: str, what: str):
     """Look ``name`` up in a convention table; a ValueError names the choices."""
     if name not in table:
@@ -175,7 +184,10 @@ class Solver:
         (:class:`IllPosedWakeError`).
     wake : {"onset", "body"}
         Legs along ``wake_flow``'s local direction, or along the body axis aft
-        (``WAKE_CONVENTIONS``; the peers' convention is "body").
+        (``WAKE_CONVENTIONS``; the peers' convention is "body"). ``leg_dir`` holds
+        them at the trailing-edge nodes (wake checks, mesh export), ``legs_dir`` at
+        every leg's start (``lattice.legs_m``: the same nodes for a ring lattice,
+        every quarter-chord node for horseshoes, ``lattice.kind``).
     forces : {"all", "spanwise"}
         Filaments whose forces :func:`coefpack.panel.forces.evaluate` books
         (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
@@ -196,6 +208,7 @@ class Solver:
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces
         self.leg_dir = convention(WAKE_CONVENTIONS, wake, "wake")(wake_flow, lattice.te_m)
+        self.legs_dir = leg_directions(lattice, wake_flow, wake, self.leg_dir)
         self.force_weight = convention(FORCE_CONVENTIONS, forces, "forces")(lattice)
         # Far below any panel size: only regularizes points lying on a filament.
         self.core_m = 1e-7 * lattice.reference_length_m
@@ -231,13 +244,16 @@ class Solver:
         n_te = lat.n_span + 1
         origin = np.concatenate([q.reshape(-1, 3) for q in lat.ring_grid_m]).mean(axis=0)
         self._origin_m = origin
+        make = influence.make_horseshoe_system if lat.horseshoe else influence.make_system
+        if lat.horseshoe:
+            n_te = lat.n_chord * (lat.n_span + 1)
         for si, q in enumerate(lat.ring_grid_m):
-            d = self.leg_dir[si * n_te:(si + 1) * n_te]
-            systems.append(influence.make_system(q, d, 1.0, si * per, origin))
+            q = q[:-1] if lat.horseshoe else q          # horseshoes: the quarter-chord nodes only
+            d = self.legs_dir[si * n_te:(si + 1) * n_te]
+            systems.append(make(q, d, 1.0, si * per, origin))
             if self.mirror_z_m is not None:
-                systems.append(influence.make_system(influence.mirror(q, self.mirror_z_m),
-                                                     influence.mirror_direction(d), -1.0, si * per,
-                                                     origin))
+                systems.append(make(influence.mirror(q, self.mirror_z_m),
+                                    influence.mirror_direction(d), -1.0, si * per, origin))
         self._systems = systems
         self._n_nodes = sum(s.n_nodes for s in systems)
 
@@ -330,7 +346,7 @@ class Solver:
         for system in self._systems:
             off = system.offset
             g = system.sign * g2[off:off + per].reshape(lat.n_chord, lat.n_span, -1)
-            weighted.append(influence.weighted_filaments(system, influence.filament_strengths(g)))
+            weighted.append(influence.weighted_filaments(system, influence.filament_strengths(g, system.horseshoe)))
 
         def block(sl):
             p = points_m[sl]

@@ -1,0 +1,122 @@
+"""The peers' horseshoe lattice: AeroSandbox's ``VortexLatticeMethod`` and AVL's construction
+(issue 18 item 1), as an alternative to the vortex rings of :mod:`coefpack.panel.lattice`.
+
+Every panel of the cambered, twisted surface carries one horseshoe vortex:
+
+* the bound leg on the panel's quarter chord, from its left to its right side
+  (``0.75 front + 0.25 back`` corners);
+* two semi-infinite trailing legs that leave the bound leg's ends and run
+  *straight* along one direction (the body axis aft, or the onset: the
+  solver's ``wake`` convention) over the panels behind, instead of following
+  the surface to the trailing edge as the rings' chordwise filaments do;
+* the collocation point at the panel's three-quarter chord, half-way across
+  the panel (the mean of its two sides' three-quarter points);
+* the normal from the cross product of the cambered panel's diagonals;
+* forces by Kutta–Joukowski on the bound legs only.
+
+That is ``aerosandbox/aerodynamics/aero_3D/vortex_lattice_method.py`` of
+AeroSandbox 4.2.10 (P. D. Sharpe, "AeroSandbox: a differentiable framework
+for aircraft design optimization", MIT thesis, 2021, sec. 6.2) with
+``align_trailing_vortices_with_wind=False``, and the classical horseshoe
+lattice (J. Katz and A. Plotkin, "Low-Speed Aerodynamics", 2nd ed., 2001,
+sec. 12.2). M. Drela and H. Youngren's AVL also runs its horseshoe legs along
+x, but keeps the lattice on the uncambered, untwisted chord planes and puts
+camber and twist into the normals only (AVL 3.x user guide, "Vortex lattice
+geometry"); the two coincide on flat, untwisted surfaces.
+
+On a flat, untwisted surface with legs along the chord the horseshoe legs
+pass exactly through the downstream panels' bound-leg ends, and the lattice is
+the ring lattice: both give the same circulations up to their collocation
+placement. On a twisted or cambered sail the legs leave the surface, which
+moves cl by 2–3 % (docs/panel.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from .lattice import Lattice, cosine_spacing, surface_grid
+
+
+def horseshoe_collocation(grid_m) -> np.ndarray:
+    """Collocation points (nc, ns, 3): the mean of each panel's two sides' three-quarter points
+    on the cambered grid (AeroSandbox's ``0.5 (0.25 FL + 0.75 BL) + 0.5 (0.25 FR + 0.75 BR)``)."""
+    p34 = grid_m[:-1] + 0.75 * (grid_m[1:] - grid_m[:-1])
+    return 0.5 * (p34[:, :-1] + p34[:, 1:])
+
+
+def diagonal_normals(grid_m) -> np.ndarray:
+    """Unit normals (nc, ns, 3) of the cambered panels from their diagonals, oriented like the
+    ring lattice's (the sign of a normal cancels out of the boundary condition anyway)."""
+    d1 = grid_m[1:, 1:] - grid_m[:-1, :-1]
+    d2 = grid_m[1:, :-1] - grid_m[:-1, 1:]
+    n = np.cross(d2, d1)
+    return n / np.linalg.norm(n, axis=2, keepdims=True)
+
+
+def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: str = "linear") -> Lattice:
+    """A :class:`coefpack.panel.lattice.Lattice` of ``kind="horseshoe"`` (see the module doc).
+
+    The bound filaments (``seg_*``) are the bound legs, one per panel (strength
+    its horseshoe's, booked to its strip); ``legs_m`` are the quarter-chord nodes
+    every trailing leg starts from, ``legs_incidence`` their strengths (the
+    difference of the two horseshoes of a row meeting there). ``te_m`` and the
+    ``te_*`` fields describe the trailing edge as for rings (the wake checks and
+    the mesh export use them), ``leg_incidence`` the circulation shed at each
+    trailing-edge station, summed over the rows.
+    """
+    xi, eta = cosine_spacing(n_chord), cosine_spacing(n_span)
+    per, n_node = n_chord * n_span, n_chord * (n_span + 1)
+    parts = {k: [] for k in ("grid", "coll", "normal", "area", "a", "b", "strip", "te", "nodes",
+                             "mid", "width", "chord", "te_nodes", "te_panel", "surface")}
+    incidence, node_rows, node_cols, node_vals = {}, [], [], []
+    for si, surf in enumerate(sections.surfaces):
+        grid, flat, le, chord_vec, _, _ = surface_grid(surf, xi, eta, interpolation)
+        norm_c = np.linalg.norm(chord_vec, axis=1)
+        incidence[surf.name] = {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
+        qc = le + 0.25 * chord_vec
+        parts["mid"].append(0.5 * (qc[1:] + qc[:-1]))
+        parts["width"].append(np.linalg.norm(np.diff(qc, axis=0), axis=1))
+        parts["chord"].append(0.5 * (norm_c[1:] + norm_c[:-1]))
+        parts["grid"].append(grid)
+        parts["coll"].append(horseshoe_collocation(grid).reshape(-1, 3))
+        parts["normal"].append(diagonal_normals(grid).reshape(-1, 3))
+        fd1, fd2 = flat[1:, 1:] - flat[:-1, :-1], flat[1:, :-1] - flat[:-1, 1:]
+        parts["area"].append((0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1))
+        q = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])                   # (nc, ns+1, 3) bound-leg ends
+        parts["a"].append(q[:, :-1].reshape(-1, 3))
+        parts["b"].append(q[:, 1:].reshape(-1, 3))
+        parts["nodes"].append(q.reshape(-1, 3))
+        parts["strip"].append(np.tile(si * n_span + np.arange(n_span), n_chord))
+        # Leg at node (i, k) carries gamma(i, k-1) - gamma(i, k) (filament_strengths).
+        pid = si * per + np.arange(per).reshape(n_chord, n_span)
+        nid = si * n_node + np.arange(n_node).reshape(n_chord, n_span + 1)
+        node_rows += [nid[:, 1:].ravel(), nid[:, :-1].ravel()]
+        node_cols += [pid.ravel(), pid.ravel()]
+        node_vals += [np.ones(per), -np.ones(per)]
+        k = si * (n_span + 1) + np.arange(n_span + 1)
+        parts["te"].append(grid[-1])
+        parts["te_nodes"].append(np.column_stack([k[:-1], k[1:]]))
+        parts["te_panel"].append(pid[-1])
+        parts["surface"].append(np.full(n_span, si))
+    n = per * len(sections.surfaces)
+    cat = {k: np.concatenate(v) for k, v in parts.items() if k != "grid"}
+    legs_inc = sp.csr_matrix((np.concatenate(node_vals), (np.concatenate(node_rows), np.concatenate(node_cols))),
+                             shape=(len(cat["nodes"]), n))
+    # Shed at trailing-edge station k of a surface: the sum over the rows of its nodes' legs.
+    station = (np.arange(len(cat["nodes"])) // n_node) * (n_span + 1) + np.arange(len(cat["nodes"])) % (n_span + 1)
+    collapse = sp.csr_matrix((np.ones(len(station)), (station, np.arange(len(station)))),
+                             shape=(len(cat["te"]), len(station)))
+    return Lattice(
+        names=tuple(s.name for s in sections.surfaces), n_chord=n_chord, n_span=n_span,
+        grid_m=tuple(parts["grid"]), collocation_m=cat["coll"], normal=cat["normal"],
+        panel_area_m2=cat["area"], seg_a_m=cat["a"], seg_b_m=cat["b"],
+        seg_incidence=sp.identity(n, format="csr"), seg_spanwise=np.ones(n, bool),
+        seg_strip=cat["strip"], seg_strip2=cat["strip"], te_m=cat["te"],
+        leg_incidence=(collapse @ legs_inc).tocsr(), te_strip_nodes=cat["te_nodes"],
+        te_panel=cat["te_panel"], strip_surface=cat["surface"], strip_mid_m=cat["mid"],
+        strip_width_m=cat["width"], strip_chord_m=cat["chord"], station_incidence=incidence,
+        path=sections.path, section_lines=tuple(s.lines for s in sections.surfaces),
+        kind="horseshoe", legs_m=cat["nodes"], legs_incidence=legs_inc,
+    )
