@@ -10,8 +10,9 @@ and the apparent wind angle actually used (with ``--cl`` it is solved for,
 ``--awa-deg`` being the start). The image plane defaults to the campaign's
 ``[sailplan] mirror_z_m`` when the file sits in a campaign folder
 (``<campaign>/geometry/...`` next to ``campaign.toml``; no key there means no
-image), else to the contract's water plane ``z = 0``; ``--wake`` and ``--forces``
-default to that ``[sailplan]``'s ``wake`` and ``forces``, else ``onset`` and ``all``.
+image), else to the contract's water plane ``z = 0``; ``--wake``, ``--forces`` and
+``--lattice`` default to that ``[sailplan]``'s ``wake``, ``forces`` and ``lattice``, else
+``onset``, ``all`` and ``ring``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,9 @@ def _lattice_arguments(p, wake_help: str) -> None:
     p.add_argument("--forces", choices=("all", "spanwise"),
                    help="book the forces of all bound filaments (default) or of the spanwise ones only "
                         "(AVL, AeroSandbox); default the campaign's [sailplan] forces")
+    p.add_argument("--lattice", choices=("ring", "horseshoe"),
+                   help="vortex rings on the surface (default) or a horseshoe per panel with legs straight "
+                        "from its quarter chord (AeroSandbox, AVL); default the campaign's [sailplan] lattice")
 
 
 def _mirror_z_m(args):
@@ -153,7 +157,8 @@ def _conventions(args) -> dict:
     """``wake`` and ``forces``: the options', else the campaign's ``[sailplan]``, else the solver's."""
     sailplan = campaign_sailplan(args.sections_file) or {}
     out = {}
-    for key, default, allowed in (("wake", "onset", ("onset", "body")), ("forces", "all", ("all", "spanwise"))):
+    for key, default, allowed in (("wake", "onset", ("onset", "body")), ("forces", "all", ("all", "spanwise")),
+                                  ("lattice", "ring", ("ring", "horseshoe"))):
         value = getattr(args, key) or sailplan.get(key, default)
         if value not in allowed:
             raise DataError(str(Path(args.sections_file).resolve().parent.parent / "campaign.toml"),
@@ -205,5 +210,6 @@ def run(args) -> int:
         print(json.dumps(out, indent=1, sort_keys=True))
     else:
         print(_format(result, args.awa_deg, mirror_z_m, args.twist_deg,
-                      f"wake {conventions['wake']}, forces {conventions['forces']}"))
+                      f"wake {conventions['wake']}, forces {conventions['forces']}, "
+                      f"lattice {conventions['lattice']}"))
     return 0

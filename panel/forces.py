@@ -132,7 +132,7 @@ def trefftz_drag_n(solver: Solver, gamma, d, rho_kgm3: float) -> float:
     # strip): on the cosine lattice that is where the discrete downwash is consistent with the
     # strip circulations, so the quadrature of Gamma w converges like 1/n^2. Horseshoes: one
     # element per panel, at its middle like its collocation point (lattice.trace_elements).
-    pairs, panel, f = lat.trace_elements()
+    pairs, panel, f, _ = lat.trace_elements()
     total = 0.0
     # Blocks of elements: a horseshoe lattice has one per panel and a leg per node, and the
     # (elements x legs x 3) table of 2,000 panels would take 0.2 GB at once.

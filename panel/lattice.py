@@ -174,16 +174,17 @@ class Lattice:
         return g.sum(axis=1).reshape((-1,) + gamma.shape[1:])
 
     def trace_elements(self):
-        """``(pairs, panel, fraction)`` of the Trefftz-plane sum: the two semi-infinite legs
-        (rows of ``legs_m``) bounding each element of the wake, the panel whose circulation it
-        carries, and where between its legs the downwash is taken (the collocation points'
-        spanwise fraction). Ring lattice: one element per strip; horseshoes: one per panel."""
+        """``(pairs, panel, fraction, surface)`` of the wake's elements (the Trefftz-plane
+        sum): the two semi-infinite legs (rows of ``legs_m``) bounding each, the
+        panel whose circulation it carries, where between its legs the downwash is taken (the
+        collocation points' spanwise fraction) and its surface. Ring lattice: one element per
+        strip; horseshoes: one per panel."""
         if not self.horseshoe:
             return (self.te_strip_nodes, self.te_panel,
-                    np.tile(span_collocation_fraction(self.n_span), len(self.names)))
+                    np.tile(span_collocation_fraction(self.n_span), len(self.names)), self.strip_surface)
         nodes = np.arange(len(self.names) * self.n_chord * (self.n_span + 1)).reshape(-1, self.n_span + 1)
         pairs = np.column_stack([nodes[:, :-1].ravel(), nodes[:, 1:].ravel()])
-        return pairs, np.arange(self.n_panels), np.full(self.n_panels, 0.5)
+        return pairs, np.arange(self.n_panels), np.full(self.n_panels, 0.5), self.panel_surface
 
     @property
     def n_panels(self) -> int:

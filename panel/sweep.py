@@ -52,6 +52,7 @@ class SweepSpec:
     n_span: int = 40
     wake: str = "onset"
     forces: str = "all"
+    lattice: str = "ring"
 
     @property
     def wake_awa_deg(self) -> float:
@@ -99,7 +100,8 @@ def solve_geometry(sections, spec: SweepSpec, twist_deg: float) -> list:
     from .solver import IllPosedWakeError, OnsetFlow, Solver
 
     with threadpool_limits(limits=1, user_api="blas"):
-        lattice = geometry.build_lattice(geometry.twisted(sections, twist_deg), spec.n_chord, spec.n_span)
+        lattice = geometry.build_lattice(geometry.twisted(sections, twist_deg), spec.n_chord, spec.n_span,
+                                         kind=spec.lattice)
         solver = Solver(lattice, OnsetFlow(awa_deg=spec.wake_awa_deg), spec.mirror_z_m,
                         wake=spec.wake, forces=spec.forces)
         area = reference_area_m2(sections, spec)
@@ -134,7 +136,7 @@ def _preamble(spec: SweepSpec, area_note: str) -> str:
     wake = ("legs along the body axis (aft)" if spec.wake == "body"
             else f"legs frozen along the onset at awa = {spec.wake_awa_deg:g} deg per geometry")
     return (f"{spec.header()}\n# coefpack.panel vortex lattice, {spec.n_chord} x {spec.n_span} panels per surface, "
-            f"{wake}, forces booked on {spec.forces} bound filaments; boat axes; cf on q A_ref, cm about "
+            f"{wake}, forces booked on {spec.forces} bound filaments, {spec.lattice} lattice; boat axes; cf on q A_ref, cm about "
             f"the origin on q A_ref L_ref with {area_note}, L_ref = 1 m\n"
             f"case_id,{','.join(INPUTS + OUTPUTS)}\n")
 

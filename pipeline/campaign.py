@@ -228,7 +228,8 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
                                   mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
 
-        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"))
+        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"),
+                           lattice=s.get("lattice", "ring"))
 
     sweeps = []
     for s in doc.get("sweep", []):

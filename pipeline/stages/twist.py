@@ -210,7 +210,8 @@ def twist_sweep(sections, twist_deg, *, cl_ref: float, reference_area_m2: float,
     grid = np.asarray(twist_deg, dtype=float)
     cases, awa, n_fact = [], [], 0
     for k, t in enumerate(grid):
-        lattice = geometry.build_lattice(geometry.twisted(sections, float(t)), n_chord, n_span)
+        lattice = geometry.build_lattice(geometry.twisted(sections, float(t)), n_chord, n_span,
+                                         kind=(conventions or {}).get("lattice", "ring"))
         if k == 0:
             guess = _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, float(t))
             n_fact += 1
@@ -443,7 +444,8 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
     points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
                                  mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
                                  n_chord=n_chord, n_span=n_span,
-                                 conventions={"wake": config.wake, "forces": config.forces})
+                                 conventions={"wake": config.wake, "forces": config.forces,
+                                              "lattice": config.lattice})
     rows = [point_row(p, s_g) for p in points]
     cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
     vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")

@@ -1,0 +1,143 @@
+"""The peers' horseshoe lattice (``lattice="horseshoe"``, issue 18 item 1) against AeroSandbox.
+
+Reference numbers: ``bench/asb_sail_reference.py`` -> ``tests/data/panel_sail_reference.json``
+(AeroSandbox 4.2.10's ``VortexLatticeMethod`` on the same sails, each lattice level recorded
+and Richardson-extrapolated). With the horseshoe lattice and the peers' conventions
+(legs along the body axis, forces on the bound legs) coefpack builds AeroSandbox's lattice,
+so every level must agree to rounding on flat sails, and to the 11 um by which the two
+codes place a cambered sail's nodes on the cambered one.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coefpack.panel import forces, geometry
+from coefpack.panel.solver import OnsetFlow, Solver
+
+ROOT = Path(__file__).resolve().parents[1]
+REFERENCE = json.loads((ROOT / "tests" / "data" / "panel_sail_reference.json").read_text(encoding="utf-8"))
+CASES = {c["name"]: c for c in REFERENCE["cases"]}
+PEERS = {"wake": "body", "forces": "spanwise", "lattice": "horseshoe"}
+
+
+def sections_of(case):
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from asb_sail_reference import sail_sections   # builds geometry only; AeroSandbox not needed
+    finally:
+        sys.path.pop(0)
+    return sail_sections(case)
+
+
+def trapezoid_area_m2(sections) -> float:
+    """The reference's area: each surface's trapezoids of chord length times height. The
+    lattice's own (flat panels between twisted chords) is smaller by up to 1e-3 at 20 deg."""
+    return float(sum(0.5 * np.sum((s.chord_m[1:] + s.chord_m[:-1]) * np.diff(s.le_m[:, 2]))
+                     for s in sections.surfaces))
+
+
+def tolerances(case):
+    # Flat sails: the same lattice, rounding only. Cambered: the nodes differ by 11 um.
+    return (1e-7, 1e-6, 1e-5) if case["camber"] == 0.0 else (1e-4, 1e-5, 1e-3)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("level", [0, 1])
+def test_every_lattice_level_is_aerosandboxs(name, level):
+    case = CASES[name]
+    run = case["runs"][level]
+    sections = sections_of(case)
+    kw = dict(mirror_z_m=0.0, n_chord=run["n_chord"], n_span=run["n_span"],
+              reference_area_m2=trapezoid_area_m2(sections), **PEERS)
+    rel, zce_m, alpha_deg = tolerances(case)
+    fixed = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), **kw).result
+    assert fixed.cl == pytest.approx(run["at_alpha"]["cl"], rel=rel)
+    assert fixed.cdi == pytest.approx(run["at_alpha"]["cdi"], rel=rel)
+    assert fixed.z_ce_m == pytest.approx(run["at_alpha"]["z_ce_m"], abs=zce_m)
+    trim = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), cl_target=REFERENCE["cl_target"],
+                           **kw).result
+    assert trim.awa_deg == pytest.approx(run["trimmed"]["alpha_deg"], abs=alpha_deg)
+    assert trim.cdi == pytest.approx(run["trimmed"]["cdi"], rel=rel)
+    assert trim.z_ce_m == pytest.approx(run["trimmed"]["z_ce_m"], abs=zce_m)
+
+
+@pytest.mark.parametrize("name", ["sail_gap0.3_twist20", "sail_gap0.3_camber0.06_twist10", "main_jib_0.3_leeward"])
+def test_extrapolated_figures_meet_the_issues_bar(name):
+    # Issue 18's done-when: within 0.5 % in cl and cdi and 0.01 m in z_ce of the peers, on the
+    # extrapolated figures (each code extrapolated over the same three lattices, by the
+    # reference's own rule: bench/asb_reference.py's richardson).
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from asb_reference import richardson
+    finally:
+        sys.path.pop(0)
+    case = CASES[name]
+    sections = sections_of(case)
+    runs = [forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=r["n_chord"],
+                            n_span=r["n_span"], reference_area_m2=trapezoid_area_m2(sections), **PEERS).result
+            for r in case["runs"]]
+    ref = case["extrapolated"]["at_alpha"]
+    for key, tol in (("cl", 5e-3), ("cdi", 5e-3)):
+        assert richardson([getattr(r, key) for r in runs])["value"] == pytest.approx(ref[key]["value"], rel=tol)
+    assert richardson([r.z_ce_m for r in runs])["value"] == pytest.approx(ref["z_ce_m"]["value"], abs=0.01)
+
+
+def _horseshoe_velocity(p, left, right, d, gamma):
+    """Brute force: every horseshoe's bound leg and two semi-infinite legs along ``d`` (Katz &
+    Plotkin eq. 10.115 and its semi-infinite limit), summed point by point."""
+    v = np.zeros((len(p), 3))
+    for a, b, g in zip(left, right, gamma):
+        r1, r2 = p - a, p - b
+        c = np.cross(r1, r2)
+        n1, n2 = np.linalg.norm(r1, axis=1), np.linalg.norm(r2, axis=1)
+        v += g / (4 * np.pi) * c * ((n1 + n2) / (n1 * n2 * (n1 * n2 + np.sum(r1 * r2, axis=1))))[:, None]
+        for r, n, s in ((r1, n1, -1.0), (r2, n2, 1.0)):
+            v += s * g / (4 * np.pi) * np.cross(d, r) / (n * (n - r @ d))[:, None]
+    return v
+
+
+def test_induced_velocity_is_the_sum_of_horseshoes():
+    main = geometry.read_sections_csv(ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv")
+    sections = geometry.Sections(main.path, (geometry.twisted(main, 8.0).surface("main"),))
+    lat = geometry.build_lattice(sections, 3, 5, kind="horseshoe")
+    solver = Solver(lat, OnsetFlow(awa_deg=20.0), None, wake="body")
+    gamma = np.random.default_rng(7).normal(size=lat.n_panels)
+    p = np.array([[-0.7, 0.3, 2.0], [-1.5, -0.4, 6.5], [0.2, 0.1, 9.0]])
+    expected = _horseshoe_velocity(p, lat.seg_a_m, lat.seg_b_m, np.array([-1.0, 0.0, 0.0]), gamma)
+    assert np.allclose(solver.induced_velocity(p, gamma), expected, rtol=1e-10, atol=1e-12)
+    # The influence matrix is the same kernel contracted with the normals.
+    aic = solver.aic
+    unit = np.eye(lat.n_panels)[:, :4]
+    direct = np.stack([np.einsum("nc,nc->n", lat.normal,
+                                 _horseshoe_velocity(lat.collocation_m, lat.seg_a_m, lat.seg_b_m,
+                                                     np.array([-1.0, 0.0, 0.0]), unit[:, k]))
+                       for k in range(4)], axis=1)
+    assert np.allclose(aic[:, :4], direct, rtol=1e-9, atol=1e-12)
+
+
+def test_horseshoes_book_only_bound_legs_and_shed_their_sum():
+    demo = geometry.read_sections_csv(ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv")
+    lat = geometry.build_lattice(demo, 4, 6, kind="horseshoe")
+    assert lat.seg_spanwise.all() and len(lat.seg_a_m) == lat.n_panels
+    gamma = np.arange(1.0, lat.n_panels + 1.0)
+    # What a strip sheds is the sum of its horseshoes; each leg carries the difference of the
+    # two horseshoes of its row meeting at its node, and the legs of a row sum to zero.
+    strips = lat.strip_circulation(gamma)
+    assert strips[0] == pytest.approx(sum(gamma[i * 6] for i in range(4)))
+    legs = (lat.legs_incidence @ gamma).reshape(2, 4, 7)
+    assert np.allclose(legs.sum(axis=2), 0.0)
+    assert legs[0, 0, 0] == -gamma[0] and legs[0, 0, 6] == gamma[5]
+
+
+def test_a_built_lattice_must_be_of_the_asked_kind():
+    demo = geometry.read_sections_csv(ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv")
+    with pytest.raises(ValueError, match="a ring lattice was given"):
+        forces.run_case(geometry.build_lattice(demo, 2, 4), OnsetFlow(awa_deg=25.0), lattice="horseshoe")
+    with pytest.raises(ValueError, match="lattice must be one of"):
+        geometry.build_lattice(demo, 2, 4, kind="rings")
