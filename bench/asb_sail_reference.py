@@ -51,6 +51,8 @@ CASES = (
     {"name": "sail_gap1.0_twist10", "gap_m": 1.0, "camber": 0.0, "twist_deg": 10.0},
     {"name": "sail_gap0.3_camber0.06_twist10", "gap_m": 0.3, "camber": 0.06, "twist_deg": 10.0},
     {"name": "main_jib_0.3_leeward", "gap_m": 0.3, "camber": 0.0, "twist_deg": 10.0, "jib_offset_m": 0.3},
+    {"name": "main_jib_0.5_leeward_camber0.06", "gap_m": 0.3, "camber": 0.06, "twist_deg": 10.0,
+     "jib_offset_m": 0.5},
 )
 JIB = {"x_le_m": 2.4, "foot_chord_m": 2.0, "head_chord_m": 0.4, "height_m": 6.5}
 

@@ -4,7 +4,9 @@
 
 Prints cl, cdi, z_ce and the lift shares at awa 25 deg (10 x 40 per sail, image plane
 z = 0), and the twist stage's rates (dcd/dtwist, dvce/dtwist at cl_ref) under every
-combination of ``wake`` and ``forces``; a combination the lattice refuses prints why.
+combination of ``lattice``, ``wake`` and ``forces`` (a horseshoe lattice has bound legs
+only, so its two bookings coincide and one is run); a combination the lattice refuses
+prints why.
 """
 
 from __future__ import annotations
@@ -26,11 +28,14 @@ CAMPAIGN = ROOT / "raw_data" / "nacra17-demo"
 def main() -> None:
     sections = geometry.read_sections_csv(CAMPAIGN / "geometry" / "sailplan.csv")
     campaign = ingest(CAMPAIGN)
-    for wake, booking in itertools.product(("onset", "body"), ("all", "spanwise")):
-        label = f"wake {wake:5s} forces {booking:8s}"
+    for lattice, wake, booking in itertools.product(("ring", "horseshoe"), ("onset", "body"), ("all", "spanwise")):
+        if lattice == "horseshoe" and booking == "all":
+            continue
+        label = f"lattice {lattice:9s} wake {wake:5s} forces {booking:8s}"
         try:
-            r = forces.run_case(sections, OnsetFlow(awa_deg=25.0), mirror_z_m=0.0, wake=wake, forces=booking).result
-            config = replace(campaign.config.sailplan, wake=wake, forces=booking)
+            r = forces.run_case(sections, OnsetFlow(awa_deg=25.0), mirror_z_m=0.0, wake=wake, forces=booking,
+                                lattice=lattice).result
+            config = replace(campaign.config.sailplan, wake=wake, forces=booking, lattice=lattice)
             rates, _ = fit_twist_rates(campaign.sailplan, campaign.config.boat, config)
         except CoefpackError as exc:
             print(f"{label} refused: {exc}")

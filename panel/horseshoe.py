@@ -120,3 +120,4 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         path=sections.path, section_lines=tuple(s.lines for s in sections.surfaces),
         kind="horseshoe", legs_m=cat["nodes"], legs_incidence=legs_inc,
     )
+

@@ -67,7 +67,8 @@ def test_every_lattice_level_is_aerosandboxs(name, level):
     assert trim.z_ce_m == pytest.approx(run["trimmed"]["z_ce_m"], abs=zce_m)
 
 
-@pytest.mark.parametrize("name", ["sail_gap0.3_twist20", "sail_gap0.3_camber0.06_twist10", "main_jib_0.3_leeward"])
+@pytest.mark.parametrize("name", ["sail_gap0.3_twist20", "sail_gap0.3_camber0.06_twist10", "main_jib_0.3_leeward",
+                                  "main_jib_0.5_leeward_camber0.06"])
 def test_extrapolated_figures_meet_the_issues_bar(name):
     # Issue 18's done-when: within 0.5 % in cl and cdi and 0.01 m in z_ce of the peers, on the
     # extrapolated figures (each code extrapolated over the same three lattices, by the
