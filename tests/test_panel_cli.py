@@ -140,3 +140,20 @@ def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
                                         encoding="utf-8")
     from_campaign = run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")
     assert from_campaign["cl"] == peers["cl"] and from_campaign["wake"] == "body"
+
+
+def test_lattice_from_the_option_or_the_campaign(capsys, tmp_path):
+    default = run_json(capsys, str(CSV), "--awa-deg", "25")
+    horseshoe = run_json(capsys, str(CSV), "--awa-deg", "25", "--lattice", "horseshoe")
+    assert (default["lattice"], horseshoe["lattice"]) == ("ring", "horseshoe")
+    lib = forces.run_case(geometry.read_sections_csv(CSV), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
+                          n_chord=3, n_span=8, lattice="horseshoe").result
+    assert horseshoe["cl"] == pytest.approx(lib.cl, rel=1e-12) and horseshoe["cl"] != default["cl"]
+    camp = tmp_path / "camp"
+    (camp / "geometry").mkdir(parents=True)
+    shutil.copy(CSV, camp / "geometry" / "sailplan.csv")
+    (camp / "campaign.toml").write_text("[sailplan]\nmirror_z_m = 0.0\nlattice = 'horseshoe'\n", encoding="utf-8")
+    assert run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")["cl"] == horseshoe["cl"]
+    (camp / "campaign.toml").write_text("[sailplan]\nlattice = 'vortex'\n", encoding="utf-8")
+    assert main(["panel", str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25", *SMALL]) == 1
+    assert "[sailplan] lattice = 'vortex': expected one of ring, horseshoe" in capsys.readouterr().err

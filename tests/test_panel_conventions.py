@@ -91,12 +91,15 @@ def test_campaign_sailplan_takes_the_conventions(tmp_path):
     from coefpack.errors import DataError
     from coefpack.pipeline.campaign import load_campaign_config
 
-    cfg = load_campaign_config(_campaign_with_sailplan(tmp_path / "a", 'wake = "body"\nforces = "spanwise"'))
-    assert (cfg.sailplan.wake, cfg.sailplan.forces) == ("body", "spanwise")
+    cfg = load_campaign_config(_campaign_with_sailplan(tmp_path / "a", 'wake = "body"\nforces = "spanwise"\n'
+                                                                       'lattice = "horseshoe"'))
+    assert (cfg.sailplan.wake, cfg.sailplan.forces, cfg.sailplan.lattice) == ("body", "spanwise", "horseshoe")
     cfg = load_campaign_config(_campaign_with_sailplan(tmp_path / "b", ""))
-    assert (cfg.sailplan.wake, cfg.sailplan.forces) == ("onset", "all")
+    assert (cfg.sailplan.wake, cfg.sailplan.forces, cfg.sailplan.lattice) == ("onset", "all", "ring")
     with pytest.raises(DataError, match="campaign.toml, line .*wake"):
         load_campaign_config(_campaign_with_sailplan(tmp_path / "c", 'wake = "free"'))
+    with pytest.raises(DataError, match="campaign.toml, line .*lattice"):
+        load_campaign_config(_campaign_with_sailplan(tmp_path / "d", 'lattice = "vortex"'))
 
 
 def test_trefftz_traces_follow_the_legs_to_a_far_plane(main_sail):

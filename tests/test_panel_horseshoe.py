@@ -142,3 +142,18 @@ def test_a_built_lattice_must_be_of_the_asked_kind():
         forces.run_case(geometry.build_lattice(demo, 2, 4), OnsetFlow(awa_deg=25.0), lattice="horseshoe")
     with pytest.raises(ValueError, match="lattice must be one of"):
         geometry.build_lattice(demo, 2, 4, kind="rings")
+
+
+def test_the_twist_stage_solves_on_the_lattice_it_is_given():
+    from coefpack.pipeline.stages.twist import twist_sweep
+
+    demo = geometry.read_sections_csv(ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv")
+    main = geometry.Sections(demo.path, (demo.surface("main"),))
+    conventions = {"wake": "body", "forces": "spanwise", "lattice": "horseshoe"}
+    points, _ = twist_sweep(main, [0.0, 10.0], cl_ref=1.2, reference_area_m2=10.0, mirror_z_m=0.0, rho_kgm3=1.2,
+                            n_chord=3, n_span=8, conventions=conventions)
+    for p in points:
+        assert p.case.solver.lattice.kind == "horseshoe"
+        again = forces.run_case(geometry.twisted(main, p.twist_deg), OnsetFlow(awa_deg=p.case.result.awa_deg),
+                                mirror_z_m=0.0, n_chord=3, n_span=8, reference_area_m2=10.0, **conventions).result
+        assert again.cl == pytest.approx(1.2, rel=1e-9) and again.cdi == pytest.approx(p.case.result.cdi, rel=1e-9)
