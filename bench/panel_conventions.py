@@ -31,8 +31,8 @@ def main() -> None:
     # The demo rig, and its main alone: the body-axis wake of the demo jib runs along the main.
     for rig, surfaces in (("main+jib", None), ("main", ("main",))):
         sections = demo if surfaces is None else geometry.Sections(demo.path, tuple(demo.surface(n) for n in surfaces))
-        for lattice, wake, booking in itertools.product(("ring", "horseshoe"), ("onset", "body"), ("all", "spanwise")):
-            if lattice == "horseshoe" and booking == "all":
+        for lattice, wake, booking in itertools.product(("ring", "horseshoe", "planar"), ("onset", "body"), ("all", "spanwise")):
+            if lattice != "ring" and booking == "all":
                 continue
             label = f"{rig:8s} lattice {lattice:9s} wake {wake:5s} forces {booking:8s}"
             try:

@@ -61,12 +61,13 @@ def compare(case: dict, cl_target: float, **conventions) -> dict:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reference", choices=sorted(REFERENCES), default="asb")
-    parser.add_argument("--lattice", nargs="+", choices=("ring", "horseshoe"), default=["ring", "horseshoe"])
+    parser.add_argument("--lattice", nargs="+", choices=("ring", "horseshoe", "planar"),
+                        default=["ring", "horseshoe", "planar"])
     args = parser.parse_args(argv)
     ref = json.loads((ROOT / "tests" / "data" / REFERENCES[args.reference]).read_text(encoding="utf-8"))
     for case in ref["cases"]:
         for lattice, wake, booking in itertools.product(args.lattice, ("body", "onset"), ("spanwise", "all")):
-            if lattice == "horseshoe" and booking == "all":
+            if lattice != "ring" and booking == "all":
                 continue        # a horseshoe lattice has bound legs only: both bookings coincide
             label = f"{case['name']:32s} {lattice:9s} {wake:5s} {booking:8s}"
             try:

@@ -56,9 +56,10 @@ def _lattice_arguments(p, wake_help: str) -> None:
     p.add_argument("--forces", choices=("all", "spanwise"),
                    help="book the forces of all bound filaments (default) or of the spanwise ones only "
                         "(AVL, AeroSandbox); default the campaign's [sailplan] forces")
-    p.add_argument("--lattice", choices=("ring", "horseshoe"),
-                   help="vortex rings on the surface (default) or a horseshoe per panel with legs straight "
-                        "from its quarter chord (AeroSandbox, AVL); default the campaign's [sailplan] lattice")
+    p.add_argument("--lattice", choices=("ring", "horseshoe", "planar"),
+                   help="vortex rings on the surface (default), a horseshoe per panel with legs straight from "
+                        "its quarter chord (AeroSandbox), or horseshoes on flat chord lines with twist and camber "
+                        "in the normals (AVL); default the campaign's [sailplan] lattice")
 
 
 def _mirror_z_m(args):
@@ -158,7 +159,7 @@ def _conventions(args) -> dict:
     sailplan = campaign_sailplan(args.sections_file) or {}
     out = {}
     for key, default, allowed in (("wake", "onset", ("onset", "body")), ("forces", "all", ("all", "spanwise")),
-                                  ("lattice", "ring", ("ring", "horseshoe"))):
+                                  ("lattice", "ring", ("ring", "horseshoe", "planar"))):
         value = getattr(args, key) or sailplan.get(key, default)
         if value not in allowed:
             raise DataError(str(Path(args.sections_file).resolve().parent.parent / "campaign.toml"),

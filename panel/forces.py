@@ -311,7 +311,8 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
     With ``wake="body"`` the legs run aft whatever the onset: one factorization.
     ``forces`` chooses the filaments whose forces are booked (see
     :class:`coefpack.panel.solver.Solver`). ``lattice`` is the lattice's kind,
-    ``"ring"`` (default) or the peers' ``"horseshoe"`` (:mod:`coefpack.panel.horseshoe`);
+    ``"ring"`` (default), AeroSandbox's ``"horseshoe"`` or AVL's ``"planar"``
+    (:mod:`coefpack.panel.horseshoe`);
     a lattice already built must be of that kind.
     """
     if isinstance(sections, Lattice):

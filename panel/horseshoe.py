@@ -1,5 +1,5 @@
-"""The peers' horseshoe lattice: AeroSandbox's ``VortexLatticeMethod`` and AVL's construction
-(issue 18 item 1), as an alternative to the vortex rings of :mod:`coefpack.panel.lattice`.
+"""The peers' horseshoe lattices: AeroSandbox's ``VortexLatticeMethod`` and AVL's construction
+(issue 18 item 1), as alternatives to the vortex rings of :mod:`coefpack.panel.lattice`.
 
 Every panel of the cambered, twisted surface carries one horseshoe vortex:
 
@@ -19,10 +19,16 @@ AeroSandbox 4.2.10 (P. D. Sharpe, "AeroSandbox: a differentiable framework
 for aircraft design optimization", MIT thesis, 2021, sec. 6.2) with
 ``align_trailing_vortices_with_wind=False``, and the classical horseshoe
 lattice (J. Katz and A. Plotkin, "Low-Speed Aerodynamics", 2nd ed., 2001,
-sec. 12.2). M. Drela and H. Youngren's AVL also runs its horseshoe legs along
-x, but keeps the lattice on the uncambered, untwisted chord planes and puts
-camber and twist into the normals only (AVL 3.x user guide, "Vortex lattice
-geometry"); the two coincide on flat, untwisted surfaces.
+sec. 12.2).
+
+``planar=True`` (``kind="planar"``) is M. Drela and H. Youngren's AVL 3.32
+instead (``src/amake.f``): the same horseshoes, legs along x, but on flat chord
+lines along the body axis (``RV = RLE + XVR*CHORD``), the sections' twist and
+camber entering the normals only (``ANG = AINC - atan(SLOPEC)``, ``ENC = EC x EB``).
+AVL also gives vortices of *another* surface a core of radius
+``max(0.25 chord, 0.5 strip width)`` (``src/aic.f``, ``VRCORE = 0.25``), which
+smooths the interaction of two sails close together; that is not reproduced.
+All three constructions coincide on flat, untwisted surfaces.
 
 On a flat, untwisted surface with legs along the chord the horseshoe legs
 pass exactly through the downstream panels' bound-leg ends, and the lattice is
@@ -37,6 +43,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .lattice import Lattice, cosine_spacing, surface_grid
+
+# AVL's chord lines run along its x, aft: coefpack's -x.
+BODY_AFT = np.array([-1.0, 0.0, 0.0])
 
 
 def horseshoe_collocation(grid_m) -> np.ndarray:
@@ -55,8 +64,12 @@ def diagonal_normals(grid_m) -> np.ndarray:
     return n / np.linalg.norm(n, axis=2, keepdims=True)
 
 
-def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: str = "linear") -> Lattice:
-    """A :class:`coefpack.panel.lattice.Lattice` of ``kind="horseshoe"`` (see the module doc).
+def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: str = "linear",
+                            planar: bool = False) -> Lattice:
+    """A :class:`coefpack.panel.lattice.Lattice` of ``kind="horseshoe"`` (see the module doc),
+    or with ``planar`` of ``kind="planar"``: AVL's construction, the same horseshoes on flat
+    chord lines along the body axis (``-x``, each section's chord length, no twist, no camber),
+    twist and camber only in the normals (:func:`planar_normals`).
 
     The bound filaments (``seg_*``) are the bound legs, one per panel (strength
     its horseshoe's, booked to its strip); ``legs_m`` are the quarter-chord nodes
@@ -72,8 +85,10 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
                              "mid", "width", "chord", "te_nodes", "te_panel", "surface")}
     incidence, node_rows, node_cols, node_vals = {}, [], [], []
     for si, surf in enumerate(sections.surfaces):
-        grid, flat, le, chord_vec, _, _ = surface_grid(surf, xi, eta, interpolation)
+        grid, flat, le, chord_vec, camber, n_c = surface_grid(surf, xi, eta, interpolation)
         norm_c = np.linalg.norm(chord_vec, axis=1)
+        if planar:
+            grid = flat = le[None] + xi[:, None, None] * norm_c[None, :, None] * BODY_AFT
         incidence[surf.name] = {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
         qc = le + 0.25 * chord_vec
         parts["mid"].append(0.5 * (qc[1:] + qc[:-1]))
@@ -81,10 +96,17 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         parts["chord"].append(0.5 * (norm_c[1:] + norm_c[:-1]))
         parts["grid"].append(grid)
         parts["coll"].append(horseshoe_collocation(grid).reshape(-1, 3))
-        parts["normal"].append(diagonal_normals(grid).reshape(-1, 3))
+        q = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])                   # (nc, ns+1, 3) bound-leg ends
+        if planar:
+            # Chords are horizontal: the unit chord direction is z x n_c, also at a pointed tip.
+            bound = np.diff(q, axis=1)
+            nrm = planar_normals(np.cross([0.0, 0.0, 1.0], n_c), n_c, camber, xi, np.full(n_span, 0.5),
+                                 bound / np.linalg.norm(bound, axis=2, keepdims=True))
+        else:
+            nrm = diagonal_normals(grid)
+        parts["normal"].append(nrm.reshape(-1, 3))
         fd1, fd2 = flat[1:, 1:] - flat[:-1, :-1], flat[1:, :-1] - flat[:-1, 1:]
         parts["area"].append((0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1))
-        q = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])                   # (nc, ns+1, 3) bound-leg ends
         parts["a"].append(q[:, :-1].reshape(-1, 3))
         parts["b"].append(q[:, 1:].reshape(-1, 3))
         parts["nodes"].append(q.reshape(-1, 3))
@@ -118,6 +140,25 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         te_panel=cat["te_panel"], strip_surface=cat["surface"], strip_mid_m=cat["mid"],
         strip_width_m=cat["width"], strip_chord_m=cat["chord"], station_incidence=incidence,
         path=sections.path, section_lines=tuple(s.lines for s in sections.surfaces),
-        kind="horseshoe", legs_m=cat["nodes"], legs_incidence=legs_inc,
+        kind="planar" if planar else "horseshoe", legs_m=cat["nodes"], legs_incidence=legs_inc,
     )
 
+
+
+def planar_normals(u, n_c, camber, xi, span_fraction, bound_dir) -> np.ndarray:
+    """AVL's normals (nc, ns, 3) on a planar lattice: the section's own chord direction ``u``
+    (twisted) turned by the camber-line slope ``atan(4 f (1 - 2 xi))`` at the collocation
+    point's chord fraction towards the camber side ``n_c``, crossed with the bound leg
+    (``amake.f``: ``ANG = AINC - atan(SLOPEC)``, ``ENC = EC x EB``)."""
+    f = span_fraction[:, None]
+    uc = u[:-1] + f * (u[1:] - u[:-1])
+    uc /= np.linalg.norm(uc, axis=1, keepdims=True)
+    side = n_c[:-1] + f * (n_c[1:] - n_c[:-1])
+    side -= np.einsum("jc,jc->j", side, uc)[:, None] * uc
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    cam = camber[:-1] + span_fraction * (camber[1:] - camber[:-1])
+    xi_cp = xi[:-1] + 0.75 * np.diff(xi)
+    theta = np.arctan(4.0 * cam[None, :] * (1.0 - 2.0 * xi_cp[:, None]))            # (nc, ns)
+    tangent = np.cos(theta)[..., None] * uc[None] + np.sin(theta)[..., None] * side[None]
+    n = np.cross(tangent, bound_dir)
+    return n / np.linalg.norm(n, axis=2, keepdims=True)

@@ -162,7 +162,8 @@ class Lattice:
 
     @property
     def horseshoe(self) -> bool:
-        return self.kind == "horseshoe"
+        """Horseshoe vortices (AeroSandbox's on the surface, or AVL's planar ones), not rings."""
+        return self.kind in ("horseshoe", "planar")
 
     def strip_circulation(self, gamma) -> np.ndarray:
         """Circulation (m^2/s) each strip sheds into the wake: its trailing-edge ring's, or the
@@ -345,9 +346,10 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     interpolation : {"linear", "ruled"}
         Between sections: leading edge, chord and incidence linear (default),
         or a ruled surface between the edges (only to compare).
-    kind : {"ring", "horseshoe"}
+    kind : {"ring", "horseshoe", "planar"}
         Vortex rings on the surface (default, this module's doc), or the peers'
-        horseshoes (:mod:`coefpack.panel.horseshoe`, ``LATTICES``).
+        horseshoes: AeroSandbox's on the surface, AVL's on flat chord lines
+        (:mod:`coefpack.panel.horseshoe`, ``LATTICES``).
     """
     if n_chord < 1 or n_span < 1:
         raise ValueError("n_chord and n_span must be at least 1")
@@ -453,12 +455,13 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     )
 
 
-def _horseshoe_lattice(sections, n_chord, n_span, interpolation):
+def _horseshoe_lattice(sections, n_chord, n_span, interpolation, planar=False):
     from .horseshoe import build_horseshoe_lattice
 
-    return build_horseshoe_lattice(sections, n_chord, n_span, interpolation)
+    return build_horseshoe_lattice(sections, n_chord, n_span, interpolation, planar=planar)
 
 
 # The lattice kinds (issue 18 item 1): "ring" is Katz & Plotkin's vortex rings on the surface,
-# "horseshoe" AeroSandbox's VortexLatticeMethod and AVL's construction.
-LATTICES = {"ring": None, "horseshoe": _horseshoe_lattice}
+# "horseshoe" AeroSandbox's VortexLatticeMethod, "planar" AVL's horseshoes on flat chord lines.
+LATTICES = {"ring": None, "horseshoe": _horseshoe_lattice,
+            "planar": lambda *args: _horseshoe_lattice(*args, planar=True)}

@@ -101,7 +101,7 @@ class SailplanConfig:
     # wind) or "body" (aft); forces booked on "all" bound filaments or the "spanwise" ones only.
     wake: str = field(default="onset", kw_only=True)
     forces: str = field(default="all", kw_only=True)
-    lattice: str = field(default="ring", kw_only=True)  # vortex "ring"s or the peers' "horseshoe"s
+    lattice: str = field(default="ring", kw_only=True)  # vortex "ring"s, or "horseshoe"s (AeroSandbox), "planar" (AVL)
     mirror_z_m: float | None = None
     sail_sets: tuple["SailSetConfig", ...] = ()  # which surfaces make each sail set (its own twist rates)
 

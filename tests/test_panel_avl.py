@@ -60,3 +60,35 @@ def test_twisted_and_cambered_sails_with_rings_and_the_body_wake_stay_near_avl(c
     # The horseshoe lattice's legs leave the twisted surface, which AVL's flat lattice has not.
     h = compare(CASES[name], AVL["cl_target"], lattice="horseshoe", wake="body", forces="spanwise")
     assert h["cl_rel"] > d["cl_rel"] + 0.01
+
+
+SINGLE = ["sail_gap0.3_twist0", "sail_gap0.3_twist10", "sail_gap0.3_twist20", "sail_gap1.0_twist10",
+          "sail_gap0.3_camber0.06_twist10"]
+
+
+@pytest.mark.parametrize("name", SINGLE)
+def test_the_planar_lattice_is_avls_on_single_sails(compare, name):
+    # AVL's construction (lattice="planar"): cl and cdi converge onto AVL's level by level
+    # (finest lattice within 0.1 %; AVL's chordwise vortex placement differs on the coarser ones)
+    # and the extrapolated figures agree within 0.5 % in cl. z_ce sits 0.003-0.03 m high,
+    # growing with twist: AVL's strip table (bench/avl_sail_reference.py) is the suspect, not found.
+    from coefpack.panel import forces
+    from coefpack.panel.solver import OnsetFlow
+
+    case = CASES[name]
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from panel_sail_compare import sail_sections, trapezoid_area_m2
+    finally:
+        sys.path.pop(0)
+    sections = sail_sections(case)
+    finest = case["runs"][-1]
+    r = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=finest["n_chord"],
+                        n_span=finest["n_span"], lattice="planar", wake="body", forces="spanwise",
+                        reference_area_m2=trapezoid_area_m2(sections)).result
+    assert r.cl == pytest.approx(finest["at_alpha"]["cl"], rel=1e-3)
+    assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=1e-3)
+    d = compare(case, AVL["cl_target"], lattice="planar", wake="body", forces="spanwise")
+    assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 8e-3
+    assert abs(d["trim_alpha_deg"]) < 0.08 and abs(d["trim_cdi_rel"]) < 5e-3
+    assert 0.0 < d["z_ce_m"] < 0.035

@@ -156,4 +156,4 @@ def test_lattice_from_the_option_or_the_campaign(capsys, tmp_path):
     assert run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")["cl"] == horseshoe["cl"]
     (camp / "campaign.toml").write_text("[sailplan]\nlattice = 'vortex'\n", encoding="utf-8")
     assert main(["panel", str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25", *SMALL]) == 1
-    assert "[sailplan] lattice = 'vortex': expected one of ring, horseshoe" in capsys.readouterr().err
+    assert "[sailplan] lattice = 'vortex': expected one of ring, horseshoe, planar" in capsys.readouterr().err
