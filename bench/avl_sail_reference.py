@@ -15,7 +15,7 @@ AVL keeps its lattice on flat chord lines along x and puts incidence and camber 
 the normals only (``amake.f``: ``RV = RLE + XVR*CHORD`` along x, ``ENC`` rotated by
 ``AINC - atan(SLOPEC)``); its legs run along x. Recorded per lattice: at the fixed angle
 ``CLtot`` (Kutta-Joukowski on the bound legs), ``CDff`` (Trefftz plane) and ``z_ce`` (the
-strips' lift-weighted height, ``sum y c_cl w / sum c_cl w`` with ``w = area / chord``); the
+strips' lift-weighted height, ``sum y cl area / sum cl area``); the
 same trimmed to ``CL_TARGET`` with AVL's own constraint (``A C 1``). Each is extrapolated
 with the AeroSandbox script's rule. Output is deterministic.
 """
@@ -76,14 +76,17 @@ def _value(text: str, key: str) -> float:
 
 
 def _z_ce(strips: str) -> float:
-    """Lift-weighted strip height (m) from AVL's FS table (``j Yle Chord Area c_cl ...``)."""
+    """Lift-weighted strip height (m) from AVL's FS table (``j Yle Chord Area c_cl ai cl_norm
+    cl ...``): the strip lift is ``q cl Area``. (Its ``c cl`` column is ``c`` times the force
+    *normal* to the strip, ``aero.f``: ``CNC = CNC + CR*(ENSY*DCFY + ENSZ*DCFZ)``, which tilts
+    with the twist.)"""
     num = den = 0.0
     for line in strips.splitlines():
         f = line.split()
         if len(f) >= 13 and f[0].isdigit():
-            y, chord, area, c_cl = (float(v) for v in f[1:5])
-            num += y * c_cl * area / chord
-            den += c_cl * area / chord
+            y, area, cl = float(f[1]), float(f[3]), float(f[7])
+            num += y * cl * area
+            den += cl * area
     return num / den
 
 

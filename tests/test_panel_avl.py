@@ -4,10 +4,10 @@ Reference numbers: ``bench/avl_sail_reference.py`` -> ``tests/data/panel_sail_av
 (AVL built from its 3.32 sources with gfortran, the sails of ``bench/asb_sail_reference.py``,
 Richardson-extrapolated over 4x10, 8x20, 16x40 per sail). AVL keeps its lattice on flat chord
 lines along x and puts twist and camber into the normals; its legs run along x. coefpack's
-ring lattice with the body-axis wake follows the surface to the trailing edge and then runs
-along x, which on these sails is the closer construction: it lands within 0.9 % of AVL in cl
-and cdi, while the horseshoe lattice (AeroSandbox's) sits 1.8-3.9 % above AVL on twisted and
-cambered sails. The two peers themselves differ by that much there (docs/panel.md).
+``lattice="planar"`` is AVL's construction and converges onto it; the ring lattice with the
+body-axis wake (legs on the surface to the trailing edge, then along x) lands within 0.9 % of
+AVL in cl and cdi, while the horseshoe lattice (AeroSandbox's) sits 1.8-3.9 % above AVL on
+twisted and cambered sails. The two peers themselves differ by that much there (docs/panel.md).
 """
 
 from __future__ import annotations
@@ -52,10 +52,10 @@ def test_untwisted_flat_sail_matches_avl_with_either_lattice(compare, lattice):
                                   "sail_gap0.3_camber0.06_twist10"])
 def test_twisted_and_cambered_sails_with_rings_and_the_body_wake_stay_near_avl(compare, name):
     # Measured: cl -0.08 / -0.71 / -0.13 / +0.59 %, cdi +0.11 / -0.76 / -0.33 / +0.07 %,
-    # z_ce +0.012 / +0.015 / +0.013 / +0.030 m.
+    # z_ce -0.003 / -0.015 / -0.003 / +0.012 m.
     d = compare(CASES[name], AVL["cl_target"], lattice="ring", wake="body", forces="spanwise")
     assert abs(d["cl_rel"]) < 0.01 and abs(d["cdi_rel"]) < 0.01
-    assert abs(d["z_ce_m"]) < 0.035
+    assert abs(d["z_ce_m"]) < 0.02
     assert abs(d["trim_alpha_deg"]) < 0.15
     # The horseshoe lattice's legs leave the twisted surface, which AVL's flat lattice has not.
     h = compare(CASES[name], AVL["cl_target"], lattice="horseshoe", wake="body", forces="spanwise")
@@ -69,9 +69,8 @@ SINGLE = ["sail_gap0.3_twist0", "sail_gap0.3_twist10", "sail_gap0.3_twist20", "s
 @pytest.mark.parametrize("name", SINGLE)
 def test_the_planar_lattice_is_avls_on_single_sails(compare, name):
     # AVL's construction (lattice="planar"): cl and cdi converge onto AVL's level by level
-    # (finest lattice within 0.1 %; AVL's chordwise vortex placement differs on the coarser ones)
-    # and the extrapolated figures agree within 0.5 % in cl. z_ce sits 0.003-0.03 m high,
-    # growing with twist: AVL's strip table (bench/avl_sail_reference.py) is the suspect, not found.
+    # (finest lattice within 0.1 % and 1 mm; AVL's chordwise vortex placement differs on the
+    # coarser ones) and the extrapolated figures agree within 0.5 % in cl and 0.002 m in z_ce.
     from coefpack.panel import forces
     from coefpack.panel.solver import OnsetFlow
 
@@ -88,7 +87,8 @@ def test_the_planar_lattice_is_avls_on_single_sails(compare, name):
                         reference_area_m2=trapezoid_area_m2(sections)).result
     assert r.cl == pytest.approx(finest["at_alpha"]["cl"], rel=1e-3)
     assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=1e-3)
+    assert r.z_ce_m == pytest.approx(finest["at_alpha"]["z_ce_m"], abs=1e-3)
     d = compare(case, AVL["cl_target"], lattice="planar", wake="body", forces="spanwise")
     assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 8e-3
     assert abs(d["trim_alpha_deg"]) < 0.08 and abs(d["trim_cdi_rel"]) < 5e-3
-    assert 0.0 < d["z_ce_m"] < 0.035
+    assert abs(d["z_ce_m"]) < 2e-3 and abs(d["trim_z_ce_m"]) < 0.02
