@@ -60,7 +60,10 @@ class SweepSpec:
         return 0.5 * (min(self.awa_deg) + max(self.awa_deg))
 
     def header(self) -> str:
-        return HEADER_TAG + json.dumps(asdict(self), sort_keys=True)
+        fields = asdict(self)
+        if fields["lattice"] == "ring":
+            del fields["lattice"]        # the header of files written before the option, so they resume
+        return HEADER_TAG + json.dumps(fields, sort_keys=True)
 
     @property
     def n_cases(self) -> int:

@@ -26,20 +26,13 @@ CASES = {c["name"]: c for c in REFERENCE["cases"]}
 PEERS = {"wake": "body", "forces": "spanwise", "lattice": "horseshoe"}
 
 
-def sections_of(case):
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from asb_sail_reference import sail_sections   # builds geometry only; AeroSandbox not needed
-    finally:
-        sys.path.pop(0)
-    return sail_sections(case)
-
-
-def trapezoid_area_m2(sections) -> float:
-    """The reference's area: each surface's trapezoids of chord length times height. The
-    lattice's own (flat panels between twisted chords) is smaller by up to 1e-3 at 20 deg."""
-    return float(sum(0.5 * np.sum((s.chord_m[1:] + s.chord_m[:-1]) * np.diff(s.le_m[:, 2]))
-                     for s in sections.surfaces))
+sys.path.insert(0, str(ROOT / "bench"))
+try:
+    # Geometry and area only: AeroSandbox is not needed.
+    from asb_reference import richardson  # noqa: E402
+    from panel_sail_compare import sail_sections as sections_of, trapezoid_area_m2  # noqa: E402
+finally:
+    sys.path.pop(0)
 
 
 def tolerances(case):
@@ -73,11 +66,6 @@ def test_extrapolated_figures_meet_the_issues_bar(name):
     # Issue 18's done-when: within 0.5 % in cl and cdi and 0.01 m in z_ce of the peers, on the
     # extrapolated figures (each code extrapolated over the same three lattices, by the
     # reference's own rule: bench/asb_reference.py's richardson).
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from asb_reference import richardson
-    finally:
-        sys.path.pop(0)
     case = CASES[name]
     sections = sections_of(case)
     runs = [forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=r["n_chord"],

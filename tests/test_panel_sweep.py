@@ -152,3 +152,21 @@ def test_onsets_from_abaft_the_sails_are_refused(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 1 and len(err) == 1 and "awa 110 deg (twist 0 deg) meets a sail more than 90 deg" in err[0]
     assert not out.exists()
+
+
+def test_a_horseshoe_sweep_solves_horseshoes_and_ring_headers_stay_as_before(tmp_path):
+    from coefpack.panel.sweep import SweepSpec
+
+    out = tmp_path / "hs.csv"
+    assert main(["sweep", str(DEMO_CSV), "--grid", "awa_deg=20,30", "--n-chord", "3", "--n-span", "6",
+                 "--lattice", "horseshoe", "--workers", "1", "--out", str(out)]) == 0
+    demo = geometry.read_sections_csv(DEMO_CSV)
+    area = float(geometry.build_lattice(demo, 3, 6).surface_area_m2().sum())
+    lat = geometry.build_lattice(demo, 3, 6, kind="horseshoe")
+    r = forces.evaluate(forces.Solver(lat, OnsetFlow(awa_deg=25.0), 0.0), OnsetFlow(awa_deg=30.0),
+                        reference_area_m2=area)
+    assert float(rows(out)[1]["cl"]) == pytest.approx(r.cl, rel=1e-12)
+    assert '"lattice": "horseshoe"' in out.read_text(encoding="utf-8").splitlines()[0]
+    # A ring sweep's header is the one files written before the option carry, so they resume.
+    ring = SweepSpec(sections_file="s.csv", sections_sha256="0", awa_deg=(20.0,), twist_deg=(0.0,), mirror_z_m=0.0)
+    assert "lattice" not in ring.header()
