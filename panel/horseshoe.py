@@ -85,31 +85,9 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
                              "mid", "width", "chord", "te_nodes", "te_panel", "surface")}
     incidence, node_rows, node_cols, node_vals = {}, [], [], []
     for si, surf in enumerate(sections.surfaces):
-        grid, flat, le, chord_vec, camber, n_c = surface_grid(surf, xi, eta, interpolation)
-        norm_c = np.linalg.norm(chord_vec, axis=1)
-        if planar:
-            grid = flat = le[None] + xi[:, None, None] * norm_c[None, :, None] * BODY_AFT
-        incidence[surf.name] = {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
-        qc = le + 0.25 * chord_vec
-        parts["mid"].append(0.5 * (qc[1:] + qc[:-1]))
-        parts["width"].append(np.linalg.norm(np.diff(qc, axis=0), axis=1))
-        parts["chord"].append(0.5 * (norm_c[1:] + norm_c[:-1]))
-        parts["grid"].append(grid)
-        parts["coll"].append(horseshoe_collocation(grid).reshape(-1, 3))
-        q = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])                   # (nc, ns+1, 3) bound-leg ends
-        if planar:
-            # Chords are horizontal: the unit chord direction is z x n_c, also at a pointed tip.
-            bound = np.diff(q, axis=1)
-            nrm = planar_normals(np.cross([0.0, 0.0, 1.0], n_c), n_c, camber, xi, np.full(n_span, 0.5),
-                                 bound / np.linalg.norm(bound, axis=2, keepdims=True))
-        else:
-            nrm = diagonal_normals(grid)
-        parts["normal"].append(nrm.reshape(-1, 3))
-        fd1, fd2 = flat[1:, 1:] - flat[:-1, :-1], flat[1:, :-1] - flat[:-1, 1:]
-        parts["area"].append((0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1))
-        parts["a"].append(q[:, :-1].reshape(-1, 3))
-        parts["b"].append(q[:, 1:].reshape(-1, 3))
-        parts["nodes"].append(q.reshape(-1, 3))
+        one, incidence[surf.name] = _surface_horseshoes(surf, xi, eta, interpolation, planar)
+        for key, value in one.items():
+            parts[key].append(value)
         parts["strip"].append(np.tile(si * n_span + np.arange(n_span), n_chord))
         # Leg at node (i, k) carries gamma(i, k-1) - gamma(i, k) (filament_strengths).
         pid = si * per + np.arange(per).reshape(n_chord, n_span)
@@ -118,7 +96,6 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         node_cols += [pid.ravel(), pid.ravel()]
         node_vals += [np.ones(per), -np.ones(per)]
         k = si * (n_span + 1) + np.arange(n_span + 1)
-        parts["te"].append(grid[-1])
         parts["te_nodes"].append(np.column_stack([k[:-1], k[1:]]))
         parts["te_panel"].append(pid[-1])
         parts["surface"].append(np.full(n_span, si))
@@ -142,6 +119,31 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         path=sections.path, section_lines=tuple(s.lines for s in sections.surfaces),
         kind="planar" if planar else "horseshoe", legs_m=cat["nodes"], legs_incidence=legs_inc,
     )
+
+
+def _surface_horseshoes(surf, xi, eta, interpolation: str, planar: bool):
+    """One surface's horseshoe geometry (arrays keyed as :func:`build_horseshoe_lattice`
+    collects them) and its ``station_incidence`` entry."""
+    grid, flat, le, chord_vec, camber, n_c = surface_grid(surf, xi, eta, interpolation)
+    norm_c = np.linalg.norm(chord_vec, axis=1)
+    if planar:
+        grid = flat = le[None] + xi[:, None, None] * norm_c[None, :, None] * BODY_AFT
+    qc = le + 0.25 * chord_vec
+    q = grid[:-1] + 0.25 * (grid[1:] - grid[:-1])                       # (nc, ns+1, 3) bound-leg ends
+    if planar:
+        # Chords are horizontal: the unit chord direction is z x n_c, also at a pointed tip.
+        bound = np.diff(q, axis=1)
+        nrm = planar_normals(np.cross([0.0, 0.0, 1.0], n_c), n_c, camber, xi, np.full(len(eta) - 1, 0.5),
+                             bound / np.linalg.norm(bound, axis=2, keepdims=True))
+    else:
+        nrm = diagonal_normals(grid)
+    fd1, fd2 = flat[1:, 1:] - flat[:-1, :-1], flat[1:, :-1] - flat[:-1, 1:]
+    out = {"grid": grid, "coll": horseshoe_collocation(grid).reshape(-1, 3), "normal": nrm.reshape(-1, 3),
+           "area": (0.5 * np.linalg.norm(np.cross(fd2, fd1), axis=2)).reshape(-1),
+           "a": q[:, :-1].reshape(-1, 3), "b": q[:, 1:].reshape(-1, 3), "nodes": q.reshape(-1, 3),
+           "mid": 0.5 * (qc[1:] + qc[:-1]), "width": np.linalg.norm(np.diff(qc, axis=0), axis=1),
+           "chord": 0.5 * (norm_c[1:] + norm_c[:-1]), "te": grid[-1]}
+    return out, {"eta": eta, "le_m": le, "chord_vec_m": chord_vec}
 
 
 
