@@ -13,7 +13,7 @@ import json
 import math
 import re
 import tomllib
-from dataclasses import replace
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path, PurePosixPath
@@ -21,9 +21,8 @@ from pathlib import Path, PurePosixPath
 import jsonschema
 
 from .errors import DataError
-from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, SailConfig, SailplanConfig,
-                      SailSetConfig, SweepConfig, WindtunnelConfig)
-from .records import OnsetConfig, PanelSweepConfig
+from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConfig, OnsetConfig, PanelSweepConfig,
+                      SailConfig, SailplanConfig, SailSetConfig, SweepConfig, WindtunnelConfig)
 
 CAMPAIGN_FILE = "campaign.toml"
 # The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
@@ -136,16 +135,8 @@ def safe_relative_path(root: Path, value: str, source: str, key: str, line: int 
     return full
 
 
-def load_campaign_config(root: Path) -> CampaignConfig:
-    """Parse and validate ``root/campaign.toml``.
-
-    Raises
-    ------
-    DataError
-        Naming ``campaign.toml``, the line where it can be found, and the key.
-    """
-    root = Path(root)
-    path = root / CAMPAIGN_FILE
+def _parse(path: Path) -> tuple[dict, str]:
+    """The TOML document and its text; size, encoding and syntax errors name the line."""
     source = str(path)
     if not path.is_file():
         raise DataError(source, "no campaign.toml: a campaign folder must hold one")
@@ -158,7 +149,7 @@ def load_campaign_config(root: Path) -> CampaignConfig:
         line = raw[: exc.start].count(b"\n") + 1
         raise DataError(source, "not valid UTF-8", line=line) from None
     try:
-        doc = tomllib.loads(text)
+        return tomllib.loads(text), text
     except tomllib.TOMLDecodeError as exc:
         match = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
         line = int(match.group(1)) if match else None
@@ -167,6 +158,9 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             message += f" (column {match.group(2)})"
         raise DataError(source, f"TOML syntax error: {message}", line=line) from None
 
+
+def _validate(doc: dict, text: str, source: str) -> None:
+    """The schema, then what it cannot say: finite floats and physical ranges."""
     _refuse_bad_floats(doc, text, source)
     validator = jsonschema.Draft202012Validator(_schema())
     # An unknown key is reported before a missing one: a typo causes both, and
@@ -176,73 +170,85 @@ def load_campaign_config(root: Path) -> CampaignConfig:
     if errors:
         key_path, message = _describe(errors[0])
         raise DataError(source, message, line=_line_of_key(text, key_path))
-
     _refuse_out_of_range(doc, text, source)
 
-    def line(*keys) -> int | None:
-        return _line_of_key(text, keys)
 
-    def rel(value: str, *keys) -> str:
-        safe_relative_path(root, value, source, ".".join(map(str, keys)), line(*keys))
+@dataclass(frozen=True)
+class _Reader:
+    """What every section parser needs to name a key's line and check paths and ranges."""
+
+    root: Path
+    source: str
+    text: str
+
+    def line(self, *keys) -> int | None:
+        return _line_of_key(self.text, keys)
+
+    def rel(self, value: str, *keys) -> str:
+        """A file named in the campaign: relative, inside the folder, existing."""
+        safe_relative_path(self.root, value, self.source, ".".join(map(str, keys)), self.line(*keys))
         return str(PurePosixPath(value))
 
-    def ordered(pair, *keys) -> tuple[float, float]:
+    def ordered(self, pair, *keys) -> tuple[float, float]:
         lo, hi = float(pair[0]), float(pair[1])
         if not lo < hi:
-            raise DataError(source, f"'{'.'.join(keys)}' = [{lo:g}, {hi:g}]: the lower bound must be "
-                            "below the upper", line=line(*keys))
+            raise DataError(self.source, f"'{'.'.join(keys)}' = [{lo:g}, {hi:g}]: the lower bound must be "
+                            "below the upper", line=self.line(*keys))
         return lo, hi
 
-    c = doc["campaign"]
-    boat = _boat(doc, source, text)
+    def unique(self, names: list[str], section: str) -> None:
+        _unique(names, section, self.source, self.text)
 
-    windtunnel = None
-    if "windtunnel" in doc:
-        w = doc["windtunnel"]
-        files = tuple(rel(f, "windtunnel", "files") for f in w["files"])
-        if len(set(files)) != len(files):
-            raise DataError(source, "'windtunnel.files' names a file twice", line=line("windtunnel", "files"))
-        sails = tuple(SailConfig(name=v["name"], area_m2=float(v["area_m2"]), z_ce_m=v.get("z_ce_m"),
-                                 x_ce_m=v.get("x_ce_m")) for v in w.get("sail", []))
-        _unique([v.name for v in sails], "windtunnel.sail", source, text)
-        windtunnel = WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
-                                      linear_awa_deg=ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"),
-                                      noise_free=bool(w.get("noise_free", False)),
-                                      effective_span_m=w.get("effective_span_m"), sails=sails,
-                                      drag_in_table=w.get("drag_in_table", "total"))
 
-    foils = tuple(FoilConfig(name=f["name"], file=rel(f["file"], "foil", "file")) for f in doc.get("foil", []))
-    _unique([f.name for f in foils], "foil", source, text)
+def _windtunnel(w: dict, r: _Reader) -> WindtunnelConfig:
+    files = tuple(r.rel(f, "windtunnel", "files") for f in w["files"])
+    if len(set(files)) != len(files):
+        raise DataError(r.source, "'windtunnel.files' names a file twice", line=r.line("windtunnel", "files"))
+    sails = tuple(SailConfig(name=v["name"], area_m2=float(v["area_m2"]), z_ce_m=v.get("z_ce_m"),
+                             x_ce_m=v.get("x_ce_m")) for v in w.get("sail", []))
+    r.unique([v.name for v in sails], "windtunnel.sail")
+    return WindtunnelConfig(files=files, model_scale=float(w["model_scale"]),
+                            linear_awa_deg=r.ordered(w["linear_awa_deg"], "windtunnel", "linear_awa_deg"),
+                            noise_free=bool(w.get("noise_free", False)),
+                            effective_span_m=w.get("effective_span_m"), sails=sails,
+                            drag_in_table=w.get("drag_in_table", "total"))
 
-    hull = HullConfig(file=rel(doc["hull"]["file"], "hull", "file")) if "hull" in doc else None
 
-    sailplan = None
-    if "sailplan" in doc:
-        s = doc["sailplan"]
-        file = rel(s["file"], "sailplan", "file")
-        if PurePosixPath(file).suffix.lower() not in (".csv", ".stl", ".obj", ".ply"):
-            raise DataError(source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
-                            ".stl/.obj/.ply mesh", line=line("sailplan", "file"))
-        sail_sets = tuple(SailSetConfig(name=v["name"], surfaces=tuple(v["surfaces"]), cl_ref=v.get("cl_ref"))
-                          for v in s.get("sail_set", []))
-        _unique([v.name for v in sail_sets], "sailplan.sail_set", source, text)
-        sailplan = SailplanConfig(file=file, twist_deg=ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                                  mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets)
+def _foils(items: list, r: _Reader) -> tuple:
+    foils = tuple(FoilConfig(name=f["name"], file=r.rel(f["file"], "foil", "file")) for f in items)
+    r.unique([f.name for f in foils], "foil")
+    return foils
 
-        sailplan = replace(sailplan, wake=s.get("wake", "onset"), forces=s.get("forces", "all"),
-                           lattice=s.get("lattice", "ring"))
-        if "onset" in s:
-            sailplan = replace(sailplan, onset=_onset_config(
-                s["onset"], source, line("sailplan", "onset") or line("sailplan.onset", "profile")))
 
+def _hull(h: dict, r: _Reader) -> HullConfig:
+    return HullConfig(file=r.rel(h["file"], "hull", "file"))
+
+
+def _sailplan(s: dict, r: _Reader) -> SailplanConfig:
+    file = r.rel(s["file"], "sailplan", "file")
+    if PurePosixPath(file).suffix.lower() not in (".csv", ".stl", ".obj", ".ply"):
+        raise DataError(r.source, f"'sailplan.file' = '{file}': expected a .csv of sections or an "
+                        ".stl/.obj/.ply mesh", line=r.line("sailplan", "file"))
+    sail_sets = tuple(SailSetConfig(name=v["name"], surfaces=tuple(v["surfaces"]), cl_ref=v.get("cl_ref"))
+                      for v in s.get("sail_set", []))
+    r.unique([v.name for v in sail_sets], "sailplan.sail_set")
+    onset = None
+    if "onset" in s:
+        onset = _onset_config(s["onset"], r.source, r.line("sailplan", "onset") or r.line("sailplan.onset", "profile"))
+    return SailplanConfig(file=file, twist_deg=r.ordered(s["twist_deg"], "sailplan", "twist_deg"),
+                          mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets, wake=s.get("wake", "onset"),
+                          forces=s.get("forces", "all"), lattice=s.get("lattice", "ring"), onset=onset)
+
+
+def _sweeps(items: list, r: _Reader) -> tuple:
     sweeps = []
-    for s in doc.get("sweep", []):
+    for s in items:
         overlap = set(s["inputs"]) & set(s["outputs"])
         if overlap:
-            raise DataError(source, f"sweep '{s['name']}': {sorted(overlap)} is both an input and an output",
-                            line=line("sweep", "inputs"))
+            raise DataError(r.source, f"sweep '{s['name']}': {sorted(overlap)} is both an input and an output",
+                            line=r.line("sweep", "inputs"))
         sweeps.append(SweepConfig(
-            name=s["name"], file=rel(s["file"], "sweep", "file"),
+            name=s["name"], file=r.rel(s["file"], "sweep", "file"),
             inputs=tuple(s["inputs"]), outputs=tuple(s["outputs"]),
             moment_point_m=tuple(float(v) for v in s.get("moment_point_m", (0.0, 0.0, 0.0))),
             vpp_origin_m=tuple(float(v) for v in s.get("vpp_origin_m", (0.0, 0.0, 0.0))),
@@ -250,12 +256,41 @@ def load_campaign_config(root: Path) -> CampaignConfig:
             reference_length_m=s.get("reference_length_m"),
             model=s.get("model"), groups=tuple(s.get("groups", ())),
             independent=bool(s.get("independent", False))))
-    _unique([s.name for s in sweeps], "sweep", source, text)
-    panel_sweeps = _panel_sweeps(doc, sailplan, [s.name for s in sweeps], source, line)
+    r.unique([s.name for s in sweeps], "sweep")
+    return tuple(sweeps)
 
+
+#: The data sections of campaign.toml, read in this order: TOML key, the
+#: ``CampaignConfig`` field it fills, its parser, and the field's value when absent.
+SECTIONS = (
+    ("windtunnel", "windtunnel", _windtunnel, None),
+    ("foil", "foils", _foils, ()),
+    ("hull", "hull", _hull, None),
+    ("sailplan", "sailplan", _sailplan, None),
+    ("sweep", "sweeps", _sweeps, ()),
+)
+
+
+def load_campaign_config(root: Path) -> CampaignConfig:
+    """Parse and validate ``root/campaign.toml``.
+
+    Raises
+    ------
+    DataError
+        Naming ``campaign.toml``, the line where it can be found, and the key.
+    """
+    root = Path(root)
+    path = root / CAMPAIGN_FILE
+    doc, text = _parse(path)
+    _validate(doc, text, str(path))
+    r = _Reader(root, str(path), text)
+    boat = _boat(doc, r.source, text)
+    fields = {name: parse(doc[key], r) if key in doc else empty for key, name, parse, empty in SECTIONS}
+    # A panel sweep runs on the sail plan and shares the surface names of the sweeps.
+    panel_sweeps = _panel_sweeps(doc, fields["sailplan"], [s.name for s in fields["sweeps"]], r.source, r.line)
+    c = doc["campaign"]
     return CampaignConfig(name=c["name"], title=c["title"], synthetic=c["synthetic"], boat=boat,
-                          windtunnel=windtunnel, foils=foils, hull=hull, sailplan=sailplan,
-                          sweeps=tuple(sweeps), qa=doc.get("qa", {}), panel_sweeps=panel_sweeps)
+                          qa=doc.get("qa", {}), panel_sweeps=panel_sweeps, **fields)
 
 
 def _boat(doc: dict, source: str, text: str) -> BoatConfig:
