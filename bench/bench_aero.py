@@ -15,12 +15,24 @@ figures of docs/aero.md sec. 8 (not part of ``make bench``): campaigns
 generated with root seeds 1..N (the test suite's generator and truth), the
 RMS error of every smoothed curve over its noise SD at the measured angles
 and on a uniform grid, and the errors of ``S_E`` and ``CE``.
+
+``python bench/bench_aero.py --scaling [--factors 10 100 200 760] [--baseline-python PY]``
+times the stage on the demo's tunnel runs replicated ``R`` times (131 R
+points) with fresh noise: replicate ``k`` is the demo's generator run with
+root seed ``k`` (the same angles, repeats and noise model, new draws). Each
+size runs in a child process (``--child R``) that reports the stage's time
+and the process's peak RSS; the exponents are the log-log slopes between
+the smallest and the largest size. With ``--baseline-python`` (another
+tree's interpreter, e.g. ``/work/main/.venv/bin/python``) the same children
+also run against that tree, up to ``--baseline-max-factor``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -71,6 +83,93 @@ def run() -> dict:
         "effective_span_m": round(span["effective_span_m"], 4),
         "repeats": REPEAT,
     }
+
+
+def replicated_tables(factor: int) -> tuple:
+    """The demo's two tunnel tables with their runs replicated ``factor`` times, fresh noise each time.
+
+    Replicate ``k`` (1-based) draws every stream of the demo's generator from root seed ``k``
+    (``coefpack.synthetic.write``: the same angles and repeats, new noise); rows are numbered on.
+    """
+    import pandas as pd
+
+    from coefpack.pipeline import records
+    from coefpack.synthetic import nacra17 as n17
+    from coefpack.synthetic import write
+
+    saved, parts = n17.SEED, {"upwind": [], "downwind": []}
+    try:
+        for k in range(1, factor + 1):
+            n17.SEED = k
+            up, dn = write.upwind_points(), write.downwind_points()
+            a_m = n17.A_REF_M2 / n17.MODEL_SCALE ** 2
+            q = 0.5 * up["rho"] * up["aws"] ** 2
+            parts["upwind"].append(pd.DataFrame(
+                {"sail_set": "upwind", "awa_deg": up["awa"], "aws_mps": up["aws"], "rho_kgm3": up["rho"],
+                 **{f"f{c[1]}_n": up[c] * q * a_m for c in ("cd", "cl", "cs")},
+                 **{f"{c}_nm": up[c] * q * a_m ** 1.5 for c in ("md", "ml", "ms")}}))
+            parts["downwind"].append(pd.DataFrame(
+                {"sail_set": "downwind", "awa_deg": dn["awa"], **{c: dn[c] for c in aero.COEFFICIENTS}}))
+    finally:
+        n17.SEED = saved
+    kinds = {"upwind": "windtunnel-forces", "downwind": "windtunnel-coefficients"}
+    out = []
+    for s, frames in parts.items():
+        frame = pd.concat(frames, ignore_index=True)
+        out.append(records.Table(f"windtunnel/{s}.csv", frame, np.arange(2, len(frame) + 2), kinds[s]))
+    return tuple(out)
+
+
+def scaling_child(factor: int) -> dict:
+    """One size of :func:`scaling`, in this (fresh) process: stage time and peak RSS."""
+    tables = replicated_tables(factor)
+    cfg = ingest(DEMO).config
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    start = time.perf_counter()
+    out = aero.fit_aero(tables, cfg.boat, cfg.windtunnel, None)
+    seconds = time.perf_counter() - start
+    span = out.models["aero/upwind"]["effective_span"]
+    return {"factor": factor, "points": int(sum(len(t.frame) for t in tables)), "stage_s": round(seconds, 3),
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            "rss_before_stage_mb": round(rss_before, 1), "effective_span_m": span["effective_span_m"],
+            "ce": span["ce"], "ce_stderr": span["ce_stderr"]}
+
+
+def _exponent(rows: list, key: str):
+    """Log-log slope of ``key`` over the points between the smallest and the largest size."""
+    if len(rows) < 2:
+        return None
+    a, b = rows[0], rows[-1]
+    return round(float(np.log(b[key] / a[key]) / np.log(b["points"] / a["points"])), 2)
+
+
+def scaling(factors, *, baseline_python: str | None, baseline_max_factor: int) -> dict:
+    """Time and peak RSS of the stage per size, each in a child process, and the exponents."""
+    def child(python, factor):
+        done = subprocess.run([python, __file__, "--child", str(factor)], capture_output=True, text=True)
+        if done.returncode != 0:
+            return {"factor": factor, "failed": done.stderr.strip().splitlines()[-1:]}
+        return json.loads(done.stdout)
+
+    result = {"replicates": "demo generator (coefpack.synthetic) with root seeds 1..R: fresh noise",
+              "python": sys.executable}
+    trees = [("this_tree", sys.executable, max(factors))]
+    if baseline_python:
+        trees.append(("baseline", baseline_python, baseline_max_factor))
+    for name, python, limit in trees:
+        rows = []
+        for factor in factors:
+            if factor <= limit:
+                rows.append(child(python, factor))
+                print(json.dumps({name: rows[-1]}), file=sys.stderr, flush=True)
+        ok = [r for r in rows if "failed" not in r]
+        # Memory above the process's footprint before the stage (imports and data), so the
+        # exponent is the stage's own growth.
+        for r in ok:
+            r["stage_rss_mb"] = round(max(r["peak_rss_mb"] - r["rss_before_stage_mb"], 0.1), 1)
+        result[name] = {"python": python, "sizes": rows, "time_exponent": _exponent(ok, "stage_s"),
+                        "stage_memory_exponent": _exponent(ok, "stage_rss_mb")}
+    return result
 
 
 def accuracy(n_seeds: int) -> dict:
@@ -127,5 +226,16 @@ def _error_summary(rel_err, z, *, goal: float) -> dict:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--accuracy", type=int, metavar="N", help="accuracy over N generated campaigns instead")
+    parser.add_argument("--scaling", action="store_true", help="time and peak RSS over replicated campaigns")
+    parser.add_argument("--factors", type=int, nargs="+", default=[10, 100, 200, 760])
+    parser.add_argument("--baseline-python", help="also run the sizes with this interpreter (another tree)")
+    parser.add_argument("--baseline-max-factor", type=int, default=200)
+    parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
-    print(json.dumps(accuracy(args.accuracy) if args.accuracy else run(), indent=1))
+    if args.child:
+        print(json.dumps(scaling_child(args.child)))
+    elif args.scaling:
+        print(json.dumps(scaling(args.factors, baseline_python=args.baseline_python,
+                                 baseline_max_factor=args.baseline_max_factor), indent=1))
+    else:
+        print(json.dumps(accuracy(args.accuracy) if args.accuracy else run(), indent=1))

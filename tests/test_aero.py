@@ -306,7 +306,7 @@ def _span_estimates(seed: int, kind: str):
     rows = np.flatnonzero(aero.span_points(awa, n17.LINEAR_AWA_DEG))
     span = aero.fit_effective_span(awa, cl, smooth(awa), cd, linear_awa_deg=n17.LINEAR_AWA_DEG,
                                    reference_area_m2=n17.A_REF_M2, geometric_span_m=n17.S_G_M,
-                                   cl_loo=smooth.leave_one_out(rows))
+                                   cl_downdate=smooth.downdate(rows))
     return span.slope, span.slope_stderr, span.ols_measured_slope, span.trim_share
 
 

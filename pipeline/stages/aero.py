@@ -407,7 +407,7 @@ def _span_fits(fits: dict, config: records.WindtunnelConfig, boat: records.BoatC
                                           p["cd"].to_numpy()[clean], linear_awa_deg=config.linear_awa_deg,
                                           reference_area_m2=boat.reference_area_m2,
                                           geometric_span_m=boat.geometric_span_m, model=f"aero/{s}",
-                                          cl_loo=smooth["cl"].leave_one_out(rows)[:, clean])
+                                          cl_downdate=smooth["cl"].downdate(rows))
     if not own:
         lo, hi = sorted(map(float, config.linear_awa_deg))
         counts = ", ".join(f"{s}: {int(span_points(p['awa_deg'], config.linear_awa_deg).sum())}"

@@ -120,6 +120,37 @@ def design_matrix(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
     return b
 
 
+def leverages(b: np.ndarray, inverse: np.ndarray):
+    """``(B M^-1, diag(B M^-1 B'))`` for basis rows ``b`` (n, p) and ``inverse`` = ``M^-1`` (p, p), symmetric.
+
+    The diagonal of the hat matrix ``B (B'WB + lam P)^-1 B'`` row by row: O(n p**2)
+    time and O(n p) memory, never the (n, n) matrix itself.
+    """
+    u = b @ inverse
+    return u, np.einsum("ij,ij->i", u, b)
+
+
+@dataclass(frozen=True)
+class Downdate:
+    """Leave-one-out downdates of a linear smoother at ``m`` points, in O(m p) memory.
+
+    With point ``i`` left out, the fit at point ``j`` becomes
+    ``fitted[j] - step[i] * g[j, i]``, ``g[j, i] = b_j' u_i``, where ``u_i`` (row
+    ``i`` of ``inverse_times_basis``) is ``(B'WB + lam P)^-1 b_i`` and ``b_j`` is
+    nonzero only in the ``DEGREE + 1`` columns from ``first[j]`` on, with values
+    ``local[j]`` (the B-spline basis is banded). ``leverage[i] = g[i, i]``.
+    Only these are stored; :func:`coefpack.pipeline.stages.aero_span` sums over
+    ``j`` per knot interval, so no (m, m) array is ever formed.
+    """
+
+    fitted: np.ndarray
+    step: np.ndarray
+    leverage: np.ndarray
+    first: np.ndarray
+    local: np.ndarray
+    inverse_times_basis: np.ndarray
+
+
 @dataclass(frozen=True)
 class SmoothFit:
     """A smoothed coefficient curve and its diagnostics.
@@ -164,29 +195,48 @@ class SmoothFit:
     iterations: int
     constrained: bool = False
     lower_bound: float | None = None
-    hat_columns: np.ndarray | None = field(default=None, repr=False)  # B (B'WB + lam P)^-1 B', (n, n)
     #: Bayesian posterior covariance of the spline coefficients, ``sigma^2 (B'WB + lam P)^-1``
     #: (Wahba 1983, JRSS B 45 "Bayesian confidence intervals for the cross-validated smoothing
     #: spline"; Wood 2006, *Generalized Additive Models*, sec. 4.8), sigma = residual_std.
     posterior_covariance: np.ndarray | None = field(default=None, repr=False)
+    #: ``(B'WB + lam P)^-1`` at the final fit, (p, p): with the banded basis rows it gives every
+    #: leverage and leave-one-out quantity without the (n, n) hat matrix (:meth:`downdate`).
+    penalized_inverse: np.ndarray | None = field(default=None, repr=False)
+    awa_deg: np.ndarray | None = field(default=None, repr=False)  # the points' angles, deg
 
     def __call__(self, awa_deg) -> np.ndarray:
         a = np.asarray(awa_deg, float)
         return self.spline.evaluate(a.reshape(-1, 1))[:, 0].reshape(a.shape)
 
+    def downdate(self, rows) -> "Downdate":
+        """The leave-one-out downdate of each of ``rows``, in O(len(rows) p) memory.
+
+        At the chosen penalty weight and outlier set, leaving point ``i`` out of
+        the linear smoother moves the fit at point ``j`` by ``g_ji s_i`` with
+        ``g_ji = b_j' (B'WB + lam P)^-1 b_i`` and ``s_i = r_i / (1 - h_ii)``, the
+        leverage ``h_ii = g_ii`` (the standard rank-one downdate; Hastie &
+        Tibshirani 1990, *Generalized Additive Models*, sec. 3.8). Rows already
+        rejected (weight 0) have ``s_i = 0``. See :class:`Downdate`.
+        """
+        rows = np.asarray(rows, dtype=np.int64)
+        knots = self.spline.knots[0]
+        x = self.awa_deg[rows]
+        first = numerics.find_span(x, knots, DEGREE) - DEGREE
+        local = numerics.local_basis(x, knots, DEGREE, first + DEGREE)
+        u, h = leverages(design_matrix(x, knots, DEGREE), self.penalized_inverse)
+        step = np.where(~self.outlier[rows], self.residuals[rows] / np.clip(1.0 - h, 1e-9, None), 0.0)
+        return Downdate(self.fitted[rows], step, h, first, local, u)
+
     def leave_one_out(self, rows) -> np.ndarray:
         """Fitted values at every point with each of ``rows`` left out, shape ``(len(rows), n)``.
 
-        At the chosen penalty weight and outlier set (the standard rank-one
-        downdate of a linear smoother): ``f_-i = f - G[:, i] r_i / (1 - G_ii)``
-        with ``G = B (B'WB + lam P)^-1 B'``. Rows already rejected return the fit.
+        ``f_-i = f - g[:, i] s_i`` (:meth:`downdate`), formed for the rows asked
+        for only: O(len(rows) n) memory, for checks on a few points.
         """
         rows = np.asarray(rows, dtype=np.int64)
-        g = self.hat_columns
-        kept = ~self.outlier[rows]
-        gii = g[rows, rows]
-        step = np.where(kept, self.residuals[rows] / np.clip(1.0 - gii, 1e-9, None), 0.0)
-        return self.fitted[None, :] - (g[:, rows] * step[None, :]).T
+        d = self.downdate(rows)
+        b = design_matrix(self.awa_deg, self.spline.knots[0], DEGREE)
+        return self.fitted[None, :] - (b @ d.inverse_times_basis.T * d.step[None, :]).T
 
     def posterior_factor(self) -> np.ndarray:
         """Factor ``F`` with ``F F^T`` = :attr:`posterior_covariance`: its symmetric square root.
@@ -311,7 +361,7 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
         fitted = b @ c
         r = y - fitted
         # Leverage: of the point's own weight when kept, of a new point when rejected.
-        h0 = np.einsum("ij,jk,ik->i", b, inv, b)
+        h0 = leverages(b, inv)[1]
         denom = np.where(w > 0, np.sqrt(np.clip(1.0 - w * h0, 0.05, None)), np.sqrt(1.0 + h0))
         rs = r / denom
         kept = w > 0
@@ -355,9 +405,8 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     dof = max(float(kept.sum()) - edf, 1.0)
     residual_std = math.sqrt(float(np.sum(r[kept] ** 2)) / dof)
     spline = numerics.TensorBSpline((knots,), (DEGREE,), c.reshape(-1, 1))
-    hat = b @ inv @ b.T
     return SmoothFit(spline, fitted, r, z, outlier, residual_std, sigma, float(lam), float(edf),
-                     float(crit), it, constrained, lower_bound, hat, residual_std ** 2 * inv)
+                     float(crit), it, constrained, lower_bound, residual_std ** 2 * inv, inv, x)
 
 
 def _constrained_solve(b, y, w, pen, lam, lower_bound, c0):

@@ -117,19 +117,86 @@ def has_span_points(awa_deg, linear_awa_deg) -> bool:
     return a.size >= MIN_SPAN_POINTS and np.unique(a).size >= 3
 
 
-def _jackknife_slopes(x_loo: np.ndarray, v_loo: np.ndarray, y: np.ndarray, control: bool) -> np.ndarray:
-    """Slope of each delete-one fit: row ``i`` of ``x_loo``/``v_loo`` is the regressor with point ``i`` out."""
-    m = x_loo.shape[0]
-    keep = 1.0 - np.eye(m)                                   # weight 0 for the deleted point
-    cols = [np.ones_like(x_loo), x_loo] + ([v_loo] if control else [])
-    xs = np.stack(cols, axis=-1)                             # (m, m, k)
-    xtx = np.einsum("ij,ijk,ijl->ikl", keep, xs, xs)
-    xty = np.einsum("ij,ijk,j->ik", keep, xs, y)
+CHUNK_ROWS = 4096          # deleted points per block of the jackknife sums (bounds its memory)
+
+
+def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise product of polynomials in ``t`` given by coefficient rows ``(m, k)`` and ``(m, l)``."""
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for i in range(a.shape[1]):
+        out[:, i:i + b.shape[1]] += a[:, i:i + 1] * b
+    return out
+
+
+def _power_rows(v: np.ndarray, k: int) -> np.ndarray:
+    """Rows of the ``k``-fold outer power of the rows of ``v`` (m, q), flattened to (m, q**k)."""
+    out = np.ones((v.shape[0], 1))
+    for _ in range(k):
+        out = (out[:, :, None] * v[:, None, :]).reshape(v.shape[0], -1)
+    return out
+
+
+def _moment_sums(loo, coef: np.ndarray) -> np.ndarray:
+    """``M[i, c, k] = sum_j coef[j, c, k] g_ji**k`` for every deleted point ``i``, shape ``(m, C, K)``.
+
+    ``g_ji = b_j' u_i`` (:class:`~coefpack.pipeline.stages.aero_smoothing.Downdate`).
+    ``b_j`` lives on the ``q = DEGREE + 1`` basis functions of ``j``'s knot interval,
+    so over the points ``j`` of one interval ``sum_j a_j (b_j' u)**k`` is the
+    ``k``-fold outer power of ``u``'s ``q`` entries there against
+    ``sum_j a_j b_j^(x k)``: per deleted point, q**k terms per interval instead
+    of one per point. Intervals with fewer points than that are summed directly.
+    """
+    m, n_col, n_pow = loo.inverse_times_basis.shape[0], coef.shape[1], coef.shape[2]
+    q = loo.local.shape[1]
+    out = np.zeros((m, n_col, n_pow))
+    out[:, :, 0] = coef[:, :, 0].sum(axis=0)
+    for start in np.unique(loo.first):
+        j = np.flatnonzero(loo.first == start)
+        u = loo.inverse_times_basis[:, start:start + q]
+        for k in range(1, n_pow):
+            a = coef[j, :, k]
+            direct = j.size <= q ** k
+            t = None if direct else _power_rows(loo.local[j], k).T @ a          # (q**k, C)
+            for lo in range(0, m, CHUNK_ROWS):
+                w = u[lo:lo + CHUNK_ROWS]
+                out[lo:lo + CHUNK_ROWS, :, k] += ((w @ loo.local[j].T) ** k @ a if direct
+                                                  else _power_rows(w, k) @ t)
+    return out
+
+
+def _jackknife_slopes(loo, cl2_measured: np.ndarray, y: np.ndarray, control: bool) -> np.ndarray:
+    """Slope of each delete-one fit of the line, the smoother downdated too, in O(m p) memory.
+
+    With point ``i`` out, the regressor at ``j`` is ``x_ij = (f_j - t_ij)**2`` and the
+    control term ``v_ij = cl2_j - x_ij = d_j + 2 f_j t_ij - t_ij**2`` (``d_j = cl2_j - f_j**2``),
+    with ``t_ij = s_i g_ji`` (:class:`~coefpack.pipeline.stages.aero_smoothing.Downdate`).
+    Every entry of the normal equations over ``j != i`` is a polynomial of degree <= 4 in
+    ``t_ij`` with coefficients depending on ``j`` only: summed by :func:`_moment_sums`,
+    weighted by ``s_i**k``, less the term of ``j = i`` itself. Equal to solving each
+    delete-one least-squares problem on the explicit (m, m) arrays (a test checks it).
+    """
+    f, s = loo.fitted, loo.step
+    one = np.ones_like(f)
+    cols = [np.column_stack([one]), np.column_stack([f * f, -2.0 * f, one])]
+    if control:
+        cols.append(np.column_stack([cl2_measured - f * f, 2.0 * f, -one]))
+    resp = np.column_stack([y])
+    pairs = [(a, b) for a in range(len(cols)) for b in range(a, len(cols))]
+    polys = [_times(cols[a], cols[b]) for a, b in pairs] + [_times(c, resp) for c in cols]
+    coef = np.stack([np.column_stack([p, np.zeros((p.shape[0], 5 - p.shape[1]))]) for p in polys], axis=1)
+    powers = s[:, None] ** np.arange(5)[None, :]                         # s_i**k
+    own = powers * loo.leverage[:, None] ** np.arange(5)[None, :]        # t_ii**k
+    sums = np.einsum("ick,ik->ic", _moment_sums(loo, coef), powers) - np.einsum("ick,ik->ic", coef, own)
+    n = len(cols)
+    xtx = np.zeros((f.size, n, n))
+    for c, (a, b) in enumerate(pairs):
+        xtx[:, a, b] = xtx[:, b, a] = sums[:, c]
+    xty = sums[:, len(pairs):]
     return np.linalg.solve(xtx, xty[..., None])[:, 1, 0]
 
 
 def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, reference_area_m2: float,
-                       geometric_span_m: float, model: str = "aero", cl_loo=None) -> SpanFit:
+                       geometric_span_m: float, model: str = "aero", cl_downdate=None) -> SpanFit:
     """Effective span from the drag over lift-squared line (seed 000 eq. 6-8).
 
     Parameters
@@ -149,13 +216,13 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
         AWA range of linear lift, deg.
     reference_area_m2, geometric_span_m : float
         ``A_ref`` (m^2) and ``S_G`` (m), full scale.
-    cl_loo : ndarray, optional
-        Smoothed lift at every point given with each point inside the range
-        left out in turn, shape ``(n_inside, n)`` (:meth:`SmoothFit.leave_one_out`).
-        With it the slope's standard error is the delete-one jackknife of the
-        whole estimator (smoother and line), which also holds when the scatter
-        is balance noise in ``cl`` (then the OLS error ignores the error of the
-        smoothed regressor and is 25 % too small); without it, the OLS error.
+    cl_downdate : aero_smoothing.Downdate, optional
+        The smoother's leave-one-out downdate at the points inside the range, in
+        their order (:meth:`SmoothFit.downdate`). With it the slope's standard
+        error is the delete-one jackknife of the whole estimator (smoother and
+        line), which also holds when the scatter is balance noise in ``cl``
+        (then the OLS error ignores the error of the smoothed regressor and is
+        25 % too small); without it, the OLS error.
 
     Returns
     -------
@@ -194,11 +261,8 @@ def fit_effective_span(awa_deg, cl, cl_smoothed, cd, *, linear_awa_deg, referenc
     share = float(beta[2]) / slope if control and slope > 0 else 0.0
     share_se = math.sqrt(cov[2, 2]) / abs(slope) if control and slope != 0 else 0.0
     naive, *_ = _line(np.asarray(cl, float)[inside] ** 2, y)
-    if cl_loo is not None:
-        loo = np.asarray(cl_loo, float)[:, inside]
-        x_loo = loo ** 2
-        v_loo = np.asarray(cl, float)[inside][None, :] ** 2 - x_loo
-        jack = _jackknife_slopes(x_loo, v_loo, y, control)
+    if cl_downdate is not None:
+        jack = _jackknife_slopes(cl_downdate, np.asarray(cl, float)[inside] ** 2, y, control)
         m = jack.size
         se_k = math.sqrt((m - 1) / m * float(np.sum((jack - jack.mean()) ** 2)))
     if slope <= 0:
