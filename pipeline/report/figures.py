@@ -1,5 +1,9 @@
-"""Report figures: matplotlib figures, returned as inline SVG text (the QA report) or PNG bytes (the diff).
+"""Report figures: inline SVG text (the QA report) or PNG bytes (the diff).
 
+The QA report's 2-D figures are drawn by :mod:`.svgplot` (:func:`panels2d`),
+the 3-D ones and the diff's PNGs by matplotlib (:func:`panels`); the helpers
+below (``data_and_curve``, ``parity``, ``residuals``, ``candidate_bars``)
+draw on either. matplotlib is imported only when a figure of its own is made.
 No pyplot: every figure is a :class:`matplotlib.figure.Figure` with its own
 Agg canvas, so nothing depends on (or changes) a global backend, and neither
 format carries a timestamp or version metadata (same data, same bytes). The
@@ -13,9 +17,6 @@ import io
 import re
 
 import numpy as np
-import matplotlib
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 DPI = 80
 RASTER_POINTS = 400  # a scatter of more points is drawn as an image inside the SVG
@@ -29,6 +30,9 @@ FIT = dict(color="#ff7f0e", lw=1.6)
 
 def panels(n: int, ncols: int = 3, three_d: bool = False):
     """A figure of ``n`` panels in rows of ``ncols``; returns ``(fig, axes)`` (unused panels hidden)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     ncols = max(1, min(ncols, n))
     nrows = -(-n // ncols)
     fig = Figure(figsize=(PANEL_IN[0] * ncols, PANEL_IN[1] * nrows), layout="constrained")
@@ -42,14 +46,21 @@ def panels(n: int, ncols: int = 3, three_d: bool = False):
     return fig, list(grid[:n])
 
 
-def png(fig: Figure) -> bytes:
+def panels2d(n: int, ncols: int = 3):
+    """A figure of ``n`` 2-D panels in rows of ``ncols`` drawn as SVG directly (:mod:`.svgplot`)."""
+    from . import svgplot
+
+    return svgplot.panels(n, ncols=ncols, panel_in=PANEL_IN)
+
+
+def png(fig) -> bytes:
     """The figure as PNG bytes, without metadata (reproducible)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=DPI, metadata={"Software": None})
     return buffer.getvalue()
 
 
-def svg(fig: Figure, salt: str) -> str:
+def svg(fig, salt: str) -> str:
     """The figure as an ``<svg>`` element to inline in HTML, with every label inside it.
 
     ``salt`` seeds the ids of its clip paths and markers, so that figures on one
@@ -57,11 +68,15 @@ def svg(fig: Figure, salt: str) -> str:
     The XML prolog, the RDF metadata and the namespace declarations are
     dropped: an HTML parser needs none of them inline.
     """
+    if hasattr(fig, "to_svg"):  # a figure of .svgplot writes itself
+        return fig.to_svg(salt)
     for ax in fig.axes:
         for artist in ax.collections:
             # thousands of markers as SVG paths weigh megabytes: those become one image, labels stay text
             if len(artist.get_offsets()) > RASTER_POINTS:
                 artist.set_rasterized(True)
+    import matplotlib
+
     buffer = io.StringIO()
     with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": salt}):
         # constrained layout keeps 2-D labels inside the figure; 3-D axes place theirs outside

@@ -48,7 +48,7 @@ def _coefficients_figure(sec: Section, qa: dict, awa, masks: dict) -> None:
     key, points, curves = sec.key, qa["points"], qa.get("curves")
     dep = qa.get("depowered_points") or {}
     have = [c for c in ("cl", "cd", "cs", "ml", "md", "ms") if c in points]
-    fig, axes = fg.panels(len(have) + (1 if curves and "vce" in curves else 0), ncols=3)
+    fig, axes = fg.panels2d(len(have) + (1 if curves and "vce" in curves else 0), ncols=3)
     for ax, c in zip(axes, have):
         xc = curves.get("awa_deg") if curves else None
         yc = curves.get(c) if curves else None
@@ -83,7 +83,7 @@ def _polar_figure(sec: Section, polar) -> None:
     else:
         src = polar.get("source_sail_set")
         borrowed = bool(src) and src != key.split("/", 1)[1]
-        fig, (ax,) = fg.panels(1, ncols=1)
+        fig, (ax,) = fg.panels2d(1, ncols=1)
         fig.set_size_inches(*fg.WIDE_IN)
         x = np.asarray(polar.get("cl2_smoothed", polar.get("cl2_measured")), float)
         y = np.asarray(polar["cd"], float)
@@ -117,11 +117,11 @@ def _parity_and_statistics(sec: Section, points: dict, fitted: dict, masks: dict
     """Parity and residuals against AWA; statistics with sqrt(GCV) as the cross-validated error."""
     key, awa = sec.key, np.asarray(points["awa_deg"], float)
     qs = [c for c in AERO_SMOOTHED if c in fitted and c in points]
-    fig, axes = fg.panels(len(qs), ncols=3)
+    fig, axes = fg.panels2d(len(qs), ncols=3)
     for ax, c in zip(axes, qs):
         fg.parity(ax, points[c], fitted[c], c, masks[c])
     sec.figure(fig, f"{key}: parity, smoothed against measured")
-    fig, axes = fg.panels(len(qs), ncols=3)
+    fig, axes = fg.panels2d(len(qs), ncols=3)
     for ax, c in zip(axes, qs):
         fg.residuals(ax, awa, np.asarray(points[c], float) - fitted[c], "AWA (deg)", f"{c} residual",
                      masks[c])

@@ -21,11 +21,11 @@ def render_foil(pack, key: str, qa: dict) -> Section:
                for q in quantities}
 
     # Fig. 10-11: the regression against the CFD results
-    fig, axes = fg.panels(len(quantities), ncols=3)
+    fig, axes = fg.panels2d(len(quantities), ncols=3)
     for ax, q in zip(axes, quantities):
         fg.parity(ax, cases[q], cases[f"{q}_fit"], q, flagged[q])
     sec.figure(fig, f"{key}: force-area regression against the CFD results (seed 000 Fig. 10-11)")
-    fig, axes = fg.panels(len(quantities) * len(inputs), ncols=max(1, len(inputs)))
+    fig, axes = fg.panels2d(len(quantities) * len(inputs), ncols=max(1, len(inputs)))
     for i, q in enumerate(quantities):
         r = np.asarray(cases[q], float) - np.asarray(cases[f"{q}_fit"], float)
         for j, x in enumerate(inputs):

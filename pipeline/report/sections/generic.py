@@ -34,7 +34,7 @@ def render_generic(pack, key: str, qa: dict, why: str = "") -> Section:
         names = list(group)
         x = names[0]
         ys = names[1:9]
-        fig, axes = fg.panels(len(ys), ncols=4)
+        fig, axes = fg.panels2d(len(ys), ncols=4)
         for ax, y in zip(axes, ys):
             fg.data_and_curve(ax, group[x], group[y], xlabel=x, ylabel=y)
         sec.figure(fig, f"{key}: {where}: {', '.join(ys)} against {x}")

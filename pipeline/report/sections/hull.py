@@ -20,7 +20,7 @@ def render_hull(pack, key: str, qa: dict) -> Section:
         _hull_speed_curves(sec, key, hull, b, u, r)
     else:
         sec.lack("model document: no surface drawn")
-    fig, axes = fg.panels(3, ncols=3)
+    fig, axes = fg.panels2d(3, ncols=3)
     fg.parity(axes[0], r, rf, "resistance (N)")
     fg.residuals(axes[1], u, r - rf, "u (m/s)", "residual (N)")
     fg.residuals(axes[2], b, r - rf, "buoyancy (m³)", "residual (N)")
@@ -80,7 +80,7 @@ def _hull_surface_figure(sec: Section, key: str, hull, b, u, r) -> None:
 def _hull_speed_curves(sec: Section, key: str, hull, b, u, r) -> None:
     """Resistance over speed at every measured buoyancy, with the 95 % band of the surface."""
     lo, hi = hull.validity.lower, hull.validity.upper
-    fig, (ax,) = fg.panels(1, ncols=1)
+    fig, (ax,) = fg.panels2d(1, ncols=1)
     fig.set_size_inches(6.5, 4.0)
     ucurve = np.linspace(lo[0], hi[0], 200)
     banded = hull.std_spline is not None

@@ -38,7 +38,7 @@ def render_surface(pack, key: str, qa: dict) -> Section:
     sec = Section(key, "surface")
     outputs = qa["outputs"]
     names = sorted(outputs)
-    fig, axes = fg.panels(len(names), ncols=3)
+    fig, axes = fg.panels2d(len(names), ncols=3)
     rows = []
     for ax, o in zip(axes, names):
         cands = outputs[o].get("candidates", {})
@@ -83,7 +83,7 @@ def _parity_and_residuals(sec: Section, pack, qa: dict, cv: dict) -> None:
         inputs = {i: np.asarray(tab[i], float)[idx] for i in surf.inputs}
         pred = surf.predict(**inputs)
         outs = [o for o in names if o in res]
-        fig, axes = fg.panels(len(outs), ncols=3)
+        fig, axes = fg.panels2d(len(outs), ncols=3)
         for ax, o in zip(axes, outs):
             fitted = np.asarray(pred[o], float)
             measured = fitted - np.asarray(res[o], float)  # the stage's residual is reader - data
@@ -97,7 +97,7 @@ def _parity_and_residuals(sec: Section, pack, qa: dict, cv: dict) -> None:
             sec.metrics[o] = m
         sec.figure(fig, f"{key}: parity (data about the VPP origin against the pack reader)")
         # one panel per input, every output on it scaled by its own RMSE: 5 panels, not 30
-        fig, axes = fg.panels(len(surf.inputs), ncols=3)
+        fig, axes = fg.panels2d(len(surf.inputs), ncols=3)
         for ax, x in zip(axes, surf.inputs):
             for j, o in enumerate(outs):
                 r = np.asarray(res[o], float)

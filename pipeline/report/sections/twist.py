@@ -58,7 +58,7 @@ def _loading(sec: Section, qa: dict) -> None:
     if qa.get("loading"):
         loads = qa["loading"]
         surfaces = sorted({n for ld in loads for n in ld.get("surfaces", {})})
-        fig, axes = fg.panels(len(surfaces), ncols=2)
+        fig, axes = fg.panels2d(len(surfaces), ncols=2)
         for ax, name in zip(axes, surfaces):
             for ld in loads:
                 s = ld["surfaces"].get(name)
@@ -82,7 +82,7 @@ def _lines(sec: Section, qa: dict):
     if pts:
         t = np.array([p["twist_deg"] for p in pts], float)
         shown = [(q, col, f"d{q}_dtwist_per_deg") for q, col in (("cd", "cdi"), ("vce", "vce")) if q in fits]
-        fig, axes = fg.panels(max(1, len(shown)), ncols=2)
+        fig, axes = fg.panels2d(max(1, len(shown)), ncols=2)
         for ax, (q, col, rate) in zip(axes, shown):
             y = np.array([p[col] for p in pts], float)
             line = fits[q]
