@@ -99,9 +99,11 @@ def fit_metrics(measured, fitted) -> dict:
 def ci95(estimate: float, stderr: float, dof: int | None = None) -> tuple[float, float]:
     """Two-sided 95 % interval ``estimate -+ t stderr`` (Student t with ``dof``, normal without)."""
     if dof is not None and dof > 0:
-        from scipy.stats import t
+        # the quantile scipy.stats.t.ppf returns (it calls this function), without importing
+        # scipy.stats: 2 s of a 3 s report on a loaded machine
+        from scipy.special import stdtrit
 
-        q = float(t.ppf(0.975, dof))
+        q = float(stdtrit(dof, 0.975))
     else:
         q = T975_NORMAL
     return estimate - q * stderr, estimate + q * stderr
