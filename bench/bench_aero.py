@@ -22,9 +22,10 @@ points) with fresh noise: replicate ``k`` is the demo's generator run with
 root seed ``k`` (the same angles, repeats and noise model, new draws). Each
 size runs in a child process (``--child R``) that reports the stage's time
 and the process's peak RSS; the exponents are the log-log slopes between
-the smallest and the largest size. With ``--baseline-python`` (another
-tree's interpreter, e.g. ``/work/main/.venv/bin/python``) the same children
-also run against that tree, up to ``--baseline-max-factor``.
+the smallest and the largest size and between the two largest. With
+``--baseline-python`` (another tree's interpreter, e.g.
+``../main/.venv/bin/python``) the same children also run against that
+tree, up to ``--baseline-max-factor``.
 """
 
 from __future__ import annotations
@@ -136,11 +137,15 @@ def scaling_child(factor: int) -> dict:
 
 
 def _exponent(rows: list, key: str):
-    """Log-log slope of ``key`` over the points between the smallest and the largest size."""
+    """Log-log slopes of ``key`` over the points: smallest to largest size, and between the two largest.
+
+    The second is the growth once fixed costs (imports, the REML grid) no longer dominate.
+    """
     if len(rows) < 2:
         return None
-    a, b = rows[0], rows[-1]
-    return round(float(np.log(b[key] / a[key]) / np.log(b["points"] / a["points"])), 2)
+    def slope(a, b):
+        return round(float(np.log(b[key] / a[key]) / np.log(b["points"] / a["points"])), 2)
+    return {"smallest_to_largest": slope(rows[0], rows[-1]), "two_largest": slope(rows[-2], rows[-1])}
 
 
 def scaling(factors, *, baseline_python: str | None, baseline_max_factor: int) -> dict:
