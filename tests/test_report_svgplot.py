@@ -75,3 +75,25 @@ def test_every_label_is_text_and_a_long_title_is_wrapped_inside_the_figure():
         lo, hi = {"middle": (x - half, x + half), "end": (x - 2 * half, x), "start": (x, x + 2 * half)}[anchor]
         if "rotate" not in attrs:
             assert -0.5 <= lo and hi <= width + 0.5, text
+
+
+def test_a_dense_scatter_is_one_marker_path_with_a_vertex_per_point_and_ids_salted_per_figure():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(size=1000), rng.normal(size=1000)
+
+    def draw(salt):
+        fig, (ax,) = fg.panels2d(1, ncols=1)
+        fg.residuals(ax, x, y, "x", "r")
+        return fig.to_svg(salt)
+
+    a, b = draw("one"), draw("two")
+    ids = re.findall(r'<marker id="([^"]+)"', a)
+    assert len(ids) == 1 and ids != re.findall(r'<marker id="([^"]+)"', b)
+    assert a == draw("one")
+    d = re.search(r'<path d="M([^"]*)" fill="none" stroke="none" marker-start="url\(#' + ids[0], a).group(1)
+    v = np.array(d.split(), float).reshape(-1, 2)
+    assert v.shape == (1000, 2)
+    # the vertices are the points: the same affine map as the axes' (to the 0.1 pt they are printed at)
+    for k, data in ((0, x), (1, y)):
+        slope, icpt = np.polyfit(data, v[:, k], 1)
+        np.testing.assert_allclose(v[:, k], slope * data + icpt, atol=0.08)

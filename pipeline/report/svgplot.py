@@ -17,6 +17,7 @@ varies. 3-D figures stay with matplotlib (:func:`.figures.panels`).
 
 from __future__ import annotations
 
+import hashlib
 import html
 import math
 
@@ -27,6 +28,7 @@ CHAR_EM = 0.62          # width of a character in em, a little above DejaVu Sans
 TICK_PT, LABEL_PT, LEGEND_PT = 7.5, 8.5, 7.0
 N_TICKS = 6             # aimed-for ticks per axis (5 to 8 shown)
 MARGIN = 0.05           # of the data range on each side, as matplotlib's default
+DENSE_POINTS = 400      # a scatter of more points places one marker at every vertex of a path (11 bytes a point)
 TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd",
          "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
@@ -187,7 +189,15 @@ class Figure:
         self.size_in = (float(width), float(height))
 
     def to_svg(self, salt: str = "") -> str:
-        """The figure as one ``<svg class="fig">`` element (``salt``: no ids are used, so it is unused)."""
+        """The figure as one ``<svg class="fig">`` element.
+
+        ``salt`` seeds the ids of its dot markers, so that figures on one page never
+        share an id while the same figure always gets the same ones.
+        """
+        digest = hashlib.sha256(salt.encode("utf-8")).hexdigest()[:12]
+        dense = (i for ax in self.axes for i in ax.items if i["kind"] == "scatter" and i["x"].size > DENSE_POINTS)
+        for n, item in enumerate(dense):
+            item["marker_id"] = f"dot-{digest}-{n}"
         w, h = self.size_in[0] * PT_PER_IN, self.size_in[1] * PT_PER_IN
         cw, ch = w / self.ncols, h / self.nrows
         out = [f'<svg class="fig" width="{_f(w)}pt" height="{_f(h)}pt" viewBox="0 0 {_f(w)} {_f(h)}" '
@@ -324,12 +334,29 @@ def _scatter_svg(item, sx, sy, box) -> str:
         path = "".join(f"M{_f(x - r)} {_f(y)}a{_f(r)} {_f(r)} 0 1 0 {_f(d)} 0a{_f(r)} {_f(r)} 0 1 0 {_f(-d)} 0"
                        for x, y in zip(xs, ys))
         return f'<path d="{path}" stroke="{item["edge"]}" stroke-width="{item["lw"]:g}" fill="none"/>'
+    if item.get("marker_id"):
+        return _dense_dots_svg(item, xs, ys, d)
     # filled dots as two half-circle arcs each (round-capped zero-length strokes are smaller, but
     # Chromium leaves some of them out when it paints a scaled page)
     r = f"{0.5 * d:.2g}"
     dot = f"a{r} {r} 0 1 0 {d:.2g} 0a{r} {r} 0 1 0 -{d:.2g} 0"
     path = "".join(f"M{_f(x - 0.5 * d)} {_f(y)}{dot}" for x, y in zip(xs, ys))
     return f'<path d="{path}" fill="{item["fill"]}" fill-opacity="{item["alpha"]:g}" stroke="none"/>'
+
+
+def _dense_dots_svg(item, xs, ys, d) -> str:
+    """Many filled dots: one circle marker drawn at every vertex of an invisible path."""
+    ident, r = item["marker_id"], 0.5 * d
+    marker = (f'<defs><marker id="{ident}" markerUnits="userSpaceOnUse" markerWidth="{d:.2g}" '
+              f'markerHeight="{d:.2g}" refX="{r:.2g}" refY="{r:.2g}" overflow="visible">'
+              f'<circle cx="{r:.2g}" cy="{r:.2g}" r="{r:.2g}" fill="{item["fill"]}" '
+              f'fill-opacity="{item["alpha"]:g}"/></marker></defs>')
+    if xs.size == 0:
+        return ""
+    vertices = " ".join(f"{_f(x)} {_f(y)}" for x, y in zip(xs, ys))
+    url = f"url(#{ident})"
+    return (f'{marker}<path d="M{vertices}" fill="none" stroke="none" marker-start="{url}" '
+            f'marker-mid="{url}" marker-end="{url}"/>')
 
 
 def _runs(mask):
