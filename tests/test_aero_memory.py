@@ -40,11 +40,12 @@ def _dense_state(fit, awa):
     return b, w, np.linalg.inv(m)
 
 
-@pytest.mark.parametrize("repeats", [1, 260])
+@pytest.mark.parametrize("repeats", [1, 30, 260])
 def test_downdate_and_jackknife_equal_the_explicit_n_by_n_computation(repeats, monkeypatch):
     # repeats=260: every knot interval holds more than 4**4 points, so every power of the
-    # per-interval sums takes the outer-power path (repeats=1: the direct path); small
-    # blocks make the deleted points span several blocks.
+    # per-interval sums takes the outer-power path; repeats=30 (90 points an interval): powers
+    # 1-3 that path, 4 the direct one; repeats=1: the direct path. Small blocks make the
+    # deleted points span several blocks.
     monkeypatch.setattr(aero_span, "CHUNK_ROWS", 97)
     rng = np.random.default_rng(11)
     angles = np.array([8.0, 10.0, 13.0, 16.0, 20.0, 25.0, 32.0])

@@ -128,12 +128,9 @@ def _times(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _power_rows(v: np.ndarray, k: int) -> np.ndarray:
-    """Rows of the ``k``-fold outer power of the rows of ``v`` (m, q), flattened to (m, q**k)."""
-    out = np.ones((v.shape[0], 1))
-    for _ in range(k):
-        out = (out[:, :, None] * v[:, None, :]).reshape(v.shape[0], -1)
-    return out
+def _outer_rows(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise outer product of ``p`` (m, r) and ``v`` (m, q), flattened to (m, r q): one more power."""
+    return (p[:, :, None] * v[:, None, :]).reshape(v.shape[0], -1)
 
 
 def _moment_sums(loo, coef: np.ndarray) -> np.ndarray:
@@ -152,15 +149,25 @@ def _moment_sums(loo, coef: np.ndarray) -> np.ndarray:
     out[:, :, 0] = coef[:, :, 0].sum(axis=0)
     for start in np.unique(loo.first):
         j = np.flatnonzero(loo.first == start)
+        local = loo.local[j]
+        # powers summed per interval where it holds more points than q**k terms (small k)
+        tensor_k = [k for k in range(1, n_pow) if j.size > q ** k]
+        tensors, power = {}, np.ones((j.size, 1))
+        for k in tensor_k:
+            power = _outer_rows(power, local)
+            tensors[k] = power.T @ coef[j, :, k]                              # (q**k, C)
         u = loo.inverse_times_basis[:, start:start + q]
-        for k in range(1, n_pow):
-            a = coef[j, :, k]
-            direct = j.size <= q ** k
-            t = None if direct else _power_rows(loo.local[j], k).T @ a          # (q**k, C)
-            for lo in range(0, m, CHUNK_ROWS):
-                w = u[lo:lo + CHUNK_ROWS]
-                out[lo:lo + CHUNK_ROWS, :, k] += ((w @ loo.local[j].T) ** k @ a if direct
-                                                  else _power_rows(w, k) @ t)
+        for lo in range(0, m, CHUNK_ROWS):
+            w = u[lo:lo + CHUNK_ROWS]
+            w_power, g, g_power = np.ones((w.shape[0], 1)), None, None
+            for k in range(1, n_pow):
+                if k in tensors:
+                    w_power = _outer_rows(w_power, w)
+                    out[lo:lo + CHUNK_ROWS, :, k] += w_power @ tensors[k]
+                else:
+                    g = w @ local.T if g is None else g
+                    g_power = g ** k if g_power is None else g_power * g   # direct from this k on
+                    out[lo:lo + CHUNK_ROWS, :, k] += g_power @ coef[j, :, k]
     return out
 
 
