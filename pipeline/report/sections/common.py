@@ -12,6 +12,7 @@ of values, figures as SVG text) that ``templates/section.html.j2`` renders.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -96,16 +97,43 @@ def fit_metrics(measured, fitted) -> dict:
             "max_abs_error": float(np.max(np.abs(r))) if y.size else None}
 
 
+def student_t_central(t: float, dof: int) -> float:
+    """``P(|T| <= t)`` for Student's t with an integer ``dof >= 1``, in closed form.
+
+    Abramowitz and Stegun, *Handbook of Mathematical Functions* (1964), eq. 26.7.3
+    (odd ``dof``) and 26.7.4 (even), with ``theta = atan(t / sqrt(dof))``: finite sums
+    of positive terms, exact to rounding.
+    """
+    theta = math.atan(t / math.sqrt(dof))
+    c2, s = math.cos(theta) ** 2, math.sin(theta)
+    if dof % 2:
+        term, total = math.cos(theta), 0.0
+        for k in range(1, (dof - 1) // 2 + 1):  # cos + (2/3) cos**3 + ... (dof - 2 is the last power)
+            total += term
+            term *= c2 * (2 * k) / (2 * k + 1)
+        return 2.0 / math.pi * (theta + s * total) if dof > 1 else 2.0 * theta / math.pi
+    term, total = 1.0, 0.0
+    for k in range(1, dof // 2 + 1):            # 1 + (1/2) cos**2 + (1 3)/(2 4) cos**4 + ...
+        total += term
+        term *= c2 * (2 * k - 1) / (2 * k)
+    return s * total
+
+
+def student_t_quantile(p: float, dof: int) -> float:
+    """The ``p`` quantile (``p > 0.5``) of Student's t with an integer ``dof``, by bisection of
+    :func:`student_t_central` to the last bit (scipy.stats costs a report 2 s to import)."""
+    lo, hi = 0.0, 1.0
+    while student_t_central(hi, dof) < 2.0 * p - 1.0:
+        hi *= 2.0
+    while hi - lo > 4.0 * math.ulp(hi):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if student_t_central(mid, dof) < 2.0 * p - 1.0 else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
 def ci95(estimate: float, stderr: float, dof: int | None = None) -> tuple[float, float]:
     """Two-sided 95 % interval ``estimate -+ t stderr`` (Student t with ``dof``, normal without)."""
-    if dof is not None and dof > 0:
-        # the quantile scipy.stats.t.ppf returns (it calls this function), without importing
-        # scipy.stats: 2 s of a 3 s report on a loaded machine
-        from scipy.special import stdtrit
-
-        q = float(stdtrit(dof, 0.975))
-    else:
-        q = T975_NORMAL
+    q = student_t_quantile(0.975, int(dof)) if dof is not None and dof > 0 else T975_NORMAL
     return estimate - q * stderr, estimate + q * stderr
 
 
