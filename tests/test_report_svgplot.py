@@ -97,3 +97,29 @@ def test_a_dense_scatter_is_one_marker_path_with_a_vertex_per_point_and_ids_salt
     for k, data in ((0, x), (1, y)):
         slope, icpt = np.polyfit(data, v[:, k], 1)
         np.testing.assert_allclose(v[:, k], slope * data + icpt, atol=0.08)
+
+
+def test_3d_points_project_as_the_view_says_and_facets_are_painted_far_to_near():
+    from coefpack.pipeline.report import svgplot3d
+
+    rng = np.random.default_rng(4)
+    p = rng.uniform(0.0, 1.0, (12, 3)) * [2.0, 5.0, 3.0]
+    fig, (ax,) = fg.panels3d(1, ncols=1)
+    ax.scatter(p[:, 0], p[:, 1], p[:, 2], color="#1f77b4", s=9)
+    ax.view_init(elev=0.0, azim=-90.0)       # eye on -y: screen right is +x, screen up is +z
+    page = _dots(fig.to_svg("t"))
+    for k, data, sign in ((0, p[:, 0], 1.0), (1, p[:, 2], -1.0)):
+        slope, icpt = np.polyfit(data, page[:, k], 1)
+        np.testing.assert_allclose(page[:, k], slope * data + icpt, atol=0.08)
+        assert np.sign(slope) == sign
+    # a tilted plane z = x seen from above the +x side: the facets come far (low x) to near (high x)
+    x, y = np.meshgrid(np.linspace(0, 1, 6), np.linspace(0, 1, 4))
+    fig, (ax,) = fg.panels3d(1, ncols=1)
+    ax.plot_surface(x, y, x, alpha=0.6)
+    ax.view_init(elev=30.0, azim=0.0)
+    svg = fig.to_svg("t")
+    fills = re.findall(r'Z" fill="(#[0-9a-f]{6})" fill-opacity', svg)
+    assert len(fills) == 5 * 3
+    order = [svgplot3d.viridis([v])[0] for v in (0.1, 0.3, 0.5, 0.7, 0.9)]
+    assert [fills[3 * i] for i in range(5)] == order        # colour by height = x, far first
+    assert svgplot3d.viridis([0.0, 1.0]) == ["#440154", "#fde725"]

@@ -1,7 +1,7 @@
 """Report figures: inline SVG text (the QA report) or PNG bytes (the diff).
 
-The QA report's 2-D figures are drawn by :mod:`.svgplot` (:func:`panels2d`),
-the 3-D ones and the diff's PNGs by matplotlib (:func:`panels`); the helpers
+The QA report's figures are drawn by :mod:`.svgplot` (:func:`panels2d`) and
+:mod:`.svgplot3d` (:func:`panels3d`), the diff's PNGs by matplotlib (:func:`panels`); the helpers
 below (``data_and_curve``, ``parity``, ``residuals``, ``candidate_bars``)
 draw on either. matplotlib is imported only when a figure of its own is made.
 No pyplot: every figure is a :class:`matplotlib.figure.Figure` with its own
@@ -44,6 +44,13 @@ def panels(n: int, ncols: int = 3, three_d: bool = False):
     for ax in grid[n:]:
         ax.set_visible(False)
     return fig, list(grid[:n])
+
+
+def panels3d(n: int, ncols: int = 3):
+    """A figure of ``n`` 3-D panels in rows of ``ncols`` drawn as SVG directly (:mod:`.svgplot3d`)."""
+    from . import svgplot3d
+
+    return svgplot3d.panels(n, ncols=ncols, panel_in=PANEL_IN)
 
 
 def panels2d(n: int, ncols: int = 3):

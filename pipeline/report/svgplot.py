@@ -173,7 +173,7 @@ def _limits(parts, log: bool = False):
     return lo - pad, hi + pad
 
 
-def _f(v: float) -> str:
+def fmt_pt(v: float) -> str:
     return f"{v:.1f}"
 
 
@@ -195,19 +195,25 @@ class Figure:
         share an id while the same figure always gets the same ones.
         """
         digest = hashlib.sha256(salt.encode("utf-8")).hexdigest()[:12]
-        dense = (i for ax in self.axes for i in ax.items if i["kind"] == "scatter" and i["x"].size > DENSE_POINTS)
+        dense = (i for ax in self.axes for i in ax.items if i["kind"] == "scatter"
+                 and len(i["x"] if "x" in i else i["p"]) > DENSE_POINTS)
         for n, item in enumerate(dense):
             item["marker_id"] = f"dot-{digest}-{n}"
         w, h = self.size_in[0] * PT_PER_IN, self.size_in[1] * PT_PER_IN
         cw, ch = w / self.ncols, h / self.nrows
-        out = [f'<svg class="fig" width="{_f(w)}pt" height="{_f(h)}pt" viewBox="0 0 {_f(w)} {_f(h)}" '
+        out = [f'<svg class="fig" width="{fmt_pt(w)}pt" height="{fmt_pt(h)}pt" viewBox="0 0 {fmt_pt(w)} {fmt_pt(h)}" '
                f'font-family="DejaVu Sans, Arial, sans-serif">',
-               f'<rect width="{_f(w)}" height="{_f(h)}" fill="#ffffff"/>']
+               f'<rect width="{fmt_pt(w)}" height="{fmt_pt(h)}" fill="#ffffff"/>']
         for i, ax in enumerate(self.axes):
             if ax.visible:
-                out.append(_panel_svg(ax, (i % self.ncols) * cw, (i // self.ncols) * ch, cw, ch))
+                out.append(self.panel_svg(ax, (i % self.ncols) * cw, (i // self.ncols) * ch, cw, ch))
         out.append("</svg>")
         return "\n".join(out)
+
+    @staticmethod
+    def panel_svg(ax, x0: float, y0: float, w: float, h: float) -> str:
+        """One panel in the box ``(x0, y0, w, h)`` (pt)."""
+        return _panel_svg(ax, x0, y0, w, h)
 
 
 def panels(n: int, ncols: int = 3, panel_in=(3.6, 2.7)):
@@ -220,7 +226,7 @@ def panels(n: int, ncols: int = 3, panel_in=(3.6, 2.7)):
     return fig, fig.axes[:n]
 
 
-def _wrap(text: str, width_pt: float, size_pt: float) -> list:
+def wrap(text: str, width_pt: float, size_pt: float) -> list:
     """Lines of ``text`` no wider than ``width_pt`` (words kept whole)."""
     lines, line = [], ""
     for word in text.split():
@@ -233,10 +239,10 @@ def _wrap(text: str, width_pt: float, size_pt: float) -> list:
     return lines + ([line] if line else [])
 
 
-def _text(x, y, s, size, anchor="middle", rotate=False, fill="#222222", weight=None) -> str:
-    rot = f' transform="rotate(-90 {_f(x)} {_f(y)})"' if rotate else ""
+def text_svg(x, y, s, size, anchor="middle", rotate=False, fill="#222222", weight=None) -> str:
+    rot = f' transform="rotate(-90 {fmt_pt(x)} {fmt_pt(y)})"' if rotate else ""
     bold = f' font-weight="{weight}"' if weight else ""
-    return (f'<text x="{_f(x)}" y="{_f(y)}" font-size="{size:g}" text-anchor="{anchor}" fill="{fill}"{bold}{rot}>'
+    return (f'<text x="{fmt_pt(x)}" y="{fmt_pt(y)}" font-size="{size:g}" text-anchor="{anchor}" fill="{fill}"{bold}{rot}>'
             f"{html.escape(s, quote=False)}</text>")
 
 
@@ -261,7 +267,7 @@ def _panel_svg(ax: Axes, x0: float, y0: float, w: float, h: float) -> str:
         yl = tick_labels(yt)
     ytick_pt = TICK_PT if ax.yticks is None or ax.yticks[1] is None else 6.5
     title_pt = ax.title_style.get("size", 9.0)
-    title_lines = _wrap(ax.title, w - 8, title_pt) if ax.title else []
+    title_lines = wrap(ax.title, w - 8, title_pt) if ax.title else []
     left = 6 + max((text_width(s, ytick_pt) for s in yl), default=0) + 4 + (LABEL_PT + 4 if ax.ylabel else 0)
     right = 6 + 0.5 * text_width(xl[-1], TICK_PT) if xl else 8
     top = 6 + 1.25 * title_pt * len(title_lines)
@@ -275,7 +281,7 @@ def _panel_svg(ax: Axes, x0: float, y0: float, w: float, h: float) -> str:
     def sy(v):
         return py + ph - (np.asarray(v, float) - ylo) / (yhi - ylo) * ph
 
-    out = [f'<g><rect x="{_f(px)}" y="{_f(py)}" width="{_f(pw)}" height="{_f(ph)}" fill="none" '
+    out = [f'<g><rect x="{fmt_pt(px)}" y="{fmt_pt(py)}" width="{fmt_pt(pw)}" height="{fmt_pt(ph)}" fill="none" '
            f'stroke="#444444" stroke-width="0.8"/>']
     xpos = px + (xt - xlo) / (xhi - xlo) * pw if log else sx(xt)
     out += _ticks_svg(ax, xpos[(xpos >= px - 0.01) & (xpos <= px + pw + 0.01)],
@@ -284,15 +290,15 @@ def _panel_svg(ax: Axes, x0: float, y0: float, w: float, h: float) -> str:
     for item in ax.items:
         out.append(DRAW[item["kind"]](item, sx, sy, (px, py, pw, ph)))
     for k, line in enumerate(title_lines):
-        out.append(_text(x0 + w / 2, y0 + 4 + title_pt * (1 + 1.25 * k) - 1, line, title_pt,
+        out.append(text_svg(x0 + w / 2, y0 + 4 + title_pt * (1 + 1.25 * k) - 1, line, title_pt,
                          fill=svg_color(ax.title_style.get("color") or "#222222")))
     if ax.xlabel:
-        out.append(_text(px + pw / 2, y0 + h - 5, ax.xlabel, _fit(ax.xlabel, LABEL_PT, w - 8)))
+        out.append(text_svg(px + pw / 2, y0 + h - 5, ax.xlabel, _fit(ax.xlabel, LABEL_PT, w - 8)))
     if ax.ylabel:
-        out.append(_text(x0 + 4 + LABEL_PT, py + ph / 2, ax.ylabel, _fit(ax.ylabel, LABEL_PT, ph + top + bottom - 8),
+        out.append(text_svg(x0 + 4 + LABEL_PT, py + ph / 2, ax.ylabel, _fit(ax.ylabel, LABEL_PT, ph + top + bottom - 8),
                          rotate=True))
     if ax.legend_args is not None:
-        out.append(_legend_svg(ax, (px, py, pw, ph)))
+        out.append(legend_svg(ax, (px, py, pw, ph)))
     out.append("</g>")
     return "\n".join(s for s in out if s)
 
@@ -306,32 +312,32 @@ def _ticks_svg(ax, xpos, xl, ypos, yl, box, ytick_pt) -> list:
     px, py, pw, ph = box
     out, grid = [], []
     for p, s in zip(xpos, xl):
-        out.append(f'<path d="M{_f(p)} {_f(py + ph)}v3" stroke="#444444" stroke-width="0.8"/>')
-        out.append(_text(p, py + ph + 4 + TICK_PT, s, TICK_PT))
+        out.append(f'<path d="M{fmt_pt(p)} {fmt_pt(py + ph)}v3" stroke="#444444" stroke-width="0.8"/>')
+        out.append(text_svg(p, py + ph + 4 + TICK_PT, s, TICK_PT))
         if "x" in ax.grid_axes:
-            grid.append(f"M{_f(p)} {_f(py)}V{_f(py + ph)}")
+            grid.append(f"M{fmt_pt(p)} {fmt_pt(py)}V{fmt_pt(py + ph)}")
     for p, s in zip(ypos, yl):
         if py - 0.01 <= p <= py + ph + 0.01:
-            out.append(f'<path d="M{_f(px)} {_f(p)}h-3" stroke="#444444" stroke-width="0.8"/>')
-            out.append(_text(px - 5, p + 0.35 * ytick_pt, s, ytick_pt, anchor="end"))
+            out.append(f'<path d="M{fmt_pt(px)} {fmt_pt(p)}h-3" stroke="#444444" stroke-width="0.8"/>')
+            out.append(text_svg(px - 5, p + 0.35 * ytick_pt, s, ytick_pt, anchor="end"))
             if "y" in ax.grid_axes:
-                grid.append(f"M{_f(px)} {_f(p)}H{_f(px + pw)}")
+                grid.append(f"M{fmt_pt(px)} {fmt_pt(p)}H{fmt_pt(px + pw)}")
     if grid:
         out.insert(0, f'<path d="{"".join(grid)}" stroke="#b0b0b0" stroke-opacity="{ax.grid_alpha:g}" '
                       'stroke-width="0.8" fill="none"/>')
     return out
 
 
-def _scatter_svg(item, sx, sy, box) -> str:
+def scatter_svg(item, sx, sy, box) -> str:
     ok = np.isfinite(item["x"]) & np.isfinite(item["y"])
     xs, ys, d = sx(item["x"][ok]), sy(item["y"][ok]), item["size"]
     if item["marker"] == "x":
         r = 0.5 * d
-        path = "".join(f"M{_f(x - r)} {_f(y - r)}l{_f(d)} {_f(d)}m0 {_f(-d)}l{_f(-d)} {_f(d)}" for x, y in zip(xs, ys))
+        path = "".join(f"M{fmt_pt(x - r)} {fmt_pt(y - r)}l{fmt_pt(d)} {fmt_pt(d)}m0 {fmt_pt(-d)}l{fmt_pt(-d)} {fmt_pt(d)}" for x, y in zip(xs, ys))
         return f'<path d="{path}" stroke="{item["edge"]}" stroke-width="1" fill="none"/>'
     if item["fill"] is None:  # hollow rings (outliers)
         r = 0.5 * d
-        path = "".join(f"M{_f(x - r)} {_f(y)}a{_f(r)} {_f(r)} 0 1 0 {_f(d)} 0a{_f(r)} {_f(r)} 0 1 0 {_f(-d)} 0"
+        path = "".join(f"M{fmt_pt(x - r)} {fmt_pt(y)}a{fmt_pt(r)} {fmt_pt(r)} 0 1 0 {fmt_pt(d)} 0a{fmt_pt(r)} {fmt_pt(r)} 0 1 0 {fmt_pt(-d)} 0"
                        for x, y in zip(xs, ys))
         return f'<path d="{path}" stroke="{item["edge"]}" stroke-width="{item["lw"]:g}" fill="none"/>'
     if item.get("marker_id"):
@@ -340,7 +346,7 @@ def _scatter_svg(item, sx, sy, box) -> str:
     # Chromium leaves some of them out when it paints a scaled page)
     r = f"{0.5 * d:.2g}"
     dot = f"a{r} {r} 0 1 0 {d:.2g} 0a{r} {r} 0 1 0 -{d:.2g} 0"
-    path = "".join(f"M{_f(x - 0.5 * d)} {_f(y)}{dot}" for x, y in zip(xs, ys))
+    path = "".join(f"M{fmt_pt(x - 0.5 * d)} {fmt_pt(y)}{dot}" for x, y in zip(xs, ys))
     return f'<path d="{path}" fill="{item["fill"]}" fill-opacity="{item["alpha"]:g}" stroke="none"/>'
 
 
@@ -353,13 +359,13 @@ def _dense_dots_svg(item, xs, ys, d) -> str:
               f'fill-opacity="{item["alpha"]:g}"/></marker></defs>')
     if xs.size == 0:
         return ""
-    vertices = " ".join(f"{_f(x)} {_f(y)}" for x, y in zip(xs, ys))
+    vertices = " ".join(f"{fmt_pt(x)} {fmt_pt(y)}" for x, y in zip(xs, ys))
     url = f"url(#{ident})"
     return (f'{marker}<path d="M{vertices}" fill="none" stroke="none" marker-start="{url}" '
             f'marker-mid="{url}" marker-end="{url}"/>')
 
 
-def _runs(mask):
+def runs(mask):
     """``(start, stop)`` of every run of True in ``mask``."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
     return zip(edges[::2], edges[1::2])
@@ -368,8 +374,8 @@ def _runs(mask):
 def _line_svg(item, sx, sy, box) -> str:
     x, y = item["x"], item["y"]
     path = []
-    for a, b in _runs(np.isfinite(x) & np.isfinite(y)):
-        pts = [f"{_f(u)} {_f(v)}" for u, v in zip(sx(x[a:b]), sy(y[a:b]))]
+    for a, b in runs(np.isfinite(x) & np.isfinite(y)):
+        pts = [f"{fmt_pt(u)} {fmt_pt(v)}" for u, v in zip(sx(x[a:b]), sy(y[a:b]))]
         path.append("M" + "L".join(pts))
     return (f'<path d="{"".join(path)}" stroke="{item["color"]}" stroke-width="{item["lw"]:g}" fill="none" '
             'stroke-linejoin="round"/>') if path else ""
@@ -378,9 +384,9 @@ def _line_svg(item, sx, sy, box) -> str:
 def _band_svg(item, sx, sy, box) -> str:
     x, y1, y2 = item["x"], item["y1"], item["y2"]
     path = []
-    for a, b in _runs(np.isfinite(x) & np.isfinite(y1) & np.isfinite(y2)):
-        upper = [f"{_f(u)} {_f(v)}" for u, v in zip(sx(x[a:b]), sy(y2[a:b]))]
-        lower = [f"{_f(u)} {_f(v)}" for u, v in zip(sx(x[a:b])[::-1], sy(y1[a:b])[::-1])]
+    for a, b in runs(np.isfinite(x) & np.isfinite(y1) & np.isfinite(y2)):
+        upper = [f"{fmt_pt(u)} {fmt_pt(v)}" for u, v in zip(sx(x[a:b]), sy(y2[a:b]))]
+        lower = [f"{fmt_pt(u)} {fmt_pt(v)}" for u, v in zip(sx(x[a:b])[::-1], sy(y1[a:b])[::-1])]
         path.append("M" + "L".join(upper + lower) + "Z")
     return (f'<path d="{"".join(path)}" fill="{item["color"]}" fill-opacity="{item["alpha"]:g}" stroke="none"/>'
             if path else "")
@@ -388,7 +394,7 @@ def _band_svg(item, sx, sy, box) -> str:
 
 def _hline_svg(item, sx, sy, box) -> str:
     px, _, pw, _ = box
-    return (f'<path d="M{_f(px)} {_f(float(sy(item["y"])))}h{_f(pw)}" stroke="{item["color"]}" '
+    return (f'<path d="M{fmt_pt(px)} {fmt_pt(float(sy(item["y"])))}h{fmt_pt(pw)}" stroke="{item["color"]}" '
             f'stroke-width="{item["lw"]:g}"/>')
 
 
@@ -398,15 +404,15 @@ def _barh_svg(item, sx, sy, box) -> str:
     for y, w, c in zip(item["y"], item["w"], item["colors"]):
         if np.isfinite(w):
             top, bottom, right = float(sy(y + 0.4)), float(sy(y - 0.4)), float(sx(np.array([w]))[0])
-            out.append(f'<rect x="{_f(px)}" y="{_f(top)}" width="{_f(max(right - px, 0.0))}" '
-                       f'height="{_f(bottom - top)}" fill="{c}"/>')
+            out.append(f'<rect x="{fmt_pt(px)}" y="{fmt_pt(top)}" width="{fmt_pt(max(right - px, 0.0))}" '
+                       f'height="{fmt_pt(bottom - top)}" fill="{c}"/>')
     return "".join(out)
 
 
-DRAW = {"scatter": _scatter_svg, "line": _line_svg, "band": _band_svg, "hline": _hline_svg, "barh": _barh_svg}
+DRAW = {"scatter": scatter_svg, "line": _line_svg, "band": _band_svg, "hline": _hline_svg, "barh": _barh_svg}
 
 
-def _legend_svg(ax: Axes, box) -> str:
+def legend_svg(ax: Axes, box) -> str:
     """The labelled items in a box at the upper right of the plot (inside it)."""
     entries = [i for i in ax.items if i.get("label")]
     if not entries:
@@ -418,24 +424,24 @@ def _legend_svg(ax: Axes, box) -> str:
     width = min(max(text_width(r, size) for r in rows) + 26, pw - 4)
     height = 1.35 * size * len(rows) + 6
     x, y = px + pw - width - 3, py + 3
-    out = [f'<rect x="{_f(x)}" y="{_f(y)}" width="{_f(width)}" height="{_f(height)}" fill="#ffffff" '
+    out = [f'<rect x="{fmt_pt(x)}" y="{fmt_pt(y)}" width="{fmt_pt(width)}" height="{fmt_pt(height)}" fill="#ffffff" '
            'fill-opacity="0.85" stroke="#cccccc" stroke-width="0.6"/>']
     row = 0
     if args["title"]:
-        out.append(_text(x + width / 2, y + 3 + 1.1 * size, str(args["title"]), size))
+        out.append(text_svg(x + width / 2, y + 3 + 1.1 * size, str(args["title"]), size))
         row = 1
     for item in entries:
         cy = y + 3 + 1.35 * size * (row + 0.5) + 1
         if item["kind"] == "line":
-            out.append(f'<path d="M{_f(x + 4)} {_f(cy)}h14" stroke="{item["color"]}" stroke-width="{item["lw"]:g}"/>')
+            out.append(f'<path d="M{fmt_pt(x + 4)} {fmt_pt(cy)}h14" stroke="{item["color"]}" stroke-width="{item["lw"]:g}"/>')
         else:
             d = min(item["size"] * args["markerscale"], 10.0)
             if item["fill"] is None:
-                out.append(f'<circle cx="{_f(x + 11)}" cy="{_f(cy)}" r="{_f(d / 2)}" fill="none" '
+                out.append(f'<circle cx="{fmt_pt(x + 11)}" cy="{fmt_pt(cy)}" r="{fmt_pt(d / 2)}" fill="none" '
                            f'stroke="{item["edge"]}" stroke-width="{item["lw"]:g}"/>')
             else:
-                out.append(f'<circle cx="{_f(x + 11)}" cy="{_f(cy)}" r="{_f(d / 2)}" fill="{item["fill"] or item["edge"]}" '
+                out.append(f'<circle cx="{fmt_pt(x + 11)}" cy="{fmt_pt(cy)}" r="{fmt_pt(d / 2)}" fill="{item["fill"] or item["edge"]}" '
                            f'fill-opacity="{item["alpha"]:g}"/>')
-        out.append(_text(x + 22, cy + 0.35 * size, str(item["label"]), size, anchor="start"))
+        out.append(text_svg(x + 22, cy + 0.35 * size, str(item["label"]), size, anchor="start"))
         row += 1
     return "".join(out)

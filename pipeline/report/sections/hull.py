@@ -66,7 +66,7 @@ def _hull_surface_figure(sec: Section, key: str, hull, b, u, r) -> None:
     ug, bg = np.meshgrid(np.linspace(lo[0], hi[0], 40), np.linspace(lo[1], hi[1], 30))
     rg = np.asarray(hull.resistance_n(ug, bg, extrapolate=True), float)
     rg[hull.validity.outside(np.column_stack([ug.ravel(), bg.ravel()])).reshape(ug.shape)] = np.nan
-    fig, (ax,) = fg.panels(1, ncols=1, three_d=True)
+    fig, (ax,) = fg.panels3d(1, ncols=1)
     fig.set_size_inches(6.5, 4.8)
     ax.plot_surface(ug, bg, rg, cmap="viridis", alpha=0.6, linewidth=0)
     ax.scatter(u, b, r, color="#d62728", s=10, depthshade=False, label="data")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.ticker import MaxNLocator
 
 from .. import figures as fg
 from ..html import fmt
@@ -25,7 +24,7 @@ def _lattice(sec: Section, qa: dict) -> None:
     lattice = qa.get("lattice")
     if lattice and lattice.get("nodes"):
         nodes = lattice["nodes"]
-        fig, axes = fg.panels(len(nodes), ncols=2, three_d=True)
+        fig, axes = fg.panels3d(len(nodes), ncols=2)
         fig.set_size_inches(5.0 * len(nodes), 4.6)
         for ax, snap in zip(axes, nodes):
             extent = []
@@ -36,7 +35,7 @@ def _lattice(sec: Section, qa: dict) -> None:
             span = np.ptp(np.concatenate(extent), axis=0)
             # x and z to scale; the thin y (camber, twist) stretched to half the chordwise extent to be seen
             ax.set_box_aspect((span[0], max(span[1], 0.5 * span[0]), span[2]))
-            ax.yaxis.set_major_locator(MaxNLocator(3))
+            ax.set_max_ticks(1, 3)
             ax.set_title(f"twist {snap.get('twist_deg')} deg", fontsize=9)
             ax.set_xlabel("x (m)")
             ax.set_ylabel("y (m)")
