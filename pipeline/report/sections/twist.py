@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.ticker import MaxNLocator
 
 from .. import figures as fg
 from ..html import fmt
@@ -25,7 +24,7 @@ def _lattice(sec: Section, qa: dict) -> None:
     lattice = qa.get("lattice")
     if lattice and lattice.get("nodes"):
         nodes = lattice["nodes"]
-        fig, axes = fg.panels(len(nodes), ncols=2, three_d=True)
+        fig, axes = fg.panels3d(len(nodes), ncols=2)
         fig.set_size_inches(5.0 * len(nodes), 4.6)
         for ax, snap in zip(axes, nodes):
             extent = []
@@ -36,7 +35,7 @@ def _lattice(sec: Section, qa: dict) -> None:
             span = np.ptp(np.concatenate(extent), axis=0)
             # x and z to scale; the thin y (camber, twist) stretched to half the chordwise extent to be seen
             ax.set_box_aspect((span[0], max(span[1], 0.5 * span[0]), span[2]))
-            ax.yaxis.set_major_locator(MaxNLocator(3))
+            ax.set_max_ticks(1, 3)
             ax.set_title(f"twist {snap.get('twist_deg')} deg", fontsize=9)
             ax.set_xlabel("x (m)")
             ax.set_ylabel("y (m)")
@@ -58,7 +57,7 @@ def _loading(sec: Section, qa: dict) -> None:
     if qa.get("loading"):
         loads = qa["loading"]
         surfaces = sorted({n for ld in loads for n in ld.get("surfaces", {})})
-        fig, axes = fg.panels(len(surfaces), ncols=2)
+        fig, axes = fg.panels2d(len(surfaces), ncols=2)
         for ax, name in zip(axes, surfaces):
             for ld in loads:
                 s = ld["surfaces"].get(name)
@@ -82,7 +81,7 @@ def _lines(sec: Section, qa: dict):
     if pts:
         t = np.array([p["twist_deg"] for p in pts], float)
         shown = [(q, col, f"d{q}_dtwist_per_deg") for q, col in (("cd", "cdi"), ("vce", "vce")) if q in fits]
-        fig, axes = fg.panels(max(1, len(shown)), ncols=2)
+        fig, axes = fg.panels2d(max(1, len(shown)), ncols=2)
         for ax, (q, col, rate) in zip(axes, shown):
             y = np.array([p[col] for p in pts], float)
             line = fits[q]
