@@ -39,7 +39,7 @@ def test_warm_start_at_the_optimum_stays_there_with_a_short_multistart(demo):  #
     _, boat, models = demo
     cond = Condition(8.0, "upwind", twa_deg=75.0, mode="displacement")
     cold = solve(models, boat, cond)
-    warm = solve(models, boat, cond, warm_start=cold)
+    warm = solve(models, boat, cond, warm_start=cold, speedups=False)
     assert cold["feasible"] and warm["feasible"]
     assert warm["starts"] == 1 + WARM_SOBOL_STARTS < cold["starts"]
     assert warm["u_kts"] == pytest.approx(cold["u_kts"], rel=1e-4)
@@ -49,7 +49,7 @@ def test_warm_start_at_the_optimum_stays_there_with_a_short_multistart(demo):  #
 def test_warm_started_polar_has_the_optima_of_the_full_multistart(demo):  # noqa: F811
     _, boat, models = demo
     conds = speed_conditions(boat, [7.0, 8.5], [50.0, 60.0, 75.0, 95.0])
-    runs = {w: run_conditions(models, boat, conds, workers=2, warm_start=w) for w in (False, True)}
+    runs = {w: run_conditions(models, boat, conds, workers=2, warm_start=w, speedups=False) for w in (False, True)}
     # the speed-up is real: fewer local solves than the full multistart of every condition
     assert sum(r["starts"] for r in runs[True]) < sum(r["starts"] for r in runs[False])
     assert sum(r["starts"] == 1 + WARM_SOBOL_STARTS for r in runs[True]) >= len(conds) // 2

@@ -96,13 +96,13 @@ def check_tws(models: Models, boat: Boat, tws_kts) -> None:
 
 
 def _solve_task(args):
-    models, boat, cond, starts, seed, method = args
-    return solve(models, boat, cond, starts=starts, seed=seed, method=method)
+    models, boat, cond, starts, seed, method, speedups = args
+    return solve(models, boat, cond, starts=starts, seed=seed, method=method, speedups=speedups)
 
 
 def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor | None = None,
                    workers: int | None = None, starts: int | None = None, seed: int | None = None,
-                   method: str | None = None, warm_start: bool = True) -> list[dict]:
+                   method: str | None = None, warm_start: bool = True, speedups: bool = True) -> list[dict]:
     """Solve every condition; records in the order of ``conditions``.
 
     ``executor`` (any ``concurrent.futures.Executor``) is used as given and
@@ -110,14 +110,16 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     (``workers=1`` solves in this process). ``warm_start`` solves
     :func:`warm_chains` (each point from its neighbour's optimum, see
     :func:`coefpack.vpp.solve.solve`); ``False`` solves every condition from
-    the full multistart alone.
+    the full multistart alone. ``speedups`` ends local solves that stay infeasible
+    without progress (see :func:`~coefpack.vpp.solve.solve`);
+    ``warm_start=False, speedups=False`` is the solver before issue 19.
     """
     conditions = list(conditions)
     if warm_start:
         chains = warm_chains(conditions)
-        tasks = [(models, boat, [conditions[i] for i in ch], starts, seed, method) for ch in chains]
+        tasks = [(models, boat, [conditions[i] for i in ch], starts, seed, method, speedups) for ch in chains]
         return unchain(chains, map_tasks(solve_chain, tasks, executor=executor, workers=workers))
-    tasks = [(models, boat, c, starts, seed, method) for c in conditions]
+    tasks = [(models, boat, c, starts, seed, method, speedups) for c in conditions]
     return map_tasks(_solve_task, tasks, executor=executor, workers=workers)
 
 

@@ -45,7 +45,7 @@ from scipy.stats import qmc
 
 from coefpack.units import UNITS
 
-from . import physics
+from . import feasibility, physics
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
@@ -154,6 +154,8 @@ class Problem:
         self.mg = boat.mass_kg * boat.g_mps2
         self._cache: dict = {}
         self.evaluations, self.budget, self.last_z = 0, math.inf, None
+        self.watch = None      # a feasibility.StallWatch while a local solve may end early
+        self.evaluations_total = 0
         sail = models.sail(cond.sail_set)
         self.awa_range = sail.ranges["awa_deg"]
         self.fly_ranges = {"board": models.daggerboard.ranges["fly_mm"], "rudder": models.rudder.ranges["fly_mm"]}
@@ -230,6 +232,7 @@ class Problem:
         hit = self._cache.get(key)
         if hit is None:
             self.evaluations += 1
+            self.evaluations_total += 1
             if self.evaluations > self.budget:
                 raise _OutOfBudget
             z = np.asarray(z, float)
@@ -238,6 +241,9 @@ class Problem:
             obj, eq, ineq = self._vectors(self.evaluate_rows(rows), self.states(rows))
             d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
             hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
+            if self.watch is not None and self.watch.stalled(
+                    max(np.max(np.abs(eq[0])), np.max(np.maximum(-ineq[0], 0.0)))):
+                raise _OutOfBudget
             if len(self._cache) > 64:
                 self._cache.clear()
             self._cache[key] = hit
@@ -267,24 +273,29 @@ class _OutOfBudget(Exception):
     """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
 
 
-def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float):
+def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False):
     """One local solve from ``z0``: ``(z, success, feasible, message)``.
 
     Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
     major iterations only, and its line search can spend hundreds of
-    evaluations at an infeasible stationary point).
+    evaluations at an infeasible stationary point). With ``stall`` a solve
+    that stays infeasible without progress ends sooner
+    (:class:`~coefpack.vpp.feasibility.StallWatch`).
     """
     problem.evaluations, problem.budget = 0, maxiter
+    problem.watch = feasibility.StallWatch(tol) if stall else None
     try:
         try:
             return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
         finally:
             # The budget caps the optimizer only: judging where it stopped needs evaluations too
             # (trust-constr's last point lies outside the unit box, so its clipped copy is a new point).
-            problem.budget = math.inf
+            problem.budget, problem.watch = math.inf, None
     except _OutOfBudget:
         z = np.clip(problem.last_z, 0.0, 1.0)
-        return z, False, problem.violation(z) <= tol, f"stopped after {maxiter} evaluations"
+        spent = min(problem.evaluations, maxiter)
+        why = "without approaching a balance" if spent < maxiter else ""
+        return z, False, problem.violation(z) <= tol, f"stopped after {spent} evaluations {why}".strip()
 
 
 def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):
@@ -352,7 +363,7 @@ def scaled(problem: Problem, variables) -> np.ndarray:
 
 
 def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
-          seed: int | None = None, method: str | None = None, warm_start=None) -> dict:
+          seed: int | None = None, method: str | None = None, warm_start=None, speedups: bool = True) -> dict:
     """Optimize one condition from a Sobol multistart; the best feasible optimum.
 
     Parameters
@@ -366,7 +377,13 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         ``VARIABLES``) of a neighbouring condition's feasible optimum, e.g.
         its record. Its local solve comes first; when that ends feasible only
         :data:`WARM_SOBOL_STARTS` Sobol starts follow, otherwise the whole
-        multistart does.
+        multistart does. (Trusting a converged warm start alone, with no Sobol
+        start, was measured and left out: at 11 kts, TWA 80 it kept a local
+        optimum 2.9 % slower than the one the Sobol start finds.)
+    speedups : bool
+        Issue 19's speed-up: a local solve that stays infeasible without
+        progress ends early (:class:`~coefpack.vpp.feasibility.StallWatch`).
+        ``False`` is the solver before it (the benchmark's and the tests' reference).
 
     Returns
     -------
@@ -386,10 +403,11 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     z_starts = start_points(problem, starts, seed)
     runs = []
     if warm_start is not None:
-        runs.append(local_solve(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol))
+        runs.append(local_solve(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol,
+                                stall=speedups))
         if runs[0][2]:  # the neighbour's optimum led to a feasible one: a short multistart suffices
             z_starts = z_starts[:WARM_SOBOL_STARTS]
-    runs += [local_solve(problem, z0, method, boat.solver_maxiter, tol) for z0 in z_starts]
+    runs += [local_solve(problem, z0, method, boat.solver_maxiter, tol, stall=speedups) for z0 in z_starts]
     return _best(problem, runs)
 
 
@@ -414,7 +432,8 @@ def _best(problem: Problem, runs) -> dict:
     z, _, msg = fallback
     return record(problem, z, feasible=False, converged=False, starts=starts, n_ok=0,
                   message=f"no feasible equilibrium from {starts} starts (least violation "
-                          f"{fallback_v:.2g} of m g); last optimizer message: {msg}")
+                          f"{fallback_v:.2g} of m g; binding: {feasibility.binding(problem, z)}); "
+                          f"last optimizer message: {msg}")
 
 
 def _limits(problem: Problem, z) -> str:
@@ -474,6 +493,7 @@ def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int,
     rec["tolerance"] = problem.boat.tolerance
     rec["starts"] = int(starts)
     rec["starts_converged"] = int(n_ok)
+    rec["evaluations"] = int(problem.evaluations_total)   # model calls of the condition's local solves
     rec["limited_by"] = _limits(problem, z) if feasible else ""
     rec["message"] = message if not feasible else ""
     return rec

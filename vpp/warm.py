@@ -42,10 +42,10 @@ def warm_chains(conditions) -> list[list[int]]:
 
 def solve_chain(args):
     """Solve a chain in order, each point warm-started from the previous one when that was feasible."""
-    models, boat, conds, starts, seed, method = args
+    models, boat, conds, starts, seed, method, speedups = args
     out, warm = [], None
     for cond in conds:
-        rec = solve(models, boat, cond, starts=starts, seed=seed, method=method, warm_start=warm)
+        rec = solve(models, boat, cond, starts=starts, seed=seed, method=method, warm_start=warm, speedups=speedups)
         warm = rec if rec["feasible"] else None
         out.append(rec)
     return out
