@@ -15,12 +15,27 @@ output's chosen candidate with its CV RMSE, the best CV RMSE of each family,
 and the largest error against the generator's function at 20,000 random
 points (relative to the output's range): the figures of docs/sweeps.md. Run
 it with ``python bench/bench_sweeps.py``; nothing is written.
+
+``python bench/bench_sweeps.py --scaling`` measures how the stage grows: the
+scattered sweep (``panel_like``, 6 outputs) at n = 500 ... 20,000 points, each
+fitted in a child process (fit time, peak RSS of the child, evaluation
+throughput of ``predict`` and ``jacobian``, the chosen candidates), and the
+exponent of a least-squares fit ``t ~ n^p`` over 2,000-20,000 points.
+``--python PATH`` runs the children with another interpreter; ``--baseline
+PATH`` also runs them with the venv of an older checkout (whose installed
+``coefpack`` is then measured), alternating per size so that before and
+after see the same load; ``--timeout S`` stops a child after S seconds and
+reports it (``stopped_after_s``).
 """
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
+import resource
+import subprocess
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -69,7 +84,7 @@ def scattered_points(n: int = 2250) -> np.ndarray:
 DEMO = Path(__file__).resolve().parents[1] / "raw_data" / "nacra17-demo"
 
 
-def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, object]:
+def _case(X: np.ndarray, name: str, table=None, config=None, n_eval: int = N_EVAL) -> tuple[dict, object]:
     """Figures of one fit and its ``StageOutput``; ``table``/``config`` default to ``panel_like(X)``."""
     if table is None:
         Y = panel_like(X)
@@ -87,8 +102,8 @@ def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, obje
     t_load = time.perf_counter() - t0
     # Evaluation points: random convex combinations of data points lie in the hull.
     rng = np.random.default_rng(2)
-    pick = rng.integers(0, X.shape[0], size=(N_EVAL, 3))
-    w = rng.dirichlet(np.ones(3), size=N_EVAL)
+    pick = rng.integers(0, X.shape[0], size=(n_eval, 3))
+    w = rng.dirichlet(np.ones(3), size=n_eval)
     P = np.einsum("nk,nkd->nd", w, X[pick])
     kwargs = {c: P[:, i] for i, c in enumerate(INPUTS)}
     t0 = time.perf_counter()
@@ -97,6 +112,11 @@ def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, obje
     t0 = time.perf_counter()
     surf.jacobian(**kwargs)
     t_jac = time.perf_counter() - t0
+    # The surfaces alone, without the validity check (a scattered sweep's
+    # convex hull has thousands of facets, tested for every point).
+    t0 = time.perf_counter()
+    surf.evaluate(P, gradient=True)
+    t_raw = time.perf_counter() - t0
     qa = out.qa[f"surface/{name}"]
     return {
         "points": int(X.shape[0]), "outputs": len(OUTPUTS), "grid": qa["grid"]["kind"],
@@ -104,8 +124,9 @@ def _case(X: np.ndarray, name: str, table=None, config=None) -> tuple[dict, obje
         "chosen": {o: v["chosen"] for o, v in qa["outputs"].items()},
         "max_rel_residual": max(v["max_rel_residual"] for v in qa["outputs"].values()),
         "document_bytes": len(json.dumps(doc, sort_keys=True)),
-        "predict_points_per_s": round(N_EVAL / t_pred),
-        "jacobian_points_per_s": round(N_EVAL / t_jac),
+        "predict_points_per_s": round(n_eval / t_pred),
+        "jacobian_points_per_s": round(n_eval / t_jac),
+        "evaluate_with_jacobian_no_validity_points_per_s": round(n_eval / t_raw),
     }, out
 
 
@@ -147,5 +168,71 @@ def run() -> dict:
             "demo": _demo()}
 
 
+SCALING_SIZES = (500, 1_000, 2_000, 5_000, 10_000, 20_000)
+#: Evaluation points per size in the scaling run (kept small: it runs six times).
+N_EVAL_SCALING = 20_000
+
+
+def _scaling_child(n: int) -> dict:
+    """One scattered sweep of ``n`` points: fit time, throughput, chosen candidates, peak RSS."""
+    figures, out = _case(scattered_points(n), "bench-scattered", n_eval=N_EVAL_SCALING)
+    qa = out.qa["surface/bench-scattered"]
+    figures["skipped"] = qa["cross_validation"]["not_applicable"]
+    figures["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return figures
+
+
+def exponent(sizes, seconds, lo: int = 2_000, hi: int = 20_000):
+    """Least-squares ``p`` of ``t ~ n^p`` over the sizes in ``[lo, hi]`` (None below two sizes)."""
+    pts = [(n, t) for n, t in zip(sizes, seconds) if lo <= n <= hi and t is not None]
+    if len(pts) < 2:
+        return None
+    n, t = np.log(np.array(pts, dtype=float)).T
+    return float(np.polyfit(n, t, 1)[0])
+
+
+def _child(python: str, n: int, timeout: float) -> dict:
+    """One scaling size in a child process of ``python``; a stopped or failed child says so."""
+    try:
+        done = subprocess.run([python, __file__, "--child", str(n)], capture_output=True, text=True,
+                              timeout=timeout, check=True)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+    except subprocess.TimeoutExpired:
+        return {"points": n, "fit_s": None, "stopped_after_s": timeout}
+    except subprocess.CalledProcessError as exc:
+        return {"points": n, "fit_s": None, "error": exc.stderr.strip().splitlines()[-1:]}
+
+
+def scaling(python: str = sys.executable, timeout: float = 600.0, sizes=SCALING_SIZES,
+            baseline: str | None = None) -> dict:
+    """Fit every size in a child process of ``python`` and, with ``baseline`` (another
+    interpreter, e.g. the venv of main), of that one too, alternating per size so that both
+    see the same machine load. A runner stops at its first size past ``timeout``."""
+    runners = {"after": python, **({"before": baseline} if baseline else {})}
+    rows = {name: [] for name in runners}
+    for n in sizes:
+        for name, exe in runners.items():
+            if rows[name] and rows[name][-1]["fit_s"] is None:
+                continue  # larger sizes take longer still
+            rows[name].append(_child(exe, n, timeout))
+    return {name: {"python": exe, "sizes": rows[name],
+                   "exponent_2000_20000": exponent([r["points"] for r in rows[name]],
+                                                   [r["fit_s"] for r in rows[name]])}
+            for name, exe in runners.items()}
+
+
 if __name__ == "__main__":
-    print(json.dumps(run(), indent=2))
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scaling", action="store_true", help="fit n = 500 ... 20,000 scattered points")
+    parser.add_argument("--python", default=sys.executable, help="interpreter of the scaling children")
+    parser.add_argument("--baseline", help="interpreter of an older checkout, measured alternately")
+    parser.add_argument("--timeout", type=float, default=600.0, help="seconds per scaling child")
+    parser.add_argument("--sizes", type=int, nargs="*", default=list(SCALING_SIZES))
+    parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        print(json.dumps(_scaling_child(args.child)))
+    elif args.scaling:
+        print(json.dumps(scaling(args.python, args.timeout, args.sizes, args.baseline), indent=2))
+    else:
+        print(json.dumps(run(), indent=2))

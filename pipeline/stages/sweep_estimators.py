@@ -22,9 +22,10 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.interpolate import BSpline, NdBSpline, RBFInterpolator, make_interp_spline
+from scipy.interpolate import BSpline, NdBSpline, make_interp_spline
 
 from ..pack import numerics
+from .sweep_rbf import SharedRBF
 
 #: RBF kernels tried. Polyharmonic kernels only: they need no shape parameter
 #: (epsilon = 1 is exact, not a tuning choice) and are conditionally positive
@@ -191,54 +192,48 @@ class TensorSplineSurface:
 
 
 class RBFSurface:
-    """Radial-basis interpolant (SciPy ``RBFInterpolator``) in unit-box coordinates.
+    """Polyharmonic radial-basis interpolant in unit-box coordinates (SciPy ``RBFInterpolator``'s system).
 
     Inputs are scaled by the data's box, ``u = (x - input_offset) /
     input_scale``, so that degrees and dimensionless trim controls weigh
-    alike in the distances. No smoothing: it reproduces every point.
+    alike in the distances. No smoothing: it reproduces every point. The
+    system is solved by ``sweep_rbf.SharedRBF``: one LU factorization per
+    point set and kernel, shared through ``cache`` by the candidates that
+    interpolate other values at the same points (cross-validation folds).
 
     Parameters
     ----------
     kernel : str
-        A SciPy kernel name; polyharmonic by default.
+        ``thin_plate_spline``, ``cubic`` or ``quintic`` (``sweep_rbf.KERNELS``).
     input_offset, input_scale : array_like, optional
         The box; default the box of ``X`` at :meth:`fit`. Cross-validation
         passes the whole data set's box so that every fold scales alike.
-    epsilon : float
-        Shape parameter (irrelevant for polyharmonic kernels).
+    cache : dict, optional
+        Factorizations by point set, shared between estimators.
     """
 
     family = "rbf"
 
     def __init__(self, kernel: str = "thin_plate_spline", input_offset=None, input_scale=None,
-                 epsilon: float = 1.0):
+                 cache: dict | None = None):
         self.kernel = kernel
         self.input_offset = input_offset
         self.input_scale = input_scale
-        self.epsilon = epsilon
+        self.cache = cache
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "RBFSurface":
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
         self.offset_, self.scale_ = unit_box(X, self.input_offset, self.input_scale)
-        self.interpolator_ = RBFInterpolator((X - self.offset_) / self.scale_, Y,
-                                             kernel=self.kernel, epsilon=self.epsilon)
-        for attr in ("_coeffs", "_shift", "_scale", "powers", "y"):
-            if not hasattr(self.interpolator_, attr):  # a SciPy change, not a data problem
-                raise RuntimeError(f"scipy RBFInterpolator has no {attr!r}; update sweeps.RBFSurface")
+        self.solver_ = SharedRBF((X - self.offset_) / self.scale_, Y, self.kernel, self.cache)
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:
-        return self.interpolator_((np.asarray(X, dtype=float) - self.offset_) / self.scale_)
+        return self.solver_((np.asarray(X, dtype=float) - self.offset_) / self.scale_)
 
     def to_parts(self, outputs: Sequence[str]) -> list:
-        it = self.interpolator_
-        n = it.y.shape[0]
-        return [{"form": "rbf", "outputs": list(outputs), "kernel": it.kernel,
-                "epsilon": float(it.epsilon), "input_offset": self.offset_.tolist(),
-                "input_scale": self.scale_.tolist(), "centers": it.y.tolist(),
-                "weights": it._coeffs[:n].tolist(), "tail_exponents": np.asarray(it.powers).tolist(),
-                "tail_shift": np.asarray(it._shift).tolist(), "tail_scale": np.asarray(it._scale).tolist(),
-                "tail_coefficients": it._coeffs[n:].tolist()}]
+        return [{"form": "rbf", "outputs": list(outputs), "kernel": self.kernel, "epsilon": 1.0,
+                 "input_offset": self.offset_.tolist(), "input_scale": self.scale_.tolist(),
+                 **self.solver_.to_dict()}]
 
 
 class PolynomialSurface:
@@ -402,18 +397,21 @@ class TrendRBFSurface:
         A trend already fitted to the same ``X, Y`` with the same settings
         (cross-validation shares the fold fits of ``polynomial:<degree>``);
         default: fit one.
+    cache : dict, optional
+        Factorizations shared with the other RBF candidates (:class:`RBFSurface`).
     """
 
     family = "rbf"
 
     def __init__(self, degree: int = 2, kernel: str = "cubic", lower=None, upper=None, max_exponents=None,
-                 trend: "PolynomialSurface | None" = None):
+                 trend: "PolynomialSurface | None" = None, cache: dict | None = None):
         self.degree = degree
         self.kernel = kernel
         self.lower = lower
         self.upper = upper
         self.max_exponents = max_exponents
         self.trend = trend
+        self.cache = cache
 
     def fit(self, X: np.ndarray, Y: np.ndarray) -> "TrendRBFSurface":
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
@@ -421,7 +419,7 @@ class TrendRBFSurface:
         hi = X.max(axis=0) if self.upper is None else np.asarray(self.upper, float)
         self.trend_ = self.trend if self.trend is not None else \
             PolynomialSurface(self.degree, (lo + hi) / 2, (hi - lo) / 2, self.max_exponents).fit(X, Y)
-        self.rbf_ = RBFSurface(self.kernel, lo, hi - lo).fit(X, Y - self.trend_.predict(X))
+        self.rbf_ = RBFSurface(self.kernel, lo, hi - lo, self.cache).fit(X, Y - self.trend_.predict(X))
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:

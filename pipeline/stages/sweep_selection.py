@@ -15,6 +15,7 @@ import numpy as np
 
 from .sweep_estimators import (POLYNOMIAL_DEGREES, RBF_KERNELS, TREND_KERNEL, Grid, PolynomialSurface,
                                RBFSurface, TensorSplineSurface, TrendRBFSurface)
+from .sweep_local import GLOBAL_RBF_MAX_POINTS, PartitionRBFSurface, cell_counts
 from .sweep_smoothers import (GP_MAX_POINTS, VARYING_DEGREES, GPSurface, MeanSurface,  # noqa: F401
                               VaryingCoefficientSurface, design_key)
 
@@ -26,6 +27,11 @@ DEFAULT_FOLDS = 5
 #: With more designs than this, grouped CV uses GroupKFold(DEFAULT_FOLDS)
 #: instead of leaving one design out at a time.
 MAX_LEAVE_ONE_GROUP_OUT = 40
+#: Above this many nodes of a full grid the ``spline`` candidate is skipped:
+#: its cross-validation fills each fold's held-out nodes by a dense solve
+#: whose roughness matrix has (inputs x nodes) rows per held-out node (9.1 GB
+#: for one fold at 18,000 nodes); the demo's 2,500-node grid keeps it.
+SPLINE_MAX_NODES = 4_000
 #: Gate on the chosen surface: on a dense sample of the validity region no
 #: prediction may leave the data's output range widened by this many times
 #: its span (a surface that does is a failed fit, seen on a hull series as
@@ -123,23 +129,54 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
     sweep); with exactly one other input the varying-coefficient surfaces apply.
     Returns ``(list of Candidate, dict name -> reason not applicable)``.
     """
-    n, d = X.shape
-    n_train = n - int(np.bincount(folds).max())
-    lo, hi = X.min(axis=0), X.max(axis=0)
+    n_train = X.shape[0] - int(np.bincount(folds).max())
     skipped, out = {}, []
-    if grid.kind == "full":
+    if grid.kind == "full" and grid.n_nodes > SPLINE_MAX_NODES:
+        skipped["spline"] = (f"more than {SPLINE_MAX_NODES} grid nodes: the held-out nodes of a fold are "
+                             f"filled by a dense least-roughness solve ({grid.n_nodes} x "
+                             f"{grid.n_nodes // DEFAULT_FOLDS} unknowns per fold)")
+    elif grid.kind == "full":
         axes = grid.axes
         out.append(Candidate("spline", "spline", lambda: TensorSplineSurface(axes=axes), True))
     else:
         skipped["spline"] = (f"inputs are not a full grid ({grid.n_present} of the {grid.n_nodes} "
                              f"station combinations present)")
+    _interpolant_and_regression_candidates(X, grid, n_train, out, skipped)
+    _smoothing_candidates(X, grid, group_columns, out, skipped)
+    # Family order on ties: spline, rbf, polynomial, varying, gp.
+    rank = {f: i for i, f in enumerate(FAMILIES)}
+    out.sort(key=lambda c: rank[c.family])
+    if family is not None:
+        out = [c for c in out if c.family == family]
+    return out, skipped
+
+
+def _interpolant_and_regression_candidates(X, grid, n_train, out, skipped) -> None:
+    """Append the RBF (global up to :data:`GLOBAL_RBF_MAX_POINTS`, partition of unity beyond),
+    polynomial and trend candidates that apply, or say why not."""
+    n, d = X.shape
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    global_rbf = n <= GLOBAL_RBF_MAX_POINTS
+    too_many = (f"more than {GLOBAL_RBF_MAX_POINTS} points: one dense system per fold ({n}^3 / 3 flops, "
+                f"{8e-9 * n * n:.2g} GB); the partition-of-unity pu-rbf candidates apply instead")
+    # One factorization cache for the candidates of the trend kernel (global
+    # or local): on one fold they differ only in the values they interpolate.
+    cells, cache = cell_counts(n, d), {}
+    if not global_rbf:
+        out.append(Candidate(f"pu-rbf:{TREND_KERNEL}", "rbf",
+                             lambda: PartitionRBFSurface(None, TREND_KERNEL, lo, hi, cells, cache=cache), True))
     for kernel in RBF_KERNELS:
         tail = math.comb(d + (2 if kernel == "quintic" else 1), d)
+        if not global_rbf:
+            skipped[f"rbf:{kernel}"] = too_many
+            continue
         if n_train < tail + 1:
             skipped[f"rbf:{kernel}"] = f"needs more than {tail} points per training fold"
             continue
+        shared = cache if kernel == TREND_KERNEL else None  # only the trend kernel has several users
         out.append(Candidate(f"rbf:{kernel}", "rbf",
-                             lambda k=kernel: RBFSurface(k, input_offset=lo, input_scale=hi - lo), True))
+                             lambda k=kernel, c=shared: RBFSurface(k, input_offset=lo, input_scale=hi - lo,
+                                                                   cache=c), True))
     max_exp = [a.size - 1 for a in grid.axes]
     previous = -1
     for degree in POLYNOMIAL_DEGREES:
@@ -154,18 +191,17 @@ def candidates(X: np.ndarray, grid: Grid, folds: np.ndarray, family: str | None 
         out.append(Candidate(f"polynomial:{degree}", "polynomial",
                              lambda g=degree: PolynomialSurface(g, (lo + hi) / 2, (hi - lo) / 2, max_exp),
                              False))
-        if degree >= 2:  # a linear trend is what the RBF tails already have
+        if degree >= 2 and not global_rbf:
+            skipped[f"rbf:{TREND_KERNEL}+polynomial:{degree}"] = too_many
+            out.append(Candidate(f"pu-rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
+                                 lambda g=degree, trend=None: PartitionRBFSurface(g, TREND_KERNEL, lo, hi, cells,
+                                                                                  max_exp, trend, cache=cache),
+                                 True, trend=f"polynomial:{degree}"))
+        elif degree >= 2:  # a linear trend is what the RBF tails already have
             out.append(Candidate(f"rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
                                  lambda g=degree, trend=None: TrendRBFSurface(g, TREND_KERNEL, lo, hi,
-                                                                              max_exp, trend),
+                                                                              max_exp, trend, cache),
                                  True, trend=f"polynomial:{degree}"))
-    _smoothing_candidates(X, grid, group_columns, out, skipped)
-    # Family order on ties: spline, rbf, polynomial, varying, gp.
-    rank = {f: i for i, f in enumerate(FAMILIES)}
-    out.sort(key=lambda c: rank[c.family])
-    if family is not None:
-        out = [c for c in out if c.family == family]
-    return out, skipped
 
 
 def _smoothing_candidates(X, grid, group_columns, out, skipped) -> None:

@@ -16,6 +16,10 @@ one of three numeric forms:
     A polynomial ``sum_k a_k prod_i u_i ** e_ki`` in the scaled coordinates
     ``u = (x - input_offset) / input_scale`` (the fitter maps the data to
     ``[-1, 1]``).
+``pu_rbf``
+    Local ``rbf`` interpolants blended by a smooth partition of unity over a
+    grid of cells, for sweeps too large for one global system
+    (``surface_local.py``).
 
 A part lists the outputs it covers; where several parts list the same output
 their values (and gradients) add -- a polynomial trend plus an RBF
@@ -39,7 +43,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .. import numerics
-from . import FAMILY, surface_smooth
+from . import FAMILY, surface_local, surface_smooth
 
 #: Version of the ``surface`` document layout this reader understands.
 FORM_VERSION = 1
@@ -133,7 +137,7 @@ class _SplinePart:
         return values, jac
 
 
-class _RBFPart:
+class RBFPart:
     form = "rbf"
 
     def __init__(self, doc: Mapping, n_inputs: int):
@@ -224,8 +228,9 @@ class _PolynomialPart:
         return values, jac
 
 
-_PARTS = {cls.form: cls for cls in (_SplinePart, _RBFPart, _PolynomialPart)}
+_PARTS = {cls.form: cls for cls in (_SplinePart, RBFPart, _PolynomialPart)}
 _PARTS.update(surface_smooth.PARTS)  # gp, varying
+_PARTS.update(surface_local.PARTS)  # pu_rbf
 
 # What two RBF parts must share to be evaluated as one (the distances are the cost).
 _RBF_SHARED = ("kernel", "epsilon", "input_offset", "input_scale", "centers", "tail_exponents",
