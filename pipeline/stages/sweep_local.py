@@ -27,12 +27,14 @@ from .sweep_rbf import SharedRBF
 
 #: Above this many points the global RBF candidates are skipped and the
 #: partition-of-unity ones apply instead. The demo's 2,500-point sweep stays
-#: global: at 3,000 points the 6 global RBF candidates' 30 fold systems take
-#: about 30 s on one thread of a loaded 2-core machine, and the time grows as n^3.
+#: global; beyond, the global fold systems grow as n^3 (before issue 19 the
+#: stage took 9 s at 2,000 scattered points and 161 s at 5,000 on a loaded
+#: 2-core machine).
 GLOBAL_RBF_MAX_POINTS = 3_000
-#: Target number of points per cell (the local systems are ~1.5 times larger
-#: with the overlaps): a few hundred points give local errors near the global
-#: interpolant's on smooth data at a cost of ~0.05 s per fit of all cells per 1,000 points.
+#: Target number of points per cell (the local systems are larger by the
+#: overlaps, 470-480 points at 2,500 points over 5 inputs): a few hundred
+#: points keep the local form within the tested tolerance of the global
+#: interpolant (tests/test_sweeps_scale.py) at a bounded cost per cell.
 POINTS_PER_CELL = 250
 #: Half-width of a cell's blending zone, in cell widths (0 < overlap < 0.5).
 OVERLAP = 0.15
