@@ -133,6 +133,19 @@ def test_large_sweep_skips_the_global_rbf_and_chooses_a_local_interpolant(monkey
     P = P[~surf.validity.outside(P)]
     err = np.abs(surf.evaluate(P) - ac75_slice(P)).max(axis=0) / np.ptp(Y, axis=0)
     assert err.max() <= 2e-3, dict(zip(OUTPUTS, err))
+    # The document follows the published schema, which requires the pu_rbf fields.
+    import json
+    from pathlib import Path
+
+    import jsonschema
+
+    schema = json.loads((Path(sweeps.__file__).parents[1] / "pack" / "schema" / "surface-v1.schema.json").read_text())
+    validator = jsonschema.validators.validator_for(schema)(schema)
+    doc = json.loads(json.dumps(doc))
+    assert list(validator.iter_errors(doc)) == []
+    pu = next(p for p in doc["parts"] if p["form"] == "pu_rbf")
+    del pu["patches"][0]["weights"]
+    assert list(validator.iter_errors(doc)) != []
 
 
 def test_shared_factorization_cv_equals_brute_force_refits():
