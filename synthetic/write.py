@@ -182,6 +182,29 @@ def write_windtunnel(out: Path) -> None:
                         "(seed 000 eq. 3-5)",))
 
 
+def tunnel_points(sail_set: str, awa_deg, *, seed: int) -> dict:
+    """New reference-trim tunnel points of the demo set ``sail_set``, one at each of ``awa_deg``.
+
+    The campaign's truth with its trim and balance noise, from a stream of its
+    own (``seed``), in the columns of the set's file (forces form upwind,
+    coefficients form downwind): what the tunnel would send back for the
+    angles a design asked for.
+    """
+    rng = np.random.default_rng([n17.SEED, STREAM[sail_set], 1000 + int(seed)])
+    s = _sail_samples(sail_set, np.asarray(awa_deg, dtype=float), lambda a: 1, rng)
+    n = s["awa"].size
+    out = {"point_id": [f"new-{i + 1:03d}" for i in range(n)], "sail_set": [sail_set] * n, "awa_deg": s["awa"]}
+    if sail_set == "downwind":
+        return out | {c: s[c] for c in ("cl", "cd", "cs", "md", "ml", "ms")}
+    aws = TUNNEL["aws_mps"] + rng.normal(0.0, TUNNEL["aws_std_mps"], n)
+    rho = TUNNEL["rho_start_kgm3"] + rng.normal(0.0, TUNNEL["rho_std_kgm3"], n)
+    q = 0.5 * rho * aws ** 2
+    a_m = n17.A_REF_M2 / n17.MODEL_SCALE**2
+    f, m = q * a_m, q * a_m**1.5
+    return out | {"aws_mps": aws, "rho_kgm3": rho, "fd_n": s["cd"] * f, "fl_n": s["cl"] * f, "fs_n": s["cs"] * f,
+                  "md_nm": s["md"] * m, "ml_nm": s["ml"] * m, "ms_nm": s["ms"] * m}
+
+
 def aero_truth() -> dict:
     awa_up = np.arange(8.0, 45.01, 0.5)
     cl_up = n17.upwind_cl(awa_up)

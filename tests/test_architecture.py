@@ -109,7 +109,7 @@ def test_pack_reader_imports_no_fitting_library_at_module_level():
 
 
 # -- the forbidden arrows of docs/architecture.md, static and lazy imports alike ------------------
-PLUGINS = ("panel/cli.py", "vpp/cli.py", "pipeline/report/cli.py", "pipeline/design.py")
+PLUGINS = ("panel/cli.py", "vpp/cli.py", "pipeline/report/cli.py", "pipeline/design/*.py")
 # What the VPP may read of the pipeline: the public reader and the error family, nothing that fits.
 VPP_MAY_IMPORT = ("coefpack.pipeline.pack.reader", "coefpack.pipeline.pack.numerics", "coefpack.pipeline.pack.sample",
                   "coefpack.pipeline.pack.models", "coefpack.pipeline.errors", "coefpack.pipeline.outputs")

@@ -11,6 +11,7 @@ what the design predicted.
 from __future__ import annotations
 
 import io
+import math
 
 import numpy as np
 import pandas as pd
@@ -161,3 +162,112 @@ def test_cli_writes_the_cases_in_the_raw_data_contract(foil_pack, tmp_path):
     bad = run_cli("design", str(foil_pack["pack"]), "--model", "foil/keel", "--runs", "8", "--out",
                   str(tmp_path / "x.csv"))
     assert bad.returncode == 1 and "Traceback" not in bad.stderr and not (tmp_path / "x.csv").exists()
+
+
+# --------------------------------------------------------------------------- #
+# the aero stage's tunnel angles (pipeline/design/aero.py)
+# --------------------------------------------------------------------------- #
+@pytest.fixture(scope="module")
+def aero_pack(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("design-aero")
+    raw = copy_demo(tmp / "raw")
+    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("aero",))
+    return {"raw": raw, "pack": out}
+
+
+@pytest.mark.parametrize("sail_set", ["upwind", "downwind"])
+def test_aero_information_is_the_smoothers_posterior_with_the_new_points(aero_pack, sail_set):
+    """Predicted curve variances equal sigma^2 B_t (B'B + B_new'B_new + lam P)^-1 B_t' built from the stage's
+    own basis, penalty and REML weight: the whitened update of the stored factor is the posterior refitted
+    at the same knots and penalty weight."""
+    from coefpack.pipeline.design.aero import aero_candidates, aero_information, target_angles
+    from coefpack.pipeline.pack.numerics import TensorBSpline
+    from coefpack.pipeline.stages.aero_smoothing import curvature_penalty, design_matrix
+
+    pack = load_pack(aero_pack["pack"])
+    doc, qa = pack.document(f"aero/{sail_set}"), pack.qa(f"aero/{sail_set}")
+    cands, targets = aero_candidates(pack, sail_set=sail_set), target_angles(pack, sail_set=sail_set)
+    info = aero_information(pack, sail_set=sail_set, candidates_awa=cands, targets_awa=targets)
+    chosen = np.random.default_rng(5).choice(cands.size, size=6, replace=False)
+    predicted = info.reduction(chosen)["per_quantity"]
+    awa = np.asarray(qa["points"]["awa_deg"], float)
+    for curve in ("cl", "cd", "md"):
+        spline = TensorBSpline.from_dict(doc["curves"][curve])
+        knots, degree = spline.knots[0], spline.degrees[0]
+        keep = ~np.asarray(qa["points"]["outlier"][curve], bool)
+        b_old, b_new = design_matrix(awa[keep], knots, degree), design_matrix(cands[chosen], knots, degree)
+        pen, lam = curvature_penalty(knots, degree), doc["smoothing"][curve]["lambda"]
+        b_t = design_matrix(targets, knots, degree)
+
+        def mean_var(gram):
+            return float(np.mean(np.sum(b_t * np.linalg.solve(gram + lam * pen, b_t.T).T, axis=1)))
+
+        expected = 1.0 - mean_var(b_old.T @ b_old + b_new.T @ b_new) / mean_var(b_old.T @ b_old)
+        assert predicted[curve] == pytest.approx(expected, rel=1e-6), curve
+        assert 0.0 < predicted[curve] < 1.0
+
+
+def test_aero_slope_information_is_the_stages_drag_line(aero_pack):
+    """The drag line rebuilt from the QA document has the stage's OLS slope error, and new points in the
+    linear range shrink the slope's variance as the refitted normal equations say; outside it, not at all."""
+    from coefpack.pipeline.design.aero import SLOPE, aero_information, slope_design, target_angles
+
+    pack = load_pack(aero_pack["pack"])
+    qa, doc = pack.qa("aero/upwind"), pack.document("aero/upwind")
+    x, s = slope_design(qa)
+    assert math.sqrt(s * s * np.linalg.inv(x.T @ x)[1, 1]) == pytest.approx(
+        doc["effective_span"]["fit"]["slope_stderr_ols"], rel=1e-9)
+    awa = np.array([11.0, 19.0, 24.0, 30.0, 44.0])
+    info = aero_information(pack, sail_set="upwind", candidates_awa=awa,
+                            targets_awa=target_angles(pack, sail_set="upwind"))
+    cl_s = pack.aero("upwind").coefficients(awa[:3])["cl"]
+    rows = np.column_stack([np.ones(3), cl_s ** 2, np.zeros(3)])
+    expected = 1.0 - np.linalg.inv(x.T @ x + rows.T @ rows)[1, 1] / np.linalg.inv(x.T @ x)[1, 1]
+    assert info.reduction(np.arange(3))["per_quantity"][SLOPE] == pytest.approx(expected, rel=1e-6)
+    assert info.reduction(np.array([3, 4]))["per_quantity"][SLOPE] == pytest.approx(0.0, abs=1e-12)
+    assert SLOPE not in aero_information(pack, sail_set="downwind", candidates_awa=np.array([50.0]),
+                                         targets_awa=np.array([60.0])).quantities  # borrowed span
+
+
+def test_aero_design_cli_cases_run_by_the_generator_rebuild_and_shrink(aero_pack, tmp_path):
+    """The CSV is the tunnel contract with the outputs empty; filled by the demo generator and appended to the
+    set's file it builds, and over noise draws the refitted model's variances shrink, more than for N grid
+    angles (measured, the stage's knot and penalty choices included)."""
+    from coefpack.pipeline.design.aero import (aero_candidates, refit_with_points, target_angles,
+                                               target_variances, variance_reduction)
+    from coefpack.synthetic.write import tunnel_points
+
+    out = tmp_path / "angles.csv"
+    r = run_cli("design", str(aero_pack["pack"]), "--model", "aero/upwind", "--runs", "8", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "designed" in r.stdout and "random" in r.stdout and "grid" in r.stdout
+    frame = pd.read_csv(io.StringIO(out.read_text()), comment="#")
+    contract = ["point_id", "sail_set", "awa_deg", "aws_mps", "rho_kgm3", "fd_n", "fl_n", "fs_n", "md_nm",
+                "ml_nm", "ms_nm"]
+    assert list(frame.columns) == contract and len(frame) == 8 and set(frame["sail_set"]) == {"upwind"}
+    assert frame[contract[3:]].isna().all().all()
+    pack = load_pack(aero_pack["pack"])
+    angles = frame["awa_deg"].to_numpy()
+    assert set(angles) <= set(aero_candidates(pack, sail_set="upwind"))  # inside the range, not run yet
+
+    # The tunnel runs them: the filled file appended to upwind.csv builds, with 8 more points.
+    filled = pd.DataFrame(tunnel_points("upwind", angles, seed=0))
+    raw = copy_demo(tmp_path / "filled")
+    with open(raw / "windtunnel" / "upwind.csv", "a", encoding="utf-8") as f:
+        f.write(filled[contract].to_csv(header=False, index=False))
+    rebuilt, _ = build_campaign(raw, out_dir=tmp_path / "rebuilt", stages=("aero",))
+    assert len(load_pack(rebuilt).qa("aero/upwind")["points"]["awa_deg"]) == \
+        len(pack.qa("aero/upwind")["points"]["awa_deg"]) + 8
+
+    campaign = ingest(aero_pack["raw"])  # the campaign as it was; each draw's points are added in memory
+    model, targets = pack.aero("upwind"), target_angles(pack, sail_set="upwind")
+    before = target_variances(model, targets, ("ce", "cl", "cd", "ml", "md", "ms"))
+    grid = aero_candidates(pack, sail_set="upwind")
+    grid = grid[maximin(model.validity.scale(grid.reshape(-1, 1)), 8)]
+    measured = {"designed": [], "grid": []}
+    for seed in range(NOISE_SEEDS):
+        for label, a in (("designed", angles), ("grid", grid)):
+            refit = refit_with_points(campaign, sail_set="upwind", points=tunnel_points("upwind", a, seed=seed))
+            measured[label].append(variance_reduction(before, target_variances(refit, targets, tuple(before)))
+                                   ["overall"])
+    assert np.mean(measured["designed"]) > 0.0 and np.mean(measured["designed"]) > np.mean(measured["grid"])
