@@ -10,6 +10,11 @@ Hooks in use:
 ``"diff.vmg_change"``
     ``f(pack_a, pack_b, boat_path, tws_kts) -> list of dict``: the change in
     optimal VMG between two packs (registered by ``coefpack.vpp.cli``).
+
+``"design.vmg_sensitivities"``
+    ``f(pack, boat_path, tws_kts, model_key) -> dict``: the gradients of the
+    VMG optima by a model's parameters, for ``coefpack design --for vmg``
+    (registered by ``coefpack.vpp.cli``).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.stages.foils import fit_foil
 from coefpack.synthetic.write import foil_runs
 
-from conftest import run_cli
+from conftest import ROOT, run_cli
 from test_report import copy_demo
 
 RUNS = 8
@@ -271,3 +271,96 @@ def test_aero_design_cli_cases_run_by_the_generator_rebuild_and_shrink(aero_pack
             measured[label].append(variance_reduction(before, target_variances(refit, targets, tuple(before)))
                                    ["overall"])
     assert np.mean(measured["designed"]) > 0.0 and np.mean(measured["designed"]) > np.mean(measured["grid"])
+
+
+# --------------------------------------------------------------------------- #
+# --for vmg: the VMG targets' variance (pipeline/design/vmg.py, vpp/bands.py)
+# --------------------------------------------------------------------------- #
+@pytest.fixture(scope="module")
+def vpp_pack(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("design-vmg")
+    raw = copy_demo(tmp / "raw")
+    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("aero", "foils", "hull"))
+    return {"raw": raw, "pack": out}
+
+
+def test_vmg_sensitivities_predict_the_re_solved_optimum(vpp_pack):
+    """g . delta_theta from the VPP's gradients matches the VMG change of the optimum re-solved with the foil
+    moved along a direction mixing all its force areas (first order, a step of 4 SD)."""
+    from coefpack.pipeline.pack.sample import perturbed_pack, uncertain_models
+    from coefpack.vpp.bands import condition_of, resolve, vmg_sensitivities
+    from coefpack.vpp.boat import default_boat_path, load_boat
+    from coefpack.vpp.models import models_from_pack
+    from coefpack.vpp.polar import polar
+    from coefpack.vpp.solve import KNOT_MPS
+
+    pack, boat, key = load_pack(vpp_pack["pack"]), load_boat(default_boat_path()), "foil/daggerboard"
+    sens = vmg_sensitivities(pack, boat, [10.0], key, workers=1)
+    assert len(sens["optima"]) == 2 and sens["gradient_kts"].shape == (2, len(sens["parameters"]))
+    view = uncertain_models(pack, [key])[key]
+    z = np.random.default_rng(2).normal(size=view.factor.shape[1])
+    z *= 4.0 / np.linalg.norm(z)
+    moved = perturbed_pack(pack, {key: z})
+    recs = [r for r in polar(models_from_pack(pack, boat), boat, [10.0], (), vmg=True, workers=1) if r["feasible"]]
+    for rec, grad in zip(recs, sens["gradient_kts"]):
+        again = resolve(models_from_pack(moved, boat), boat, condition_of(rec, boat), rec, boat.solver_method)
+        change_kts = (again["vmg_mps"] - rec["vmg_mps"]) / KNOT_MPS
+        predicted = float(grad @ (view.factor @ z))
+        assert abs(predicted) > 2e-3, predicted  # the step moves the target measurably
+        assert change_kts == pytest.approx(predicted, rel=0.25, abs=2e-4), (rec["direction"], change_kts, predicted)
+
+
+def test_design_for_vmg_cuts_the_vmg_variance_more_than_random_or_grid_when_run(vpp_pack, tmp_path):
+    """Through the CLI (the hook the VPP plugin registers), then measured: the designed, grid and random cases
+    run by the generator, the regression refitted, and the VMG optima's summed variance g^T C_new g."""
+    import json
+
+    from coefpack.pipeline.design.vmg import vmg_information
+
+    out = tmp_path / "vmg-runs.csv"
+    boat = str(ROOT / "vpp" / "boats" / "nacra17.toml")
+    r = run_cli("design", str(vpp_pack["pack"]), "--model", "foil/daggerboard", "--runs", str(RUNS), "--for",
+                "vmg", "--boat", boat, "--tws-kts", "10", "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["for"] == "vmg" and len(summary["optima"]) == 2
+    assert summary["designed"]["overall"] > summary["random_mean"] + 3 * summary["random_std"]
+    assert summary["designed"]["overall"] > summary["grid"]["overall"]
+    frame = pd.read_csv(io.StringIO(out.read_text()), comment="#")
+    assert list(frame.columns) == ["case_id", *FOIL_INPUTS, "lift_n", "drag_n", "side_n"] and len(frame) == RUNS
+
+    pack = load_pack(vpp_pack["pack"])
+    foil = pack.foil("daggerboard")
+    cases = frame[list(FOIL_INPUTS)].to_numpy(float)
+    from coefpack.vpp.bands import vmg_sensitivities
+    from coefpack.vpp.boat import default_boat_path, load_boat
+
+    sens = vmg_sensitivities(pack, load_boat(default_boat_path()), [10.0], "foil/daggerboard", workers=1)
+    column = {n: i for i, n in enumerate(sens["parameters"])}
+
+    def vmg_variance(covariances: dict) -> float:
+        total = 0.0
+        for key, cov in covariances.items():
+            g = sens["gradient_kts"][:, [column[n] for n in foil.covariance(key)[0]]]
+            total += float(np.sum(g * (g @ np.asarray(cov))))
+        return total
+
+    campaign = ingest(vpp_pack["raw"])
+    config = next(f for f in campaign.config.foils if f.name == "daggerboard")
+    before = _covariances(pack.document("foil/daggerboard"))
+    candidates = grid_candidates(validity=foil.validity, existing=np.column_stack(
+        [pack.qa("foil/daggerboard")["cases"][c] for c in FOIL_INPUTS]))
+    info = vmg_information(foil, candidates, parameters=sens["parameters"], gradient_kts=sens["gradient_kts"])
+    assert vmg_variance(before) == pytest.approx(sum(float(np.sum(r * r)) for r in info.r), rel=1e-6)
+    grid = candidates[maximin(foil.validity.scale(candidates), RUNS)]
+    rng = np.random.default_rng(7)
+    measured = {"designed": [], "grid": [], "random": []}
+    for seed in range(NOISE_SEEDS):
+        for label, c in (("designed", cases), ("grid", grid),
+                         ("random", candidates[rng.choice(candidates.shape[0], size=RUNS, replace=False)])):
+            after = _refit(campaign.foils["daggerboard"], pd.DataFrame(foil_runs("daggerboard", c, seed=seed)),
+                           config, campaign.config.boat)
+            measured[label].append(1.0 - vmg_variance(after) / vmg_variance(before))
+    mean = {k: float(np.mean(v)) for k, v in measured.items()}
+    assert mean["designed"] > mean["random"] and mean["designed"] > mean["grid"], mean
+    assert mean["designed"] == pytest.approx(summary["designed"]["overall"], abs=0.04), (mean, summary["designed"])

@@ -215,4 +215,51 @@ def polar_bands(pack, boat: Boat, records: list[dict], *, samples: int = 16, see
     return out
 
 
-__all__ = ["GROUPS", "condition_of", "resolve", "run_variants", "linear_bands", "monte_carlo_bands", "polar_bands"]
+def vmg_sensitivities(pack, boat: Boat, tws_kts, key: str, *, method: str | None = None, **run) -> dict:
+    """Gradients of the optimal VMG targets by the parameters of model ``key`` (``coefpack design --for vmg``).
+
+    The VMG optima at ``tws_kts`` (the fastest feasible sail set and mode per
+    TWS and direction), each re-solved with the model moved one standard
+    deviation either way along every direction of its stored covariance (as
+    :func:`linear_bands` does): ``d_k = (VMG+ - VMG-) / 2`` per unit ``z_k``,
+    ``theta = theta_hat + G z``. The gradient by the parameters solves
+    ``G^T g = d`` (least squares: directions the covariance lacks get none),
+    so that ``g^T C g = |d|^2`` is the linearized VMG variance this model gives.
+
+    Returns
+    -------
+    dict
+        ``parameters`` (the names, in the order of
+        :func:`~coefpack.pipeline.pack.sample.uncertain_models`' view),
+        ``gradient_kts`` (one row per optimum, kts per parameter unit) and
+        ``optima`` (``tws_kts, direction, sail_set, mode, twa_deg, vmg_kts`` of
+        each, infeasible optima and those whose re-solves failed left out).
+    """
+    from .polar import polar
+
+    method = method or boat.solver_method
+    views = uncertain_models(pack, [key])
+    if key not in views:
+        raise ValueError(f"{key}: the pack stores no covariance for it")
+    recs = [r for r in polar(models_from_pack(pack, boat), boat, tws_kts, (), vmg=True, **run) if _good(r)]
+    points = [(condition_of(r, boat), r) for r in recs]
+    view = views[key]
+    steps = [z for _, z in view.directions(None)]
+    variants = [(perturbed_pack(pack, {key: sign * z}, views), points) for z in steps for sign in (1.0, -1.0)]
+    results = run_variants(variants, boat, method=method, **run)
+    d = np.full((len(points), len(steps)), np.nan)
+    for k in range(len(steps)):
+        plus, minus = results[2 * k], results[2 * k + 1]
+        for i in range(len(points)):
+            if _good(plus[i]) and _good(minus[i]):
+                d[i, k] = 0.5 * (plus[i]["vmg_mps"] - minus[i]["vmg_mps"]) / KNOT_MPS
+    ok = np.all(np.isfinite(d), axis=1)
+    grad = np.linalg.lstsq(view.factor.T, d[ok].T, rcond=None)[0].T if ok.any() else np.zeros((0, 0))
+    optima = [{"tws_kts": r["tws_kts"], "direction": r["direction"], "sail_set": r["sail_set"], "mode": r["mode"],
+               "twa_deg": r["twa_deg"], "vmg_kts": r["vmg_mps"] / KNOT_MPS}
+              for r, good in zip(recs, ok) if good]
+    return {"parameters": list(view.slots), "gradient_kts": grad, "optima": optima}
+
+
+__all__ = ["GROUPS", "condition_of", "resolve", "run_variants", "linear_bands", "monte_carlo_bands", "polar_bands",
+           "vmg_sensitivities"]

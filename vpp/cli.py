@@ -43,9 +43,18 @@ def _vmg_change(pack_a, pack_b, boat_path: Path, tws_kts) -> list:
     return vmg_change(pack_a, pack_b, load_boat(boat_path), tws_kts, bands=True)
 
 
+def _vmg_sensitivities(pack, boat_path: Path, tws_kts, key: str) -> dict:
+    """The ``design.vmg_sensitivities`` hook of ``coefpack design --for vmg`` (coefpack/hooks.py)."""
+    from .bands import vmg_sensitivities
+    from .boat import load_boat
+
+    return vmg_sensitivities(pack, load_boat(boat_path), tws_kts, key)
+
+
 def add_parser(subparsers) -> None:
     """Register ``vpp`` on the ``coefpack`` command, and the VMG comparison ``coefpack diff --boat`` asks for."""
     register("diff.vmg_change", _vmg_change)
+    register("design.vmg_sensitivities", _vmg_sensitivities)
     p = subparsers.add_parser("vpp", help="velocity prediction from a pack: polar, VMG, trim (docs/vpp.md)")
     p.add_argument("pack", type=Path, help="pack folder or archive")
     p.add_argument("--boat", type=Path, required=True, help="boat file (TOML, docs/vpp.md)")

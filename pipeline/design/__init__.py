@@ -4,7 +4,8 @@
 the CFD cases of a foil (D-optimal for its regression's coefficients,
 :mod:`.foil`); ``--model aero/upwind`` the tunnel angles of a sail set
 (A-optimal for its drag-line slope and its curves at the VPP's angles,
-:mod:`.aero`). Both are augmentations of the existing runs solved the same
+:mod:`.aero`); ``--for vmg --boat B.toml`` weighs a foil's design by the
+variance of the boat's VMG optima (A/c-optimal, :mod:`.vmg`). Both are augmentations of the existing runs solved the same
 way (:mod:`.criteria`: convex relaxation with cvxpy, rounded, Fedorov
 exchanges) and written in the raw-data contract (docs/raw-data.md) with the
 outputs empty: the file to send to the CFD team or the tunnel. Beside the
@@ -25,6 +26,7 @@ from ..errors import CoefpackError
 from .aero import AERO_INPUTS, design_aero
 from .criteria import RANDOM_DRAWS, Design, DCriterion, maximin, optimal, relaxed_weights
 from .foil import FOIL_INPUTS, FOIL_OUTPUTS, covariance_reduction, design_foil, foil_information, grid_candidates
+from .vmg import DEFAULT_TWS_KTS, design_foil_for_vmg
 
 # Names of the single-module design before it became a package (tests, bench, examples use them).
 Information = DCriterion
@@ -79,6 +81,12 @@ def add_parser(sub) -> None:
     p.add_argument("--candidates", type=Path, help="CSV of candidate cases (the model's input columns); "
                                                    "default: a grid over the validity range")
     p.add_argument("--out", type=Path, required=True, help="CSV to write the cases to (outputs empty)")
+    p.add_argument("--for", dest="target", choices=("coefficients", "vmg"), default="coefficients",
+                   help="what the runs should make surer: the model's coefficients (default), or the VMG "
+                        "targets of --boat (foil models)")
+    p.add_argument("--boat", type=Path, help="boat file whose VMG optima weigh the design (with --for vmg)")
+    p.add_argument("--tws-kts", type=float, nargs="+", default=list(DEFAULT_TWS_KTS), metavar="TWS",
+                   help="true wind speeds of the VMG optima, kts (with --for vmg; default 6 10 14)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -93,6 +101,8 @@ def run(args) -> int:
         raise CoefpackError(f"design: --model {args.model}: one of foil/<name> or aero/<sail set> "
                             "(designs for sweeps are not built)")
     family = FAMILIES[family_name]
+    if args.target == "vmg" and (family_name != "foil" or args.boat is None):
+        raise CoefpackError("design: --for vmg designs foil/<name> models and needs --boat B.toml")
     from ..outputs import check_target
 
     check_target(args.out, "cases")  # before any work; never a file that exists, never in fits/releases/
@@ -100,11 +110,16 @@ def run(args) -> int:
     if args.model not in pack.models:
         raise CoefpackError(f"design: {args.pack} holds no model {args.model} (it has {', '.join(pack.models)})")
     candidates = _read_candidates(args.candidates, family.inputs) if args.candidates else None
-    design = family.design(pack, name, args.runs, candidates)
+    vmg = None
+    if args.target == "vmg":
+        design, vmg = design_foil_for_vmg(pack, name=name, runs=args.runs, boat=args.boat, tws_kts=args.tws_kts,
+                                          candidates=candidates)
+    else:
+        design = family.design(pack, name, args.runs, candidates)
     note = (f"{args.runs} designed runs for {args.model} of {pack.campaign} {pack.version} "
             f"(manifest sha256 {pack.sha256[:16]}), coefpack design")
     _write_new(args.out, write_cases_csv(design, family=family, name=name, note=note))
-    summary = design.summary()
+    summary = design.summary() | ({"for": "vmg", **vmg} if vmg else {"for": "coefficients"})
     if args.json:
         print(json.dumps(summary, indent=1, sort_keys=True))
         return 0
@@ -114,6 +129,10 @@ def run(args) -> int:
           + "  ".join(f"{k} {v:.2%}" for k, v in design.designed["per_quantity"].items()))
     print(f"  random   {design.random_mean:.2%} +- {design.random_std:.2%} ({RANDOM_DRAWS} draws)")
     print(f"  grid     {design.grid['overall']:.2%} (space-filling maximin)")
+    if vmg:
+        print(f"VMG optima weighed ({len(vmg['optima'])}), their SD from {args.model} before the runs (kts): "
+              + ", ".join(f"TWS {o['tws_kts']:g} {'up' if o['direction'] > 0 else 'down'} {sd:.3f}"
+                          for o, sd in zip(vmg["optima"], vmg["vmg_sd_before_kts"])))
     return 0
 
 

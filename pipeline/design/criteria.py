@@ -94,46 +94,60 @@ class ACriterion:
 
     ``z`` as in :class:`DCriterion`; ``r`` holds per quantity the whitened
     gradients ``R = G L`` of the functions whose variance counts (rows), so
-    that their summed variance before the new runs is ``|R|_F^2``.
+    that their summed variance before the new runs is ``|R|_F^2``. Averaged
+    over the quantities as fractions left, or with ``pooled`` summed first
+    (one target whose variance the quantities share: a VMG's, from the three
+    force areas of a foil).
     """
 
     quantities: tuple[str, ...]
     z: tuple[np.ndarray, ...]
     r: tuple[np.ndarray, ...]          # one (n_functions, p_q) array per quantity
-    label = "A: 1 - var_after / var_before of the target functions, per quantity; overall: their mean"
+    pooled: bool = False
+
+    @property
+    def label(self) -> str:
+        return ("A: 1 - var_after / var_before of the targets' summed variance (per quantity: its own share)"
+                if self.pooled else
+                "A: 1 - var_after / var_before of the target functions, per quantity; overall: their mean")
 
     @property
     def n_candidates(self) -> int:
         return self.z[0].shape[0]
 
-    def remaining(self, weights: np.ndarray) -> np.ndarray:
-        """Per quantity the fraction of the target variance left, ``tr(R M^-1 R^T) / |R|_F^2``."""
-        out = []
-        for z, r in zip(self.z, self.r):
-            before = float(np.sum(r * r))
-            after = float(np.sum(r.T * np.linalg.solve(_moment(z, weights), r.T)))
-            out.append(after / before if before > 0 else 1.0)
-        return np.asarray(out)
+    def variances(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per quantity the target variance before and after the runs: ``|R|_F^2`` and ``tr(R M^-1 R^T)``."""
+        before = np.array([float(np.sum(r * r)) for r in self.r])
+        after = np.array([float(np.sum(r.T * np.linalg.solve(_moment(z, weights), r.T)))
+                          for z, r in zip(self.z, self.r)])
+        return before, after
+
+    def _left(self, weights: np.ndarray) -> tuple[np.ndarray, float]:
+        before, after = self.variances(weights)
+        per = np.where(before > 0, after / np.where(before > 0, before, 1.0), 1.0)
+        overall = float(after.sum() / before.sum()) if self.pooled else float(np.mean(per))
+        return per, overall
 
     def criterion(self, weights: np.ndarray) -> float:
-        """Minus the mean remaining fraction: larger is better, as for :class:`DCriterion`."""
-        return -float(np.mean(self.remaining(weights)))
+        """Minus the fraction of the target variance left: larger is better, as for :class:`DCriterion`."""
+        return -self._left(weights)[1]
 
     def relaxation(self, w):
         """The criterion as a concave cvxpy expression (``matrix_frac`` is jointly convex)."""
         import cvxpy as cp
 
+        before = [float(np.sum(r * r)) for r in self.r]
         terms = []
-        for z, r in zip(self.z, self.r):
+        for z, r, b in zip(self.z, self.r, before):
             m = np.eye(z.shape[1]) + z.T @ cp.multiply(w[:, None], z)
-            terms.append(cp.matrix_frac(r.T, (m + m.T) / 2) / float(np.sum(r * r)))
-        return -cp.sum(terms) / len(self.z)
+            frac = cp.matrix_frac(r.T, (m + m.T) / 2)
+            terms.append(frac / sum(before) if self.pooled else frac / (b * len(self.z)))
+        return -cp.sum(terms)
 
     def reduction(self, selected: np.ndarray) -> dict:
-        """Predicted variance reduction ``1 - var_after / var_before`` per quantity and their mean."""
-        left = self.remaining(_indicator(self.n_candidates, selected))
-        return {"overall": 1.0 - float(np.mean(left)),
-                "per_quantity": {q: 1.0 - float(v) for q, v in zip(self.quantities, left)}}
+        """Predicted variance reduction ``1 - var_after / var_before`` per quantity and overall."""
+        per, overall = self._left(_indicator(self.n_candidates, selected))
+        return {"overall": 1.0 - overall, "per_quantity": {q: 1.0 - float(v) for q, v in zip(self.quantities, per)}}
 
 
 CRITERIA = {"D": DCriterion, "A": ACriterion}

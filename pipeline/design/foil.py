@@ -71,11 +71,17 @@ def foil_information(foil, candidates: np.ndarray) -> DCriterion:
         _, cov = foil.covariance(key)
         jac = foil.parameter_jacobian(key, *cols)
         sigma = _noise_m2(foil.fit[key], areas[key])
-        # C = L L^T; a small ridge keeps Cholesky defined for a parameter held at a bound.
-        L = np.linalg.cholesky(cov + 1e-300 * np.eye(cov.shape[0]))
         quantities.append(key)
-        rows.append((jac / sigma[:, None]) @ L)
+        rows.append((jac / sigma[:, None]) @ whitening(cov))
     return DCriterion(tuple(quantities), tuple(rows))
+
+
+def whitening(cov: np.ndarray) -> np.ndarray:
+    """``L`` with ``L L^T = cov`` (Cholesky; a small ridge keeps it defined for a parameter held at a bound).
+
+    Only used inside a design, never stored: the choice of factor does not change any criterion.
+    """
+    return np.linalg.cholesky(cov + 1e-300 * np.eye(cov.shape[0]))
 
 
 def _noise_m2(fit: dict, area_m2: np.ndarray) -> np.ndarray:
@@ -129,19 +135,24 @@ def grid_candidates(*, validity, existing: np.ndarray, levels: dict | None = Non
 def design_foil(pack, *, name: str, runs: int, candidates: np.ndarray | None = None):
     """D-optimal augmentation of one foil's CFD matrix by ``runs`` new cases (see the module docstring)."""
     foil = pack.foil(name)
-    existing = _existing_foil_cases(pack, name)
-    if candidates is None:
-        candidates = grid_candidates(validity=foil.validity, existing=existing)
-    else:
-        candidates = np.asarray(candidates, dtype=float)
-        outside = foil.validity.outside(candidates)
-        if outside.any():
-            row = candidates[int(np.flatnonzero(outside)[0])]
-            raise CoefpackError(f"design: candidate {dict(zip(FOIL_INPUTS, map(float, row)))} lies outside "
-                                f"the validity range of foil/{name}")
+    candidates = foil_candidates(pack, name=name, candidates=candidates)
     check_runs(runs, candidates.shape[0])
     return augment(model=f"foil/{name}", info=foil_information(foil, candidates), candidates=candidates,
                    scaled=foil.validity.scale(candidates), inputs=FOIL_INPUTS, runs=runs)
+
+
+def foil_candidates(pack, *, name: str, candidates: np.ndarray | None = None) -> np.ndarray:
+    """The default grid of candidates of a foil, or ``candidates`` checked against its validity range."""
+    foil = pack.foil(name)
+    if candidates is None:
+        return grid_candidates(validity=foil.validity, existing=_existing_foil_cases(pack, name))
+    candidates = np.asarray(candidates, dtype=float)
+    outside = foil.validity.outside(candidates)
+    if outside.any():
+        row = candidates[int(np.flatnonzero(outside)[0])]
+        raise CoefpackError(f"design: candidate {dict(zip(FOIL_INPUTS, map(float, row)))} lies outside "
+                            f"the validity range of foil/{name}")
+    return candidates
 
 
 def _existing_foil_cases(pack, name: str) -> np.ndarray:
