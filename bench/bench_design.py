@@ -9,9 +9,13 @@ det C_before)^(1/p)`` is measured. The same for ``RUNS`` random candidates and
 angles, their points from the generator (trim and balance noise), the aero
 stage refitted, and the reduction of ``CE``'s variance and of the curves' mean
 posterior variance over the set's range measured from the refitted model.
+With ``--family vmg``: the daggerboard's cases designed for the VMG optima at
+TWS 6, 10 and 14 kts (``--for vmg``), beside the D-optimal, random and grid
+cases, each run and refitted the same way, measured as the cut in the summed
+first-order variance of the VMG optima, ``sum_j g_j^T C g_j``.
 Prints a table; nothing is written.
 
-Run it with ``python bench/bench_design.py [--seeds N] [--family foil|aero|all]`` from the repository root.
+Run it with ``python bench/bench_design.py [--seeds N] [--family foil|aero|vmg|all]`` from the repository root.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import pandas as pd
 from coefpack import load_pack
 from coefpack.pipeline import records
 from coefpack.pipeline.build import build_campaign
-from coefpack.pipeline.design import covariance_reduction, design_foil, maximin
+from coefpack.pipeline.design import FOIL_INPUTS, covariance_reduction, design_foil, maximin
 from coefpack.pipeline.design.aero import (design_aero, refit_with_points, target_angles, target_variances,
                                            variance_reduction)
 from coefpack.pipeline.ingest import ingest
@@ -93,10 +97,60 @@ def measure_aero(sail_set: str, seeds: int) -> dict:
             for label, ms in measured.items()}
 
 
+def measure_vmg(seeds: int, tws_kts=(6.0, 10.0, 14.0)) -> dict:
+    """Predicted and measured cuts of the VMG optima's summed variance by 8 daggerboard cases of each kind."""
+    from coefpack.pipeline.design.criteria import augment
+    from coefpack.pipeline.design.foil import foil_candidates
+    from coefpack.pipeline.design.vmg import vmg_information
+    from coefpack.vpp.bands import vmg_sensitivities
+    from coefpack.vpp.boat import default_boat_path, load_boat
+
+    name = "daggerboard"
+    with tempfile.TemporaryDirectory() as tmp:
+        out, _ = build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=Path(tmp) / "pack",
+                                stages=("aero", "foils", "hull"))
+        pack = load_pack(out)
+        campaign = ingest(ROOT / "raw_data" / "nacra17-demo")
+        sens = vmg_sensitivities(pack, load_boat(default_boat_path()), list(tws_kts), f"foil/{name}")
+        foil = pack.foil(name)
+        candidates = foil_candidates(pack, name=name)
+        info = vmg_information(foil, candidates, parameters=sens["parameters"], gradient_kts=sens["gradient_kts"])
+        design = augment(model=f"foil/{name}", info=info, candidates=candidates,
+                         scaled=foil.validity.scale(candidates), inputs=FOIL_INPUTS, runs=RUNS)
+        d_opt = design_foil(pack, name=name, runs=RUNS)
+        before = {k: np.asarray(q["covariance"]) for k, q in pack.document(f"foil/{name}")["quantities"].items()}
+    column = {n: i for i, n in enumerate(sens["parameters"])}
+
+    def variance(cov: dict) -> float:
+        return sum(float(np.sum(g * (g @ np.asarray(c)))) for key, c in cov.items()
+                   for g in [sens["gradient_kts"][:, [column[n] for n in foil.covariance(key)[0]]]])
+
+    table, config = campaign.foils[name], next(f for f in campaign.config.foils if f.name == name)
+    grid = candidates[maximin(foil.validity.scale(candidates), RUNS)]
+    chosen = {"for vmg": design.cases(), "D-optimal": d_opt.cases(), "grid": grid}
+    predicted = {k: info.reduction(np.flatnonzero((candidates[:, None, :] == c[None]).all(-1).any(1)))["overall"]
+                 for k, c in chosen.items()} | {"random": design.random_mean}
+    rng = np.random.default_rng(7)
+    measured = {k: [] for k in predicted}
+    for seed in range(seeds):
+        sets = chosen | {"random": candidates[rng.choice(candidates.shape[0], RUNS, replace=False)]}
+        for label, cases in sets.items():
+            extra = pd.DataFrame(foil_runs(name, cases, seed=seed))
+            frame = pd.concat([table.frame, extra], ignore_index=True)
+            lines = np.concatenate([table.lines, table.lines.max() + 1 + np.arange(len(extra))])
+            doc = next(iter(fit_foil(records.Table(table.path, frame, lines, table.kind), config,
+                                     campaign.config.boat, cv_folds=0).models.values()))
+            after = {k: np.asarray(q["covariance"]) for k, q in doc["quantities"].items()}
+            measured[label].append(1.0 - variance(after) / variance(before))
+    sd = [float(np.sqrt(sum(np.sum(r[j] ** 2) for r in info.r))) for j in range(len(sens["optima"]))]
+    return {"optima": [(o["tws_kts"], o["direction"], s) for o, s in zip(sens["optima"], sd)],
+            "rows": {k: (predicted[k], float(np.mean(m)), float(np.std(m, ddof=1))) for k, m in measured.items()}}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--family", choices=("foil", "aero", "all"), default="all")
+    parser.add_argument("--family", choices=("foil", "aero", "vmg", "all"), default="all")
     args = parser.parse_args()
     if args.family in ("foil", "all"):
         print(f"{'foil':12s} {'runs':8s} {'predicted':>10s} {'measured':>10s} {'sd':>8s}")
@@ -109,6 +163,13 @@ def main() -> None:
             for label, r in measure_aero(sail_set, args.seeds).items():
                 per = "  ".join(f"{q} {v:6.1%}" for q, v in r["per_quantity"].items())
                 print(f"{sail_set:12s} {label:8s} {r['predicted']:10.2%} {r['mean']:10.2%} {r['sd']:8.2%}  {per}")
+    if args.family in ("vmg", "all"):
+        r = measure_vmg(args.seeds)
+        print("VMG optima (TWS kts, direction, SD from foil/daggerboard kts): "
+              + ", ".join(f"({t:g}, {d:+d}, {s:.4f})" for t, d, s in r["optima"]))
+        print(f"{'daggerboard':12s} {'cases':10s} {'predicted':>10s} {'measured':>10s} {'sd':>8s}  (VMG variance cut)")
+        for label, (pred, mean, sd) in r["rows"].items():
+            print(f"{'daggerboard':12s} {label:10s} {pred:10.2%} {mean:10.2%} {sd:8.2%}")
 
 
 if __name__ == "__main__":
