@@ -41,16 +41,29 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = 8
 
 
-def measure(name: str, seeds: int) -> dict:
+def demo(stages: tuple[str, ...]):
+    """The demo pack built with ``stages`` (held in memory) and the ingested campaign."""
     with tempfile.TemporaryDirectory() as tmp:
-        out, _ = build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=Path(tmp) / "pack", stages=("foils",))
+        out, _ = build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=Path(tmp) / "pack", stages=stages)
         pack = load_pack(out)
-        campaign = ingest(ROOT / "raw_data" / "nacra17-demo")
+    return pack, ingest(ROOT / "raw_data" / "nacra17-demo")
+
+
+def refit_covariances(campaign, name: str, cases: np.ndarray, seed: int) -> dict:
+    """The foil's force-area covariances refitted with ``cases`` run by the generator (noise draw ``seed``)."""
+    table, config = campaign.foils[name], next(f for f in campaign.config.foils if f.name == name)
+    extra = pd.DataFrame(foil_runs(name, cases, seed=seed))
+    frame = pd.concat([table.frame, extra], ignore_index=True)
+    lines = np.concatenate([table.lines, table.lines.max() + 1 + np.arange(len(extra))])
+    doc = next(iter(fit_foil(records.Table(table.path, frame, lines, table.kind), config,
+                             campaign.config.boat, cv_folds=0).models.values()))
+    return {k: np.asarray(q["covariance"]) for k, q in doc["quantities"].items()}
+
+
+def measure(name: str, seeds: int) -> dict:
+    pack, campaign = demo(("foils",))
     design = design_foil(pack, name=name, runs=RUNS)
-    table = campaign.foils[name]
-    config = next(f for f in campaign.config.foils if f.name == name)
-    cov = lambda doc: {k: np.asarray(q["covariance"]) for k, q in doc["quantities"].items()}  # noqa: E731
-    before = cov(pack.document(f"foil/{name}"))
+    before = {k: np.asarray(q["covariance"]) for k, q in pack.document(f"foil/{name}")["quantities"].items()}
     v = pack.foil(name).validity
     grid = design.candidates[maximin((design.candidates - v.lower) / (v.upper - v.lower), RUNS)]
     rng = np.random.default_rng(7)
@@ -59,12 +72,7 @@ def measure(name: str, seeds: int) -> dict:
         sets = {"designed": design.cases(), "grid": grid,
                 "random": design.candidates[rng.choice(design.candidates.shape[0], RUNS, replace=False)]}
         for label, cases in sets.items():
-            extra = pd.DataFrame(foil_runs(name, cases, seed=seed))
-            frame = pd.concat([table.frame, extra], ignore_index=True)
-            lines = np.concatenate([table.lines, table.lines.max() + 1 + np.arange(len(extra))])
-            doc = next(iter(fit_foil(records.Table(table.path, frame, lines, table.kind), config,
-                                     campaign.config.boat, cv_folds=0).models.values()))
-            measured[label].append(covariance_reduction(before, cov(doc)))
+            measured[label].append(covariance_reduction(before, refit_covariances(campaign, name, cases, seed)))
     predicted = {"designed": design.designed["overall"], "random": design.random_mean,
                  "grid": design.grid["overall"]}
     return {label: (predicted[label], float(np.mean(m)), float(np.std(m, ddof=1))) for label, m in measured.items()}
@@ -72,10 +80,7 @@ def measure(name: str, seeds: int) -> dict:
 
 def measure_aero(sail_set: str, seeds: int) -> dict:
     """Predicted and measured (mean, SD over ``seeds`` draws) reductions of one sail set, per quantity too."""
-    with tempfile.TemporaryDirectory() as tmp:
-        out, _ = build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=Path(tmp) / "pack", stages=("aero",))
-        pack = load_pack(out)
-    campaign = ingest(ROOT / "raw_data" / "nacra17-demo")
+    pack, campaign = demo(("aero",))
     design = design_aero(pack, sail_set=sail_set, runs=RUNS)
     model, quantities = pack.aero(sail_set), tuple(design.designed["per_quantity"])
     targets = target_angles(pack, sail_set=sail_set)
@@ -106,26 +111,21 @@ def measure_vmg(seeds: int, tws_kts=(6.0, 10.0, 14.0)) -> dict:
     from coefpack.vpp.boat import default_boat_path, load_boat
 
     name = "daggerboard"
-    with tempfile.TemporaryDirectory() as tmp:
-        out, _ = build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=Path(tmp) / "pack",
-                                stages=("aero", "foils", "hull"))
-        pack = load_pack(out)
-        campaign = ingest(ROOT / "raw_data" / "nacra17-demo")
-        sens = vmg_sensitivities(pack, load_boat(default_boat_path()), list(tws_kts), f"foil/{name}")
-        foil = pack.foil(name)
-        candidates = foil_candidates(pack, name=name)
-        info = vmg_information(foil, candidates, parameters=sens["parameters"], gradient_kts=sens["gradient_kts"])
-        design = augment(model=f"foil/{name}", info=info, candidates=candidates,
-                         scaled=foil.validity.scale(candidates), inputs=FOIL_INPUTS, runs=RUNS)
-        d_opt = design_foil(pack, name=name, runs=RUNS)
-        before = {k: np.asarray(q["covariance"]) for k, q in pack.document(f"foil/{name}")["quantities"].items()}
+    pack, campaign = demo(("aero", "foils", "hull"))
+    sens = vmg_sensitivities(pack, load_boat(default_boat_path()), list(tws_kts), f"foil/{name}")
+    foil = pack.foil(name)
+    candidates = foil_candidates(pack, name=name)
+    info = vmg_information(foil, candidates, parameters=sens["parameters"], gradient_kts=sens["gradient_kts"])
+    design = augment(model=f"foil/{name}", info=info, candidates=candidates,
+                     scaled=foil.validity.scale(candidates), inputs=FOIL_INPUTS, runs=RUNS)
+    d_opt = design_foil(pack, name=name, runs=RUNS)
+    before = {k: np.asarray(q["covariance"]) for k, q in pack.document(f"foil/{name}")["quantities"].items()}
     column = {n: i for i, n in enumerate(sens["parameters"])}
 
     def variance(cov: dict) -> float:
         return sum(float(np.sum(g * (g @ np.asarray(c)))) for key, c in cov.items()
                    for g in [sens["gradient_kts"][:, [column[n] for n in foil.covariance(key)[0]]]])
 
-    table, config = campaign.foils[name], next(f for f in campaign.config.foils if f.name == name)
     grid = candidates[maximin(foil.validity.scale(candidates), RUNS)]
     chosen = {"for vmg": design.cases(), "D-optimal": d_opt.cases(), "grid": grid}
     predicted = {k: info.reduction(np.flatnonzero((candidates[:, None, :] == c[None]).all(-1).any(1)))["overall"]
@@ -135,13 +135,7 @@ def measure_vmg(seeds: int, tws_kts=(6.0, 10.0, 14.0)) -> dict:
     for seed in range(seeds):
         sets = chosen | {"random": candidates[rng.choice(candidates.shape[0], RUNS, replace=False)]}
         for label, cases in sets.items():
-            extra = pd.DataFrame(foil_runs(name, cases, seed=seed))
-            frame = pd.concat([table.frame, extra], ignore_index=True)
-            lines = np.concatenate([table.lines, table.lines.max() + 1 + np.arange(len(extra))])
-            doc = next(iter(fit_foil(records.Table(table.path, frame, lines, table.kind), config,
-                                     campaign.config.boat, cv_folds=0).models.values()))
-            after = {k: np.asarray(q["covariance"]) for k, q in doc["quantities"].items()}
-            measured[label].append(1.0 - variance(after) / variance(before))
+            measured[label].append(1.0 - variance(refit_covariances(campaign, name, cases, seed)) / variance(before))
     sd = [float(np.sqrt(sum(np.sum(r[j] ** 2) for r in info.r))) for j in range(len(sens["optima"]))]
     return {"optima": [(o["tws_kts"], o["direction"], s) for o, s in zip(sens["optima"], sd)],
             "rows": {k: (predicted[k], float(np.mean(m)), float(np.std(m, ddof=1))) for k, m in measured.items()}}

@@ -33,12 +33,17 @@ RUNS = 8
 NOISE_SEEDS = 4
 
 
+def _built(tmp_path_factory, name: str, stages: tuple[str, ...]) -> dict:
+    """A copy of the demo campaign and its pack built with ``stages``."""
+    tmp = tmp_path_factory.mktemp(name)
+    raw = copy_demo(tmp / "raw")
+    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=stages)
+    return {"raw": raw, "pack": out}
+
+
 @pytest.fixture(scope="module")
 def foil_pack(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("design")
-    raw = copy_demo(tmp / "raw")
-    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("foils",))
-    return {"raw": raw, "pack": out}
+    return _built(tmp_path_factory, "design", ("foils",))
 
 
 def _covariances(doc: dict) -> dict:
@@ -169,10 +174,7 @@ def test_cli_writes_the_cases_in_the_raw_data_contract(foil_pack, tmp_path):
 # --------------------------------------------------------------------------- #
 @pytest.fixture(scope="module")
 def aero_pack(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("design-aero")
-    raw = copy_demo(tmp / "raw")
-    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("aero",))
-    return {"raw": raw, "pack": out}
+    return _built(tmp_path_factory, "design-aero", ("aero",))
 
 
 @pytest.mark.parametrize("sail_set", ["upwind", "downwind"])
@@ -278,10 +280,7 @@ def test_aero_design_cli_cases_run_by_the_generator_rebuild_and_shrink(aero_pack
 # --------------------------------------------------------------------------- #
 @pytest.fixture(scope="module")
 def vpp_pack(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("design-vmg")
-    raw = copy_demo(tmp / "raw")
-    out, _ = build_campaign(raw, out_dir=tmp / "pack", stages=("aero", "foils", "hull"))
-    return {"raw": raw, "pack": out}
+    return _built(tmp_path_factory, "design-vmg", ("aero", "foils", "hull"))
 
 
 def test_vmg_sensitivities_predict_the_re_solved_optimum(vpp_pack):
