@@ -363,3 +363,16 @@ def test_design_for_vmg_cuts_the_vmg_variance_more_than_random_or_grid_when_run(
     mean = {k: float(np.mean(v)) for k, v in measured.items()}
     assert mean["designed"] > mean["random"] and mean["designed"] > mean["grid"], mean
     assert mean["designed"] == pytest.approx(summary["designed"]["overall"], abs=0.04), (mean, summary["designed"])
+
+
+@pytest.mark.parametrize("extra, words", [
+    (("--model", "surface/bem-sails"), "designs for sweeps are not built"),
+    (("--model", "aero/upwind", "--for", "vmg", "--boat", "vpp/boats/nacra17.toml"), "--for vmg designs foil"),
+    (("--model", "foil/daggerboard", "--for", "vmg"), "needs --boat"),
+    (("--model", "aero/gennaker"), "holds no model aero/gennaker"),
+])
+def test_design_refuses_what_it_cannot_design_in_one_line(aero_pack, tmp_path, extra, words):
+    out = tmp_path / "x.csv"
+    r = run_cli("design", str(aero_pack["pack"]), *extra, "--runs", "4", "--out", str(out), cwd=ROOT)
+    assert r.returncode == 1 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()

@@ -5,13 +5,13 @@ the CFD cases of a foil (D-optimal for its regression's coefficients,
 :mod:`.foil`); ``--model aero/upwind`` the tunnel angles of a sail set
 (A-optimal for its drag-line slope and its curves at the VPP's angles,
 :mod:`.aero`); ``--for vmg --boat B.toml`` weighs a foil's design by the
-variance of the boat's VMG optima (A/c-optimal, :mod:`.vmg`). Both are augmentations of the existing runs solved the same
-way (:mod:`.criteria`: convex relaxation with cvxpy, rounded, Fedorov
-exchanges) and written in the raw-data contract (docs/raw-data.md) with the
-outputs empty: the file to send to the CFD team or the tunnel. Beside the
-design the command reports the predicted reduction of ``N`` random and ``N``
-space-filling (maximin) candidates. docs/uncertainty.md has the method and the
-measured figures.
+variance of the boat's VMG optima (A/c-optimal, :mod:`.vmg`). All are
+augmentations of the existing runs solved the same way (:mod:`.criteria`:
+convex relaxation with cvxpy, rounded, Fedorov exchanges) and written in the
+raw-data contract (docs/raw-data.md) with the outputs empty: the file to send
+to the CFD team or the tunnel. Beside the design the command reports the
+predicted reduction of ``N`` random and ``N`` space-filling (maximin)
+candidates. docs/uncertainty.md has the method and the measured figures.
 """
 
 from __future__ import annotations
@@ -21,6 +21,8 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+
+from coefpack.cli_args import finite_float
 
 from ..errors import CoefpackError
 from .aero import AERO_INPUTS, design_aero
@@ -47,23 +49,23 @@ class Family:
     fixed: Callable           # name -> {column: value} written on every case
     outputs: tuple[str, ...]  # contract columns left empty
     what: str                 # the runs' kind, for the note
+    id_column: str            # the contract's name of a run's identifier
 
 
 FAMILIES = {
     "foil": Family(lambda pack, name, runs, cands: design_foil(pack, name=name, runs=runs, candidates=cands),
-                   FOIL_INPUTS, lambda name: {}, FOIL_OUTPUTS, "CFD runs"),
+                   FOIL_INPUTS, lambda name: {}, FOIL_OUTPUTS, "CFD runs", "case_id"),
     "aero": Family(lambda pack, name, runs, cands: design_aero(pack, sail_set=name, runs=runs, candidates=cands),
                    AERO_INPUTS, lambda name: {"sail_set": name}, TUNNEL_MEASURED,
-                   "tunnel points at the reference trim (flat 1, twist 0), speed and density as measured"),
+                   "tunnel points at the reference trim (flat 1, twist 0), speed and density as measured", "point_id"),
 }
 
 
 def write_cases_csv(design: Design, *, family: Family, name: str, note: str) -> bytes:
     """The designed cases in the family's raw-data contract (docs/raw-data.md), outputs empty."""
     fixed = family.fixed(name)
-    id_column = "point_id" if family is FAMILIES["aero"] else "case_id"
     lines = [f"# {note}", f"# {family.what}: {', '.join(family.outputs)} to be filled by the runs",
-             ",".join((id_column, *fixed, *design.inputs, *family.outputs))]
+             ",".join((family.id_column, *fixed, *design.inputs, *family.outputs))]
     for i, row in enumerate(design.cases(), start=1):
         lines.append(",".join([f"design-{i:04d}", *map(str, fixed.values())] + [f"{v:.12g}" for v in row]
                               + [""] * len(family.outputs)))
@@ -85,7 +87,8 @@ def add_parser(sub) -> None:
                    help="what the runs should make surer: the model's coefficients (default), or the VMG "
                         "targets of --boat (foil models)")
     p.add_argument("--boat", type=Path, help="boat file whose VMG optima weigh the design (with --for vmg)")
-    p.add_argument("--tws-kts", type=float, nargs="+", default=list(DEFAULT_TWS_KTS), metavar="TWS",
+    p.add_argument("--tws-kts", type=finite_float(0.0, 100.0, lo_open=True), nargs="+",
+                   default=list(DEFAULT_TWS_KTS), metavar="TWS",
                    help="true wind speeds of the VMG optima, kts (with --for vmg; default 6 10 14)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
