@@ -124,10 +124,11 @@ def _repeats(awa_list, rule):
     return np.asarray([a for a in awa_list for _ in range(rule(a))], dtype=float)
 
 
-def _sail_samples(name: str, awa_grid, repeats, rng) -> dict:
+def _sail_samples(name: str, awa_grid, repeats, rng, noise_scale: float = 1.0) -> dict:
     """Coefficient-level samples of one sail set: hand trims scatter cl and vce, the balance
-    adds noise to the drag, side force and moments. Draws in a fixed order (reproducible)."""
-    nz = NOISE[name]
+    adds noise to the drag, side force and moments. Draws in a fixed order (reproducible);
+    ``noise_scale`` multiplies every noise level (1: the campaign's)."""
+    nz = {k: noise_scale * v for k, v in NOISE[name].items()}
     awa = _repeats(awa_grid, repeats)
     n = awa.size
     cl = getattr(n17, f"{name}_cl")(awa) + rng.normal(0.0, nz["cl_trim"], n)
@@ -182,22 +183,22 @@ def write_windtunnel(out: Path) -> None:
                         "(seed 000 eq. 3-5)",))
 
 
-def tunnel_points(sail_set: str, awa_deg, *, seed: int) -> dict:
+def tunnel_points(sail_set: str, awa_deg, *, seed: int, noise_scale: float = 1.0) -> dict:
     """New reference-trim tunnel points of the demo set ``sail_set``, one at each of ``awa_deg``.
 
     The campaign's truth with its trim and balance noise, from a stream of its
     own (``seed``), in the columns of the set's file (forces form upwind,
     coefficients form downwind): what the tunnel would send back for the
-    angles a design asked for.
+    angles a design asked for. ``noise_scale`` multiplies the noise levels (near 0: the truth).
     """
     rng = np.random.default_rng([n17.SEED, STREAM[sail_set], 1000 + int(seed)])
-    s = _sail_samples(sail_set, np.asarray(awa_deg, dtype=float), lambda a: 1, rng)
+    s = _sail_samples(sail_set, np.asarray(awa_deg, dtype=float), lambda a: 1, rng, noise_scale)
     n = s["awa"].size
     out = {"point_id": [f"new-{i + 1:03d}" for i in range(n)], "sail_set": [sail_set] * n, "awa_deg": s["awa"]}
     if sail_set == "downwind":
         return out | {c: s[c] for c in ("cl", "cd", "cs", "md", "ml", "ms")}
-    aws = TUNNEL["aws_mps"] + rng.normal(0.0, TUNNEL["aws_std_mps"], n)
-    rho = TUNNEL["rho_start_kgm3"] + rng.normal(0.0, TUNNEL["rho_std_kgm3"], n)
+    aws = TUNNEL["aws_mps"] + rng.normal(0.0, noise_scale * TUNNEL["aws_std_mps"], n)
+    rho = TUNNEL["rho_start_kgm3"] + rng.normal(0.0, noise_scale * TUNNEL["rho_std_kgm3"], n)
     q = 0.5 * rho * aws ** 2
     a_m = n17.A_REF_M2 / n17.MODEL_SCALE**2
     f, m = q * a_m, q * a_m**1.5
@@ -291,12 +292,13 @@ def foil_cases(name: str) -> dict:
             "lift": lift, "drag": drag, "side": side, "converged": converged}
 
 
-def foil_runs(name: str, cases: np.ndarray, *, seed: int) -> dict:
+def foil_runs(name: str, cases: np.ndarray, *, seed: int, noise_scale: float = 1.0) -> dict:
     """New CFD runs of the demo foil ``name`` at ``cases`` (rows of u_mps, leeway_deg, pitch_deg, fly_mm).
 
     The truth of the campaign (eq. 18-20 plus its model-form terms, no heel)
     with the campaign's CFD noise, from a stream of its own (``seed``): what
-    the CFD team would send back for cases a design asked for.
+    the CFD team would send back for cases a design asked for. ``noise_scale``
+    multiplies the noise level (near 0: the truth).
     """
     rng = np.random.default_rng([n17.SEED, STREAM[name], 1000 + int(seed)])
     u, lw, pt, fly = np.asarray(cases, dtype=float).T
@@ -305,7 +307,7 @@ def foil_runs(name: str, cases: np.ndarray, *, seed: int) -> dict:
     out = {"case_id": [f"new-{i + 1:04d}" for i in range(u.size)], "u_mps": u, "leeway_deg": lw,
            "pitch_deg": pt, "fly_mm": fly}
     for column, area in (("lift_n", al), ("drag_n", ad), ("side_n", as_)):
-        out[column] = area * q * (1 + rng.normal(0.0, FOIL_NOISE["rel_std"], u.size))
+        out[column] = area * q * (1 + rng.normal(0.0, noise_scale * FOIL_NOISE["rel_std"], u.size))
     return out
 
 
