@@ -376,3 +376,12 @@ def test_design_refuses_what_it_cannot_design_in_one_line(aero_pack, tmp_path, e
     r = run_cli("design", str(aero_pack["pack"]), *extra, "--runs", "4", "--out", str(out), cwd=ROOT)
     assert r.returncode == 1 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+def test_design_refuses_a_tabulated_aero_set_in_one_line(tmp_path):
+    """orc2013's sets are published, noise-free tables: no covariance, nothing for new points to shrink."""
+    out = tmp_path / "x.csv"
+    r = run_cli("design", str(ROOT / "fits" / "releases" / "orc2013" / "1.0.0"), "--model", "aero/high",
+                "--runs", "4", "--out", str(out))
+    assert r.returncode == 1 and "stores no covariances" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not out.exists()

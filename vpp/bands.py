@@ -40,6 +40,7 @@ import numpy as np
 from coefpack.pipeline.pack.sample import perturbed_pack, sample_packs, uncertain_models
 
 from .boat import Boat
+from .errors import ModelNeededError
 from .models import models_from_pack
 from .polar import map_tasks, vmg_conditions
 from .solve import KNOT_MPS, Condition, Problem, local_solve, record, solve
@@ -240,7 +241,7 @@ def vmg_sensitivities(pack, boat: Boat, tws_kts, key: str, *, method: str | None
     method = method or boat.solver_method
     views = uncertain_models(pack, [key])
     if key not in views:
-        raise ValueError(f"{key}: the pack stores no covariance for it")
+        raise ModelNeededError(key, "the pack stores no covariance for it, so no VMG sensitivities")
     recs = [r for r in polar(models_from_pack(pack, boat), boat, tws_kts, (), vmg=True, **run) if _good(r)]
     points = [(condition_of(r, boat), r) for r in recs]
     view = views[key]

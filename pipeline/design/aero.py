@@ -76,6 +76,9 @@ def aero_information(pack, *, sail_set: str, candidates_awa: np.ndarray, targets
     """Whitened information of new points at ``candidates_awa`` for one sail set (see the module docstring)."""
     key = f"aero/{sail_set}"
     model, doc, qa = pack.aero(sail_set), pack.document(key), pack.qa(key)
+    if "uncertainty" not in doc or "drag_polar" not in qa:
+        raise CoefpackError(f"design: {key} stores no covariances (a tabulated, noise-free set): "
+                            "new tunnel points would not change it")
     cand = np.asarray(candidates_awa, float)
     names, zs, rs = [], [], []
     if doc["effective_span"]["source_sail_set"] == sail_set:  # a borrowed span is not this set's line
