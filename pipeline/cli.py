@@ -26,7 +26,7 @@ log = logging.getLogger("coefpack")
 
 # Subcommands that live beside their subject (panel/, vpp/, the report) register
 # themselves through add_parser(subparsers); run(args) -> int does the work.
-PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design")
+PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.cli", "coefpack.pipeline.design.cli")
 
 # The bare install (numpy) reads packs; every other command needs an extra
 # (pyproject.toml). A library missing at run time is named with the extra to install.

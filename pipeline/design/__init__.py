@@ -14,161 +14,24 @@ predicted reduction of ``N`` random and ``N`` space-filling (maximin)
 candidates. docs/uncertainty.md has the method and the measured figures.
 """
 
-from __future__ import annotations
-
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Callable
-
-import numpy as np
-
-from coefpack.cli_args import finite_float
-
-from ..errors import CoefpackError
-from .aero import AERO_INPUTS, design_aero
-from .criteria import RANDOM_DRAWS, Design, DCriterion, maximin, optimal, relaxed_weights
-from .foil import FOIL_INPUTS, FOIL_OUTPUTS, covariance_reduction, design_foil, foil_information, grid_candidates
-from .vmg import DEFAULT_TWS_KTS, design_foil_for_vmg
-
-# Names of the single-module design before it became a package (tests, bench, examples use them).
-Information = DCriterion
-d_optimal = optimal
-
-__all__ = ["FOIL_INPUTS", "Information", "covariance_reduction", "d_optimal", "design_aero", "design_foil",
-           "foil_information", "grid_candidates", "maximin", "relaxed_weights"]
-
-TUNNEL_MEASURED = ("aws_mps", "rho_kgm3", "fd_n", "fl_n", "fs_n", "md_nm", "ml_nm", "ms_nm")
-
-
-@dataclass(frozen=True)
-class Family:
-    """How ``coefpack design`` designs for one model family and writes its cases."""
-
-    design: Callable          # (pack, name, runs, candidates) -> Design
-    inputs: tuple[str, ...]   # candidate columns (``--candidates``)
-    fixed: Callable           # name -> {column: value} written on every case
-    outputs: tuple[str, ...]  # contract columns left empty
-    what: str                 # the runs' kind, for the note
-    id_column: str            # the contract's name of a run's identifier
-
-
-FAMILIES = {
-    "foil": Family(lambda pack, name, runs, cands: design_foil(pack, name=name, runs=runs, candidates=cands),
-                   FOIL_INPUTS, lambda name: {}, FOIL_OUTPUTS, "CFD runs", "case_id"),
-    "aero": Family(lambda pack, name, runs, cands: design_aero(pack, sail_set=name, runs=runs, candidates=cands),
-                   AERO_INPUTS, lambda name: {"sail_set": name}, TUNNEL_MEASURED,
-                   "tunnel points at the reference trim (flat 1, twist 0), speed and density as measured", "point_id"),
+# The package's names load on first use (PEP 562): ``coefpack design``'s parser
+# (:mod:`.cli`) must not pay for numpy and cvxpy when another command runs.
+_EXPORTS = {
+    "FOIL_INPUTS": ("foil", "FOIL_INPUTS"), "covariance_reduction": ("foil", "covariance_reduction"),
+    "design_foil": ("foil", "design_foil"), "foil_information": ("foil", "foil_information"),
+    "grid_candidates": ("foil", "grid_candidates"), "design_aero": ("aero", "design_aero"),
+    "maximin": ("criteria", "maximin"), "relaxed_weights": ("criteria", "relaxed_weights"),
+    # names of the single-module design before it became a package (tests, bench, examples use them)
+    "Information": ("criteria", "DCriterion"), "d_optimal": ("criteria", "optimal"),
 }
 
-
-def write_cases_csv(design: Design, *, family: Family, name: str, note: str) -> bytes:
-    """The designed cases in the family's raw-data contract (docs/raw-data.md), outputs empty."""
-    fixed = family.fixed(name)
-    lines = [f"# {note}", f"# {family.what}: {', '.join(family.outputs)} to be filled by the runs",
-             ",".join((family.id_column, *fixed, *design.inputs, *family.outputs))]
-    for i, row in enumerate(design.cases(), start=1):
-        lines.append(",".join([f"design-{i:04d}", *map(str, fixed.values())] + [f"{v:.12g}" for v in row]
-                              + [""] * len(family.outputs)))
-    return ("\n".join(lines) + "\n").encode()
+__all__ = sorted(_EXPORTS)
 
 
-# --------------------------------------------------------------------------- #
-# coefpack design
-# --------------------------------------------------------------------------- #
-def add_parser(sub) -> None:
-    p = sub.add_parser("design", help="the next CFD runs or tunnel angles that most reduce a model's uncertainty")
-    p.add_argument("pack", type=Path, help="pack folder or .zip holding the model")
-    p.add_argument("--model", required=True, help="model to design runs for: foil/<name> or aero/<sail set>")
-    p.add_argument("--runs", type=int, required=True, help="number of new runs")
-    p.add_argument("--candidates", type=Path, help="CSV of candidate cases (the model's input columns); "
-                                                   "default: a grid over the validity range")
-    p.add_argument("--out", type=Path, required=True, help="CSV to write the cases to (outputs empty)")
-    p.add_argument("--for", dest="target", choices=("coefficients", "vmg"), default="coefficients",
-                   help="what the runs should make surer: the model's coefficients (default), or the VMG "
-                        "targets of --boat (foil models)")
-    p.add_argument("--boat", type=Path, help="boat file whose VMG optima weigh the design (with --for vmg)")
-    p.add_argument("--tws-kts", type=finite_float(0.0, 100.0, lo_open=True), nargs="+",
-                   default=list(DEFAULT_TWS_KTS), metavar="TWS",
-                   help="true wind speeds of the VMG optima, kts (with --for vmg; default 6 10 14)")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.set_defaults(func=run)
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    from importlib import import_module
 
-
-def run(args) -> int:
-    import json
-
-    from ..pack.reader import load_pack
-
-    family_name, _, name = args.model.partition("/")
-    if family_name not in FAMILIES or not name:
-        raise CoefpackError(f"design: --model {args.model}: one of foil/<name> or aero/<sail set> "
-                            "(designs for sweeps are not built)")
-    family = FAMILIES[family_name]
-    if args.target == "vmg" and (family_name != "foil" or args.boat is None):
-        raise CoefpackError("design: --for vmg designs foil/<name> models and needs --boat B.toml")
-    from ..outputs import check_target
-
-    check_target(args.out, "cases")  # before any work; never a file that exists, never in fits/releases/
-    pack = load_pack(args.pack)
-    if args.model not in pack.models:
-        raise CoefpackError(f"design: {args.pack} holds no model {args.model} (it has {', '.join(pack.models)})")
-    candidates = _read_candidates(args.candidates, family.inputs) if args.candidates else None
-    vmg = None
-    if args.target == "vmg":
-        design, vmg = design_foil_for_vmg(pack, name=name, runs=args.runs, boat=args.boat, tws_kts=args.tws_kts,
-                                          candidates=candidates)
-    else:
-        design = family.design(pack, name, args.runs, candidates)
-    note = (f"{args.runs} designed runs for {args.model} of {pack.campaign} {pack.version} "
-            f"(manifest sha256 {pack.sha256[:16]}), coefpack design")
-    _write_new(args.out, write_cases_csv(design, family=family, name=name, note=note))
-    summary = design.summary() | ({"for": "vmg", **vmg} if vmg else {"for": "coefficients"})
-    if args.json:
-        print(json.dumps(summary, indent=1, sort_keys=True))
-        return 0
-    print(f"wrote {args.out}: {args.runs} cases from {summary['candidates']} candidates")
-    print(f"predicted reduction ({design.criterion}):")
-    print(f"  designed {design.designed['overall']:.2%}  "
-          + "  ".join(f"{k} {v:.2%}" for k, v in design.designed["per_quantity"].items()))
-    print(f"  random   {design.random_mean:.2%} +- {design.random_std:.2%} ({RANDOM_DRAWS} draws)")
-    print(f"  grid     {design.grid['overall']:.2%} (space-filling maximin)")
-    if vmg:
-        print(f"VMG optima weighed ({len(vmg['optima'])}), their SD from {args.model} before the runs (kts): "
-              + ", ".join(f"TWS {o['tws_kts']:g} {'up' if o['direction'] > 0 else 'down'} {sd:.3f}"
-                          for o, sd in zip(vmg["optima"], vmg["vmg_sd_before_kts"])))
-    return 0
-
-
-def _read_candidates(path: Path, columns: tuple[str, ...]) -> np.ndarray:
-    import pandas as pd
-
-    from ..errors import DataError
-
-    try:
-        frame = pd.read_csv(path, comment="#")
-    except (OSError, ValueError) as exc:
-        raise DataError(str(path), f"cannot read candidates: {exc}") from None
-    missing = [c for c in columns if c not in frame.columns]
-    if missing:
-        raise DataError(str(path), f"missing column(s) {', '.join(missing)}", line=1, column=missing[0])
-    values = frame[list(columns)].to_numpy(float)
-    bad = np.argwhere(~np.isfinite(values))
-    if bad.size:
-        row, col = bad[0]
-        raise DataError(str(path), "not a finite number", line=int(row) + 2, column=columns[col])
-    return values
-
-
-def _write_new(path: Path, data: bytes) -> None:
-    """Create ``path`` exclusively (never replacing a file), written in full or not at all."""
-    import os
-
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-    except BaseException:
-        path.unlink(missing_ok=True)
-        raise
+    module, attr = _EXPORTS[name]
+    return getattr(import_module(f"{__name__}.{module}"), attr)

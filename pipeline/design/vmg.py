@@ -32,11 +32,11 @@ import numpy as np
 from coefpack.hooks import hook
 
 from ..errors import CoefpackError
+from .cli import DEFAULT_TWS_KTS
 from .criteria import ACriterion, augment, check_runs
 from .foil import FOIL_INPUTS, foil_candidates, foil_information, whitening
 
 HOOK = "design.vmg_sensitivities"
-DEFAULT_TWS_KTS = (6.0, 10.0, 14.0)
 
 
 def vmg_information(foil, candidates: np.ndarray, *, parameters, gradient_kts: np.ndarray) -> ACriterion:
