@@ -23,7 +23,7 @@ import scipy.linalg as la
 
 from coefpack.errors import CoefpackError
 
-from . import influence
+from . import avlcore, influence
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
                    check_conditioning, check_legs_run_aft, check_wake_geometry, check_wakes)
@@ -219,7 +219,12 @@ class Solver:
             check_above_image(lattice, self.mirror_z_m)
         if check_wake:
             check_wake_geometry(lattice, self.leg_dir)
+        # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
+        self._cored = lattice.kind == "planar" and len(lattice.names) > 1
+        self._core_aic = self._core_bound = None
         aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        if self._cored:
+            aic += self._core_normal()
         norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
         self.lu = factorize(aic)
         check_conditioning(lattice, self.lu, norm)
@@ -228,7 +233,20 @@ class Solver:
     def aic(self) -> np.ndarray:
         """Influence matrix (n, n): normal velocity at each collocation point per unit ring
         circulation. Re-assembled on each access (the factorization overwrote its storage)."""
-        return self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
+        aic = self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
+        return aic + self._core_normal() if self._cored else aic
+
+    def _core_velocity(self, points_m, point_surface) -> np.ndarray:
+        """AVL's core correction (3, m, n) at points of the lattice's own surfaces."""
+        return avlcore.core_delta(points_m, point_surface=point_surface, lattice=self.lattice,
+                                  legs_dir=self.legs_dir, mirror_z_m=self.mirror_z_m)
+
+    def _core_normal(self) -> np.ndarray:
+        if self._core_aic is None:
+            lat = self.lattice
+            delta = self._core_velocity(lat.collocation_m, lat.strip_surface[lat.seg_strip])
+            self._core_aic = np.einsum("cmn,mc->mn", delta, lat.normal)
+        return self._core_aic
 
     # ------------------------------------------------------------------ #
     def _filaments(self):
@@ -323,11 +341,23 @@ class Solver:
         lat = self.lattice
         mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
         self._bound_calls += 1
+        if self._cored:
+            return self._cored_bound_velocity(mid, gamma)
         if self._bound_influence is None and self._bound_calls <= DIRECT_BOUND_CALLS:
             return self.induced_velocity(mid, gamma)
         if self._bound_influence is None:
             self._bound_influence = self.velocity_influence(mid)
         m = self._bound_influence
+        v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
+        return np.moveaxis(v, 0, 1)
+
+    def _cored_bound_velocity(self, mid, gamma) -> np.ndarray:
+        """:meth:`bound_velocity` with AVL's cores: the kept influence matrix plus the cores'."""
+        if self._core_bound is None:
+            lat = self.lattice
+            self._core_bound = self.velocity_influence(mid)
+            self._core_bound += self._core_velocity(mid, lat.strip_surface[lat.seg_strip])
+        m = self._core_bound
         v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
         return np.moveaxis(v, 0, 1)
 

@@ -92,3 +92,79 @@ def test_the_planar_lattice_is_avls_on_single_sails(compare, name):
     assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 8e-3
     assert abs(d["trim_alpha_deg"]) < 0.08 and abs(d["trim_cdi_rel"]) < 5e-3
     assert abs(d["z_ce_m"]) < 2e-3 and abs(d["trim_z_ce_m"]) < 0.02
+
+
+TWIN = ["main_jib_0.3_leeward", "main_jib_0.5_leeward_camber0.06"]
+
+
+@pytest.mark.parametrize("name", TWIN)
+def test_the_planar_lattice_with_avls_cores_is_avls_on_twin_sails(compare, name):
+    # AVL's finite cores between surfaces (coefpack.panel.avlcore): without them the planar
+    # lattice sat 1.4 % low in cl, 4.8 % low in cdi and 0.05 m off in z_ce on the main + jib.
+    from coefpack.panel import forces
+    from coefpack.panel.solver import OnsetFlow
+
+    case = CASES[name]
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from panel_sail_compare import sail_sections, trapezoid_area_m2
+    finally:
+        sys.path.pop(0)
+    sections = sail_sections(case)
+    finest = case["runs"][-1]
+    r = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=finest["n_chord"],
+                        n_span=finest["n_span"], lattice="planar", wake="body", forces="spanwise",
+                        reference_area_m2=trapezoid_area_m2(sections)).result
+    # Measured on the finest lattice: cl -0.04 / -0.03 %, cdi -0.07 / -0.06 %, z_ce 0.2 / 0.3 mm.
+    assert r.cl == pytest.approx(finest["at_alpha"]["cl"], rel=1e-3)
+    assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=1.5e-3)
+    assert r.z_ce_m == pytest.approx(finest["at_alpha"]["z_ce_m"], abs=1e-3)
+    d = compare(case, AVL["cl_target"], lattice="planar", wake="body", forces="spanwise")
+    assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 5e-3 and abs(d["z_ce_m"]) < 0.01
+    assert abs(d["trim_alpha_deg"]) < 0.05 and abs(d["trim_cdi_rel"]) < 5e-3 and abs(d["trim_z_ce_m"]) < 0.01
+
+
+def test_avls_cored_kernel_is_biot_savart_far_away_and_scully_on_the_line():
+    import numpy as np
+
+    from coefpack.panel.avlcore import core_radii_m, horseshoe_velocity
+
+    a, b = np.array([[0.0, 0.0, -500.0]]), np.array([[0.0, 0.0, 500.0]])
+    d = np.array([[-1.0, 0.0, 0.0]])
+    # Near the middle of a long bound leg the cored kernel is the Scully vortex's
+    # r / (2 pi (r^2 + rc^2)) (per unit circulation), finite on the line itself; the legs,
+    # 500 m away, add only a y component.
+    r = np.array([0.0, 0.05, 0.3, 1.0, 3.0])
+    p = np.column_stack([np.zeros_like(r), r, np.zeros_like(r)])
+    v = horseshoe_velocity(p, a_m=a, b_m=b, d_a=d, d_b=d, rcore_m=np.array([0.3]))[:, :, 0]
+    assert np.allclose(np.abs(v[0]), r / (2 * np.pi * (r**2 + 0.09)), rtol=1e-4, atol=1e-12)
+    # Far from a short horseshoe the core fades like (rc / distance)^2.
+    a, b = np.array([[0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]])
+    far = np.array([[3.0, 40.0, 0.5], [-60.0, -2.0, 7.0]])
+    bare = horseshoe_velocity(far, a_m=a, b_m=b, d_a=d, d_b=d, rcore_m=np.array([0.0]))
+    cored = horseshoe_velocity(far, a_m=a, b_m=b, d_a=d, d_b=d, rcore_m=np.array([0.25]))
+    assert np.allclose(cored, bare, rtol=5e-3)      # differs by ~(rc / distance)^2 = 0.2 %
+    # AVL's radius: a quarter of the strip's chord, or half its width across the body axis.
+    rc = core_radii_m(chord_m=np.array([2.0, 0.1]), a_m=np.zeros((2, 3)), b_m=np.array([[5.0, 0.0, 0.4], [0.0, 0.3, 0.4]]))
+    assert rc == pytest.approx([0.5, 0.25])
+
+
+def test_the_cored_kernel_without_core_is_the_solvers_biot_savart():
+    import numpy as np
+
+    from coefpack.panel.avlcore import horseshoe_velocity
+    from coefpack.panel.solver import OnsetFlow, Solver
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from panel_sail_compare import sail_sections
+    finally:
+        sys.path.pop(0)
+    from coefpack.panel import geometry
+
+    lat = geometry.build_lattice(sail_sections(CASES["main_jib_0.3_leeward"]), 3, 5, kind="planar")
+    solver = Solver(lat, OnsetFlow(awa_deg=10.0), None, wake="body", check_wake=False)   # coarse: 0.3 m clear
+    p = lat.collocation_m[::4]
+    d = np.tile([-1.0, 0.0, 0.0], (lat.n_panels, 1))
+    mine = horseshoe_velocity(p, a_m=lat.seg_a_m, b_m=lat.seg_b_m, d_a=d, d_b=d, rcore_m=np.zeros(lat.n_panels))
+    assert np.allclose(mine, solver.velocity_influence(p), rtol=1e-6, atol=1e-7)
