@@ -26,7 +26,8 @@ from coefpack.errors import CoefpackError
 from . import avlcore, influence
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
-                   check_conditioning, check_legs_run_aft, check_wake_geometry, check_wakes)
+                   check_conditioning, check_legs_run_aft, check_straight_legs, check_wake_geometry,
+                   check_wakes)
 
 class OnsetError(CoefpackError, ValueError):
     """An onset flow no lattice can be solved in: a non-finite angle, speed or density, a
@@ -207,6 +208,8 @@ class Solver:
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces
+        convention(WAKE_CONVENTIONS, wake, "wake")
+        check_straight_legs(lattice, wake)
         self.leg_dir = convention(WAKE_CONVENTIONS, wake, "wake")(wake_flow, lattice.te_m)
         self.legs_dir = leg_directions(lattice, wake_flow, wake, self.leg_dir)
         self.force_weight = convention(FORCE_CONVENTIONS, forces, "forces")(lattice)

@@ -52,6 +52,27 @@ def check_conditioning(lattice: Lattice, lu, norm: float) -> None:
         "move the surfaces apart")
 
 
+def check_straight_legs(lattice: Lattice, wake: str) -> None:
+    """Refuse horseshoes whose straight legs run along the onset (AeroSandbox's
+    ``align_trailing_vortices_with_wind=True``) on the ``horseshoe`` and ``planar`` lattices.
+
+    Such legs leave every quarter chord at the local incidence, so they pass the
+    collocation points behind, on their own strip, at the chordwise distance times the
+    incidence's sine: 30 (a flat sail at 8 deg) to 78 (the demo main at awa 25 deg) strip
+    widths off the legs' plane at 16 x 40, against none for body-axis legs on the planar
+    lattice. A strip's trailing pair then hardly sets its own downstream normal velocity,
+    the chordwise rows decouple and their legs shed large opposite strengths: against AVL
+    cl +15 to +32 % and cdi +31 to +268 % on every reference sail, span efficiency 0.14 on
+    a flat sail at 4 x 40 (0.59 with body-axis legs), no convergence with the lattice. Every
+    lifting sail has incidence, so the combination is refused whatever the geometry."""
+    if lattice.horseshoe and wake == "onset":
+        raise IllPosedWakeError(
+            lattice.path, f"the {lattice.kind} lattice cannot take wake 'onset': its straight legs "
+            "would leave each quarter chord along the onset and pass the panels behind tens of strip "
+            "widths off the surface (cl +15-32 %, cdi up to 3.7x against AVL); use wake 'body', or "
+            "the ring lattice, whose legs follow the sail to its trailing edge")
+
+
 def check_above_image(lattice: Lattice, mirror_z_m: float) -> None:
     """Refuse a surface reaching below the image plane: it would overlap its own image (a
     foot 1 mm below the water gave cl 1.62 instead of 1.30, one 0.5 m below z_ce = -62 m)."""

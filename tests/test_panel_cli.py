@@ -143,17 +143,31 @@ def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
 
 
 def test_lattice_from_the_option_or_the_campaign(capsys, tmp_path):
-    default = run_json(capsys, str(CSV), "--awa-deg", "25")
-    horseshoe = run_json(capsys, str(CSV), "--awa-deg", "25", "--lattice", "horseshoe")
+    # The main alone: horseshoes take the body-axis wake only, along which the jib's legs would
+    # run in the main's lee (refused).
+    lines = CSV.read_text(encoding="utf-8").splitlines(keepends=True)
+    main_csv = tmp_path / "main.csv"
+    main_csv.write_text("".join(x for x in lines if not x.startswith("jib")), encoding="utf-8")
+    default = run_json(capsys, str(main_csv), "--awa-deg", "25")
+    horseshoe = run_json(capsys, str(main_csv), "--awa-deg", "25", "--lattice", "horseshoe", "--wake", "body")
     assert (default["lattice"], horseshoe["lattice"]) == ("ring", "horseshoe")
-    lib = forces.run_case(geometry.read_sections_csv(CSV), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
-                          n_chord=3, n_span=8, lattice="horseshoe").result
+    lib = forces.run_case(geometry.read_sections_csv(main_csv), OnsetFlow(awa_deg=25.0), mirror_z_m=0.0,
+                          n_chord=3, n_span=8, lattice="horseshoe", wake="body").result
     assert horseshoe["cl"] == pytest.approx(lib.cl, rel=1e-12) and horseshoe["cl"] != default["cl"]
     camp = tmp_path / "camp"
     (camp / "geometry").mkdir(parents=True)
-    shutil.copy(CSV, camp / "geometry" / "sailplan.csv")
-    (camp / "campaign.toml").write_text("[sailplan]\nmirror_z_m = 0.0\nlattice = 'horseshoe'\n", encoding="utf-8")
+    shutil.copy(main_csv, camp / "geometry" / "sailplan.csv")
+    (camp / "campaign.toml").write_text("[sailplan]\nmirror_z_m = 0.0\nlattice = 'horseshoe'\nwake = 'body'\n",
+                                        encoding="utf-8")
     assert run_json(capsys, str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25")["cl"] == horseshoe["cl"]
     (camp / "campaign.toml").write_text("[sailplan]\nlattice = 'vortex'\n", encoding="utf-8")
     assert main(["panel", str(camp / "geometry" / "sailplan.csv"), "--awa-deg", "25", *SMALL]) == 1
     assert "[sailplan] lattice = 'vortex': expected one of ring, horseshoe, planar" in capsys.readouterr().err
+
+
+def test_straight_horseshoe_legs_along_the_onset_are_refused_in_one_line(capsys):
+    for lattice in ("horseshoe", "planar"):
+        assert main(["panel", str(CSV), "--awa-deg", "25", "--lattice", lattice, "--wake", "onset", *SMALL]) == 1
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+        assert f"the {lattice} lattice cannot take wake 'onset'" in err and "use wake 'body'" in err

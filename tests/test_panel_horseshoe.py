@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from coefpack.panel import forces, geometry
-from coefpack.panel.solver import OnsetFlow, Solver
+from coefpack.panel.solver import IllPosedWakeError, OnsetFlow, Solver
 
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = json.loads((ROOT / "tests" / "data" / "panel_sail_reference.json").read_text(encoding="utf-8"))
@@ -145,3 +145,39 @@ def test_the_twist_stage_solves_on_the_lattice_it_is_given():
         again = forces.run_case(geometry.twisted(main, p.twist_deg), OnsetFlow(awa_deg=p.case.result.awa_deg),
                                 mirror_z_m=0.0, n_chord=3, n_span=8, reference_area_m2=10.0, **conventions).result
         assert again.cl == pytest.approx(1.2, rel=1e-9) and again.cdi == pytest.approx(p.case.result.cdi, rel=1e-9)
+
+
+def _leg_offsets_in_strip_widths(lattice, legs_dir):
+    """Largest distance of a collocation point behind a horseshoe's bound leg, on its own strip,
+    from the plane of its two legs, in strip widths."""
+    shape = (len(lattice.names), lattice.n_chord, lattice.n_span + 1, 3)
+    q, d = lattice.legs_m.reshape(shape), legs_dir.reshape(shape)
+    c = lattice.collocation_m.reshape(shape[0], shape[1], shape[2] - 1, 3)
+    worst = 0.0
+    for s in range(shape[0]):
+        for i in range(shape[1]):
+            a, b = q[s, i, :-1], q[s, i, 1:]
+            n = np.cross(b - a, 0.5 * (d[s, i, :-1] + d[s, i, 1:]))
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            h = np.abs(np.einsum("ijc,jc->ij", c[s, i:] - a, n)) / np.linalg.norm(b - a, axis=1)
+            worst = max(worst, float(h.max()))
+    return worst
+
+
+def test_straight_legs_along_the_onset_leave_the_panels_behind_and_are_refused():
+    # The cause: on a flat, untwisted sail at 8 deg the legs from each quarter chord along the
+    # onset pass the collocation points behind them tens of strip widths off the legs' plane
+    # (body-axis legs on AVL's flat lattice: in it). cl was +15 %, cdi +31 % against AVL there.
+    sections = sections_of(CASES["sail_gap0.3_twist0"])
+    flow = OnsetFlow(awa_deg=8.0)
+    lat = geometry.build_lattice(sections, 16, 40, kind="planar")
+    onset_dirs = flow.velocity(lat.legs_m) / np.linalg.norm(flow.velocity(lat.legs_m), axis=1, keepdims=True)
+    assert _leg_offsets_in_strip_widths(lat, onset_dirs) > 20.0
+    body = Solver(lat, flow, 0.0, wake="body")
+    assert _leg_offsets_in_strip_widths(lat, body.legs_dir) < 1e-9
+    # Refused on both horseshoe lattices, whatever the geometry; rings take the onset wake.
+    for kind in ("horseshoe", "planar"):
+        with pytest.raises(IllPosedWakeError, match=f"the {kind} lattice cannot take wake 'onset'"):
+            forces.run_case(sections, flow, mirror_z_m=0.0, n_chord=4, n_span=10, lattice=kind, wake="onset")
+    ring = forces.run_case(sections, flow, mirror_z_m=0.0, n_chord=4, n_span=10, lattice="ring", wake="onset").result
+    assert 0.5 < ring.span_efficiency < 1.0

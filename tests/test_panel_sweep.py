@@ -158,12 +158,17 @@ def test_a_horseshoe_sweep_solves_horseshoes_and_ring_headers_stay_as_before(tmp
     from coefpack.panel.sweep import SweepSpec
 
     out = tmp_path / "hs.csv"
-    assert main(["sweep", str(DEMO_CSV), "--grid", "awa_deg=20,30", "--n-chord", "3", "--n-span", "6",
-                 "--lattice", "horseshoe", "--workers", "1", "--out", str(out)]) == 0
-    demo = geometry.read_sections_csv(DEMO_CSV)
+    # The main alone: horseshoes take the body-axis wake only, along which the jib's legs would
+    # run in the main's lee (refused).
+    main_csv = tmp_path / "main.csv"
+    main_csv.write_text("".join(x for x in DEMO_CSV.read_text(encoding="utf-8").splitlines(keepends=True)
+                                if not x.startswith("jib")), encoding="utf-8")
+    assert main(["sweep", str(main_csv), "--grid", "awa_deg=20,30", "--n-chord", "3", "--n-span", "6",
+                 "--lattice", "horseshoe", "--wake", "body", "--workers", "1", "--out", str(out)]) == 0
+    demo = geometry.read_sections_csv(main_csv)
     area = float(geometry.build_lattice(demo, 3, 6).surface_area_m2().sum())
     lat = geometry.build_lattice(demo, 3, 6, kind="horseshoe")
-    r = forces.evaluate(forces.Solver(lat, OnsetFlow(awa_deg=25.0), 0.0), OnsetFlow(awa_deg=30.0),
+    r = forces.evaluate(forces.Solver(lat, OnsetFlow(awa_deg=25.0), 0.0, wake="body"), OnsetFlow(awa_deg=30.0),
                         reference_area_m2=area)
     assert float(rows(out)[1]["cl"]) == pytest.approx(r.cl, rel=1e-12)
     assert '"lattice": "horseshoe"' in out.read_text(encoding="utf-8").splitlines()[0]
