@@ -27,7 +27,8 @@ lines along the body axis (``RV = RLE + XVR*CHORD``), the sections' twist and
 camber entering the normals only (``ANG = AINC - atan(SLOPEC)``, ``ENC = EC x EB``).
 AVL also gives vortices of *another* surface a core of radius
 ``max(0.25 chord, 0.5 strip width)`` (``src/aic.f``, ``VRCORE = 0.25``), which
-smooths the interaction of two sails close together; that is not reproduced.
+smooths the interaction of two sails close together; the solver applies it on this lattice
+(:mod:`coefpack.panel.avlcore`).
 All three constructions coincide on flat, untwisted surfaces.
 
 On a flat, untwisted surface with legs along the chord the horseshoe legs

@@ -164,7 +164,8 @@ def _first_guess_deg(lattice, cl_ref, reference_area_m2, mirror_z_m, rho_kgm3, t
     from coefpack.panel.solver import Solver
 
     flow = onset_at(onset, AWA_START_DEG, rho_kgm3, lattice)
-    solver = Solver(lattice, flow, mirror_z_m, check_wake=False)
+    # Horseshoes take body-axis legs only (panel.wake.check_straight_legs); a start needs no more.
+    solver = Solver(lattice, flow, mirror_z_m, check_wake=False, wake="body" if lattice.horseshoe else "onset")
     try:
         delta = forces.solve_delta_for_cl(forces.lift_curve(solver, flow, reference_area_m2), cl_ref)
     except FitError as exc:
