@@ -62,66 +62,52 @@ def test_twisted_and_cambered_sails_with_rings_and_the_body_wake_stay_near_avl(c
     assert h["cl_rel"] > d["cl_rel"] + 0.01
 
 
+def _finest_planar(case):
+    """The planar lattice with the body-axis wake on ``case``'s finest AVL lattice: (result, AVL run)."""
+    from coefpack.panel import forces
+    from coefpack.panel.solver import OnsetFlow
+
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        from panel_sail_compare import sail_sections, trapezoid_area_m2
+    finally:
+        sys.path.pop(0)
+    sections = sail_sections(case)
+    finest = case["runs"][-1]
+    r = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=finest["n_chord"],
+                        n_span=finest["n_span"], lattice="planar", wake="body", forces="spanwise",
+                        reference_area_m2=trapezoid_area_m2(sections)).result
+    return r, finest
+
+
 SINGLE = ["sail_gap0.3_twist0", "sail_gap0.3_twist10", "sail_gap0.3_twist20", "sail_gap1.0_twist10",
           "sail_gap0.3_camber0.06_twist10"]
 
 
-@pytest.mark.parametrize("name", SINGLE)
-def test_the_planar_lattice_is_avls_on_single_sails(compare, name):
-    # AVL's construction (lattice="planar"): cl and cdi converge onto AVL's level by level
-    # (finest lattice within 0.1 % and 1 mm; AVL's chordwise vortex placement differs on the
-    # coarser ones) and the extrapolated figures agree within 0.5 % in cl and 0.002 m in z_ce.
-    from coefpack.panel import forces
-    from coefpack.panel.solver import OnsetFlow
-
-    case = CASES[name]
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from panel_sail_compare import sail_sections, trapezoid_area_m2
-    finally:
-        sys.path.pop(0)
-    sections = sail_sections(case)
-    finest = case["runs"][-1]
-    r = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=finest["n_chord"],
-                        n_span=finest["n_span"], lattice="planar", wake="body", forces="spanwise",
-                        reference_area_m2=trapezoid_area_m2(sections)).result
-    assert r.cl == pytest.approx(finest["at_alpha"]["cl"], rel=1e-3)
-    assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=1e-3)
-    assert r.z_ce_m == pytest.approx(finest["at_alpha"]["z_ce_m"], abs=1e-3)
-    d = compare(case, AVL["cl_target"], lattice="planar", wake="body", forces="spanwise")
-    assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 8e-3
-    assert abs(d["trim_alpha_deg"]) < 0.08 and abs(d["trim_cdi_rel"]) < 5e-3
-    assert abs(d["z_ce_m"]) < 2e-3 and abs(d["trim_z_ce_m"]) < 0.02
-
-
 TWIN = ["main_jib_0.3_leeward", "main_jib_0.5_leeward_camber0.06"]
 
+# Limits: finest-level cdi (rel), extrapolated cdi (rel), z_ce (m), trimmed alpha (deg), trimmed z_ce (m).
+LIMITS = {"single": (1e-3, 8e-3, 2e-3, 0.08, 0.02), "twin": (1.5e-3, 5e-3, 0.01, 0.05, 0.01)}
 
-@pytest.mark.parametrize("name", TWIN)
-def test_the_planar_lattice_with_avls_cores_is_avls_on_twin_sails(compare, name):
-    # AVL's finite cores between surfaces (coefpack.panel.avlcore): without them the planar
-    # lattice sat 1.4 % low in cl, 4.8 % low in cdi and 0.05 m off in z_ce on the main + jib.
-    from coefpack.panel import forces
-    from coefpack.panel.solver import OnsetFlow
 
+@pytest.mark.parametrize("name, rig", [(n, "single") for n in SINGLE] + [(n, "twin") for n in TWIN])
+def test_the_planar_lattice_is_avls(compare, name, rig):
+    # AVL's construction (lattice="planar"): cl and cdi converge onto AVL's level by level
+    # (finest lattice within 0.1 % and 1 mm; AVL's chordwise vortex placement differs on the
+    # coarser ones) and the extrapolated figures agree within 0.5 % in cl. On twin sails that
+    # takes AVL's finite cores between surfaces (coefpack.panel.avlcore): without them the
+    # planar lattice sat 1.4 % low in cl, 4.8 % low in cdi and 0.05 m off in z_ce on the main +
+    # jib; with them the finest level is within cl 0.04 %, cdi 0.07 %, z_ce 0.3 mm.
+    cdi_fine, cdi_ext, zce, alpha, trim_zce = LIMITS[rig]
     case = CASES[name]
-    sys.path.insert(0, str(ROOT / "bench"))
-    try:
-        from panel_sail_compare import sail_sections, trapezoid_area_m2
-    finally:
-        sys.path.pop(0)
-    sections = sail_sections(case)
-    finest = case["runs"][-1]
-    r = forces.run_case(sections, OnsetFlow(awa_deg=case["alpha_deg"]), mirror_z_m=0.0, n_chord=finest["n_chord"],
-                        n_span=finest["n_span"], lattice="planar", wake="body", forces="spanwise",
-                        reference_area_m2=trapezoid_area_m2(sections)).result
-    # Measured on the finest lattice: cl -0.04 / -0.03 %, cdi -0.07 / -0.06 %, z_ce 0.2 / 0.3 mm.
+    r, finest = _finest_planar(case)
     assert r.cl == pytest.approx(finest["at_alpha"]["cl"], rel=1e-3)
-    assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=1.5e-3)
+    assert r.cdi == pytest.approx(finest["at_alpha"]["cdi"], rel=cdi_fine)
     assert r.z_ce_m == pytest.approx(finest["at_alpha"]["z_ce_m"], abs=1e-3)
     d = compare(case, AVL["cl_target"], lattice="planar", wake="body", forces="spanwise")
-    assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < 5e-3 and abs(d["z_ce_m"]) < 0.01
-    assert abs(d["trim_alpha_deg"]) < 0.05 and abs(d["trim_cdi_rel"]) < 5e-3 and abs(d["trim_z_ce_m"]) < 0.01
+    assert abs(d["cl_rel"]) < 5e-3 and abs(d["cdi_rel"]) < cdi_ext
+    assert abs(d["trim_alpha_deg"]) < alpha and abs(d["trim_cdi_rel"]) < 5e-3
+    assert abs(d["z_ce_m"]) < zce and abs(d["trim_z_ce_m"]) < trim_zce
 
 
 def test_avls_cored_kernel_is_biot_savart_far_away_and_scully_on_the_line():

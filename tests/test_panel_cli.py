@@ -123,10 +123,16 @@ def test_non_finite_or_out_of_range_arguments_are_usage_errors(capsys, argv, mes
     assert exit_info.value.code == 2 and message in err and "Traceback" not in err
 
 
-def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
+def _main_only(tmp_path) -> Path:
+    """The demo sail plan without its jib (whose body-axis legs would run in the main's lee)."""
     main_only = tmp_path / "main.csv"
     main_only.write_text("".join(ln for ln in CSV.read_text(encoding="utf-8").splitlines(keepends=True)
                                  if not ln.startswith("jib")), encoding="utf-8")
+    return main_only
+
+
+def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
+    main_only = _main_only(tmp_path)
     default = run_json(capsys, str(main_only), "--awa-deg", "25")
     peers = run_json(capsys, str(main_only), "--awa-deg", "25", "--wake", "body", "--forces", "spanwise")
     assert (default["wake"], default["forces"], peers["wake"], peers["forces"]) == ("onset", "all", "body", "spanwise")
@@ -143,11 +149,7 @@ def test_conventions_from_the_options_or_the_campaign(capsys, tmp_path):
 
 
 def test_lattice_from_the_option_or_the_campaign(capsys, tmp_path):
-    # The main alone: horseshoes take the body-axis wake only, along which the jib's legs would
-    # run in the main's lee (refused).
-    lines = CSV.read_text(encoding="utf-8").splitlines(keepends=True)
-    main_csv = tmp_path / "main.csv"
-    main_csv.write_text("".join(x for x in lines if not x.startswith("jib")), encoding="utf-8")
+    main_csv = _main_only(tmp_path)          # horseshoes take the body-axis wake only
     default = run_json(capsys, str(main_csv), "--awa-deg", "25")
     horseshoe = run_json(capsys, str(main_csv), "--awa-deg", "25", "--lattice", "horseshoe", "--wake", "body")
     assert (default["lattice"], horseshoe["lattice"]) == ("ring", "horseshoe")
