@@ -19,10 +19,9 @@ circulation, ``A = a - p``, ``B = b - p``, ``L = b - a``, ``d`` the legs' direct
 * leg from infinity into ``a``: ``(d x A) (1 - A.d / |A|) / (4 pi (|A|^2 - (A.d)^2 + rc^2))``;
 * leg from ``b`` to infinity: ``-(d x B) (1 - B.d / |B|) / (4 pi (|B|^2 - (B.d)^2 + rc^2))``.
 
-With ``rc = 0`` these are the Biot–Savart laws of :mod:`.influence`. The solver adds
-``K(rc) - K(0)`` of the horseshoes of other surfaces (and their images) to its
-influence matrix and to the bound legs' velocities (:func:`core_delta`): the
-cross-surface blocks are a small part of the work, and the uncored kernels stay the
+With ``rc = 0`` these are the Biot–Savart laws of :mod:`.influence`. The solver
+replaces the cross-surface blocks of its influence matrix and of the bound legs'
+velocities by the cored ones (:func:`cored_blocks`); the uncored kernels stay the
 optimized ones.
 """
 
@@ -73,14 +72,17 @@ def horseshoe_velocity(points_m, *, a_m, b_m, d_a, d_b, rcore_m) -> np.ndarray:
     return np.moveaxis(v, -1, 0) / FOUR_PI
 
 
-def core_delta(points_m, *, point_surface, lattice, legs_dir, mirror_z_m) -> np.ndarray:
-    """What AVL's cores add to the velocity (m/s) at ``points_m`` per unit horseshoe circulation,
-    (3, m, n): ``K(rc) - K(0)`` of the horseshoes of surfaces other than each point's
-    (``point_surface``, (m,) surface index), images included.
+def cored_blocks(points_m, *, point_surface, lattice, legs_dir, mirror_z_m):
+    """AVL's cored velocity (m/s) per unit horseshoe circulation between surfaces: for each
+    surface ``s``, ``(rows, cols, block)``, ``rows`` the points on ``s`` (``point_surface``,
+    (m,) surface index), ``cols`` the horseshoes of the other surfaces and ``block``
+    (3, len(rows), len(cols)) their velocity there with the cores, images included.
 
-    ``legs_dir`` are the legs' directions at ``lattice.legs_m`` (the quarter-chord nodes);
-    ``mirror_z_m`` the image plane's height or None."""
+    These blocks replace the solver's uncored ones (equal to ``K(0)``); the surface's own
+    horseshoes keep the uncored kernel. ``legs_dir`` are the legs' directions at
+    ``lattice.legs_m`` (the quarter-chord nodes); ``mirror_z_m`` the image plane's height or None."""
     points_m = np.asarray(points_m, dtype=float)
+    point_surface = np.asarray(point_surface)
     a, b = lattice.seg_a_m, lattice.seg_b_m
     surface = lattice.strip_surface[lattice.seg_strip]
     rc = core_radii_m(chord_m=lattice.strip_chord_m[lattice.seg_strip], a_m=a, b_m=b)
@@ -94,13 +96,14 @@ def core_delta(points_m, *, point_surface, lattice, legs_dir, mirror_z_m) -> np.
         flip = np.array([1.0, 1.0, -1.0])
         shift = np.array([0.0, 0.0, 2.0 * mirror_z_m])
         images.append((shift + a * flip, shift + b * flip, d_a * flip, d_b * flip, -1.0))
-    out = np.zeros((3, len(points_m), len(a)))
-    for start in range(0, len(points_m), BLOCK_POINTS):
-        sl = slice(start, start + BLOCK_POINTS)
-        p = points_m[sl]
-        for aa, bb, da, db, sign in images:
-            full = horseshoe_velocity(p, a_m=aa, b_m=bb, d_a=da, d_b=db, rcore_m=rc)
-            bare = horseshoe_velocity(p, a_m=aa, b_m=bb, d_a=da, d_b=db, rcore_m=np.zeros_like(rc))
-            out[:, sl] += sign * (full - bare)
-        out[:, sl] *= (np.asarray(point_surface)[sl, None] != surface[None, :])
+    out = []
+    for s in range(len(lattice.names)):
+        rows, cols = np.flatnonzero(point_surface == s), np.flatnonzero(surface != s)
+        block = np.zeros((3, len(rows), len(cols)))
+        for start in range(0, len(rows), BLOCK_POINTS):
+            sl = slice(start, start + BLOCK_POINTS)
+            for aa, bb, da, db, sign in images:
+                block[:, sl] += sign * horseshoe_velocity(points_m[rows[sl]], a_m=aa[cols], b_m=bb[cols],
+                                                          d_a=da[cols], d_b=db[cols], rcore_m=rc[cols])
+        out.append((rows, cols, block))
     return out

@@ -227,7 +227,7 @@ class Solver:
         self._core_aic = self._core_bound = None
         aic = self.normal_influence(lattice.collocation_m, lattice.normal)
         if self._cored:
-            aic += self._core_normal()
+            self._with_cores(aic)
         norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
         self.lu = factorize(aic)
         check_conditioning(lattice, self.lu, norm)
@@ -237,19 +237,23 @@ class Solver:
         """Influence matrix (n, n): normal velocity at each collocation point per unit ring
         circulation. Re-assembled on each access (the factorization overwrote its storage)."""
         aic = self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
-        return aic + self._core_normal() if self._cored else aic
+        return self._with_cores(aic) if self._cored else aic
 
-    def _core_velocity(self, points_m, point_surface) -> np.ndarray:
-        """AVL's core correction (3, m, n) at points of the lattice's own surfaces."""
-        return avlcore.core_delta(points_m, point_surface=point_surface, lattice=self.lattice,
-                                  legs_dir=self.legs_dir, mirror_z_m=self.mirror_z_m)
+    def _cored_blocks(self, points_m):
+        """AVL's cored cross-surface blocks at points of the lattice's own panels (one per panel)."""
+        lat = self.lattice
+        return avlcore.cored_blocks(points_m, point_surface=lat.strip_surface[lat.seg_strip], lattice=lat,
+                                    legs_dir=self.legs_dir, mirror_z_m=self.mirror_z_m)
 
-    def _core_normal(self) -> np.ndarray:
+    def _with_cores(self, aic) -> np.ndarray:
+        """``aic`` with its cross-surface blocks replaced by AVL's cored ones, in place."""
         if self._core_aic is None:
-            lat = self.lattice
-            delta = self._core_velocity(lat.collocation_m, lat.strip_surface[lat.seg_strip])
-            self._core_aic = np.einsum("cmn,mc->mn", delta, lat.normal)
-        return self._core_aic
+            normal = self.lattice.normal
+            self._core_aic = [(r, c, np.einsum("kmn,mk->mn", b, normal[r]))
+                              for r, c, b in self._cored_blocks(self.lattice.collocation_m)]
+        for rows, cols, block in self._core_aic:
+            aic[np.ix_(rows, cols)] = block
+        return aic
 
     # ------------------------------------------------------------------ #
     def _filaments(self):
@@ -355,11 +359,12 @@ class Solver:
         return np.moveaxis(v, 0, 1)
 
     def _cored_bound_velocity(self, mid, gamma) -> np.ndarray:
-        """:meth:`bound_velocity` with AVL's cores: the kept influence matrix plus the cores'."""
+        """:meth:`bound_velocity` with AVL's cores: the influence matrix, its cross-surface blocks
+        cored, built once and kept."""
         if self._core_bound is None:
-            lat = self.lattice
             self._core_bound = self.velocity_influence(mid)
-            self._core_bound += self._core_velocity(mid, lat.strip_surface[lat.seg_strip])
+            for rows, cols, block in self._cored_blocks(mid):
+                self._core_bound[:, rows[:, None], cols[None, :]] = block
         m = self._core_bound
         v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
         return np.moveaxis(v, 0, 1)
