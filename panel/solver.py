@@ -23,10 +23,11 @@ import scipy.linalg as la
 
 from coefpack.errors import CoefpackError
 
-from . import influence
+from . import avlcore, influence
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
-                   check_conditioning, check_legs_run_aft, check_wake_geometry, check_wakes)
+                   check_conditioning, check_legs_run_aft, check_straight_legs, check_wake_geometry,
+                   check_wakes)
 
 class OnsetError(CoefpackError, ValueError):
     """An onset flow no lattice can be solved in: a non-finite angle, speed or density, a
@@ -207,6 +208,8 @@ class Solver:
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces
+        convention(WAKE_CONVENTIONS, wake, "wake")
+        check_straight_legs(lattice, wake)
         self.leg_dir = convention(WAKE_CONVENTIONS, wake, "wake")(wake_flow, lattice.te_m)
         self.legs_dir = leg_directions(lattice, wake_flow, wake, self.leg_dir)
         self.force_weight = convention(FORCE_CONVENTIONS, forces, "forces")(lattice)
@@ -219,7 +222,12 @@ class Solver:
             check_above_image(lattice, self.mirror_z_m)
         if check_wake:
             check_wake_geometry(lattice, self.leg_dir)
+        # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
+        self._cored = lattice.kind == "planar" and len(lattice.names) > 1
+        self._core_aic = self._core_bound = None
         aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        if self._cored:
+            self._with_cores(aic)
         norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
         self.lu = factorize(aic)
         check_conditioning(lattice, self.lu, norm)
@@ -228,7 +236,24 @@ class Solver:
     def aic(self) -> np.ndarray:
         """Influence matrix (n, n): normal velocity at each collocation point per unit ring
         circulation. Re-assembled on each access (the factorization overwrote its storage)."""
-        return self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
+        aic = self.normal_influence(self.lattice.collocation_m, self.lattice.normal)
+        return self._with_cores(aic) if self._cored else aic
+
+    def _cored_blocks(self, points_m):
+        """AVL's cored cross-surface blocks at points of the lattice's own panels (one per panel)."""
+        lat = self.lattice
+        return avlcore.cored_blocks(points_m, point_surface=lat.strip_surface[lat.seg_strip], lattice=lat,
+                                    legs_dir=self.legs_dir, mirror_z_m=self.mirror_z_m)
+
+    def _with_cores(self, aic) -> np.ndarray:
+        """``aic`` with its cross-surface blocks replaced by AVL's cored ones, in place."""
+        if self._core_aic is None:
+            normal = self.lattice.normal
+            self._core_aic = [(r, c, np.einsum("kmn,mk->mn", b, normal[r]))
+                              for r, c, b in self._cored_blocks(self.lattice.collocation_m)]
+        for rows, cols, block in self._core_aic:
+            aic[np.ix_(rows, cols)] = block
+        return aic
 
     # ------------------------------------------------------------------ #
     def _filaments(self):
@@ -323,11 +348,24 @@ class Solver:
         lat = self.lattice
         mid = 0.5 * (lat.seg_a_m + lat.seg_b_m)
         self._bound_calls += 1
+        if self._cored:
+            return self._cored_bound_velocity(mid, gamma)
         if self._bound_influence is None and self._bound_calls <= DIRECT_BOUND_CALLS:
             return self.induced_velocity(mid, gamma)
         if self._bound_influence is None:
             self._bound_influence = self.velocity_influence(mid)
         m = self._bound_influence
+        v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
+        return np.moveaxis(v, 0, 1)
+
+    def _cored_bound_velocity(self, mid, gamma) -> np.ndarray:
+        """:meth:`bound_velocity` with AVL's cores: the influence matrix, its cross-surface blocks
+        cored, built once and kept."""
+        if self._core_bound is None:
+            self._core_bound = self.velocity_influence(mid)
+            for rows, cols, block in self._cored_blocks(mid):
+                self._core_bound[:, rows[:, None], cols[None, :]] = block
+        m = self._core_bound
         v = (m.reshape(-1, m.shape[2]) @ gamma).reshape((3, m.shape[1]) + gamma.shape[1:])
         return np.moveaxis(v, 0, 1)
 
