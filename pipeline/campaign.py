@@ -27,6 +27,8 @@ from .records import (RIG_KEYS, BoatConfig, CampaignConfig, FoilConfig, HullConf
 CAMPAIGN_FILE = "campaign.toml"
 # The sail stages normalize by the rig (seed 000 eq. 5); the others need only densities.
 RIG_SECTIONS = ("windtunnel", "sailplan")
+#: Lattices of straight horseshoe legs (the peers'), which the legs along the onset make wrong.
+STRAIGHT_LEG_LATTICES = ("horseshoe", "planar")
 
 
 @lru_cache(maxsize=1)
@@ -232,12 +234,17 @@ def _sailplan(s: dict, r: _Reader) -> SailplanConfig:
     sail_sets = tuple(SailSetConfig(name=v["name"], surfaces=tuple(v["surfaces"]), cl_ref=v.get("cl_ref"))
                       for v in s.get("sail_set", []))
     r.unique([v.name for v in sail_sets], "sailplan.sail_set")
+    lattice, wake = s.get("lattice", "ring"), s.get("wake", "onset")
+    if lattice in STRAIGHT_LEG_LATTICES and wake == "onset":  # panel/wake.py check_straight_legs, said at load
+        raise DataError(r.source, f"[sailplan] lattice = '{lattice}' needs wake = 'body': its straight legs "
+                        "along the onset would pass the panels behind far off the sail (docs/panel.md)",
+                        line=r.line("sailplan", "lattice"))
     onset = None
     if "onset" in s:
         onset = _onset_config(s["onset"], r.source, r.line("sailplan", "onset") or r.line("sailplan.onset", "profile"))
     return SailplanConfig(file=file, twist_deg=r.ordered(s["twist_deg"], "sailplan", "twist_deg"),
-                          mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets, wake=s.get("wake", "onset"),
-                          forces=s.get("forces", "all"), lattice=s.get("lattice", "ring"), onset=onset)
+                          mirror_z_m=s.get("mirror_z_m"), sail_sets=sail_sets, wake=wake,
+                          forces=s.get("forces", "all"), lattice=lattice, onset=onset)
 
 
 def _sweeps(items: list, r: _Reader) -> tuple:

@@ -100,6 +100,11 @@ def test_campaign_sailplan_takes_the_conventions(tmp_path):
         load_campaign_config(_campaign_with_sailplan(tmp_path / "c", 'wake = "free"'))
     with pytest.raises(DataError, match="campaign.toml, line .*lattice"):
         load_campaign_config(_campaign_with_sailplan(tmp_path / "d", 'lattice = "vortex"'))
+    for kind in ("horseshoe", "planar"):  # straight legs along the onset: refused at load, on the lattice's line
+        root = _campaign_with_sailplan(tmp_path / f"e-{kind}", f'forces = "spanwise"\nlattice = "{kind}"')
+        line = root.joinpath("campaign.toml").read_text().splitlines().index(f'lattice = "{kind}"') + 1
+        with pytest.raises(DataError, match=f"campaign.toml, line {line}: .*needs wake = 'body'"):
+            load_campaign_config(root)
 
 
 def test_trefftz_traces_follow_the_legs_to_a_far_plane(main_sail):
