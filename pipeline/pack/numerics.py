@@ -43,7 +43,9 @@ class FlaggedArray(np.ndarray):
 
     def __new__(cls, values: np.ndarray, extrapolated: np.ndarray) -> "FlaggedArray":
         obj = np.asarray(values).view(cls)
-        obj.extrapolated = np.broadcast_to(np.asarray(extrapolated, dtype=bool), obj.shape).copy()
+        mask = np.asarray(extrapolated, dtype=bool)
+        # An own copy either way; broadcast_to only when the mask's shape differs (its cost per call).
+        obj.extrapolated = mask.copy() if mask.shape == obj.shape else np.broadcast_to(mask, obj.shape).copy()
         return obj
 
     def __array_finalize__(self, obj) -> None:  # keeps the attribute on views
@@ -70,29 +72,39 @@ def find_span(x: np.ndarray, knots: np.ndarray, degree: int) -> np.ndarray:
     """
     n_basis = knots.size - degree - 1
     span = np.searchsorted(knots, x, side="right") - 1
-    return np.clip(span, degree, n_basis - 1)
+    # minimum/maximum rather than np.clip: the same integers without clip's Python-level wrapper.
+    return np.minimum(np.maximum(span, degree), n_basis - 1)
 
 
 def local_basis(x: np.ndarray, knots: np.ndarray, degree: int, span: np.ndarray) -> np.ndarray:
     """The ``degree + 1`` non-zero basis values at each point, shape ``(n, degree + 1)``.
 
     Column ``r`` belongs to basis function ``span - degree + r``.
+
+    The triangle of The NURBS Book's A2.2 is formed one degree at a time over
+    all its columns at once (a handful of array operations per degree instead
+    of one per basis function): the VPP calls this with ~14 points, where the
+    cost is the count of numpy calls, not the arithmetic. Each value is the
+    same sum of the same two products as in A2.2 (``a + b == b + a`` exactly
+    in IEEE arithmetic), so the results are bit for bit those of the
+    one-function-at-a-time loop.
     """
     n = x.shape[0]
-    basis = np.zeros((n, degree + 1))
-    basis[:, 0] = 1.0
-    left = np.empty((n, degree + 1))
-    right = np.empty((n, degree + 1))
+    basis = np.ones((n, 1))
+    if degree == 0:
+        return basis
+    steps = np.arange(1, degree + 1)
+    left = x[:, None] - knots[span[:, None] + 1 - steps]    # left[:, j - 1] = x - t[span + 1 - j]
+    right = knots[span[:, None] + steps] - x[:, None]       # right[:, j - 1] = t[span + j] - x
     for j in range(1, degree + 1):
-        left[:, j] = x - knots[span + 1 - j]
-        right[:, j] = knots[span + j] - x
-        saved = np.zeros(n)
-        for r in range(j):
-            denom = right[:, r + 1] + left[:, j - r]
-            temp = basis[:, r] / denom
-            basis[:, r] = saved + right[:, r + 1] * temp
-            saved = left[:, j - r] * temp
-        basis[:, j] = saved
+        # Column r of this degree: right_{r+1} temp_r + left_{j-r} temp_{r-1}, temp_r = N_r / (right_{r+1} + left_{j-r}).
+        left_rev = left[:, j - 1::-1] if j > 1 else left[:, :1]
+        temp = basis / (right[:, :j] + left_rev)
+        nxt = np.empty((n, j + 1))
+        nxt[:, :j] = right[:, :j] * temp
+        nxt[:, j] = left_rev[:, -1] * temp[:, -1]
+        nxt[:, 1:j] += left_rev[:, :-1] * temp[:, :-1]
+        basis = nxt
     return basis
 
 
@@ -148,6 +160,12 @@ class TensorBSpline:
         object.__setattr__(self, "knots", knots)
         object.__setattr__(self, "degrees", degrees)
         object.__setattr__(self, "coefficients", coef)
+        # What every evaluation needs, formed once (a VPP call evaluates ~14 points, where set-up
+        # dominates): the coefficients as one contiguous (terms, m) table, the flat strides of the
+        # coefficient grid and the local index offsets 0..k of each input.
+        object.__setattr__(self, "_flat_coef", np.ascontiguousarray(coef.reshape(-1, coef.shape[-1])))
+        object.__setattr__(self, "_strides", tuple(int(x) for x in np.cumprod((1,) + coef.shape[-2::-1])[:-1][::-1]))
+        object.__setattr__(self, "_offsets", tuple(np.arange(k + 1) for k in degrees))
 
     @property
     def n_inputs(self) -> int:
@@ -175,10 +193,13 @@ class TensorBSpline:
         return (values, jac) if gradient else values
 
     def _evaluate_chunk(self, pts: np.ndarray, gradient: bool):
+        return self._contract(self._local_terms(pts, gradient), gradient)
+
+    def _local_terms(self, pts: np.ndarray, gradient: bool):
+        """Flat coefficient index and weight of every local tensor term, ``(n, terms)`` each,
+        and with ``gradient`` the weights of the derivative along each input."""
         n = pts.shape[0]
         d = self.n_inputs
-        shape = self.coefficients.shape[:-1]
-        flat_coef = self.coefficients.reshape(-1, self.n_outputs)
         bases, derivs, index = [], [], []
         for i in range(d):
             x, t, k = pts[:, i], self.knots[i], self.degrees[i]
@@ -186,27 +207,39 @@ class TensorBSpline:
             bases.append(local_basis(x, t, k, span))
             if gradient:
                 derivs.append(local_basis_derivative(x, t, k, span))
-            index.append(span[:, None] - k + np.arange(k + 1)[None, :])
-
-        # Flat coefficient index and weight of every local tensor term.
-        strides = np.cumprod((1,) + shape[::-1])[:-1][::-1]
-        flat_idx = np.zeros((n, 1), dtype=np.int64)
-        weight = np.ones((n, 1))
-        for i in range(d):
+            index.append((span - k)[:, None] + self._offsets[i][None, :])
+        # The first input's terms as they are: 0 + i s and 1 * B are exact.
+        strides = self._strides
+        flat_idx = index[0] * strides[0]
+        weight = bases[0]
+        for i in range(1, d):
             flat_idx = (flat_idx[:, :, None] + index[i][:, None, :] * strides[i]).reshape(n, -1)
             weight = (weight[:, :, None] * bases[i][:, None, :]).reshape(n, -1)
-        gathered = flat_coef[flat_idx]  # (n, terms, m)
+        dweights = []
+        for j in range(d if gradient else 0):
+            w = derivs[0] if j == 0 else bases[0]
+            for i in range(1, d):
+                f = derivs[i] if i == j else bases[i]
+                w = (w[:, :, None] * f[:, None, :]).reshape(n, -1)
+            dweights.append(w)
+        return flat_idx, weight, dweights
+
+    def _contract(self, terms, gradient: bool):
+        flat_idx, weight, dweights = terms
+        gathered = self._flat_coef[flat_idx]  # (n, terms, m)
         values = np.einsum("nt,ntm->nm", weight, gathered)
         if not gradient:
             return values, None
-        jac = np.empty((n, self.n_outputs, d))
-        for j in range(d):
-            w = np.ones((n, 1))
-            for i in range(d):
-                f = derivs[i] if i == j else bases[i]
-                w = (w[:, :, None] * f[:, None, :]).reshape(n, -1)
+        jac = np.empty((weight.shape[0], self.n_outputs, self.n_inputs))
+        for j, w in enumerate(dweights):
             jac[:, :, j] = np.einsum("nt,ntm->nm", w, gathered)
         return values, jac
+
+    def same_basis(self, other: "TensorBSpline") -> bool:
+        """Whether ``other`` has this spline's knots and degrees (so one basis evaluation serves both)."""
+        return self.degrees == other.degrees and all(
+            a.shape == b.shape and np.array_equal(a, b) for a, b in zip(self.knots, other.knots))
+
 
     def to_dict(self) -> dict:
         return {
@@ -221,6 +254,27 @@ class TensorBSpline:
         coef = np.asarray(doc["coefficients"], dtype=float).reshape(doc["coefficient_shape"])
         return cls(tuple(doc["knots"]), tuple(doc["degrees"]), coef)
 
+
+def evaluate_shared(splines: Sequence[TensorBSpline], points: np.ndarray) -> list[np.ndarray]:
+    """``[s.evaluate(points) for s in splines]`` for splines of one basis (:meth:`TensorBSpline.same_basis`).
+
+    The basis is evaluated once and contracted with each spline's own
+    coefficients: the same operations as separate calls, so bit for bit the
+    same values, for the price of one basis set-up (the aero reader's five
+    smoothed curves share their knots).
+    """
+    first = splines[0]
+    if not all(first.same_basis(s) for s in splines[1:]):
+        raise ValueError("evaluate_shared: the splines do not share knots and degrees")
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    n = points.shape[0]
+    out = [np.empty((n, s.n_outputs)) for s in splines]
+    for start in range(0, n, _CHUNK):
+        sl = slice(start, min(start + _CHUNK, n))
+        terms = first._local_terms(points[sl], False)
+        for s, o in zip(splines, out):
+            o[sl] = s._contract(terms, False)[0]
+    return out
 
 # --------------------------------------------------------------------------- #
 # Validity ranges
@@ -246,18 +300,23 @@ class Validity:
         object.__setattr__(self, "upper", np.asarray(self.upper, dtype=float))
         if self.hull_equations is not None:
             object.__setattr__(self, "hull_equations", np.asarray(self.hull_equations, dtype=float))
+        # Formed once, not per call (the VPP checks ~14 points at a time): the widths and the
+        # half-spaces' normals and offsets, as the views the per-call code used to take.
+        object.__setattr__(self, "_span", np.where(self.upper > self.lower, self.upper - self.lower, 1.0))
+        eq = self.hull_equations
+        object.__setattr__(self, "_facets", (eq[:, :-1], eq[:, -1]) if eq is not None and eq.size else None)
 
     def scale(self, points: np.ndarray) -> np.ndarray:
-        span = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
-        return (points - self.lower) / span
+        return (points - self.lower) / self._span
 
     def outside(self, points: np.ndarray) -> np.ndarray:
         """Boolean mask, True where a point (row of ``points``) lies outside."""
-        points = np.atleast_2d(points)
-        s = self.scale(points)
+        return self._outside_scaled(self.scale(np.atleast_2d(points)))
+
+    def _outside_scaled(self, s: np.ndarray) -> np.ndarray:
         out = np.any((s < -self.tolerance) | (s > 1 + self.tolerance), axis=1)
-        if self.hull_equations is not None and self.hull_equations.size:
-            a, b = self.hull_equations[:, :-1], self.hull_equations[:, -1]
+        if self._facets is not None:
+            a, b = self._facets
             # Chunked: a 5-D hull of scattered points has ~10^4 facets, and
             # (points x facets) at once would need gigabytes for 10^5 points.
             step = max(1, (1 << 22) // a.shape[0])
@@ -278,8 +337,8 @@ class Validity:
         with ``extrapolate=False``).
         """
         points = np.atleast_2d(np.asarray(points, dtype=float))
-        self._refuse_unusable(points, model)
-        mask = self.outside(points)
+        scaled = self._refuse_unusable(points, model)
+        mask = self._outside_scaled(scaled)
         if mask.any() and not extrapolate:
             points = np.atleast_2d(points)
             first = int(np.flatnonzero(mask)[0])
@@ -293,20 +352,23 @@ class Validity:
                 f"evaluate anyway (the result is then marked).")
         return mask
 
-    def _refuse_unusable(self, points: np.ndarray, model: str) -> None:
+    def _refuse_unusable(self, points: np.ndarray, model: str) -> np.ndarray:
+        """Raise for non-finite points and points too far out; return the points scaled to the box."""
         finite = np.isfinite(points)
         if not finite.all():
             row, col = (int(i[0]) for i in np.nonzero(~finite))
             raise OutOfRangeError(f"{model}: {self.names[col]}={float(points[row, col])!r} is not a finite number "
                                   f"(point {row}); no model evaluates there, not even with extrapolate=True")
         with np.errstate(over="ignore", invalid="ignore"):
-            far = np.abs(self.scale(points) - 0.5) > 0.5 + MAX_EXTRAPOLATION
+            scaled = self.scale(points)
+            far = np.abs(scaled - 0.5) > 0.5 + MAX_EXTRAPOLATION
         if far.any():
             row, col = (int(i[0]) for i in np.nonzero(far))
             lo, hi = self.lower[col], self.upper[col]
             raise OutOfRangeError(f"{model}: {self.names[col]}={points[row, col]:g} lies more than "
                                   f"{MAX_EXTRAPOLATION:g} widths of its range [{lo:g}, {hi:g}] outside it "
                                   f"(point {row}); refused even with extrapolate=True")
+        return scaled
 
     def to_dict(self) -> dict:
         doc = {"inputs": list(self.names), "lower": self.lower.tolist(), "upper": self.upper.tolist()}
@@ -328,9 +390,21 @@ def broadcast_inputs(names: Sequence[str], values: Sequence) -> tuple[np.ndarray
     value is not finite: NaN lies in no validity range.
     """
     arrays = [np.asarray(v, dtype=float) for v in values]
+    shape = arrays[0].shape
+    if any(a.shape != shape for a in arrays):
+        _refuse_non_finite(names, arrays)
+        arrays = np.broadcast_arrays(*arrays)
+        shape = arrays[0].shape
+    # Inputs of one shape (the VPP's batches) skip broadcast_arrays; one finite test of all points
+    # replaces one per input, which only runs to name the culprit.
+    pts = np.stack([a.ravel() for a in arrays], axis=1)
+    if not np.isfinite(pts).all():
+        _refuse_non_finite(names, arrays)
+    return pts, shape
+
+
+def _refuse_non_finite(names: Sequence[str], arrays: Sequence[np.ndarray]) -> None:
+    """Raise :class:`OutOfRangeError` naming the first input that holds a non-finite value."""
     for name, a in zip(names, arrays):
         if not np.all(np.isfinite(a)):
             raise OutOfRangeError(f"{name}: inputs must be finite numbers, not {float(a[~np.isfinite(a)].flat[0])!r}")
-    arrays = np.broadcast_arrays(*arrays)
-    shape = arrays[0].shape
-    return np.stack([a.ravel() for a in arrays], axis=1), shape

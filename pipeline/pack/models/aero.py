@@ -41,6 +41,18 @@ SMOOTHED = ("cl", "cd", "ml", "md", "ms")
 OUTPUTS = ("cl", "cd", "cs", "ml", "md", "ms", "vce")
 
 
+def _shared_basis_groups(curves: Mapping[str, numerics.TensorBSpline]) -> tuple[tuple[str, ...], ...]:
+    """The curve names grouped by shared knots and degrees (the stage fits all five on one basis)."""
+    groups: list[list[str]] = []
+    for name, spline in curves.items():
+        home = next((g for g in groups if curves[g[0]].same_basis(spline)), None)
+        if home is None:
+            groups.append([name])
+        else:
+            home.append(name)
+    return tuple(tuple(g) for g in groups)
+
+
 class AeroModel:
     """Smoothed 6-DOF sail coefficients of one sail set, effective span and depowering.
 
@@ -70,6 +82,7 @@ class AeroModel:
         self.name = f"aero/{self.sail_set}"
         self.validity = numerics.Validity.from_dict(doc["validity"])
         self._curves = {c: numerics.TensorBSpline.from_dict(doc["curves"][c]) for c in SMOOTHED}
+        self._curve_groups = _shared_basis_groups(self._curves)
         self.cs = float(doc["cs"]["value"])
         self.cs_stderr = float(doc["cs"]["stderr"])
         self.reference_area_m2 = float(doc["reference_area_m2"])
@@ -168,7 +181,11 @@ class AeroModel:
     # ------------------------------------------------------------ evaluation
     def _tunnel(self, awa: np.ndarray) -> dict:
         pts = awa.reshape(-1, 1)
-        out = {c: self._curves[c].evaluate(pts)[:, 0].reshape(awa.shape) for c in SMOOTHED}
+        out = {}
+        for names in self._curve_groups:  # one basis evaluation per group of curves on the same knots
+            values = numerics.evaluate_shared([self._curves[c] for c in names], pts)
+            out.update((c, v[:, 0].reshape(awa.shape)) for c, v in zip(names, values))
+        out = {c: out[c] for c in SMOOTHED}
         out["cs"] = np.full(awa.shape, self.cs)
         return self._with_vce(out)
 

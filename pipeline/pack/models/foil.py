@@ -134,6 +134,8 @@ class FoilModel:
                 np.array([int(t["leeway_power"]) for t in q["bracket"]]),
                 np.array([int(t["pitch_power"]) for t in q["bracket"]]),
                 est(q["fly_coefficient"]), est(q["speed_exponent"]))
+        # Highest power of LW or pitch in any bracket, formed once (the powers are built per call).
+        self._top_power = max(int(max(t.lw_pow.max(), t.pitch_pow.max())) for t in self._terms.values())
 
     @classmethod
     def from_dict(cls, doc: Mapping) -> "FoilModel":
@@ -158,9 +160,8 @@ class FoilModel:
         u, lw, pt, fly = pts.T
         # Powers by multiplication (eq. 18-20 need at most squares): ``**``
         # with an integer array would call pow() per element and term.
-        top = max(int(max(t.lw_pow.max(), t.pitch_pow.max())) for t in self._terms.values())
         lw_p, pt_p = [np.ones_like(lw)], [np.ones_like(pt)]
-        for _ in range(top):
+        for _ in range(self._top_power):
             lw_p.append(lw_p[-1] * lw)
             pt_p.append(pt_p[-1] * pt)
         return lw_p, pt_p, fly, np.log(u / self.u_ref_mps)

@@ -53,6 +53,11 @@ class ResistanceGradient(NamedTuple):
     dr_dbuoyancy_n_per_m3: np.ndarray
 
 
+def _knot_box(spline: numerics.TensorBSpline) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper end of each input's knot vector."""
+    return np.array([k[0] for k in spline.knots]), np.array([k[-1] for k in spline.knots])
+
+
 class HullModel:
     """Hull resistance ``R(u, V)`` from the stored response surface.
 
@@ -80,6 +85,10 @@ class HullModel:
         self.fit: dict = dict(doc.get("fit", {}))
         std = doc.get("std")
         self.std_spline = numerics.TensorBSpline.from_dict(std["spline"]) if std else None
+        # The grid's corners, formed once rather than per call: where the surface stops and
+        # extrapolation continues it linearly.
+        self._grid_box = _knot_box(self.spline)
+        self._std_box = _knot_box(self.std_spline) if self.std_spline is not None else None
         self.noise_std_rel = float(std["noise_std_ln"]) if std else None
 
     @classmethod
@@ -105,9 +114,8 @@ class HullModel:
         # Beyond the grid (only with extrapolate=True) the cubic's end polynomials run away
         # (3e114 N at 4x the top speed); continue the normalized quantity linearly from the
         # nearest grid point instead: a power law in V, an exponential trend in u.
-        lo = np.array([k[0] for k in self.spline.knots])
-        hi = np.array([k[-1] for k in self.spline.knots])
-        inside = np.clip(xy, lo, hi)
+        lo, hi = self._grid_box
+        inside = np.minimum(np.maximum(xy, lo), hi)
         beyond = np.any(inside != xy)
         if not gradient and not beyond:
             Q = self.spline.evaluate(xy)[:, 0]
@@ -134,9 +142,8 @@ class HullModel:
                              "prediction std); rebuild the pack")
         pts, shape = numerics.broadcast_inputs(INPUTS, (u_mps, buoyancy_m3))
         xy = np.column_stack([pts[:, 0], np.log(np.maximum(pts[:, 1], 1e-300))])
-        lo = np.array([k[0] for k in self.std_spline.knots])
-        hi = np.array([k[-1] for k in self.std_spline.knots])
-        F = self.std_spline.evaluate(np.clip(xy, lo, hi))
+        lo, hi = self._std_box
+        F = self.std_spline.evaluate(np.minimum(np.maximum(xy, lo), hi))
         return np.sqrt(np.einsum("nr,nr->n", F, F)).reshape(shape)
 
     def resistance_n(self, u_mps, buoyancy_m3, *, extrapolate: bool = False, with_std: bool = False):

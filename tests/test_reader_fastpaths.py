@@ -1,0 +1,118 @@
+"""The pack readers' per-call fast paths (issue 19 item 6) give the numbers of the general algorithms.
+
+Truths: The NURBS Book's algorithm A2.2 written out one point and one basis
+function at a time in plain Python floats (the same products and sums, so bit
+for bit), the partition of unity of a B-spline basis, separate evaluations of
+each curve, and each point evaluated on its own against the batched call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coefpack import load_pack
+from coefpack.pipeline.pack import numerics
+
+from conftest import ROOT
+
+RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.1.0"
+
+
+def _a22(x: float, knots, degree: int, span: int) -> list[float]:
+    """Algorithm A2.2 of Piegl & Tiller, The NURBS Book (2nd ed., 1997), for one point."""
+    basis, left, right = [1.0] + [0.0] * degree, [0.0] * (degree + 1), [0.0] * (degree + 1)
+    for j in range(1, degree + 1):
+        left[j] = x - float(knots[span + 1 - j])
+        right[j] = float(knots[span + j]) - x
+        saved = 0.0
+        for r in range(j):
+            temp = basis[r] / (right[r + 1] + left[j - r])
+            basis[r] = saved + right[r + 1] * temp
+            saved = left[j - r] * temp
+        basis[j] = saved
+    return basis
+
+
+@pytest.mark.parametrize("degree", [0, 1, 2, 3, 4])
+def test_local_basis_is_algorithm_a22_bit_for_bit(degree):
+    rng = np.random.default_rng(degree)
+    knots = np.r_[np.zeros(degree), np.sort(rng.random(9)), np.ones(degree)]
+    x = np.r_[rng.random(40) * 1.4 - 0.2, knots[degree:-degree or None], 0.5]  # inside, beyond, on knots
+    span = numerics.find_span(x, knots, degree)
+    got = numerics.local_basis(x, knots, degree, span)
+    want = np.array([_a22(float(xi), knots, degree, int(si)) for xi, si in zip(x, span)])
+    assert got.shape == (x.size, degree + 1)
+    assert np.array_equal(got, want)
+    inside = (x >= knots[0]) & (x <= knots[-1])
+    assert np.allclose(got[inside].sum(axis=1), 1.0, rtol=0, atol=1e-14)  # partition of unity
+
+
+def test_find_span_clamps_to_the_interior_intervals():
+    knots = np.array([0.0, 0.0, 0.0, 0.0, 0.3, 0.7, 1.0, 1.0, 1.0, 1.0])
+    span = numerics.find_span(np.array([-5.0, 0.0, 0.29, 0.3, 0.99, 1.0, 7.0]), knots, 3)
+    assert span.tolist() == [3, 3, 3, 4, 5, 5, 5]
+
+
+def _aero():
+    return load_pack(RELEASE).aero("upwind")
+
+
+def test_shared_basis_evaluation_equals_separate_calls_bit_for_bit():
+    aero = _aero()
+    curves = list(aero._curves.values())
+    awa = np.linspace(aero.validity.lower[0] - 20.0, aero.validity.upper[0] + 20.0, 57)[:, None]
+    shared = numerics.evaluate_shared(curves, awa)
+    for spline, values in zip(curves, shared):
+        assert np.array_equal(values, spline.evaluate(awa))
+    other = numerics.TensorBSpline((np.r_[0.0, 0.0, 1.0, 1.0],), (1,), np.ones((2, 1)))
+    with pytest.raises(ValueError, match="do not share"):
+        numerics.evaluate_shared([curves[0], other], awa)
+
+
+@pytest.mark.parametrize("with_std", [False, True])
+def test_sailed_batch_equals_each_point_alone(with_std):
+    aero = _aero()
+    lo, hi = aero.validity.lower[0], aero.validity.upper[0]
+    rng = np.random.default_rng(7)
+    awa = np.r_[lo + (hi - lo) * rng.random(10), lo - 3.0, hi + 4.0]   # two points outside the data
+    flat = np.r_[rng.random(10), 1.0, 1.2]                              # and one flat outside [0, 1]
+    batch = aero.sailed(awa, flat, 0.0, extrapolate=True, with_std=with_std)
+    assert batch.extrapolated.tolist() == [False] * 10 + [True, True]
+    for i in range(awa.size):
+        one = aero.sailed(float(awa[i]), float(flat[i]), 0.0, extrapolate=True, with_std=with_std)
+        assert set(one) == set(batch)
+        for key in batch:
+            assert np.array_equal(np.asarray(one[key]).ravel(), np.asarray(batch[key])[i:i + 1]), key
+        assert bool(one.extrapolated) == batch.extrapolated[i]
+    with pytest.raises(numerics.OutOfRangeError, match="outside the validity range"):
+        aero.sailed(awa, flat, 0.0)
+
+
+def test_same_shape_and_broadcast_inputs_agree_and_name_a_non_finite_input():
+    pts, shape = numerics.broadcast_inputs(("a", "b"), (np.arange(3.0), np.full(3, 2.0)))
+    pts_b, shape_b = numerics.broadcast_inputs(("a", "b"), (np.arange(3.0), 2.0))
+    assert shape == shape_b == (3,) and np.array_equal(pts, pts_b) and pts.flags.c_contiguous
+    for values in ((np.arange(3.0), np.array([1.0, np.nan, 2.0])), (np.arange(3.0), np.inf)):
+        with pytest.raises(numerics.OutOfRangeError, match=r"^b: inputs must be finite numbers, not (nan|inf)"):
+            numerics.broadcast_inputs(("a", "b"), values)
+
+
+def test_foil_and_hull_batches_equal_each_point_alone_with_masks():
+    pack = load_pack(RELEASE)
+    rng = np.random.default_rng(11)
+    for model, call in ((pack.foil("daggerboard"), "force_areas"), (pack.hull(), "resistance_n")):
+        lo, hi = model.validity.lower, model.validity.upper
+        pts = lo + (hi - lo) * (rng.random((12, lo.size)) * 1.2 - 0.1)   # some points past the box
+        pts[:, 0] = np.maximum(pts[:, 0], 0.5 * lo[0] + 1e-3)            # positive speeds
+        if call == "resistance_n":
+            pts[:, 1] = np.maximum(pts[:, 1], 0.5 * lo[1])               # positive buoyancy
+        batch = getattr(model, call)(*pts.T, extrapolate=True)
+        arrays = batch if isinstance(batch, tuple) else (batch,)
+        mask = model.validity.outside(pts)
+        assert mask.any() and not mask.all()
+        for i in range(pts.shape[0]):
+            one = getattr(model, call)(*pts[i], extrapolate=True)
+            for a, b in zip(one if isinstance(one, tuple) else (one,), arrays):
+                assert np.array_equal(np.ravel(a), b[i:i + 1])
+                assert bool(a.extrapolated) == bool(b.extrapolated[i]) == bool(mask[i])
