@@ -46,10 +46,14 @@ def calls(pack) -> dict:
     awa = _points(aero.validity, 14)[:, 0]
     flat = np.linspace(0.7, 1.0, 14)
     twist = np.zeros(14)
+    tv = aero.twist_validity
+    awa_tw = np.linspace(*tv["awa_deg"], 14)            # where the twist rates hold
+    twisted = np.linspace(*tv["twist_deg"], 14)
     f = _points(dagger.validity, 28).T
     h = _points(hull.validity, 28).T
     return {
         "aero.sailed, 14 points": lambda: aero.sailed(awa, flat, twist, extrapolate=True),
+        "aero.sailed, 14 points, twisted": lambda: aero.sailed(awa_tw, flat, twisted, extrapolate=True),
         "aero.sailed, scalar": lambda: aero.sailed(float(awa[0]), 1.0, 0.0, extrapolate=True),
         "foil.force_areas, 28 points": lambda: dagger.force_areas(*f, extrapolate=True),
         "foil.force_areas, scalar": lambda: dagger.force_areas(*(float(x[0]) for x in f), extrapolate=True),

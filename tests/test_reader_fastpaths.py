@@ -89,6 +89,25 @@ def test_sailed_batch_equals_each_point_alone(with_std):
         aero.sailed(awa, flat, 0.0)
 
 
+def test_twisted_sailed_batch_equals_each_point_alone_and_the_twist_range_is_a_copy():
+    aero = _aero()
+    tv = aero.twist_validity
+    tv["twist_deg"] = (0.0, 0.0)                       # the caller's copy, not the reader's
+    tv = aero.twist_validity
+    lo, hi = tv["awa_deg"]
+    awa = np.linspace(lo - 5.0, hi, 9)             # the first two below the rates' AWA, inside the data's
+    assert aero.validity.lower[0] < lo - 5.0
+    twist = np.linspace(tv["twist_deg"][0] + 1.0, tv["twist_deg"][1], 9)
+    batch = aero.sailed(awa, 0.9, twist, extrapolate=True)
+    assert batch.extrapolated.tolist() == (awa < lo).tolist() and batch.extrapolated[0]
+    for i in range(awa.size):
+        one = aero.sailed(float(awa[i]), 0.9, float(twist[i]), extrapolate=True)
+        for key in batch:
+            assert np.array_equal(np.asarray(one[key]).ravel(), batch[key][i:i + 1]), key
+    with pytest.raises(numerics.OutOfRangeError, match="non-zero twist needs awa_deg"):
+        aero.sailed(awa, 0.9, twist)
+
+
 def test_same_shape_and_broadcast_inputs_agree_and_name_a_non_finite_input():
     pts, shape = numerics.broadcast_inputs(("a", "b"), (np.arange(3.0), np.full(3, 2.0)))
     pts_b, shape_b = numerics.broadcast_inputs(("a", "b"), (np.arange(3.0), 2.0))

@@ -97,6 +97,7 @@ class AeroModel:
         self.span_ratio_stderr = float(span["span_ratio_stderr"])
         self.span_source = str(span["source_sail_set"])
         self._twist = dict(doc["twist"])
+        self._twist_validity = self._read_twist_validity()  # asked on every twisted sailed() call
         self._uncertainty = doc.get("uncertainty")  # absent in packs before 1.x bands and in tabulated sets
         self.units = dict(doc.get("units", {}))
 
@@ -136,6 +137,10 @@ class AeroModel:
         and marks the points; a consumer holds twist at 0 outside them. Packs written
         before the rates carried a range (release 1.0.0) give the model's whole AWA range.
         """
+        return None if self._twist_validity is None else dict(self._twist_validity)
+
+    def _read_twist_validity(self) -> dict | None:
+        """:attr:`twist_validity` from the document (read once, at load)."""
         if not self.has_twist_rates:
             return None
         v = self._twist.get("validity")
@@ -163,7 +168,7 @@ class AeroModel:
 
     def _check_twist(self, awa: np.ndarray, tw: np.ndarray, extrapolate: bool) -> np.ndarray:
         """Mask of twisted points outside :attr:`twist_validity`; raises there unless ``extrapolate``."""
-        v = self.twist_validity
+        v = self._twist_validity
         twisted = tw != 0.0
         out = np.zeros(tw.shape, bool)
         # The rates are straight lines of one set's lattice at one lift; beyond these ranges a guess.
