@@ -1,8 +1,9 @@
 """The pack readers' per-call fast paths (issue 19 item 6) give the numbers of the general algorithms.
 
-Truths: The NURBS Book's algorithm A2.2 written out one point and one basis
-function at a time in plain Python floats (the same products and sums, so bit
-for bit), the partition of unity of a B-spline basis, separate evaluations of
+Truths: The NURBS Book's algorithm A2.2 (Piegl & Tiller, 2nd ed., 1997) written
+out one point and one basis function at a time in plain Python floats, with its
+own knot-interval rule (``test_pack_format.basis``; the same products and sums,
+so bit for bit), the partition of unity of a B-spline basis, separate evaluations of
 each curve, and each point evaluated on its own against the batched call.
 """
 
@@ -15,23 +16,9 @@ from coefpack import load_pack
 from coefpack.pipeline.pack import numerics
 
 from conftest import ROOT
+from test_pack_format import basis as a22   # algorithm A2.2 for one point, as the format page gives it
 
 RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.1.0"
-
-
-def _a22(x: float, knots, degree: int, span: int) -> list[float]:
-    """Algorithm A2.2 of Piegl & Tiller, The NURBS Book (2nd ed., 1997), for one point."""
-    basis, left, right = [1.0] + [0.0] * degree, [0.0] * (degree + 1), [0.0] * (degree + 1)
-    for j in range(1, degree + 1):
-        left[j] = x - float(knots[span + 1 - j])
-        right[j] = float(knots[span + j]) - x
-        saved = 0.0
-        for r in range(j):
-            temp = basis[r] / (right[r + 1] + left[j - r])
-            basis[r] = saved + right[r + 1] * temp
-            saved = left[j - r] * temp
-        basis[j] = saved
-    return basis
 
 
 @pytest.mark.parametrize("degree", [0, 1, 2, 3, 4])
@@ -41,7 +28,9 @@ def test_local_basis_is_algorithm_a22_bit_for_bit(degree):
     x = np.r_[rng.random(40) * 1.4 - 0.2, knots[degree:-degree or None], 0.5]  # inside, beyond, on knots
     span = numerics.find_span(x, knots, degree)
     got = numerics.local_basis(x, knots, degree, span)
-    want = np.array([_a22(float(xi), knots, degree, int(si)) for xi, si in zip(x, span)])
+    spans, want = zip(*(a22(float(xi), knots.tolist(), degree) for xi in x))
+    assert list(spans) == span.tolist()
+    want = np.array(want)
     assert got.shape == (x.size, degree + 1)
     assert np.array_equal(got, want)
     inside = (x >= knots[0]) & (x <= knots[-1])
