@@ -101,22 +101,24 @@ def rotations(side: int, heel_deg, leeway_deg):
     phi, lw = np.radians(heel_deg), np.radians(leeway_deg)
     cp, sp, cl, sl = np.cos(phi), np.sin(phi), np.cos(lw), np.sin(lw)
     n = cp.size
-    one, zero = np.ones(n), np.zeros(n)
-    rx = np.stack([np.stack([one, zero, zero], -1),
-                   np.stack([zero, cp, s * sp], -1),
-                   np.stack([zero, -s * sp, cp], -1)], -2)
-    hm = np.stack([np.stack([cl, s * sl, zero], -1),
-                   np.stack([-s * sl, cl, zero], -1),
-                   np.stack([zero, zero, one], -1)], -2)
+    # Filled in place rather than stacked (eight np.stack calls cost more than the trigonometry
+    # at the solver's ~14 rows); the same entries, so the same rotations bit for bit.
+    rx, hm = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+    rx[:, 0, 0] = 1.0
+    rx[:, 1, 1], rx[:, 1, 2], rx[:, 2, 1], rx[:, 2, 2] = cp, s * sp, -s * sp, cp
+    hm[:, 0, 0], hm[:, 0, 1], hm[:, 1, 0], hm[:, 1, 1] = cl, s * sl, -s * sl, cl
+    hm[:, 2, 2] = 1.0
     return hm @ rx, hm
 
 
 def _cross(a, b):
     """Row-wise cross product of ``(n, 3)`` (or ``(3,)``) arrays; cheaper than ``np.cross`` for small n."""
     a = np.broadcast_to(a, np.shape(b)) if np.ndim(a) == 1 else a
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], -1)
+    out = np.empty(np.shape(b))  # filled, not np.stack-ed: the stack's set-up outweighs the products
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 def _apply(m, v):
