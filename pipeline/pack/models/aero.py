@@ -41,6 +41,18 @@ SMOOTHED = ("cl", "cd", "ml", "md", "ms")
 OUTPUTS = ("cl", "cd", "cs", "ml", "md", "ms", "vce")
 
 
+def _shared_basis_groups(curves: Mapping[str, numerics.TensorBSpline]) -> tuple[tuple[str, ...], ...]:
+    """The curve names grouped by shared knots and degrees (the stage fits all five on one basis)."""
+    groups: list[list[str]] = []
+    for name, spline in curves.items():
+        home = next((g for g in groups if curves[g[0]].same_basis(spline)), None)
+        if home is None:
+            groups.append([name])
+        else:
+            home.append(name)
+    return tuple(tuple(g) for g in groups)
+
+
 class AeroModel:
     """Smoothed 6-DOF sail coefficients of one sail set, effective span and depowering.
 
@@ -70,6 +82,7 @@ class AeroModel:
         self.name = f"aero/{self.sail_set}"
         self.validity = numerics.Validity.from_dict(doc["validity"])
         self._curves = {c: numerics.TensorBSpline.from_dict(doc["curves"][c]) for c in SMOOTHED}
+        self._curve_groups = _shared_basis_groups(self._curves)
         self.cs = float(doc["cs"]["value"])
         self.cs_stderr = float(doc["cs"]["stderr"])
         self.reference_area_m2 = float(doc["reference_area_m2"])
@@ -84,6 +97,7 @@ class AeroModel:
         self.span_ratio_stderr = float(span["span_ratio_stderr"])
         self.span_source = str(span["source_sail_set"])
         self._twist = dict(doc["twist"])
+        self._twist_validity = self._read_twist_validity()  # asked on every twisted sailed() call
         self._uncertainty = doc.get("uncertainty")  # absent in packs before 1.x bands and in tabulated sets
         self.units = dict(doc.get("units", {}))
 
@@ -123,6 +137,10 @@ class AeroModel:
         and marks the points; a consumer holds twist at 0 outside them. Packs written
         before the rates carried a range (release 1.0.0) give the model's whole AWA range.
         """
+        return None if self._twist_validity is None else dict(self._twist_validity)
+
+    def _read_twist_validity(self) -> dict | None:
+        """:attr:`twist_validity` from the document (read once, at load)."""
         if not self.has_twist_rates:
             return None
         v = self._twist.get("validity")
@@ -150,7 +168,7 @@ class AeroModel:
 
     def _check_twist(self, awa: np.ndarray, tw: np.ndarray, extrapolate: bool) -> np.ndarray:
         """Mask of twisted points outside :attr:`twist_validity`; raises there unless ``extrapolate``."""
-        v = self.twist_validity
+        v = self._twist_validity
         twisted = tw != 0.0
         out = np.zeros(tw.shape, bool)
         # The rates are straight lines of one set's lattice at one lift; beyond these ranges a guess.
@@ -168,7 +186,11 @@ class AeroModel:
     # ------------------------------------------------------------ evaluation
     def _tunnel(self, awa: np.ndarray) -> dict:
         pts = awa.reshape(-1, 1)
-        out = {c: self._curves[c].evaluate(pts)[:, 0].reshape(awa.shape) for c in SMOOTHED}
+        out = {}
+        for names in self._curve_groups:  # one basis evaluation per group of curves on the same knots
+            values = numerics.evaluate_shared([self._curves[c] for c in names], pts)
+            out.update((c, v[:, 0].reshape(awa.shape)) for c, v in zip(names, values))
+        out = {c: out[c] for c in SMOOTHED}
         out["cs"] = np.full(awa.shape, self.cs)
         return self._with_vce(out)
 
