@@ -333,9 +333,11 @@ def check_intersections(sections: Sections, interpolation: str = "linear", n_cho
                                 line=sa.line(0))
 
 
-def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
-                  interpolation: str = "linear", kind: str = "ring") -> Lattice:
-    """Mesh every surface of ``sections`` into a vortex lattice.
+def build_ring_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
+                       interpolation: str = "linear") -> Lattice:
+    """Mesh every surface of ``sections`` into a lattice of vortex rings (``kind="ring"``).
+
+    Callers build lattices of every kind through :func:`coefpack.panel.geometry.build_lattice`.
 
     Parameters
     ----------
@@ -346,18 +348,7 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
     interpolation : {"linear", "ruled"}
         Between sections: leading edge, chord and incidence linear (default),
         or a ruled surface between the edges (only to compare).
-    kind : {"ring", "horseshoe", "planar"}
-        Vortex rings on the surface (default, this module's doc), or the peers'
-        horseshoes: AeroSandbox's on the surface, AVL's on flat chord lines
-        (:mod:`coefpack.panel.horseshoe`, ``LATTICES``).
     """
-    if n_chord < 1 or n_span < 1:
-        raise ValueError("n_chord and n_span must be at least 1")
-    if kind not in LATTICES:
-        raise ValueError(f"lattice must be one of {sorted(LATTICES)}, not {kind!r}")
-    check_intersections(sections, interpolation)
-    if kind != "ring":
-        return LATTICES[kind](sections, n_chord, n_span, interpolation)
     xi = cosine_spacing(n_chord)
     eta = cosine_spacing(n_span)
     grids, coll, normals, areas = [], [], [], []
@@ -453,15 +444,3 @@ def build_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         section_lines=tuple(s.lines for s in sections.surfaces),
         legs_m=np.concatenate(te_nodes), legs_incidence=leg_inc,
     )
-
-
-def _horseshoe_lattice(sections, n_chord, n_span, interpolation, planar=False):
-    from .horseshoe import build_horseshoe_lattice
-
-    return build_horseshoe_lattice(sections, n_chord, n_span, interpolation, planar=planar)
-
-
-# The lattice kinds (issue 18 item 1): "ring" is Katz & Plotkin's vortex rings on the surface,
-# "horseshoe" AeroSandbox's VortexLatticeMethod, "planar" AVL's horseshoes on flat chord lines.
-LATTICES = {"ring": None, "horseshoe": _horseshoe_lattice,
-            "planar": lambda *args: _horseshoe_lattice(*args, planar=True)}

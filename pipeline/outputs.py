@@ -224,18 +224,3 @@ def check_releases_dir(path) -> Path:
     if reason is not None:
         raise OutputRefused(path, reason)
     return path
-
-
-def umask() -> int:
-    """The process's file-creation mask (read without changing it for more than an instant)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def file_mode() -> int:
-    return 0o666 & ~umask()
-
-
-def folder_mode() -> int:
-    return 0o777 & ~umask()

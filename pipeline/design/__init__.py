@@ -14,6 +14,9 @@ predicted reduction of ``N`` random and ``N`` space-filling (maximin)
 candidates. docs/uncertainty.md has the method and the measured figures.
 """
 
+#: True wind speeds of the VMG optima a ``--for vmg`` design weighs, kts (the parser's default).
+DEFAULT_TWS_KTS = (6.0, 10.0, 14.0)
+
 # The package's names load on first use (PEP 562): ``coefpack design``'s parser
 # (:mod:`.cli`) must not pay for numpy and cvxpy when another command runs.
 _EXPORTS = {

@@ -11,8 +11,7 @@ from pathlib import Path
 
 from coefpack.cli_args import finite_float
 
-#: True wind speeds of the VMG optima a ``--for vmg`` design weighs, kts.
-DEFAULT_TWS_KTS = (6.0, 10.0, 14.0)
+from . import DEFAULT_TWS_KTS
 
 
 # --------------------------------------------------------------------------- #

@@ -32,7 +32,7 @@ import numpy as np
 from coefpack.hooks import hook
 
 from ..errors import CoefpackError
-from .cli import DEFAULT_TWS_KTS
+from . import DEFAULT_TWS_KTS
 from .criteria import ACriterion, augment, check_runs
 from .foil import FOIL_INPUTS, foil_candidates, foil_information, whitening
 

@@ -37,7 +37,6 @@ from pathlib import Path
 from coefpack.units import UNITS, split_unit
 
 from ..errors import CoefpackError
-from ..outputs import file_mode, folder_mode
 from . import conformance
 from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
                      sha256_hex)
@@ -343,3 +342,22 @@ def archive_bytes(files: dict[str, bytes]) -> bytes:
             info.create_system = 3
             zf.writestr(info, files[path], compresslevel=9)
     return buffer.getvalue()
+
+
+# Files and folders get the modes the user's umask allows (0644 and 0755 under 022), as
+# every other tool's output does, never the 0600 of mkstemp.
+def umask() -> int:
+    """The process's file-creation mask (read without changing it for more than an instant)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def file_mode() -> int:
+    """Mode of a new file of a pack under the process's umask."""
+    return 0o666 & ~umask()
+
+
+def folder_mode() -> int:
+    """Mode of a new folder of a pack under the process's umask."""
+    return 0o777 & ~umask()

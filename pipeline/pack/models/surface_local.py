@@ -34,6 +34,8 @@ from typing import Mapping
 
 import numpy as np
 
+from .surface_rbf import RBFPart  # the local interpolants are rbf parts (one implementation)
+
 #: Keys of a patch document that complete it to an ``rbf`` part document.
 PATCH_KEYS = ("centers", "weights", "tail_exponents", "tail_shift", "tail_scale", "tail_coefficients")
 
@@ -77,7 +79,6 @@ class PURBFPart:
     form = "pu_rbf"
 
     def __init__(self, doc: Mapping, n_inputs: int):
-        from .surface import RBFPart  # the local interpolants are rbf parts (one implementation)
 
         self.offset = np.asarray(doc["input_offset"], dtype=float)
         self.scale = np.asarray(doc["input_scale"], dtype=float)
