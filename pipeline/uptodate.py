@@ -27,7 +27,7 @@ from pathlib import Path
 
 from .cache import StageCache, code_sha256, is_cache_folder, use_digests
 from .digests import FileDigests
-from .pack.format import MANIFEST, canonical_json
+from .pack.format import MANIFEST, WORK_TAGS, canonical_json, work_prefix
 
 #: Libraries whose versions a pack records (and whose change rebuilds it).
 PACKAGES = ("numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema")
@@ -72,8 +72,12 @@ def fingerprint(*, campaign_dir: Path, digests: FileDigests, stages) -> str:
 
 
 def _pack_matches(folder: Path, manifest_sha256: str) -> bool:
-    """Whether ``folder`` holds exactly the pack whose manifest has this digest, every file intact."""
+    """Whether ``folder`` holds exactly the pack whose manifest has this digest, every file intact,
+    and no killed run left the writer's work folders beside it (a full build recovers them)."""
     try:
+        prefixes = tuple(work_prefix(folder.name, tag) for tag in WORK_TAGS)
+        if any(p.name.startswith(prefixes) for p in folder.parent.iterdir()):
+            return False
         data = (folder / MANIFEST).read_bytes()
         if hashlib.sha256(data).hexdigest() != manifest_sha256:
             return False

@@ -171,3 +171,13 @@ def test_code_hash_executes_no_project_module():
     done = run_blocked(code, {"pandas", "scipy", "numpy"})
     assert done.returncode == 0, done.stderr
     assert "coefpack.pipeline.stages" not in done.stdout and "coefpack.pipeline.ingest" not in done.stdout
+
+
+def test_a_killed_runs_leftovers_make_a_full_build(built):
+    """The writer's work folders beside the pack are its to recover: the no-op leaves them to a build."""
+    raw, out, store = built
+    leftover = out.parent / f".{out.name}.old-killed"
+    shutil.copytree(out, leftover)
+    done = run_cli("build", str(raw), "--out", str(out), "--cache", str(store))
+    assert done.returncode == 0 and done.stdout.startswith(f"built {out}"), done.stderr
+    assert not leftover.exists()

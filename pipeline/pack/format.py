@@ -104,3 +104,13 @@ def parse_semver(version: str) -> tuple[int, int, int]:
     if not match:
         raise ValueError(f"'{version}' is not a SemVer version X.Y.Z")
     return int(match.group(1)), int(match.group(2)), int(match.group(3))
+
+
+#: Tags of the writer's work folders beside a pack: ``.NAME.new-*`` (being written) and
+#: ``.NAME.old-*`` (the replaced pack); any left over is the trace of a killed run.
+WORK_TAGS = ("new", "old")
+
+
+def work_prefix(name: str, tag: str) -> str:
+    """Name prefix of the writer's ``tag`` folders beside the pack folder ``name``."""
+    return f".{name}.{tag}-"

@@ -39,7 +39,7 @@ from coefpack.units import UNITS, split_unit
 from ..errors import CoefpackError
 from . import conformance
 from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
-                     sha256_hex)
+                     sha256_hex, work_prefix)
 from .tables import content_sha256, parquet_bytes, read_parquet
 
 LOCK_WAIT_S = 60.0   # a second writer waits this long for the first, then refuses
@@ -213,7 +213,7 @@ def output_lock(target: Path, wait_s: float = LOCK_WAIT_S):
 
 
 def _siblings(target: Path, tag: str) -> list[Path]:
-    prefix = f".{target.name}.{tag}-"
+    prefix = work_prefix(target.name, tag)
     return sorted((p for p in target.parent.iterdir() if p.name.startswith(prefix)),
                   key=lambda p: p.stat().st_mtime_ns)
 
