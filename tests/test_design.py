@@ -366,7 +366,7 @@ def test_design_for_vmg_cuts_the_vmg_variance_more_than_random_or_grid_when_run(
 
 
 @pytest.mark.parametrize("extra, words", [
-    (("--model", "surface/bem-sails"), "designs for sweeps are not built"),
+    (("--model", "hull/bem-sails"), "one of foil/<name>, aero/<sail set> or surface/<sweep>"),
     (("--model", "aero/upwind", "--for", "vmg", "--boat", "vpp/boats/nacra17.toml"), "--for vmg designs foil"),
     (("--model", "foil/daggerboard", "--for", "vmg"), "needs --boat"),
     (("--model", "aero/gennaker"), "holds no model aero/gennaker"),

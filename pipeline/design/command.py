@@ -12,6 +12,7 @@ from ..errors import CoefpackError
 from .aero import AERO_INPUTS, design_aero
 from .criteria import RANDOM_DRAWS, Design
 from .foil import FOIL_INPUTS, FOIL_OUTPUTS, design_foil
+from .surface import design_surface
 from .vmg import design_foil_for_vmg
 
 TUNNEL_MEASURED = ("aws_mps", "rho_kgm3", "fd_n", "fl_n", "fs_n", "md_nm", "ml_nm", "ms_nm")
@@ -35,17 +36,24 @@ FAMILIES = {
     "aero": Family(lambda pack, name, runs, cands: design_aero(pack, sail_set=name, runs=runs, candidates=cands),
                    AERO_INPUTS, lambda name: {"sail_set": name}, TUNNEL_MEASURED,
                    "tunnel points at the reference trim (flat 1, twist 0), speed and density as measured", "point_id"),
+    # a sweep's inputs and outputs are its own (the surface document's): empty here, read from the pack
+    "surface": Family(lambda pack, name, runs, cands: design_surface(pack, name=name, runs=runs, candidates=cands),
+                      (), lambda name: {}, (), "sweep points (bem/ file)", "case_id"),
 }
 
 
-def write_cases_csv(design: Design, *, family: Family, name: str, note: str) -> bytes:
-    """The designed cases in the family's raw-data contract (docs/raw-data.md), outputs empty."""
-    fixed = family.fixed(name)
-    lines = [f"# {note}", f"# {family.what}: {', '.join(family.outputs)} to be filled by the runs",
-             ",".join((family.id_column, *fixed, *design.inputs, *family.outputs))]
+def write_cases_csv(design: Design, *, family: Family, name: str, note: str,
+                    outputs: tuple[str, ...] | None = None) -> bytes:
+    """The designed cases in the family's raw-data contract (docs/raw-data.md), outputs empty.
+
+    ``outputs`` overrides the family's output columns (a sweep's are its own).
+    """
+    fixed, outputs = family.fixed(name), tuple(outputs or family.outputs)
+    lines = [f"# {note}", f"# {family.what}: {', '.join(outputs)} to be filled by the runs",
+             ",".join((family.id_column, *fixed, *design.inputs, *outputs))]
     for i, row in enumerate(design.cases(), start=1):
         lines.append(",".join([f"design-{i:04d}", *map(str, fixed.values())] + [f"{v:.12g}" for v in row]
-                              + [""] * len(family.outputs)))
+                              + [""] * len(outputs)))
     return ("\n".join(lines) + "\n").encode()
 
 
@@ -56,8 +64,8 @@ def run_design(args) -> int:
 
     family_name, _, name = args.model.partition("/")
     if family_name not in FAMILIES or not name:
-        raise CoefpackError(f"design: --model {args.model}: one of foil/<name> or aero/<sail set> "
-                            "(designs for sweeps are not built)")
+        raise CoefpackError(f"design: --model {args.model}: one of foil/<name>, aero/<sail set> "
+                            "or surface/<sweep>")
     family = FAMILIES[family_name]
     if args.target == "vmg" and (family_name != "foil" or args.boat is None):
         raise CoefpackError("design: --for vmg designs foil/<name> models and needs --boat B.toml")
@@ -67,7 +75,8 @@ def run_design(args) -> int:
     pack = load_pack(args.pack)
     if args.model not in pack.models:
         raise CoefpackError(f"design: {args.pack} holds no model {args.model} (it has {', '.join(pack.models)})")
-    candidates = _read_candidates(args.candidates, family.inputs) if args.candidates else None
+    columns = family.inputs or tuple(pack.document(args.model)["inputs"])
+    candidates = _read_candidates(args.candidates, columns) if args.candidates else None
     vmg = None
     if args.target == "vmg":
         design, vmg = design_foil_for_vmg(pack, name=name, runs=args.runs, boat=args.boat, tws_kts=args.tws_kts,
@@ -76,7 +85,8 @@ def run_design(args) -> int:
         design = family.design(pack, name, args.runs, candidates)
     note = (f"{args.runs} designed runs for {args.model} of {pack.campaign} {pack.version} "
             f"(manifest sha256 {pack.sha256[:16]}), coefpack design")
-    _write_new(args.out, write_cases_csv(design, family=family, name=name, note=note))
+    outputs = family.outputs or tuple(pack.document(args.model)["outputs"])
+    _write_new(args.out, write_cases_csv(design, family=family, name=name, note=note, outputs=outputs))
     summary = design.summary() | ({"for": "vmg", **vmg} if vmg else {"for": "coefficients"})
     if args.json:
         print(json.dumps(summary, indent=1, sort_keys=True))

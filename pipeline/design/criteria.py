@@ -197,11 +197,19 @@ def optimal(info, runs: int) -> tuple[np.ndarray, float]:
     return exchange(info, start), info.criterion(w)
 
 
-def maximin(candidates_scaled: np.ndarray, runs: int) -> np.ndarray:
-    """Greedy maximin (farthest point) selection from the box centre: a space-filling grid."""
-    first = int(np.argmin(np.sum((candidates_scaled - 0.5) ** 2, axis=1)))
-    chosen = [first]
-    dist = np.sum((candidates_scaled - candidates_scaled[first]) ** 2, axis=1)
+def maximin(candidates_scaled: np.ndarray, runs: int, *, existing_scaled: np.ndarray | None = None) -> np.ndarray:
+    """Greedy maximin (farthest point) selection from the box centre: a space-filling grid.
+
+    With ``existing_scaled`` (the runs already made) the first point is the
+    candidate farthest from them: a space-filling augmentation.
+    """
+    if existing_scaled is not None and len(existing_scaled):
+        chosen = []
+        dist = np.min(np.sum((candidates_scaled[:, None, :] - existing_scaled[None, :, :]) ** 2, axis=2), axis=1)
+    else:
+        first = int(np.argmin(np.sum((candidates_scaled - 0.5) ** 2, axis=1)))
+        chosen = [first]
+        dist = np.sum((candidates_scaled - candidates_scaled[first]) ** 2, axis=1)
     while len(chosen) < runs:
         nxt = int(np.argmax(dist))
         chosen.append(nxt)
@@ -250,11 +258,11 @@ class Design:
 
 
 def augment(*, model: str, info, candidates: np.ndarray, scaled: np.ndarray, inputs: tuple[str, ...],
-            runs: int) -> Design:
+            runs: int, existing_scaled: np.ndarray | None = None) -> Design:
     """The optimal design of ``runs`` among ``candidates`` and its random and maximin baselines."""
     check_runs(runs, candidates.shape[0])
     selected, bound = optimal(info, runs)
     mean, std = random_reduction(info, runs)
     return Design(model=model, inputs=inputs, candidates=candidates, selected=selected,
                   designed=info.reduction(selected), relaxation_bound=bound, random_mean=mean, random_std=std,
-                  grid=info.reduction(maximin(scaled, runs)), criterion=info.label)
+                  grid=info.reduction(maximin(scaled, runs, existing_scaled=existing_scaled)), criterion=info.label)

@@ -252,3 +252,7 @@ def std_evaluator(doc: Mapping, n_inputs: int):
     if form not in STDS:
         raise ValueError(f"surface: unknown std form {form!r}")
     return STDS[form](doc, n_inputs)
+
+
+# The design of sweeps (pipeline/design/surface.py) builds posterior covariances from the same pieces.
+GPKernel, VaryingBasis, matern52, monomials = _GPKernel, _VaryingBasis, _matern52, _monomials
