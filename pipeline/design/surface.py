@@ -191,9 +191,14 @@ class IntegratedVariance:
         per = 1.0 - self.after(selected) / self.before
         return {"overall": float(np.mean(per)), "per_quantity": dict(zip(self.quantities, map(float, per)))}
 
-    def greedy(self, runs: int) -> np.ndarray:
-        """Sequential selection of the candidate with the largest cut, rank-one posterior update after each."""
+    def greedy(self, runs: int) -> tuple[np.ndarray, np.ndarray]:
+        """Sequential selection of the candidate with the largest cut, rank-one posterior update after each.
+
+        Returns the picks in their order and, per output, the weighted mean
+        target variance left as the updates track it (what :meth:`after` gives).
+        """
         state = [[(w, s_ct.copy(), s_cc.copy(), noise) for w, s_ct, s_cc, noise in terms] for terms in self.terms]
+        left = self.before.copy()
         chosen: list[int] = []
         for _ in range(runs):
             gain = np.zeros(self.n_candidates)
@@ -203,13 +208,14 @@ class IntegratedVariance:
             gain[chosen] = -np.inf
             j = int(np.argmax(gain))
             chosen.append(j)
-            for terms in state:
+            for o, terms in enumerate(state):
                 for w, s_ct, s_cc, noise in terms:
                     d = s_cc[j, j] + noise[j]
                     g, row = s_cc[:, j].copy(), s_ct[j].copy()
+                    left[o] -= w * float(row @ row) / d / self.n_targets
                     s_ct -= np.outer(g, row) / d
                     s_cc -= np.outer(g, g) / d
-        return np.array(chosen, dtype=int)
+        return np.array(chosen, dtype=int), left
 
 
 def linear_criterion(*, quantities, posteriors, candidates: np.ndarray, targets: np.ndarray) -> ACriterion:
@@ -323,7 +329,7 @@ def design_surface(pack, *, name: str, runs: int, candidates: np.ndarray | None 
                        existing_scaled=existing_scaled)
     info = IntegratedVariance(quantities=varied, member_lists=[members(stds[o], d) for o in varied],
                               candidates=cands, targets=targets)
-    selected = info.greedy(runs)  # in the order picked: the first run is worth most
+    selected, _ = info.greedy(runs)  # in the order picked: the first run is worth most
     mean, std = random_reduction(info, runs)
     return Design(model=model, inputs=surface.inputs, candidates=cands, selected=selected,
                   designed=info.reduction(selected), relaxation_bound=None, random_mean=mean, random_std=std,
