@@ -13,9 +13,15 @@ With ``--family vmg``: the daggerboard's cases designed for the VMG optima at
 TWS 6, 10 and 14 kts (``--for vmg``), beside the D-optimal, random and grid
 cases, each run and refitted the same way, measured as the cut in the summed
 first-order variance of the VMG optima, ``sum_j g_j^T C g_j``.
+With ``--family surface``: the real DSYHS tank series (``raw_data/dsyhs``,
+std ``mean`` of varying + GP) built once, and ``RUNS`` new sweep points
+(hull forms and Froude numbers) designed for its integrated prediction
+variance beside ``RUNS`` random and ``RUNS`` maximin points: predicted cuts
+(no tank can run them here), and the design's wall time.
 Prints a table; nothing is written.
 
-Run it with ``python bench/bench_design.py [--seeds N] [--family foil|aero|vmg|all]`` from the repository root.
+Run it with ``python bench/bench_design.py [--seeds N] [--family foil|aero|vmg|surface|all]`` from the repository
+root.
 """
 
 from __future__ import annotations
@@ -141,10 +147,27 @@ def measure_vmg(seeds: int, tws_kts=(6.0, 10.0, 14.0)) -> dict:
             "rows": {k: (predicted[k], float(np.mean(m)), float(np.std(m, ddof=1))) for k, m in measured.items()}}
 
 
+def measure_surface(repeats: int = 3) -> dict:
+    """dsyhs's surface/rr: predicted integrated-variance cuts of designed, random and maximin points, time."""
+    import time
+
+    from coefpack.pipeline.design.surface import design_surface
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out, _ = build_campaign(ROOT / "raw_data" / "dsyhs", out_dir=Path(tmp) / "pack")
+        pack = load_pack(out)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        design = design_surface(pack, name="rr", runs=RUNS)
+        times.append(time.perf_counter() - start)
+    return {"design": design, "seconds": min(times)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
-    parser.add_argument("--family", choices=("foil", "aero", "vmg", "all"), default="all")
+    parser.add_argument("--family", choices=("foil", "aero", "vmg", "surface", "all"), default="all")
     args = parser.parse_args()
     if args.family in ("foil", "all"):
         print(f"{'foil':12s} {'runs':8s} {'predicted':>10s} {'measured':>10s} {'sd':>8s}")
@@ -164,6 +187,14 @@ def main() -> None:
         print(f"{'daggerboard':12s} {'cases':10s} {'predicted':>10s} {'measured':>10s} {'sd':>8s}  (VMG variance cut)")
         for label, (pred, mean, sd) in r["rows"].items():
             print(f"{'daggerboard':12s} {label:10s} {pred:10.2%} {mean:10.2%} {sd:8.2%}")
+    if args.family in ("surface", "all"):
+        r = measure_surface()
+        d = r["design"]
+        print(f"surface/rr (dsyhs), {RUNS} points from {d.candidates.shape[0]} candidates, "
+              f"predicted cut of the integrated variance; design {r['seconds']:.2f} s (best of 3)")
+        print(f"{'surface/rr':12s} {'designed':8s} {d.designed['overall']:10.2%}")
+        print(f"{'surface/rr':12s} {'random':8s} {d.random_mean:10.2%} +- {d.random_std:.2%}")
+        print(f"{'surface/rr':12s} {'maximin':8s} {d.grid['overall']:10.2%}")
 
 
 if __name__ == "__main__":
