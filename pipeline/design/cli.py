@@ -21,7 +21,8 @@ DEFAULT_TWS_KTS = (6.0, 10.0, 14.0)
 def add_parser(sub) -> None:
     p = sub.add_parser("design", help="the next CFD runs or tunnel angles that most reduce a model's uncertainty")
     p.add_argument("pack", type=Path, help="pack folder or .zip holding the model")
-    p.add_argument("--model", required=True, help="model to design runs for: foil/<name> or aero/<sail set>")
+    p.add_argument("--model", required=True, help="model to design runs for: foil/<name>, aero/<sail set> "
+                                                "or surface/<sweep>")
     p.add_argument("--runs", type=int, required=True, help="number of new runs")
     p.add_argument("--candidates", type=Path, help="CSV of candidate cases (the model's input columns); "
                                                    "default: a grid over the validity range")

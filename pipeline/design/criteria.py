@@ -225,6 +225,17 @@ def random_reduction(info, runs: int) -> tuple[float, float]:
     return float(np.mean(values)), float(np.std(values, ddof=1))
 
 
+def checked_candidates(candidates, *, validity, inputs: tuple[str, ...], model: str) -> np.ndarray:
+    """User candidates as floats, refused in one line at the first one outside ``validity``."""
+    candidates = np.asarray(candidates, dtype=float)
+    outside = validity.outside(candidates)
+    if outside.any():
+        row = candidates[int(np.flatnonzero(outside)[0])]
+        raise CoefpackError(f"design: candidate {dict(zip(inputs, map(float, row)))} lies outside "
+                            f"the validity range of {model}")
+    return candidates
+
+
 def check_runs(runs: int, n_candidates: int) -> None:
     if runs < 1 or runs > n_candidates:
         raise CoefpackError(f"design: --runs {runs} must lie between 1 and the {n_candidates} "

@@ -45,8 +45,7 @@ import math
 
 import numpy as np
 
-from ..errors import CoefpackError
-from .criteria import DCriterion, augment, check_runs
+from .criteria import DCriterion, augment, check_runs, checked_candidates
 
 FOIL_INPUTS = ("u_mps", "leeway_deg", "pitch_deg", "fly_mm")
 FOIL_OUTPUTS = ("lift_n", "drag_n", "side_n")
@@ -146,13 +145,7 @@ def foil_candidates(pack, *, name: str, candidates: np.ndarray | None = None) ->
     foil = pack.foil(name)
     if candidates is None:
         return grid_candidates(validity=foil.validity, existing=_existing_foil_cases(pack, name))
-    candidates = np.asarray(candidates, dtype=float)
-    outside = foil.validity.outside(candidates)
-    if outside.any():
-        row = candidates[int(np.flatnonzero(outside)[0])]
-        raise CoefpackError(f"design: candidate {dict(zip(FOIL_INPUTS, map(float, row)))} lies outside "
-                            f"the validity range of foil/{name}")
-    return candidates
+    return checked_candidates(candidates, validity=foil.validity, inputs=FOIL_INPUTS, model=f"foil/{name}")
 
 
 def _existing_foil_cases(pack, name: str) -> np.ndarray:

@@ -52,7 +52,7 @@ import numpy as np
 from ..errors import CoefpackError
 from ..pack.models.surface_smooth import GPKernel, VaryingBasis, matern52, monomials
 from ..stages.covariance import covariance_factor
-from .criteria import ACriterion, Design, augment, check_runs, maximin, random_reduction
+from .criteria import ACriterion, Design, augment, check_runs, checked_candidates, maximin, random_reduction
 
 CANDIDATE_LOG2 = 9     # 512 quasi-random candidates in the box ...
 TARGET_LOG2 = 10       # ... and 1024 targets over which the variance is integrated
@@ -263,12 +263,8 @@ def surface_candidates(pack, *, name: str, candidates: np.ndarray | None = None)
     if candidates is None:
         candidates = box_points(surface.validity, log2=CANDIDATE_LOG2, seed=CANDIDATE_SEED)
     else:
-        candidates = np.asarray(candidates, dtype=float)
-        outside = surface.validity.outside(candidates)
-        if outside.any():
-            row = candidates[int(np.flatnonzero(outside)[0])]
-            raise CoefpackError(f"design: candidate {dict(zip(surface.inputs, map(float, row)))} lies outside "
-                                f"the validity range of surface/{name}")
+        candidates = checked_candidates(candidates, validity=surface.validity, inputs=surface.inputs,
+                                        model=f"surface/{name}")
     return _not_run(surface.validity, candidates, existing), existing
 
 
