@@ -20,9 +20,9 @@ import pytest
 
 from coefpack import load_pack
 from coefpack.pipeline.design.criteria import maximin
-from coefpack.pipeline.design.surface import (TARGET_LOG2, TARGET_SEED, GPPosterior, IntegratedVariance,
-                                              LinearPosterior, box_points, design_surface, linear_criterion,
-                                              members, surface_candidates, sweep_inputs)
+from coefpack.pipeline.design.surface import (RELAXATION_MAX_PARAMETERS, TARGET_LOG2, TARGET_SEED, GPPosterior,
+                                              IntegratedVariance, LinearPosterior, box_points, design_surface,
+                                              linear_criterion, members, surface_candidates, sweep_inputs)
 from coefpack.pipeline.pack.models.surface_smooth import monomials
 
 from conftest import ROOT, run_cli
@@ -34,10 +34,10 @@ DEMO_1_0 = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"   # built befor
 
 @pytest.fixture(scope="module")
 def packs(tmp_path_factory):
-    """dsyhs built as it is (std ``mean``) and forced to ``polynomial`` and ``gp`` (``model = ...``)."""
+    """dsyhs built as it is (std ``mean``) and forced to ``polynomial``, ``varying``, ``gp`` (``model = ...``)."""
     tmp = tmp_path_factory.mktemp("dsyhs")
     out = {"dirs": {}}
-    for form in ("mean", "polynomial", "gp"):
+    for form in ("mean", "polynomial", "varying", "gp"):
         raw = tmp / f"raw-{form}"
         shutil.copytree(ROOT / "raw_data" / "dsyhs", raw)
         if form != "mean":
@@ -102,6 +102,20 @@ def test_a_criterion_and_the_rank_one_updates_agree_for_a_linear_member(packs):
     picks, left = iv.greedy(5)
     assert a.reduction(picks)["overall"] == pytest.approx(iv.reduction(picks)["overall"], rel=1e-9)
     assert left[0] == pytest.approx(iv.after(picks)[0], rel=1e-9)
+
+
+def test_a_varying_surface_too_large_for_the_relaxation_takes_the_greedy(packs):
+    """294 parameters: the greedy's figure is the A-criterion's for the same points, and beats the baselines."""
+    pack = packs["varying"]
+    doc = pack.document("surface/rr")["std"]["rr_per_weight_x1000"]
+    post = LinearPosterior(doc, 6)
+    assert post.covariance.shape[0] > RELAXATION_MAX_PARAMETERS
+    design = design_surface(pack, name="rr", runs=RUNS)
+    assert design.criterion.startswith("I (integrated variance)")
+    t = box_points(pack.surface("rr").validity, log2=TARGET_LOG2, seed=TARGET_SEED)
+    a = linear_criterion(quantities=["rr"], posteriors=[post], candidates=design.candidates, targets=t)
+    assert a.reduction(design.selected)["overall"] == pytest.approx(design.designed["overall"], rel=1e-9)
+    assert design.designed["overall"] > design.random_mean and design.designed["overall"] > design.grid["overall"]
 
 
 def test_greedy_update_equals_the_gp_posterior_recomputed_with_the_new_points(packs):

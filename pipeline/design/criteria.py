@@ -197,6 +197,16 @@ def optimal(info, runs: int) -> tuple[np.ndarray, float]:
     return exchange(info, start), info.criterion(w)
 
 
+def nearest_squared(points: np.ndarray, others: np.ndarray, *, chunk: int = 1024) -> np.ndarray:
+    """Squared distance from each of ``points`` to the nearest of ``others``, ``others`` taken in chunks
+    (a sweep may hold tens of thousands of run points)."""
+    out = np.full(points.shape[0], np.inf)
+    for s in range(0, others.shape[0], chunk):
+        block = others[s:s + chunk]
+        out = np.minimum(out, np.min(np.sum((points[:, None, :] - block[None, :, :]) ** 2, axis=2), axis=1))
+    return out
+
+
 def maximin(candidates_scaled: np.ndarray, runs: int, *, existing_scaled: np.ndarray | None = None) -> np.ndarray:
     """Greedy maximin (farthest point) selection from the box centre: a space-filling grid.
 
@@ -205,7 +215,7 @@ def maximin(candidates_scaled: np.ndarray, runs: int, *, existing_scaled: np.nda
     """
     if existing_scaled is not None and len(existing_scaled):
         chosen = []
-        dist = np.min(np.sum((candidates_scaled[:, None, :] - existing_scaled[None, :, :]) ** 2, axis=2), axis=1)
+        dist = nearest_squared(candidates_scaled, existing_scaled)
     else:
         first = int(np.argmin(np.sum((candidates_scaled - 0.5) ** 2, axis=1)))
         chosen = [first]

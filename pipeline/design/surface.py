@@ -17,6 +17,9 @@ is represented follows the surface's stored std form
     :class:`~.criteria.ACriterion` exactly as a foil's do (``z = L^T f /
     sigma``, ``C = L L^T``; targets ``R^T R = L^T F_t^T F_t L / T``): the
     cvxpy relaxation, rounding and Fedorov exchanges of :mod:`.criteria`.
+    Beyond ``RELAXATION_MAX_PARAMETERS`` parameters (a varying surface has
+    hundreds) the relaxation does not fit in memory: the greedy below, whose
+    rank-one update is the same exact algebra for a linear model.
 ``gp``
     The posterior covariance between candidates and targets from the stored
     Matérn 5/2 kernel, ``k(a, b) - k_a^T K^-1 k_b`` (``K^-1`` from the stored
@@ -52,12 +55,16 @@ import numpy as np
 from ..errors import CoefpackError
 from ..pack.models.surface_smooth import GPKernel, VaryingBasis, matern52, monomials
 from ..stages.covariance import covariance_factor
-from .criteria import ACriterion, Design, augment, check_runs, checked_candidates, maximin, random_reduction
+from .criteria import (ACriterion, Design, augment, check_runs, checked_candidates, maximin, nearest_squared,
+                       random_reduction)
 
 CANDIDATE_LOG2 = 9     # 512 quasi-random candidates in the box ...
 TARGET_LOG2 = 10       # ... and 1024 targets over which the variance is integrated
 CANDIDATE_SEED, TARGET_SEED = 1, 2
 LINEAR = ("polynomial", "varying")
+# cvxpy's matrix_frac relaxation grows as candidates x parameters^2 (a varying surface of 294 parameters
+# asks for 240 GB): beyond this many parameters a linear surface takes the greedy, the same exact algebra.
+RELAXATION_MAX_PARAMETERS = 64
 SPACE_FILLING = ("interpolant: no variance model; space-filling (maximin): 1 - mean distance after / before "
                  "from a target to the nearest run (box scaled to [0, 1])")
 
@@ -242,12 +249,8 @@ def box_points(validity, *, log2: int, seed: int) -> np.ndarray:
 
 
 def _not_run(validity, points: np.ndarray, existing: np.ndarray) -> np.ndarray:
-    """``points`` without those within 1e-9 of the box (scaled) of a run point."""
-    if not len(existing):
-        return points
-    gap = np.min(np.max(np.abs(validity.scale(points)[:, None, :] - validity.scale(existing)[None, :, :]),
-                        axis=2), axis=1)
-    return points[gap > 1e-9]
+    """``points`` without those within 1e-9 (box scaled to [0, 1]) of a run point."""
+    return points[np.sqrt(nearest_squared(validity.scale(points), validity.scale(existing))) > 1e-9]
 
 
 def sweep_inputs(pack, *, name: str, inputs) -> np.ndarray:
@@ -278,13 +281,10 @@ class FillDistance:
     label = SPACE_FILLING
 
     def __init__(self, *, candidates_scaled: np.ndarray, existing_scaled: np.ndarray, targets_scaled: np.ndarray):
-        def distances(a, b):
-            return np.sqrt(np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2))
-
         self.n_candidates = candidates_scaled.shape[0]
-        self.to_candidates = distances(targets_scaled, candidates_scaled)
-        self.to_existing = (np.min(distances(targets_scaled, existing_scaled), axis=1) if len(existing_scaled)
-                            else np.full(targets_scaled.shape[0], np.inf))
+        diff = targets_scaled[:, None, :] - candidates_scaled[None, :, :]  # targets x candidates: both bounded
+        self.to_candidates = np.sqrt(np.einsum("tcd,tcd->tc", diff, diff))
+        self.to_existing = np.sqrt(nearest_squared(targets_scaled, existing_scaled))
         self.before = float(np.mean(self.to_existing))
 
     def reduction(self, selected) -> dict:
@@ -319,10 +319,11 @@ def design_surface(pack, *, name: str, runs: int, candidates: np.ndarray | None 
         return Design(model=model, inputs=surface.inputs, candidates=cands, selected=selected, designed=designed,
                       relaxation_bound=None, random_mean=mean, random_std=std, grid=designed, criterion=info.label)
     if all(stds[o]["form"] in LINEAR for o in varied):
-        info = linear_criterion(quantities=varied, posteriors=[LinearPosterior(stds[o], d) for o in varied],
-                                candidates=cands, targets=targets)
-        return augment(model=model, info=info, candidates=cands, scaled=scaled, inputs=surface.inputs, runs=runs,
-                       existing_scaled=existing_scaled)
+        linear = [LinearPosterior(stds[o], d) for o in varied]
+        if max(p.covariance.shape[0] for p in linear) <= RELAXATION_MAX_PARAMETERS:
+            info = linear_criterion(quantities=varied, posteriors=linear, candidates=cands, targets=targets)
+            return augment(model=model, info=info, candidates=cands, scaled=scaled, inputs=surface.inputs,
+                           runs=runs, existing_scaled=existing_scaled)
     info = IntegratedVariance(quantities=varied, member_lists=[members(stds[o], d) for o in varied],
                               candidates=cands, targets=targets)
     selected, _ = info.greedy(runs)  # in the order picked: the first run is worth most
