@@ -197,11 +197,29 @@ def optimal(info, runs: int) -> tuple[np.ndarray, float]:
     return exchange(info, start), info.criterion(w)
 
 
-def maximin(candidates_scaled: np.ndarray, runs: int) -> np.ndarray:
-    """Greedy maximin (farthest point) selection from the box centre: a space-filling grid."""
-    first = int(np.argmin(np.sum((candidates_scaled - 0.5) ** 2, axis=1)))
-    chosen = [first]
-    dist = np.sum((candidates_scaled - candidates_scaled[first]) ** 2, axis=1)
+def nearest_squared(points: np.ndarray, others: np.ndarray, *, chunk: int = 1024) -> np.ndarray:
+    """Squared distance from each of ``points`` to the nearest of ``others``, ``others`` taken in chunks
+    (a sweep may hold tens of thousands of run points)."""
+    out = np.full(points.shape[0], np.inf)
+    for s in range(0, others.shape[0], chunk):
+        block = others[s:s + chunk]
+        out = np.minimum(out, np.min(np.sum((points[:, None, :] - block[None, :, :]) ** 2, axis=2), axis=1))
+    return out
+
+
+def maximin(candidates_scaled: np.ndarray, runs: int, *, existing_scaled: np.ndarray | None = None) -> np.ndarray:
+    """Greedy maximin (farthest point) selection from the box centre: a space-filling grid.
+
+    With ``existing_scaled`` (the runs already made) the first point is the
+    candidate farthest from them: a space-filling augmentation.
+    """
+    if existing_scaled is not None and len(existing_scaled):
+        chosen = []
+        dist = nearest_squared(candidates_scaled, existing_scaled)
+    else:
+        first = int(np.argmin(np.sum((candidates_scaled - 0.5) ** 2, axis=1)))
+        chosen = [first]
+        dist = np.sum((candidates_scaled - candidates_scaled[first]) ** 2, axis=1)
     while len(chosen) < runs:
         nxt = int(np.argmax(dist))
         chosen.append(nxt)
@@ -215,6 +233,17 @@ def random_reduction(info, runs: int) -> tuple[float, float]:
     n = info.n_candidates
     values = [info.reduction(rng.choice(n, size=runs, replace=False))["overall"] for _ in range(RANDOM_DRAWS)]
     return float(np.mean(values)), float(np.std(values, ddof=1))
+
+
+def checked_candidates(candidates, *, validity, inputs: tuple[str, ...], model: str) -> np.ndarray:
+    """User candidates as floats, refused in one line at the first one outside ``validity``."""
+    candidates = np.asarray(candidates, dtype=float)
+    outside = validity.outside(candidates)
+    if outside.any():
+        row = candidates[int(np.flatnonzero(outside)[0])]
+        raise CoefpackError(f"design: candidate {dict(zip(inputs, map(float, row)))} lies outside "
+                            f"the validity range of {model}")
+    return candidates
 
 
 def check_runs(runs: int, n_candidates: int) -> None:
@@ -250,11 +279,11 @@ class Design:
 
 
 def augment(*, model: str, info, candidates: np.ndarray, scaled: np.ndarray, inputs: tuple[str, ...],
-            runs: int) -> Design:
+            runs: int, existing_scaled: np.ndarray | None = None) -> Design:
     """The optimal design of ``runs`` among ``candidates`` and its random and maximin baselines."""
     check_runs(runs, candidates.shape[0])
     selected, bound = optimal(info, runs)
     mean, std = random_reduction(info, runs)
     return Design(model=model, inputs=inputs, candidates=candidates, selected=selected,
                   designed=info.reduction(selected), relaxation_bound=bound, random_mean=mean, random_std=std,
-                  grid=info.reduction(maximin(scaled, runs)), criterion=info.label)
+                  grid=info.reduction(maximin(scaled, runs, existing_scaled=existing_scaled)), criterion=info.label)
