@@ -337,17 +337,8 @@ def build_ring_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
                        interpolation: str = "linear") -> Lattice:
     """Mesh every surface of ``sections`` into a lattice of vortex rings (``kind="ring"``).
 
-    Callers build lattices of every kind through :func:`coefpack.panel.geometry.build_lattice`.
-
-    Parameters
-    ----------
-    sections : Sections
-        Validated surfaces.
-    n_chord, n_span : int
-        Panels chordwise and spanwise on each surface (cosine spaced).
-    interpolation : {"linear", "ruled"}
-        Between sections: leading edge, chord and incidence linear (default),
-        or a ruled surface between the edges (only to compare).
+    Callers build lattices of every kind, checked, through
+    :func:`coefpack.panel.geometry.build_lattice`, whose parameters these are.
     """
     xi = cosine_spacing(n_chord)
     eta = cosine_spacing(n_span)

@@ -204,16 +204,22 @@ def _drop(doc, path: str) -> None:
         doc.pop(last, None)
 
 
-def platform_id() -> dict:
-    """What makes the last bits of a fit: machine, CPU model and the BLAS kernels threadpoolctl reports."""
-    from threadpoolctl import threadpool_info
-
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what ``platform`` knows."""
     cpu = platform.processor() or ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
             cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
     except OSError:
         pass
+    return cpu
+
+
+def platform_id() -> dict:
+    """What makes the last bits of a fit: machine, CPU model and the BLAS kernels threadpoolctl reports."""
+    from threadpoolctl import threadpool_info
+
+    cpu = cpu_model()
     blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
                    for i in threadpool_info() if i.get("user_api") == "blas"})
     return {"machine": platform.machine(), "system": platform.system(), "cpu": cpu, "blas": blas}

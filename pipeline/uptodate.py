@@ -28,6 +28,7 @@ from pathlib import Path
 from .cache import StageCache, code_sha256, is_cache_folder, use_digests
 from .digests import FileDigests
 from .pack.format import MANIFEST, WORK_TAGS, canonical_json, work_prefix
+from .reproducibility import cpu_model
 
 #: Libraries whose versions a pack records (and whose change rebuilds it).
 PACKAGES = ("numpy", "scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema")
@@ -44,17 +45,6 @@ def package_versions() -> dict[str, str]:
         except PackageNotFoundError:
             out[name] = "not installed"
     return out
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``/proc/cpuinfo``), else what ``platform`` knows."""
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    return cpu
 
 
 def fingerprint(*, campaign_dir: Path, digests: FileDigests, stages) -> str:

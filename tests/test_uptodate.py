@@ -17,24 +17,11 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DEMO, run_blocked, run_cli, tree_digest
+from conftest import CAMPAIGN_TOML, DEMO, run_blocked, run_cli, tree_digest
 from coefpack.pipeline import cache, digests
 
-FOIL_ONLY = """\
-[campaign]
-name = "foil-only"
-title = "The demo's daggerboard alone"
-synthetic = true
-
-[boat]
-E_m = 2.5
-P_m = 8.7
-I_m = 6.6
-J_m = 1.8
-geometric_span_m = 9.86
-rho_air_kgm3 = 1.25
-rho_water_kgm3 = 1000.0
-
+# The shared campaign's [campaign] and [boat] with the demo's daggerboard as the only stage.
+FOIL_ONLY = CAMPAIGN_TOML[:CAMPAIGN_TOML.index("[windtunnel]")].replace('name = "mini"', 'name = "foil-only"') + """
 [[foil]]
 name = "daggerboard"
 file = "cfd/daggerboard.csv"
