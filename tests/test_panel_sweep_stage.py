@@ -104,3 +104,27 @@ def test_bad_panel_sweeps_are_one_line_errors(tmp_path, change, words):
     with pytest.raises(DataError, match=words) as exc:
         load_campaign_config(raw)
     assert "campaign.toml" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_the_sweep_runs_on_the_sailplans_lattice(tmp_path):
+    """A [sailplan] on the peers' horseshoes sweeps horseshoes: its rows are that lattice's, not rings'."""
+    from coefpack.pipeline.ingest import ingest
+    from coefpack.pipeline.stages.panel_sweep import run_panel_sweep, sweep_spec
+
+    raw = tmp_path / "raw"
+    shutil.copytree(FIXTURE, raw)
+    toml = raw / "campaign.toml"
+    toml.write_text(toml.read_text().replace('mirror_z_m = 0.0\n', 'mirror_z_m = 0.0\nlattice = "horseshoe"\n'
+                                             'wake = "body"\n', 1).replace("n_span = 12", "n_span = 6"))
+    campaign = ingest(raw)
+    config = campaign.config.panel_sweeps[0]
+    assert sweep_spec(campaign, config).lattice == "horseshoe"
+    doc = run_panel_sweep(campaign, config)
+    row = dict(zip(doc["columns"], doc["rows"][0]))
+    sections = geometry.read_sections_csv(raw / "geometry" / "sailplan.csv")
+    flow = OnsetFlow(awa_deg=row["awa_deg"])
+    for kind, same in (("horseshoe", True), ("ring", False)):
+        lattice = geometry.build_lattice(geometry.twisted(sections, row["twist_deg"]), 4, 6, kind=kind)
+        case = forces.evaluate(Solver(lattice, flow, 0.0, wake="body"), flow,
+                               reference_area_m2=doc["reference_area_m2"])
+        assert (row["cl"] == pytest.approx(case.cl, rel=1e-9)) is same, kind

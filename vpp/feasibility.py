@@ -65,7 +65,7 @@ def binding(problem, z) -> str:
     """The constraint violated most at ``z``: a residual (N or N m) or an inequality's label, with its value."""
     z2 = np.atleast_2d(np.asarray(z, float))
     out, x = problem.evaluate_rows(z2), problem.states(z2)
-    _, eq, ineq = problem._vectors(out, x)
+    _, eq, ineq = problem.scaled_vectors(out, x)
     labels = [f"{name} = {out[name][0]:.3g}" for name in problem.residuals]
     labels += [f"{label or 'mode ' + str(problem.cond.mode)} (short by {-g[0]:.3g}, scaled)"
                for label, g in problem.inequalities(out, x)]

@@ -179,7 +179,7 @@ class Problem:
         return physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps, self.side,
                                 self.states(z), extrapolate=True)
 
-    def _vectors(self, out, x):
+    def scaled_vectors(self, out, x):
         """Objective, equality and inequality vectors (scaled) of evaluated rows."""
         if self.vmg:
             obj = -self.cond.direction * out["vmg_mps"]
@@ -238,7 +238,7 @@ class Problem:
             z = np.asarray(z, float)
             self.last_z = z.copy()
             rows = np.vstack([z, z + self.STEP * np.eye(z.size)])
-            obj, eq, ineq = self._vectors(self.evaluate_rows(rows), self.states(rows))
+            obj, eq, ineq = self.scaled_vectors(self.evaluate_rows(rows), self.states(rows))
             d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
             hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
             if self.watch is not None and self.watch.stalled(

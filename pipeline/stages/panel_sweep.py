@@ -38,14 +38,15 @@ L_REF_M = 1.0      # the sweep file's moment reference length (coefpack.panel.sw
 
 
 def sweep_spec(campaign: Campaign, config: PanelSweepConfig):
-    """The :class:`coefpack.panel.sweep.SweepSpec` of one ``[[panel_sweep]]`` (its numbers' settings)."""
+    """The :class:`coefpack.panel.sweep.SweepSpec` of one ``[[panel_sweep]]`` (its numbers' settings):
+    the ``[sailplan]``'s lattice kind, and its wake and booking unless the sweep names its own."""
     from coefpack.panel.sweep import SweepSpec
 
     sailplan = campaign.config.sailplan
     return SweepSpec(sections_file=sailplan.file, sections_sha256=campaign.raw_sha256[sailplan.file],
                      awa_deg=tuple(config.awa_deg), twist_deg=tuple(config.twist_deg),
                      mirror_z_m=sailplan.mirror_z_m, n_chord=config.n_chord, n_span=config.n_span,
-                     wake=config.wake, forces=config.forces)
+                     wake=config.wake, forces=config.forces, lattice=sailplan.lattice)
 
 
 def run_panel_sweep(campaign: Campaign, config: PanelSweepConfig) -> dict:
