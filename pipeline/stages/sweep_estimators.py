@@ -417,8 +417,8 @@ class TrendRBFSurface:
         X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
         lo = X.min(axis=0) if self.lower is None else np.asarray(self.lower, float)
         hi = X.max(axis=0) if self.upper is None else np.asarray(self.upper, float)
-        self.trend_ = self.trend if self.trend is not None else \
-            PolynomialSurface(self.degree, (lo + hi) / 2, (hi - lo) / 2, self.max_exponents).fit(X, Y)
+        self.trend_ = fitted_trend(self.trend, degree=self.degree, lower=lo, upper=hi,
+                                   max_exponents=self.max_exponents, X=X, Y=Y)
         self.rbf_ = RBFSurface(self.kernel, lo, hi - lo, self.cache).fit(X, Y - self.trend_.predict(X))
         return self
 
@@ -427,3 +427,13 @@ class TrendRBFSurface:
 
     def to_parts(self, outputs: Sequence[str]) -> list:
         return self.trend_.to_parts(outputs) + self.rbf_.to_parts(outputs)
+
+
+def fitted_trend(trend: "PolynomialSurface | None", *, degree: int, lower, upper, max_exponents,
+                 X: np.ndarray, Y: np.ndarray) -> PolynomialSurface:
+    """The polynomial trend under an RBF of the residuals: ``trend`` when cross-validation already
+    fitted it to these points, else a :class:`PolynomialSurface` of ``degree`` scaled to the box."""
+    if trend is not None:
+        return trend
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    return PolynomialSurface(degree, (lower + upper) / 2, (upper - lower) / 2, max_exponents).fit(X, Y)

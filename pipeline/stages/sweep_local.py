@@ -17,13 +17,16 @@ reader, ``pipeline/pack/models/surface_local.py``.
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from ..pack.models import surface_local
-from .sweep_estimators import PolynomialSurface
+from .sweep_estimators import fitted_trend
 from .sweep_rbf import SharedRBF
+
+if TYPE_CHECKING:
+    from .sweep_estimators import PolynomialSurface
 
 #: Above this many points the global RBF candidates are skipped and the
 #: partition-of-unity ones apply instead. The demo's 2,500-point sweep stays
@@ -110,8 +113,8 @@ class PartitionRBFSurface:
         self.cells_ = np.asarray(self.cells, dtype=np.int64)
         self.trend_ = None
         if self.degree is not None:
-            self.trend_ = self.trend if self.trend is not None else \
-                PolynomialSurface(self.degree, (lo + hi) / 2, (hi - lo) / 2, self.max_exponents).fit(X, Y)
+            self.trend_ = fitted_trend(self.trend, degree=self.degree, lower=lo, upper=hi,
+                                       max_exponents=self.max_exponents, X=X, Y=Y)
         R = Y - self.trend_.predict(X) if self.trend_ is not None else Y
         U = (X - self.offset_) / self.scale_
         self.patches_ = []
