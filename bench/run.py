@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import inspect
 import json
 import os
 import platform
@@ -29,6 +30,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+from table import markdown  # noqa: E402  (bench/table.py, beside this script)
 
 
 def machine() -> dict:
@@ -110,10 +113,26 @@ def bench_build() -> dict:
     return out
 
 
+def _call(run, *, quick: bool, before_python: str | None) -> dict:
+    """An area's ``run()``, given the options its signature takes (``quick``, ``before_python``)."""
+    params = inspect.signature(run).parameters
+    options = {"quick": quick, "before_python": before_python}
+    return run(**{k: v for k, v in options.items() if k in params})
+
+
+def issue19_rows(results: dict) -> list:
+    """Every area's table rows, in the order of the areas."""
+    return [r for area in results.values() if isinstance(area, dict) for r in area.get("issue19", [])]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, help="results file (default bench/results/<machine>.json)")
     parser.add_argument("--only", nargs="*", help="run only these areas (build, panel, aero, ...)")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a few minutes)")
+    parser.add_argument("--before", default=os.environ.get("COEFPACK_BENCH_BEFORE"),
+                        help="interpreter of an older tree's venv, timed in the same run as 'before' "
+                             "(default $COEFPACK_BENCH_BEFORE; none: no 'before' column)")
     args = parser.parse_args()
 
     results = {"machine": machine(), "results": {}}
@@ -137,15 +156,19 @@ def main() -> None:
             continue
         print(f"bench {area} ...", flush=True)
         start = time.perf_counter()
-        results["results"][area] = run()
+        results["results"][area] = _call(run, quick=args.quick, before_python=args.before)
         print(f"  {time.perf_counter() - start:.1f} s: {json.dumps(results['results'][area])[:300]}", flush=True)
+    results["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     if args.only and args.out.exists():  # keep the other areas' last figures
         previous = json.loads(args.out.read_text())
         previous["results"].update(results["results"])
         previous["machine"] = results["machine"]
         results = previous
+    results["issue19"] = issue19_rows(results["results"])
     args.out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
-    print(f"wrote {args.out}")
+    table = args.out.with_suffix(".md")
+    table.write_text(markdown(results["issue19"], results["machine"]))
+    print(f"wrote {args.out} and {table}")
 
 
 if __name__ == "__main__":
