@@ -13,14 +13,23 @@ def render_foil(pack, key: str, qa: dict) -> Section:
     cases = qa["cases"]
     quantities = [q for q in ("al_m2", "ad_m2", "as_m2") if q in cases and f"{q}_fit" in cases]
     quantities += sorted(q[:-4] for q in cases if q.endswith("_fit") and q[:-4] not in quantities and q[:-4] in cases)
-    validity = qa.get("validity") or lookup(pack.document(key) if key in pack.models else None, "validity")
+    doc = pack.document(key) if key in pack.models else None
+    validity = qa.get("validity") or lookup(doc, "validity")
     inputs = [i for i in (validity or {}).get("inputs", ["u_mps", "leeway_deg", "pitch_deg", "fly_mm"]) if i in cases]
     ids = np.asarray(cases.get("case_id", []), dtype=object)
     sec.outliers = list(qa.get("outliers", []))
     flagged = {q: np.isin(ids, [o.get("case_id") for o in sec.outliers if o.get("quantity", q) == q])
                for q in quantities}
+    _figures(sec, key, cases, quantities, inputs, flagged)
+    _statistics(sec, qa, cases, quantities, flagged)
+    _coefficients(sec, qa.get("coefficients") or lookup(doc, "coefficients"))
+    _diagnostics(sec, qa)
+    validity_table(sec, validity)
+    return sec
 
-    # Fig. 10-11: the regression against the CFD results
+
+def _figures(sec: Section, key: str, cases: dict, quantities: list, inputs: list, flagged: dict) -> None:
+    """Seed 000 Fig. 10-11 (the regression against the CFD results) and residuals by input."""
     fig, axes = fg.panels2d(len(quantities), ncols=3)
     for ax, q in zip(axes, quantities):
         fg.parity(ax, cases[q], cases[f"{q}_fit"], q, flagged[q])
@@ -32,6 +41,8 @@ def render_foil(pack, key: str, qa: dict) -> Section:
             fg.residuals(axes[i * len(inputs) + j], cases[x], r, x, f"{q} residual", flagged[q])
     sec.figure(fig, f"{key}: residuals against each input")
 
+
+def _statistics(sec: Section, qa: dict, cases: dict, quantities: list, flagged: dict) -> None:
     fitstats = qa.get("fit", {})
     for q in quantities:
         m = fit_metrics(cases[q], cases[f"{q}_fit"])
@@ -44,14 +55,19 @@ def render_foil(pack, key: str, qa: dict) -> Section:
     sec.h("Fit statistics")
     metrics_table(sec, lambda q: "m²" if q.endswith("_m2") else "")
 
-    coefs = qa.get("coefficients") or lookup(pack.document(key) if key in pack.models else None, "coefficients")
+
+def _coefficients(sec: Section, coefs: dict | None) -> None:
     sec.h("Coefficients (eq. 18-20) with standard errors and 95 % intervals")
-    if coefs:
-        sec.table(["coefficient", "quantity", "unit", "estimate", "stderr", "95 % low", "95 % high", "at a bound"],
-                  [[n, c.get("quantity"), c.get("unit"), c.get("estimate"), c.get("stderr"), c.get("ci95_low"),
-                    c.get("ci95_high"), c.get("bound_active")] for n, c in sorted(coefs.items())], left=3)
-    else:
+    if not coefs:
         sec.lack("coefficients")
+        return
+    sec.table(["coefficient", "quantity", "unit", "estimate", "stderr", "95 % low", "95 % high", "at a bound"],
+              [[n, c.get("quantity"), c.get("unit"), c.get("estimate"), c.get("stderr"), c.get("ci95_low"),
+                c.get("ci95_high"), c.get("bound_active")] for n, c in sorted(coefs.items())], left=3)
+
+
+def _diagnostics(sec: Section, qa: dict) -> None:
+    """Constraints, residual trends, the hull's share of the box, outliers and exclusions."""
     if "constraints" in qa:
         sec.h("Constraints")
         records_table(sec, [{"quantity": q, **c} for q, cs in sorted(qa["constraints"].items()) for c in cs])
@@ -69,5 +85,3 @@ def render_foil(pack, key: str, qa: dict) -> Section:
     sec.h("Excluded cases")
     sec.exclusions = list(qa.get("exclusions", []))
     records_table(sec, sec.exclusions)
-    validity_table(sec, validity)
-    return sec
