@@ -184,6 +184,19 @@ def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float, conventi
     return "\n".join(lines)
 
 
+# Largest lattice (panels) a one-shot run solves through numpy's inverse instead of scipy's LU:
+# it spares the 0.2-0.4 s import of scipy.linalg, and up to here the inverse's three times
+# the LU's flops cost less than that (docs/panel.md "Start-up").
+INVERSE_MAX_PANELS = 2500
+
+
+def _factorization(args, sections) -> str:
+    """``"inverse"`` for one onset on a lattice of up to ``INVERSE_MAX_PANELS`` panels; a trim
+    (``--cl``: several solves, and scipy.optimize's root finder anyway) takes the LU."""
+    n_panels = args.n_chord * args.n_span * len(sections.surfaces)
+    return "inverse" if args.cl_target is None and n_panels <= INVERSE_MAX_PANELS else "lu"
+
+
 def run(args) -> int:
     """Run one case; data errors propagate as CoefpackError (exit 1, one line)."""
     from . import forces, geometry, mesh
@@ -198,7 +211,7 @@ def run(args) -> int:
     conventions = _conventions(args)
     case = forces.run_case(sections, OnsetFlow(awa_deg=args.awa_deg), mirror_z_m=mirror_z_m,
                            n_chord=args.n_chord, n_span=args.n_span, cl_target=args.cl_target,
-                           **conventions)
+                           factorization=_factorization(args, sections), **conventions)
     result = case.result
     if args.export_mesh is not None:
         mesh.export_mesh(case.solver.lattice, args.export_mesh, case.solver.leg_dir)

@@ -301,7 +301,7 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
              n_chord: int = 10, n_span: int = 40, cl_target: float | None = None,
              reference_area_m2: float | None = None, wake_tolerance_deg: float = 0.01,
              max_wake_iterations: int = 6, interpolation: str = "linear", wake: str = "onset",
-             forces: str = "all", lattice: str | None = None) -> Case:
+             forces: str = "all", lattice: str | None = None, factorization: str = "lu") -> Case:
     """Build, solve and reduce one case; with ``cl_target``, trim the onset angle to it.
 
     With ``wake="onset"`` the trailing legs follow the free stream of the onset
@@ -313,7 +313,9 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
     :class:`coefpack.panel.solver.Solver`). ``lattice`` is the lattice's kind,
     ``"ring"`` (default), AeroSandbox's ``"horseshoe"`` or AVL's ``"planar"``
     (:mod:`coefpack.panel.horseshoe`);
-    a lattice already built must be of that kind.
+    a lattice already built must be of that kind. ``factorization`` is the solver's
+    (:data:`coefpack.panel.solver.FACTORIZATIONS`): ``"inverse"`` spares a one-shot
+    run scipy's import.
     """
     if isinstance(sections, Lattice):
         if lattice is not None and lattice != sections.kind:
@@ -330,7 +332,8 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
         # A trim's first pass only guesses the wake: its legs are checked once they follow the
         # trimmed onset (a start abaft the beam would otherwise refuse a rig that trims well).
         guess = k == 0 and cl_target is not None and wake == "onset"
-        solver = Solver(lattice, wake_flow, mirror_z_m, wake=wake, forces=forces, check_wake=not guess)
+        solver = Solver(lattice, wake_flow, mirror_z_m, wake=wake, forces=forces, check_wake=not guess,
+                        factorization=factorization)
         n_fact += 1
         if cl_target is None:
             break

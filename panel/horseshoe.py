@@ -41,9 +41,8 @@ moves cl by 2–3 % (docs/panel.md).
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
-from .lattice import Lattice, cosine_spacing, surface_grid
+from .lattice import Incidence, Lattice, cosine_spacing, surface_grid
 
 # AVL's chord lines run along its x, aft: coefpack's -x.
 BODY_AFT = np.array([-1.0, 0.0, 0.0])
@@ -102,19 +101,18 @@ def build_horseshoe_lattice(sections, n_chord: int, n_span: int, interpolation: 
         parts["surface"].append(np.full(n_span, si))
     n = per * len(sections.surfaces)
     cat = {k: np.concatenate(v) for k, v in parts.items() if k != "grid"}
-    legs_inc = sp.csr_matrix((np.concatenate(node_vals), (np.concatenate(node_rows), np.concatenate(node_cols))),
-                             shape=(len(cat["nodes"]), n))
+    node_rows, node_cols, node_vals = (np.concatenate(v) for v in (node_rows, node_cols, node_vals))
+    legs_inc = Incidence(node_vals, node_rows, node_cols, (len(cat["nodes"]), n))
     # Shed at trailing-edge station k of a surface: the sum over the rows of its nodes' legs.
     station = (np.arange(len(cat["nodes"])) // n_node) * (n_span + 1) + np.arange(len(cat["nodes"])) % (n_span + 1)
-    collapse = sp.csr_matrix((np.ones(len(station)), (station, np.arange(len(station)))),
-                             shape=(len(cat["te"]), len(station)))
+    shed = Incidence(node_vals, station[node_rows], node_cols, (len(cat["te"]), n))
     return Lattice(
         names=tuple(s.name for s in sections.surfaces), n_chord=n_chord, n_span=n_span,
         grid_m=tuple(parts["grid"]), collocation_m=cat["coll"], normal=cat["normal"],
         panel_area_m2=cat["area"], seg_a_m=cat["a"], seg_b_m=cat["b"],
-        seg_incidence=sp.identity(n, format="csr"), seg_spanwise=np.ones(n, bool),
+        seg_incidence=Incidence.identity(n), seg_spanwise=np.ones(n, bool),
         seg_strip=cat["strip"], seg_strip2=cat["strip"], te_m=cat["te"],
-        leg_incidence=(collapse @ legs_inc).tocsr(), te_strip_nodes=cat["te_nodes"],
+        leg_incidence=shed, te_strip_nodes=cat["te_nodes"],
         te_panel=cat["te_panel"], strip_surface=cat["surface"], strip_mid_m=cat["mid"],
         strip_width_m=cat["width"], strip_chord_m=cat["chord"], station_incidence=incidence,
         path=sections.path, section_lines=tuple(s.lines for s in sections.surfaces),

@@ -58,9 +58,11 @@ Callers feed cache-sized blocks of points (:func:`blocks`).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 from functools import lru_cache
+from typing import Callable, NamedTuple
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -82,15 +84,15 @@ def one_blas_thread():
     which on a loaded 2-core machine stalls for whole scheduler slices (measured:
     15-50 ms instead of 0.07 ms for a (100 x 3) @ (3 x 2000) product).
     """
-    return _blas_controller().limit(limits=1, user_api="blas")
+    return _blas_controller("scipy.linalg" in sys.modules).limit(limits=1, user_api="blas")
 
 
-@lru_cache(maxsize=1)
-def _blas_controller() -> ThreadpoolController:
-    # Finding the loaded BLAS libraries takes ~1 ms per look-up (8 per cold case); numpy's and
-    # scipy's BLAS are both loaded by this module's imports, so one look-up serves the process.
-    import scipy.linalg  # noqa: F401  (loads scipy's BLAS before the look-up)
-
+@lru_cache(maxsize=2)
+def _blas_controller(scipy_loaded: bool) -> ThreadpoolController:
+    # Finding the loaded BLAS libraries takes ~1 ms per look-up (8 per cold case), so one look-up
+    # serves the process -- one before scipy.linalg (and its own BLAS) is imported, one after:
+    # a one-shot run solves through numpy and never imports scipy (solver.InverseFactors).
+    del scipy_loaded
     return ThreadpoolController()
 
 
@@ -219,6 +221,57 @@ def _factor(n1, n2, len2, reg2, zero_on_filament):
     return f
 
 
+def zero_on_filament_needed(points_m, system: System, core_m: float) -> bool:
+    """Whether any point lies within a core radius of the system's bounding box (only such
+    a point can lie on one of its filaments)."""
+    lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
+    return bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
+
+
+# Which implementation of the kernels a lattice of n panels uses: the last row, among those of
+# whether numba's start-up is already paid in this process, whose threshold n reaches. Both
+# give the same bits (panel/fused.py). The start-up (import ~0.3 s CPU, loading the cached
+# machine code on the first call ~0.4 s CPU, measured in bench/bench_panel.py "numba") is paid
+# once per process: a cold case of 3,000 panels saves about that much, and once it is paid
+# the compiled kernels are faster from a few hundred panels on (docs/panel.md "Kernels").
+NUMBA_MIN_PANELS_FRESH = 3000
+NUMBA_MIN_PANELS_LOADED = 800
+KERNELS = (  # (smallest lattice in panels, numba's start-up already paid, kernel)
+    (0, False, "numpy"),
+    (NUMBA_MIN_PANELS_FRESH, False, "numba"),
+    (0, True, "numpy"),
+    (NUMBA_MIN_PANELS_LOADED, True, "numba"),
+)
+
+
+class Kernel(NamedTuple):
+    """One implementation of the kernels: :func:`_factors` and :func:`add_ring_normal_influence`."""
+
+    name: str
+    factors: Callable
+    add_ring_normal_influence: Callable
+
+
+def kernel_for(n_panels: int, name: str | None = None) -> Kernel:
+    """The :class:`Kernel` for a lattice of ``n_panels`` (``KERNELS``), or the one named
+    ``"numpy"`` / ``"numba"``; numba is imported here, on first use (``kernel_for(0, "numba")``
+    pays its start-up ahead, in a process about to solve many lattices). Without numba
+    installed the numpy kernel (the same bits) is used."""
+    if name is None:
+        paid = "coefpack.panel.fused" in sys.modules
+        name = [kernel for threshold, loaded, kernel in KERNELS if loaded == paid and n_panels >= threshold][-1]
+    if name not in ("numpy", "numba"):
+        raise ValueError(f"kernel must be one of 'numpy', 'numba' or None, not {name!r}")
+    if name == "numba":
+        try:
+            from . import fused
+        except ImportError:
+            name = "numpy"
+        else:
+            return Kernel("numba", fused.factors, fused.add_ring_normal_influence)
+    return Kernel("numpy", _factors, add_ring_normal_influence)
+
+
 def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     """Scalar factors of the spanwise ``(m, nc, ns)`` and chordwise ``(m, nc, ns+1)``
     filaments (``2 pi F``) and of the legs ``(m, ns+1)`` (``1 / (|r| (|r| - d.r) + core^2)``).
@@ -228,10 +281,7 @@ def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     """
     n = _node_distances(points_m, system.q_m)
     c2 = 2.0 * core_m * core_m
-    if zero_on_filament:
-        # No point within a core radius of the system's bounding box: none lies on a filament.
-        lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
-        zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
+    zero_on_filament = zero_on_filament and zero_on_filament_needed(points_m, system, core_m)
     # The floor keeps a filament of zero length (the nodes of a pointed tip) at F = 0 for a
     # point on its node, instead of 0 / 0; its vectors are zero, so it adds nothing anyway.
     if system.horseshoe:
@@ -294,7 +344,7 @@ def _rings(ws, wc, wl, out=None, sign=1.0, horseshoe=False):
     return out
 
 
-def add_ring_normal_influence(out, points_m, normals, system: System, core_m) -> None:
+def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, kernel=_factors) -> None:
     """Add the normal velocity at ``points_m`` per unit circulation of each ring of one
     system, times ``system.sign``, to ``out`` (an ``(m, nc * ns)`` view), in place.
 
@@ -302,23 +352,29 @@ def add_ring_normal_influence(out, points_m, normals, system: System, core_m) ->
     ``n.(r1 x r2) = (a-b).(n x p') + n.(a' x b')`` (legs alike) is one matrix
     product per filament family.
     """
-    factors = _factors(points_m, system, core_m, False)
-    nrm = np.hstack([np.cross(normals, points_m - system.origin_m), normals])   # (m, 6)
-    for f, (tan, mom) in zip(factors, _split(system)):
-        f *= (nrm @ np.hstack([tan, mom]).T).reshape(f.shape)
+    factors = kernel(points_m, system, core_m, False)
+    for f, c in zip(factors, normal_products(points_m, normals, system)):
+        f *= c.reshape(f.shape)
     _rings(*factors, out=out, sign=system.sign, horseshoe=system.horseshoe)
+
+
+def normal_products(points_m, normals, system: System):
+    """``n.(p' x t + w)`` of every (point, filament) pair, ``(m, filaments)`` per family: the
+    spanwise, chordwise filaments and the legs (one matrix product each, BLAS)."""
+    nrm = np.hstack([np.cross(normals, points_m - system.origin_m), normals])   # (m, 6)
+    return [nrm @ np.hstack([tan, mom]).T for tan, mom in _split(system)]
 
 
 # Component k of r1 x r2 = p' x t + w is [p'_i, -p'_j, 1] . [t_j, t_i, w_k] with (k, i, j) cyclic.
 _CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 
 
-def add_ring_velocity_influence(out, points_m, system: System, core_m) -> None:
+def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel=_factors) -> None:
     """Add the velocity at ``points_m`` per unit circulation of each ring of one system, times
     ``system.sign``, to ``out`` (a ``(3, m, nc * ns)`` view, component first so that each
     component's rows are contiguous), in place. Points on a filament get none from it."""
     m = len(points_m)
-    factors = _factors(points_m, system, core_m, True)
+    factors = kernel(points_m, system, core_m, True)
     p = points_m - system.origin_m
     for k, i, j in _CYCLIC:
         pk = np.column_stack([p[:, i], -p[:, j], np.ones(m)])
@@ -366,7 +422,7 @@ def weighted_filaments(system: System, strengths):
     return out
 
 
-def system_induced_sums(points_m, system: System, core_m, weighted) -> np.ndarray:
+def system_induced_sums(points_m, system: System, core_m, weighted, *, kernel=_factors) -> np.ndarray:
     """Sums giving the velocity (m/s) at ``points_m`` induced by one system.
 
     Returns ``W`` ``(m, 2, 3, k)``: ``sum_f g_f F_f tan_f`` and
@@ -377,7 +433,7 @@ def system_induced_sums(points_m, system: System, core_m, weighted) -> np.ndarra
     """
     m = len(points_m)
     w = 0.0
-    for f, wf in zip(_factors(points_m, system, core_m, True), weighted):
+    for f, wf in zip(kernel(points_m, system, core_m, True), weighted):
         w = w + f.reshape(m, -1) @ wf
     return w.reshape(m, 2, 3, -1)
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from coefpack.errors import DataError
 
@@ -28,6 +27,43 @@ from .sections import MIN_CHORD_M, Sections, Surface
 # --------------------------------------------------------------------------- #
 # Lattice
 # --------------------------------------------------------------------------- #
+class Incidence:
+    """A sparse (rows x columns) matrix of a few entries per row, ``@`` a dense array only.
+
+    The filament and leg strengths are differences of two ring circulations (or a
+    horseshoe's own); numpy alone forms them, sparing the command line scipy.sparse's
+    import (0.2 s, docs/panel.md). Entries are kept sorted by row, then column, with
+    duplicates summed, and each row is summed in that order from zero: the sums of
+    ``scipy.sparse.csr_matrix``'s product, bit for bit.
+    """
+
+    def __init__(self, values, rows, cols, shape):
+        rows, cols = np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
+        key, where = np.unique(rows * shape[1] + cols, return_inverse=True)     # sorted, row-major
+        summed = np.zeros(len(key))
+        np.add.at(summed, where, np.asarray(values, dtype=float))
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.rows, self.cols, self.values = key // shape[1], key % shape[1], summed
+
+    @classmethod
+    def identity(cls, n: int) -> "Incidence":
+        return cls(np.ones(n), np.arange(n), np.arange(n), (n, n))
+
+    def __matmul__(self, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape[0] != self.shape[1]:
+            raise ValueError(f"incidence of shape {self.shape} @ array of shape {x.shape}")
+        out = np.zeros((self.shape[0],) + x.shape[1:])
+        np.add.at(out, self.rows, self.values.reshape((-1,) + (1,) * (x.ndim - 1)) * x[self.cols])
+        return out
+
+    def toarray(self) -> np.ndarray:
+        """The dense matrix (tests, small lattices)."""
+        out = np.zeros(self.shape)
+        out[self.rows, self.cols] = self.values
+        return out
+
+
 def cosine_spacing(n: int) -> np.ndarray:
     """``n + 1`` points on [0, 1] clustered at both ends (full cosine)."""
     return 0.5 * (1.0 - np.cos(np.pi * np.arange(n + 1) / n))
@@ -109,7 +145,7 @@ class Lattice:
     seg_a_m, seg_b_m : (s, 3) ndarrays
         Bound (on-surface) vortex filaments of the rings, each shared by at
         most two rings (m).
-    seg_incidence : scipy.sparse.csr_matrix (s, n)
+    seg_incidence : Incidence (s, n)
         Filament strength = ``seg_incidence @ gamma``.
     seg_spanwise : (s,) bool ndarray
         True for filaments running spanwise (the rings' bound legs).
@@ -118,7 +154,7 @@ class Lattice:
         filaments between two strips are split half-half, see ``seg_strip2``).
     te_m : (t, 3) ndarray
         Trailing-edge nodes where the semi-infinite legs start (m).
-    leg_incidence : scipy.sparse.csr_matrix (t, n)
+    leg_incidence : Incidence (t, n)
         Leg strength = ``leg_incidence @ gamma``.
     te_strip_nodes : (n_strips, 2) int ndarray
         The two trailing-edge nodes of each strip.
@@ -141,12 +177,12 @@ class Lattice:
     panel_area_m2: np.ndarray
     seg_a_m: np.ndarray
     seg_b_m: np.ndarray
-    seg_incidence: sp.csr_matrix
+    seg_incidence: Incidence
     seg_spanwise: np.ndarray
     seg_strip: np.ndarray
     seg_strip2: np.ndarray
     te_m: np.ndarray
-    leg_incidence: sp.csr_matrix
+    leg_incidence: Incidence
     te_strip_nodes: np.ndarray
     te_panel: np.ndarray
     strip_surface: np.ndarray
@@ -158,7 +194,7 @@ class Lattice:
     section_lines: tuple = ()
     kind: str = "ring"
     legs_m: np.ndarray | None = None
-    legs_incidence: sp.csr_matrix | None = None
+    legs_incidence: Incidence | None = None
 
     @property
     def horseshoe(self) -> bool:
@@ -417,10 +453,9 @@ def build_ring_lattice(sections: Sections, n_chord: int = 10, n_span: int = 40,
         strip_surface.append(np.full(n_span, si))
         n_leg += n_span + 1
     n = per * len(sections.surfaces)
-    seg_inc = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                            shape=(n_seg, n))
-    leg_inc = sp.csr_matrix((np.concatenate(leg_vals), (np.concatenate(leg_rows),
-                                                         np.concatenate(leg_cols))), shape=(n_leg, n))
+    seg_inc = Incidence(np.concatenate(vals), np.concatenate(rows), np.concatenate(cols), (n_seg, n))
+    leg_inc = Incidence(np.concatenate(leg_vals), np.concatenate(leg_rows), np.concatenate(leg_cols),
+                        (n_leg, n))
     return Lattice(
         names=tuple(s.name for s in sections.surfaces), n_chord=n_chord, n_span=n_span,
         grid_m=tuple(grids), collocation_m=np.concatenate(coll), normal=np.concatenate(normals),

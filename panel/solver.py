@@ -19,7 +19,6 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as la
 
 from coefpack.errors import CoefpackError
 
@@ -192,19 +191,27 @@ class Solver:
     forces : {"all", "spanwise"}
         Filaments whose forces :func:`coefpack.panel.forces.evaluate` books
         (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
+    kernel : {None, "numpy", "numba"}
+        Implementation of the Biot-Savart factors: by the lattice's size
+        (``influence.KERNELS``, None) or the one named. Both give the same bits.
+    factorization : {"lu", "inverse"}
+        scipy's LU, reused over onsets, or numpy's inverse for a one-shot run
+        (``FACTORIZATIONS``; the two agree to ~1e-13).
 
     Attributes
     ----------
-    lu : tuple
-        ``scipy.linalg.lu_factor`` of the *transposed* influence matrix, reused by
-        every solve (``lu_solve(..., trans=1)``). The C-ordered matrix is, read in
+    factors : LUFactors or InverseFactors
+        The factorized influence matrix (``factorization``), reused by every solve.
+        The LU is of the *transposed* matrix: the C-ordered matrix is, read in
         Fortran order, its own transpose, so LAPACK factorizes it in place without
         a copy; :attr:`aic` re-assembles the matrix when asked for.
     """
 
     def __init__(self, lattice: Lattice, wake_flow: OnsetFlow, mirror_z_m: float | None = None,
-                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all"):
+                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all",
+                 kernel: str | None = None, factorization: str = "lu"):
         self.lattice = lattice
+        self.kernel = influence.kernel_for(lattice.n_panels, kernel)
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces
@@ -220,8 +227,6 @@ class Solver:
         self._bound_calls = 0
         if self.mirror_z_m is not None:
             check_above_image(lattice, self.mirror_z_m)
-        if check_wake:
-            check_wake_geometry(lattice, self.leg_dir)
         # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
         self._cored = lattice.kind == "planar" and len(lattice.names) > 1
         self._core_aic = self._core_bound = None
@@ -229,8 +234,25 @@ class Solver:
         if self._cored:
             self._with_cores(aic)
         norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
-        self.lu = factorize(aic)
-        check_conditioning(lattice, self.lu, norm)
+        make = convention(FACTORIZATIONS, factorization, "factorization")
+        self.factors = self._factorize_while(lambda: make(aic), (lambda: check_wake_geometry(
+            lattice, self.leg_dir)) if check_wake else None)
+        check_conditioning(lattice, singular=self.factors.singular(),
+                           rcond=lambda: self.factors.rcond(norm))
+
+    @staticmethod
+    def _factorize_while(factorize, check):
+        """:func:`factorize` ``aic``, running ``check`` (the wake checks) meanwhile on a thread: the
+        one-thread LU releases the GIL and leaves the second core idle. The check's error is raised
+        once the LU is done (its numbers are then discarded). The outer one-thread context spans
+        both, so no BLAS call of either runs on more threads."""
+        if check is None:
+            return factorize()
+        with influence.one_blas_thread(), ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(check)
+            factors = factorize()
+            pending.result()
+        return factors
 
     @property
     def aic(self) -> np.ndarray:
@@ -316,8 +338,8 @@ class Solver:
 
         def add(out, p, sl, system):
             off = system.offset
-            influence.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
-                                                self.core_m)
+            self.kernel.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
+                                                  self.core_m)
 
         return self._fill(points_m, (), add)
 
@@ -328,7 +350,8 @@ class Solver:
 
         def add(out, p, sl, system):
             off = system.offset
-            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m)
+            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m,
+                                                  kernel=self.kernel.factors)
 
         return self._fill(points_m, (3,), add)
 
@@ -390,7 +413,7 @@ class Solver:
             p = points_m[sl]
             w = 0.0
             for system, wf in zip(self._systems, weighted):
-                w = w + influence.system_induced_sums(p, system, self.core_m, wf)
+                w = w + influence.system_induced_sums(p, system, self.core_m, wf, kernel=self.kernel.factors)
             return np.cross((p - self._origin_m)[:, :, None], w[:, 0], axis=1) + w[:, 1]
 
         out = np.concatenate(self._map_blocks(block, len(points_m)), axis=0)
@@ -405,7 +428,7 @@ class Solver:
         lat = self.lattice
         v = flow.velocity(lat.collocation_m) if isinstance(flow, OnsetFlow) else np.asarray(flow)
         rhs = -np.einsum("nc,nc...->n...", lat.normal, v)
-        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
+        return self.factors.solve(rhs)
 
 
 def factorize(aic: np.ndarray):
@@ -419,5 +442,62 @@ def factorize(aic: np.ndarray):
     only a third of the single-threaded rate (its panel steps synchronize the
     threads; ``bench/bench_panel.py`` records both), so the LU runs on one.
     """
+    import scipy.linalg as la   # here: a one-shot run solves through numpy (InverseFactors)
+
     with influence.one_blas_thread():
         return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
+
+
+class LUFactors:
+    """scipy.linalg's LU of the transposed influence matrix (:func:`factorize`, in place),
+    reused by every solve (``lu_solve(..., trans=1)``): trims, sweeps, the twist stage."""
+
+    def __init__(self, aic: np.ndarray):
+        self.lu = factorize(aic)
+
+    def solve(self, rhs):
+        import scipy.linalg as la
+
+        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
+
+    def singular(self) -> bool:
+        """A zero (or 1e-12 relative) pivot: coinciding surfaces or a surface and its wake."""
+        diag = np.abs(np.diag(self.lu[0]))
+        return bool(not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max())
+
+    def rcond(self, norm: float) -> float:
+        """LAPACK ``gecon``'s estimate of the reciprocal condition number (one norm of ``A^T``)."""
+        import scipy.linalg as la
+
+        return float(la.lapack.dgecon(self.lu[0], norm, norm="1")[0])
+
+
+class InverseFactors:
+    """numpy's inverse of the influence matrix: one matrix product per solve, and no scipy
+    import (0.2-0.4 s of a command line's start, docs/panel.md). Three times the LU's flops,
+    so for runs of one or a few onsets on small lattices; the condition number is exact."""
+
+    def __init__(self, aic: np.ndarray):
+        with influence.one_blas_thread():
+            try:
+                self.inverse = np.linalg.inv(aic)
+            except np.linalg.LinAlgError:
+                self.inverse = None
+
+    def solve(self, rhs):
+        with influence.one_blas_thread():
+            return self.inverse @ rhs
+
+    def singular(self) -> bool:
+        # An exactly singular matrix, or one whose condition number a 1e-12 pivot would give.
+        return self.inverse is None or not np.all(np.isfinite(self.inverse))
+
+    def rcond(self, norm: float) -> float:
+        """``1 / (||A||_inf ||A^-1||_inf)``: the one norm of ``A^T``, as :class:`LUFactors`."""
+        return 1.0 / (norm * float(np.abs(self.inverse).sum(axis=1).max()))
+
+
+# How a Solver factorizes its influence matrix (``factorization=``): "lu" for a solver reused
+# over onsets (the default: trims, sweeps, the twist stage), "inverse" for a one-shot run
+# (``coefpack panel`` without --cl), which then never imports scipy.
+FACTORIZATIONS = {"lu": LUFactors, "inverse": InverseFactors}

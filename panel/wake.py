@@ -9,7 +9,6 @@ refuse such cases with the reason, instead of returning numbers.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as la
 
 from coefpack.errors import DataError
 
@@ -33,14 +32,14 @@ class IllConditionedLatticeError(DataError):
     """A lattice whose linear system is (nearly) singular: no accurate numbers can be had."""
 
 
-def check_conditioning(lattice: Lattice, lu, norm: float) -> None:
-    """Refuse a factorized system whose condition number (LAPACK ``gecon`` estimate, one
-    norm of the factorized ``A^T``) exceeds ``MAX_CONDITION``, naming the likely cause."""
-    diag = np.abs(np.diag(lu[0]))
-    if not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max():
+def check_conditioning(lattice: Lattice, *, singular: bool, rcond) -> None:
+    """Refuse a factorized system that is ``singular`` (a zero pivot) or whose condition number
+    (``1 / rcond()``, LAPACK ``gecon``'s estimate or the inverse's exact one, one norm of
+    ``A^T``) exceeds ``MAX_CONDITION``, naming the likely cause."""
+    if singular:
         raise IllPosedWakeError(lattice.path, "the vortex-lattice system is singular: two "
                                 "surfaces or a surface and its wake coincide")
-    rcond = float(la.lapack.dgecon(lu[0], norm, norm="1")[0])
+    rcond = rcond()
     if rcond * MAX_CONDITION >= 1.0:
         return
     aspect = lattice.panel_aspect_ratio()

@@ -42,15 +42,13 @@ def test_the_version_is_read_on_first_use_only():
     assert coefpack.__version__ == version("coefpack")
 
 
-def test_panel_run_imports_only_the_linear_algebra_it_uses():
+def test_a_one_shot_panel_run_imports_no_scipy_and_no_numba():
+    # One onset solves through numpy's inverse (solver.InverseFactors), the incidence matrices are
+    # numpy's (lattice.Incidence), and 3 x 8 panels per sail stay on numpy's kernels.
     code = ("import coefpack.pipeline.cli as cli\n"
             f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25', '--n-chord', '3', "
             "'--n-span', '8']) == 0")
-    loaded = loaded_after(code)
-    assert {m.split(".")[0] for m in loaded} <= {"scipy"}
-    # LU (scipy.linalg) and the incidence matrices (scipy.sparse) only: no optimizer without --cl.
-    assert not any(m.startswith("scipy.optimize") for m in loaded)
-    assert "scipy.linalg" in loaded
+    assert loaded_after(code, watched=HEAVY + ("numba", "llvmlite")) == set()
 
 
 def test_a_trim_still_finds_its_root_finder():

@@ -96,7 +96,7 @@ def test_factorization_is_reused_for_new_onsets(monkeypatch, demo):
     flow = OnsetFlow(awa_deg=25.0)
     calls = []
     real = scipy.linalg.lu_factor
-    monkeypatch.setattr(solver.la, "lu_factor", lambda *a, **k: calls.append(1) or real(*a, **k))
+    monkeypatch.setattr(scipy.linalg, "lu_factor", lambda *a, **k: calls.append(1) or real(*a, **k))
     s = Solver(lattice, flow, 0.0)
     assert len(calls) == 1
     cl_of = forces.lift_curve(s, flow)
