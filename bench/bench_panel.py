@@ -46,7 +46,17 @@ runs (quote the median; the spread says how busy the shared machine was), and
   plane, printing) beside its anchor, a Python that imports numpy and exits,
   alternated (``ratio`` per pair);
 * the twist-rate sweep of the demo rig (5 twists, each trimmed to a lift
-  coefficient, at the pipeline's default 10 x 40 lattice with the water-plane image).
+  coefficient, at the pipeline's default 10 x 40 lattice with the water-plane image);
+* ``numba``: its start-up in a fresh interpreter (import, first call loading the cached
+  machine code; CPU seconds), paid once per process, and the cold case on the numpy
+  kernels (``cold_numpy_s``) beside the table's choice (``influence.KERNELS``, numba for
+  2,000 panels once its start-up is paid, as here);
+* ``issue19``: the rows of issue 19's table in the shape of docs/benchmarks.md, each
+  ``now`` beside its anchor and, when ``COEFPACK_BENCH_BEFORE`` (default ``/work/main``)
+  is a checkout with its own ``.venv``, ``before``: that checkout's code timed in the
+  same run, alternated with ``now`` (the cold case in a subprocess after a warm-up).
+
+``run()`` is the quick mode (3 repeats, about a minute); ``bench_panel.py --full`` repeats 7 times.
 """
 
 from __future__ import annotations
@@ -64,7 +74,7 @@ import numpy as np
 import scipy.linalg as la
 from threadpoolctl import threadpool_limits
 
-from coefpack.panel import forces, geometry
+from coefpack.panel import forces, geometry, influence
 from coefpack.panel.solver import OnsetFlow, Solver, check_wakes, factorize
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +82,10 @@ DEMO_CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
 N_CHORD, N_SPAN = 10, 100
 AWA_DEG = 8.0
 JIB_WINDWARD_M = 0.5
-REPEAT = 5
+REPEAT = 3                      # quick mode; --full sets FULL_REPEAT
+FULL_REPEAT = 7
 N_DGEMM = 2000
+BEFORE = Path(os.environ.get("COEFPACK_BENCH_BEFORE", "/work/main"))
 
 
 def bench_sections() -> geometry.Sections:
@@ -92,10 +104,10 @@ def spread(values) -> dict:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-def _timed(fn, repeat=REPEAT):
+def _timed(fn, repeat=None):
     """``(spread of the wall-clock seconds, the last value)`` of ``repeat`` runs of ``fn``."""
     times, value = [], None
-    for _ in range(repeat):
+    for _ in range(REPEAT if repeat is None else repeat):
         t0 = time.perf_counter()
         value = fn()
         times.append(time.perf_counter() - t0)
@@ -213,30 +225,106 @@ def aerosandbox_figures(sections) -> dict:
                                       spanwise_resolution=1, chordwise_resolution=N_CHORD)
         return vlm, vlm.run()
 
-    ours, theirs = [], []
+    ours, theirs, before = [], [], []
     for _ in range(REPEAT):
         ours.append(_timed(lambda: coefpack_cold(sections), repeat=1)[0]["median"])
         run_s, (vlm, out) = _timed(one, repeat=1)
         theirs.append(run_s["median"])
+        if before_python():
+            before.append(before_cold_s())
     return {"version": asb.__version__, "n_panels": int(len(vlm.vortex_strengths)),
             "run_s": spread(theirs), "coefpack_cold_s": spread(ours),
             "ratio": spread([a / b for a, b in zip(theirs, ours)]),
+            "before_cold_s": spread(before) if before else None,
             "cl": float(out["CL"]), "cdi_nearfield": float(out["CD"])}
+
+
+# The cold case in the checkout BEFORE with its own interpreter: one warm-up (imports, caches),
+# then one timed run, as this process times its own.
+BEFORE_COLD = """import json, sys, time
+sys.path.insert(0, "bench")
+import bench_panel as bp
+sections = bp.bench_sections()
+bp.coefpack_cold(sections)
+t0 = time.perf_counter()
+bp.coefpack_cold(sections)
+print(json.dumps(time.perf_counter() - t0))
+"""
+
+
+def before_python():
+    """The interpreter of the checkout ``BEFORE`` (main's code, untouched until a merge), or None."""
+    python = BEFORE / ".venv" / "bin" / "python"
+    return python if python.is_file() and BEFORE.resolve() != ROOT.resolve() else None
+
+
+def before_cold_s() -> float:
+    out = subprocess.run([str(before_python()), "-c", BEFORE_COLD], cwd=BEFORE, check=True,
+                         capture_output=True, text=True).stdout
+    return float(json.loads(out.splitlines()[-1]))
+
+
+NUMBA_STARTUP = """import time
+t0 = time.process_time()
+from coefpack.panel import influence
+kernel = influence.kernel_for(0, "numba")
+t1 = time.process_time()
+from coefpack.panel import geometry, mesh
+from coefpack.panel.solver import OnsetFlow, Solver
+lattice = geometry.build_lattice(mesh.read_sections(%r), 2, 3)
+t2 = time.process_time()
+Solver(lattice, OnsetFlow(awa_deg=25.0), 0.0, kernel="numba")
+t3 = time.process_time()
+Solver(lattice, OnsetFlow(awa_deg=25.0), 0.0, kernel="numpy")
+print(kernel.name, t1 - t0, (t3 - t2) - (time.process_time() - t3))
+""" % str(DEMO_CSV)
+
+
+def numba_figures(sections) -> dict:
+    """numba's start-up in fresh interpreters (CPU s: import, first call less a numpy one) and,
+    in this process (start-up paid), the cold case on numpy's kernels beside the table's."""
+    runs = [subprocess.run([sys.executable, "-c", NUMBA_STARTUP], cwd=ROOT, check=True, capture_output=True,
+                           text=True).stdout.split() for _ in range(REPEAT)]
+    if runs[0][0] != "numba":
+        return {"skipped": "numba is not installed"}
+
+    def cold_numpy():
+        lattice = geometry.build_lattice(sections, N_CHORD, N_SPAN)
+        return forces.evaluate(Solver(lattice, OnsetFlow(awa_deg=0.0), kernel="numpy"),
+                               OnsetFlow(awa_deg=AWA_DEG))
+
+    numpy_s, ref = _timed(cold_numpy)
+    table_s, fast = _timed(lambda: coefpack_cold(sections))
+    return {"import_cpu_s": spread([float(r[1]) for r in runs]),
+            "first_call_cpu_s": spread([float(r[2]) for r in runs]),
+            "thresholds_panels": {"fresh": influence.NUMBA_MIN_PANELS_FRESH,
+                                  "loaded": influence.NUMBA_MIN_PANELS_LOADED},
+            "cold_numpy_s": numpy_s, "cold_table_s": table_s, "kernel_at_2000": fast[0].kernel.name,
+            "same_bits": bool(np.array_equal(ref.gamma, fast[1].gamma) and ref.cl == fast[1].cl
+                              and ref.cdi == fast[1].cdi and np.array_equal(ref.force_n, fast[1].force_n))}
 
 
 def cli_figures() -> dict:
     """``coefpack panel`` end to end beside a Python that imports numpy, alternated."""
-    panel = [sys.executable, "-m", "coefpack.pipeline.cli", "panel", str(DEMO_CSV), "--awa-deg", "25"]
-    anchor = [sys.executable, "-c", "import numpy"]
-    ours, base = [], []
+    args = ["-m", "coefpack.pipeline.cli", "panel", str(DEMO_CSV.relative_to(ROOT)), "--awa-deg", "25"]
+    runs = {"now": ([sys.executable, *args], ROOT), "anchor": ([sys.executable, "-c", "import numpy"], ROOT)}
+    if before_python():
+        runs["before"] = ([str(before_python()), *args], BEFORE)
+    wall, cpu = {k: [] for k in runs}, {k: [] for k in runs}
     for _ in range(REPEAT):
-        for cmd, into in ((panel, ours), (anchor, base)):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
-            into.append(time.perf_counter() - t0)
+        for name, (cmd, cwd) in runs.items():
+            t0, c0 = time.perf_counter(), os.times()
+            subprocess.run(cmd, check=True, capture_output=True, cwd=cwd)
+            c1 = os.times()
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(c1.children_user - c0.children_user + c1.children_system - c0.children_system)
     return {"command": "coefpack panel raw_data/nacra17-demo/geometry/sailplan.csv --awa-deg 25",
-            "seconds": spread(ours), "anchor": "python -c 'import numpy'", "anchor_s": spread(base),
-            "ratio": spread([a / b for a, b in zip(ours, base)])}
+            "seconds": spread(wall["now"]), "cpu_s": spread(cpu["now"]),
+            "anchor": "python -c 'import numpy'", "anchor_s": spread(wall["anchor"]),
+            "anchor_cpu_s": spread(cpu["anchor"]),
+            "before_s": spread(wall["before"]) if "before" in wall else None,
+            "before_cpu_s": spread(cpu["before"]) if "before" in cpu else None,
+            "ratio": spread([a / b for a, b in zip(wall["now"], wall["anchor"])])}
 
 
 def twist_sweep_figures() -> dict:
@@ -257,22 +345,61 @@ def twist_sweep_figures() -> dict:
             "dvce_dtwist_per_deg": float(np.polyfit(twist, vce, 1)[0])}
 
 
-def run() -> dict:
+def _row(row, unit, now, anchor, before, goal, met, load) -> dict:
+    """One row of the ``issue19`` list (the shape of docs/benchmarks.md)."""
+    def shape(fig, **extra):
+        return None if fig is None else {"min": fig["min"], "median": fig["median"], "max": fig["max"],
+                                         **extra}
+    return {"row": row, "unit": unit, "now": shape(now, repeats=REPEAT), "anchor": anchor,
+            "before": shape(before), "goal": goal, "met": bool(met), "load_average": load}
+
+
+def issue19_rows(ours, theirs, cli, loads) -> list:
+    """The lattice rows of issue 19: the cold case against the one-thread LU, AeroSandbox pair
+    by pair, and the command line against a Python that imports numpy."""
+    lu = ours["breakdown_s"]["lu"]
+    cold = theirs.get("coefpack_cold_s", ours["cold_s"])
+    ratio_lu = cold["median"] / lu["median"]
+    rows = [_row("lattice, main + jib, 2,000 panels, cold (geometry to forces)", "s", cold,
+                 {"name": "dense LU of n = 2,000, one BLAS thread", **lu}, theirs.get("before_cold_s"),
+                 "<= 0.2 s and <= 2x the one-thread LU", cold["median"] <= 0.2 and ratio_lu <= 2.0, loads["cold"])]
+    rows[0]["ratio_to_anchor"] = ratio_lu
+    if "run_s" in theirs:
+        row = _row("lattice against AeroSandbox VortexLatticeMethod.run(), pair by pair", "s",
+                   theirs["coefpack_cold_s"], {"name": f"AeroSandbox {theirs['version']}", **theirs["run_s"]},
+                   None, ">= 8x AeroSandbox", theirs["ratio"]["median"] >= 8.0, loads["cold"])
+        row["ratio_to_anchor"] = theirs["ratio"]
+        rows.append(row)
+    rows.append(_row("coefpack panel SAILPLAN --awa-deg 25, whole process", "s", cli["seconds"],
+                     {"name": "python -c 'import numpy'", **cli["anchor_s"]}, cli["before_s"], "<= 0.4 s",
+                     cli["seconds"]["median"] <= 0.4, loads["cli"]))
+    return rows
+
+
+def run(full: bool = False) -> dict:
+    global REPEAT
+    REPEAT = FULL_REPEAT if full else REPEAT
     before = load_average()
     sections = bench_sections()
+    influence.kernel_for(0, "numba")        # numba's start-up paid here, as in any long-lived process
+    kernels = numba_figures(sections)
     ours = coefpack_figures(sections)
+    loads = {"cold": load_average()}
     theirs = aerosandbox_figures(sections)
+    loads["cli"] = load_average()
+    cli = cli_figures()
     out = {"lattice": {"n_chord": N_CHORD, "n_span": N_SPAN, "surfaces": ["main", "jib"],
                        "awa_deg": AWA_DEG, "image_plane": None},
-           "coefpack": ours, "aerosandbox": theirs, "cli": cli_figures(),
-           "twist_sweep": twist_sweep_figures()}
+           "coefpack": ours, "aerosandbox": theirs, "cli": cli, "numba": kernels,
+           "twist_sweep": twist_sweep_figures(), "repeats": REPEAT}
     if "run_s" in theirs:
         out["speedup_cold"] = theirs["ratio"]
         out["speedup_warm"] = theirs["run_s"]["median"] / ours["warm_s"]["median"]
         out["cl_relative_difference"] = ours["cl"] / theirs["cl"] - 1.0
+    out["issue19"] = issue19_rows(ours, theirs, cli, loads)
     out["load_average"] = {"before": before, "after": load_average()}
     return out
 
 
 if __name__ == "__main__":
-    print(json.dumps(run(), indent=1, sort_keys=True))
+    print(json.dumps(run(full="--full" in sys.argv[1:]), indent=1, sort_keys=True))

@@ -230,10 +230,11 @@ class Solver:
         # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
         self._cored = lattice.kind == "planar" and len(lattice.names) > 1
         self._core_aic = self._core_bound = None
-        aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        # ||A||_inf = ||A^T||_1 (the LU is of A^T); a cored matrix's after its cores.
+        aic, norm = self.normal_influence(lattice.collocation_m, lattice.normal, with_norm=True)
         if self._cored:
             self._with_cores(aic)
-        norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
+            norm = float(np.abs(aic).sum(axis=1).max())
         make = convention(FACTORIZATIONS, factorization, "factorization")
         self.factors = self._factorize_while(lambda: make(aic), (lambda: check_wake_geometry(
             lattice, self.leg_dir)) if check_wake else None)
@@ -315,8 +316,9 @@ class Solver:
             with ThreadPoolExecutor(max_workers=_workers()) as pool:
                 return list(pool.map(fn, chunks))
 
-    def _fill(self, points_m, lead, add):
-        """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``.
+    def _fill(self, points_m, lead, add, finish=None):
+        """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``;
+        with ``finish``, also the list of ``finish(out_block)`` (taken while the block is in cache).
 
         Writing into one preallocated array spares a concatenation (a copy of the
         whole matrix, ~0.2 GB for the bound-filament velocities of 2000 panels).
@@ -327,12 +329,14 @@ class Solver:
         def block(sl):
             for system in self._systems:
                 add(out[..., sl, :], points_m[sl], sl, system)
+            return None if finish is None else finish(out[..., sl, :])
 
-        self._map_blocks(block, len(points_m))
-        return out
+        done = self._map_blocks(block, len(points_m))
+        return out if finish is None else (out, done)
 
-    def normal_influence(self, points_m, normals) -> np.ndarray:
-        """Normal velocity (m/s) at ``points_m`` per unit ring circulation: (m, n) matrix."""
+    def normal_influence(self, points_m, normals, *, with_norm: bool = False):
+        """Normal velocity (m/s) at ``points_m`` per unit ring circulation: (m, n) matrix; with
+        ``with_norm`` also its infinity norm (largest absolute row sum, block by block)."""
         normals = np.asarray(normals, dtype=float)
         per = self.lattice.n_chord * self.lattice.n_span
 
@@ -341,7 +345,10 @@ class Solver:
             self.kernel.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
                                                   self.core_m)
 
-        return self._fill(points_m, (), add)
+        if not with_norm:
+            return self._fill(points_m, (), add)
+        out, norms = self._fill(points_m, (), add, finish=lambda b: float(np.abs(b).sum(axis=1).max()))
+        return out, max(norms)
 
     def velocity_influence(self, points_m) -> np.ndarray:
         """Velocity (m/s) at ``points_m`` per unit ring circulation, images included: (3, m, n),
