@@ -14,9 +14,9 @@ factors (module doc of ``influence``). On the block size the solver uses
 * ``numexpr``: one fused expression each for the distances and the spanwise
   factor, one numexpr thread (the solver's own threads already split the blocks);
 * ``numba``: all of ``_factors`` as one loop per point (``njit``, no fastmath,
-  the same IEEE operations in the same order), on the block and in the bench's
-  whole cold case (``bench_panel.coefpack_cold``) with ``_factors`` replaced,
-  alternated with the solver as it is;
+  the same IEEE operations in the same order: ``coefpack.panel.fused``), on the
+  block and in the bench's whole cold case on ``Solver(kernel="numba")``,
+  alternated with ``kernel="numpy"``;
 * ``scipy_cdist``: the distances only, ``scipy.spatial.distance.cdist``.
 
 Per candidate: CPU milliseconds per block (``time.process_time``, median of
@@ -24,15 +24,15 @@ Per candidate: CPU milliseconds per block (``time.process_time``, median of
 seconds its import adds to a fresh interpreter that already has numpy and
 scipy.linalg (the panel command's floor), median of ``IMPORTS`` subprocesses,
 and its first call (numba compiles there). A candidate that is not installed
-(numexpr and numba are no dependency of coefpack) is reported as skipped:
-``.venv/bin/pip install numexpr==2.14.2 numba==0.68.0`` to measure them, and
-uninstall them after. Nothing here is used by coefpack itself.
+is reported as skipped (numexpr is no dependency of coefpack:
+``.venv/bin/pip install numexpr==2.14.2`` to measure it). The numba candidate is
+the kernel coefpack ships since this measurement chose it (``panel/fused.py``,
+numba pinned in requirements.lock); the others are used by nothing.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import statistics
 import subprocess
 import sys
@@ -79,66 +79,33 @@ def numexpr_kernel():
 
 
 def numba_factors():
-    """``influence._factors`` as one numba loop per point (the same IEEE operations in the same
-    order, so the same bits), for the block and for a whole cold case."""
-    import numba
+    """The shipped numba kernel (``coefpack.panel.fused.factors``: ``influence._factors`` as one
+    loop per point, the same IEEE operations in the same order, so the same bits)."""
+    from coefpack.panel import fused
 
-    @numba.njit(fastmath=False, nogil=True)
-    def filament(n1, n2, length2, c2, zero_on, on_filament):
-        reg, f = c2 * max(length2, 1e-300), n1 + n2
-        t = (f * f - length2) * (n1 * n2)
-        return 0.0 if zero_on and t < on_filament * reg else f / (t + reg)
-
-    @numba.njit(fastmath=False, nogil=True)
-    def loop(p, q, d, len2_s, len2_c, c2, core2, zero_on, on_filament):
-        nc1, ns1 = q.shape[0], q.shape[1]
-        f_s, f_c = np.empty((len(p), nc1 - 1, ns1 - 1)), np.empty((len(p), nc1 - 1, ns1))
-        f_l, n = np.empty((len(p), ns1)), np.empty((nc1, ns1))
-        for a in range(len(p)):
-            for i in range(nc1):
-                for j in range(ns1):
-                    dx, dy, dz = p[a, 0] - q[i, j, 0], p[a, 1] - q[i, j, 1], p[a, 2] - q[i, j, 2]
-                    n[i, j] = math.sqrt(dx * dx + dy * dy + dz * dz)
-            for i in range(nc1 - 1):
-                for j in range(ns1 - 1):
-                    f_s[a, i, j] = filament(n[i, j], n[i, j + 1], len2_s[i, j], c2, zero_on, on_filament)
-                for j in range(ns1):
-                    f_c[a, i, j] = filament(n[i, j], n[i + 1, j], len2_c[i, j], c2, zero_on, on_filament)
-            for k in range(ns1):
-                dr = ((p[a, 0] - q[nc1 - 1, k, 0]) * d[k, 0] + (p[a, 1] - q[nc1 - 1, k, 1]) * d[k, 1]
-                      + (p[a, 2] - q[nc1 - 1, k, 2]) * d[k, 2])
-                f_l[a, k] = 1.0 / ((n[nc1 - 1, k] - dr) * n[nc1 - 1, k] + core2)
-        return f_s, f_c, f_l
-
-    def factors(points_m, system, core_m, zero_on_filament):
-        if zero_on_filament:   # the same bounding-box test as influence._factors
-            lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
-            zero_on_filament = bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
-        return loop(np.ascontiguousarray(points_m), system.q_m, system.d, system.len2_s, system.len2_c,
-                    2.0 * core_m * core_m, core_m * core_m, zero_on_filament, influence.ON_FILAMENT)
-
-    return factors
+    return fused.factors
 
 
 def cold_case_seconds(factors) -> dict:
-    """The bench's cold case (``bench_panel.coefpack_cold``) with ``influence._factors`` as it is
-    and replaced by ``factors``, alternated ``ROUNDS`` times; medians, and whether they agree."""
+    """The bench's cold case (``bench_panel``'s lattice) on the numpy and the numba kernels
+    (``Solver(kernel=...)``), alternated ``ROUNDS`` times; medians, and whether they agree."""
+    del factors          # the solver takes the kernel by name
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     import bench_panel
+    from coefpack.panel import forces, geometry
+    from coefpack.panel.solver import OnsetFlow, Solver
 
-    sections, numpy_factors = bench_panel.bench_sections(), influence._factors
-    times, results = {"numpy": [], "candidate": []}, {}
-    try:
-        for _ in range(ROUNDS):
-            for name, fn in (("numpy", numpy_factors), ("candidate", factors)):
-                influence._factors = fn
-                t0 = time.perf_counter()
-                results[name] = bench_panel.coefpack_cold(sections)[1]
-                times[name].append(time.perf_counter() - t0)
-    finally:
-        influence._factors = numpy_factors
-    a, b = results["numpy"], results["candidate"]
-    return {"numpy_s": statistics.median(times["numpy"]), "candidate_s": statistics.median(times["candidate"]),
+    sections = bench_panel.bench_sections()
+    times, results = {"numpy": [], "numba": []}, {}
+    for _ in range(ROUNDS):
+        for name in times:
+            t0 = time.perf_counter()
+            lattice = geometry.build_lattice(sections, bench_panel.N_CHORD, bench_panel.N_SPAN)
+            solver = Solver(lattice, OnsetFlow(awa_deg=0.0), kernel=name)
+            results[name] = forces.evaluate(solver, OnsetFlow(awa_deg=bench_panel.AWA_DEG))
+            times[name].append(time.perf_counter() - t0)
+    a, b = results["numpy"], results["numba"]
+    return {"numpy_s": statistics.median(times["numpy"]), "candidate_s": statistics.median(times["numba"]),
             "same_cl_cdi_gamma": bool(a.cl == b.cl and a.cdi == b.cdi and np.array_equal(a.gamma, b.gamma))}
 
 
