@@ -51,6 +51,8 @@ runs (quote the median; the spread says how busy the shared machine was), and
   machine code; CPU seconds), paid once per process, and the cold case on the numpy
   kernels (``cold_numpy_s``) beside the table's choice (``influence.KERNELS``, numba for
   2,000 panels once its start-up is paid, as here);
+* ``cold_row``: the cold case, the one-thread LU of its matrix and the cold case of the
+  checkout before, alternated round by round (``ratio_to_lu`` pair by pair);
 * ``issue19``: the rows of issue 19's table in the shape of docs/benchmarks.md, each
   ``now`` beside its anchor and, when ``COEFPACK_BENCH_BEFORE`` (default ``/work/main``)
   is a checkout with its own ``.venv``, ``before``: that checkout's code timed in the
@@ -137,10 +139,10 @@ def coefpack_cold(sections):
     return s, forces.evaluate(s, OnsetFlow(awa_deg=AWA_DEG))
 
 
-def lu_seconds(aic, factor) -> dict:
+def lu_seconds(aic, factor, repeat=None) -> dict:
     """Spread of in-place factorizations of fresh copies of ``aic`` (the copy is not timed)."""
     times = []
-    for _ in range(REPEAT):
+    for _ in range(REPEAT if repeat is None else repeat):
         a = aic.copy()
         t0 = time.perf_counter()
         factor(a)
@@ -225,18 +227,30 @@ def aerosandbox_figures(sections) -> dict:
                                       spanwise_resolution=1, chordwise_resolution=N_CHORD)
         return vlm, vlm.run()
 
-    ours, theirs, before = [], [], []
+    ours, theirs = [], []
     for _ in range(REPEAT):
         ours.append(_timed(lambda: coefpack_cold(sections), repeat=1)[0]["median"])
         run_s, (vlm, out) = _timed(one, repeat=1)
         theirs.append(run_s["median"])
-        if before_python():
-            before.append(before_cold_s())
     return {"version": asb.__version__, "n_panels": int(len(vlm.vortex_strengths)),
             "run_s": spread(theirs), "coefpack_cold_s": spread(ours),
             "ratio": spread([a / b for a, b in zip(theirs, ours)]),
-            "before_cold_s": spread(before) if before else None,
             "cl": float(out["CL"]), "cdi_nearfield": float(out["CD"])}
+
+
+def cold_row_figures(sections) -> dict:
+    """The cold case, the one-thread LU of its matrix and the cold case of the checkout ``BEFORE``
+    (a subprocess), alternated ``REPEAT`` times: the issue-19 row's now, anchor and before."""
+    solver, _ = coefpack_cold(sections)
+    aic = solver.normal_influence(solver.lattice.collocation_m, solver.lattice.normal)
+    now, lu, before = [], [], []
+    for _ in range(REPEAT):
+        now.append(_timed(lambda: coefpack_cold(sections), repeat=1)[0]["median"])
+        lu.append(lu_seconds(aic, factorize, repeat=1)["median"])
+        if before_python():
+            before.append(before_cold_s())
+    return {"now_s": spread(now), "lu_s": spread(lu), "before_s": spread(before) if before else None,
+            "ratio_to_lu": spread([a / b for a, b in zip(now, lu)])}
 
 
 # The cold case in the checkout BEFORE with its own interpreter: one warm-up (imports, caches),
@@ -354,20 +368,19 @@ def _row(row, unit, now, anchor, before, goal, met, load) -> dict:
             "before": shape(before), "goal": goal, "met": bool(met), "load_average": load}
 
 
-def issue19_rows(ours, theirs, cli, loads) -> list:
+def issue19_rows(cold, theirs, cli, loads) -> list:
     """The lattice rows of issue 19: the cold case against the one-thread LU, AeroSandbox pair
     by pair, and the command line against a Python that imports numpy."""
-    lu = ours["breakdown_s"]["lu"]
-    cold = theirs.get("coefpack_cold_s", ours["cold_s"])
-    ratio_lu = cold["median"] / lu["median"]
-    rows = [_row("lattice, main + jib, 2,000 panels, cold (geometry to forces)", "s", cold,
-                 {"name": "dense LU of n = 2,000, one BLAS thread", **lu}, theirs.get("before_cold_s"),
-                 "<= 0.2 s and <= 2x the one-thread LU", cold["median"] <= 0.2 and ratio_lu <= 2.0, loads["cold"])]
-    rows[0]["ratio_to_anchor"] = ratio_lu
+    ratio_lu = cold["ratio_to_lu"]["median"]
+    rows = [_row("lattice, main + jib, 2,000 panels, cold (geometry to forces)", "s", cold["now_s"],
+                 {"name": "dense LU of n = 2,000, one BLAS thread", **cold["lu_s"]}, cold["before_s"],
+                 "<= 0.2 s and <= 2x the one-thread LU", cold["now_s"]["median"] <= 0.2 and ratio_lu <= 2.0,
+                 loads["cold"])]
+    rows[0]["ratio_to_anchor"] = cold["ratio_to_lu"]
     if "run_s" in theirs:
         row = _row("lattice against AeroSandbox VortexLatticeMethod.run(), pair by pair", "s",
                    theirs["coefpack_cold_s"], {"name": f"AeroSandbox {theirs['version']}", **theirs["run_s"]},
-                   None, ">= 8x AeroSandbox", theirs["ratio"]["median"] >= 8.0, loads["cold"])
+                   None, ">= 8x AeroSandbox", theirs["ratio"]["median"] >= 8.0, loads["asb"])
         row["ratio_to_anchor"] = theirs["ratio"]
         rows.append(row)
     rows.append(_row("coefpack panel SAILPLAN --awa-deg 25, whole process", "s", cli["seconds"],
@@ -385,18 +398,20 @@ def run(full: bool = False) -> dict:
     kernels = numba_figures(sections)
     ours = coefpack_figures(sections)
     loads = {"cold": load_average()}
+    cold = cold_row_figures(sections)
+    loads["asb"] = load_average()
     theirs = aerosandbox_figures(sections)
     loads["cli"] = load_average()
     cli = cli_figures()
     out = {"lattice": {"n_chord": N_CHORD, "n_span": N_SPAN, "surfaces": ["main", "jib"],
                        "awa_deg": AWA_DEG, "image_plane": None},
-           "coefpack": ours, "aerosandbox": theirs, "cli": cli, "numba": kernels,
+           "coefpack": ours, "cold_row": cold, "aerosandbox": theirs, "cli": cli, "numba": kernels,
            "twist_sweep": twist_sweep_figures(), "repeats": REPEAT}
     if "run_s" in theirs:
         out["speedup_cold"] = theirs["ratio"]
         out["speedup_warm"] = theirs["run_s"]["median"] / ours["warm_s"]["median"]
         out["cl_relative_difference"] = ours["cl"] / theirs["cl"] - 1.0
-    out["issue19"] = issue19_rows(ours, theirs, cli, loads)
+    out["issue19"] = issue19_rows(cold, theirs, cli, loads)
     out["load_average"] = {"before": before, "after": load_average()}
     return out
 

@@ -23,6 +23,7 @@ import numpy as np
 from coefpack.errors import CoefpackError
 
 from . import avlcore, influence
+from .factorization import FACTORIZATIONS, InverseFactors, LUFactors, factorize  # noqa: F401
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
                    check_conditioning, check_legs_run_aft, check_straight_legs, check_wake_geometry,
@@ -436,75 +437,3 @@ class Solver:
         v = flow.velocity(lat.collocation_m) if isinstance(flow, OnsetFlow) else np.asarray(flow)
         rhs = -np.einsum("nc,nc...->n...", lat.normal, v)
         return self.factors.solve(rhs)
-
-
-def factorize(aic: np.ndarray):
-    """``scipy.linalg.lu_factor`` of ``aic.T`` in place, one BLAS thread.
-
-    ``aic`` (C-ordered, as assembled row block by row block) is overwritten:
-    its transpose is a Fortran-ordered view, which LAPACK factorizes without a
-    copy. Solve ``aic x = b`` with ``lu_solve(lu, b, trans=1)``.
-
-    OpenBLAS's threaded ``getrf`` at n ~ 2000 on this 2-core machine reaches
-    only a third of the single-threaded rate (its panel steps synchronize the
-    threads; ``bench/bench_panel.py`` records both), so the LU runs on one.
-    """
-    import scipy.linalg as la   # here: a one-shot run solves through numpy (InverseFactors)
-
-    with influence.one_blas_thread():
-        return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
-
-
-class LUFactors:
-    """scipy.linalg's LU of the transposed influence matrix (:func:`factorize`, in place),
-    reused by every solve (``lu_solve(..., trans=1)``): trims, sweeps, the twist stage."""
-
-    def __init__(self, aic: np.ndarray):
-        self.lu = factorize(aic)
-
-    def solve(self, rhs):
-        import scipy.linalg as la
-
-        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
-
-    def singular(self) -> bool:
-        """A zero (or 1e-12 relative) pivot: coinciding surfaces or a surface and its wake."""
-        diag = np.abs(np.diag(self.lu[0]))
-        return bool(not np.all(np.isfinite(diag)) or diag.min() <= 1e-12 * diag.max())
-
-    def rcond(self, norm: float) -> float:
-        """LAPACK ``gecon``'s estimate of the reciprocal condition number (one norm of ``A^T``)."""
-        import scipy.linalg as la
-
-        return float(la.lapack.dgecon(self.lu[0], norm, norm="1")[0])
-
-
-class InverseFactors:
-    """numpy's inverse of the influence matrix: one matrix product per solve, and no scipy
-    import (0.2-0.4 s of a command line's start, docs/panel.md). Three times the LU's flops,
-    so for runs of one or a few onsets on small lattices; the condition number is exact."""
-
-    def __init__(self, aic: np.ndarray):
-        with influence.one_blas_thread():
-            try:
-                self.inverse = np.linalg.inv(aic)
-            except np.linalg.LinAlgError:
-                self.inverse = None
-
-    def solve(self, rhs):
-        with influence.one_blas_thread():
-            return self.inverse @ rhs
-
-    def singular(self) -> bool:
-        # An exactly singular matrix, or one whose condition number a 1e-12 pivot would give.
-        return self.inverse is None or not np.all(np.isfinite(self.inverse))
-
-    def rcond(self, norm: float) -> float:
-        """``1 / (||A||_inf ||A^-1||_inf)``: the one norm of ``A^T``, as :class:`LUFactors`."""
-        return 1.0 / (norm * float(np.abs(self.inverse).sum(axis=1).max()))
-
-
-# How a Solver factorizes its influence matrix (``factorization=``): "lu" for a solver reused
-# over onsets (the default: trims, sweeps, the twist stage), "inverse" for a one-shot run
-# (``coefpack panel`` without --cl), which then never imports scipy.
-FACTORIZATIONS = {"lu": LUFactors, "inverse": InverseFactors}

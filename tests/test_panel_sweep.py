@@ -53,12 +53,12 @@ def test_rows_are_the_lattice_solved_directly(local_run):
 
 
 def test_one_factorization_per_geometry(monkeypatch, tmp_path):
-    from coefpack.panel import solver as solver_module
+    from coefpack.panel import factorization
     from coefpack.panel import sweep as sweep_module
 
     calls = []
-    real = solver_module.factorize
-    monkeypatch.setattr(solver_module, "factorize", lambda a: calls.append(1) or real(a))
+    real = factorization.factorize
+    monkeypatch.setattr(factorization, "factorize", lambda a: calls.append(1) or real(a))
     spec = sweep_module.SweepSpec(str(DEMO_CSV), "x", awa_deg=(20.0, 30.0, 40.0), twist_deg=(0.0, 10.0),
                                   mirror_z_m=0.0, n_chord=3, n_span=8)
     with __import__("concurrent.futures").futures.ThreadPoolExecutor(1) as pool:
