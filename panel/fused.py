@@ -32,88 +32,107 @@ from .influence import ON_FILAMENT, System, zero_on_filament_needed
 _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 
 
+# The loops below write each operation out rather than call small helpers, and read the nodes'
+# coordinates as three planes (qx, qy, qz): so LLVM vectorizes them (1.8x on the bench's block),
+# and vector sqrt and division round as the scalar ones do, so the bits stay numpy's.
 @numba.njit(**_JIT)
-def _filament(n1, n2, length2, reg2, zero_on):
-    """``2 pi F`` of one finite filament: ``influence._factor``'s operations, in its order."""
-    f = n1 + n2
-    t = f * f
-    t = t - length2
-    t = t * (n1 * n2)
-    if zero_on and t < ON_FILAMENT * reg2:
-        return 0.0
-    return f / (t + reg2)
-
-
-@numba.njit(**_JIT)
-def _distances(p, a, q, n):
-    """``|p[a] - q[i, j]|`` into ``n`` (``influence._node_distances``'s order of sums)."""
-    for i in range(q.shape[0]):
-        for j in range(q.shape[1]):
-            s = p[a, 0] - q[i, j, 0]
+def _distances(px, py, pz, qx, qy, qz, n):
+    """``|p - q[i, j]|`` into ``n`` (``influence._node_distances``'s order of sums)."""
+    for i in range(qx.shape[0]):
+        for j in range(qx.shape[1]):
+            s = px - qx[i, j]
             s = s * s
-            t = p[a, 1] - q[i, j, 1]
+            t = py - qy[i, j]
             s = s + t * t
-            t = p[a, 2] - q[i, j, 2]
+            t = pz - qz[i, j]
             s = s + t * t
             n[i, j] = math.sqrt(s)
 
 
 @numba.njit(**_JIT)
-def _leg(p, a, q, d, nl, core2):
-    """``1 / (|r| (|r| - d.r) + core^2)`` of the leg from node ``q`` along ``d``."""
-    dr = (p[a, 0] - q[0]) * d[0]
-    dr = dr + (p[a, 1] - q[1]) * d[1]
-    dr = dr + (p[a, 2] - q[2]) * d[2]
-    return 1.0 / ((nl - dr) * nl + core2)
-
-
-@numba.njit(**_JIT)
-def _ring_factors(p, q, d, reg2_s, reg2_c, len2_s, len2_c, core2, zero_on, f_s, f_c, f_l):
-    nr, nk = q.shape[0], q.shape[1]
+def _ring_factors(p, qx, qy, qz, d, reg2_s, reg2_c, lim_s, lim_c, len2_s, len2_c, core2, zero_on,
+                  f_s, f_c, f_l):
+    """``influence._factors`` of a ring system: ``2 pi F`` as ``influence._factor`` forms it
+    (``t = ((n1 + n2)^2 - |b-a|^2) n1 n2``, zero where ``t < lim = ON_FILAMENT reg2``), and the
+    legs' ``1 / (|r| (|r| - d.r) + core^2)``."""
+    nr, nk = qx.shape[0], qx.shape[1]
     n = np.empty((nr, nk))
     for a in range(p.shape[0]):
-        _distances(p, a, q, n)
+        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
+        _distances(px, py, pz, qx, qy, qz, n)
         for i in range(nr - 1):
             for j in range(nk - 1):
-                f_s[a, i, j] = _filament(n[i, j], n[i, j + 1], len2_s[i, j], reg2_s[i, j], zero_on)
+                n1, n2 = n[i, j], n[i, j + 1]
+                f = n1 + n2
+                t = (f * f - len2_s[i, j]) * (n1 * n2)
+                r = f / (t + reg2_s[i, j])
+                f_s[a, i, j] = 0.0 if (zero_on and t < lim_s[i, j]) else r
             for j in range(nk):
-                f_c[a, i, j] = _filament(n[i, j], n[i + 1, j], len2_c[i, j], reg2_c[i, j], zero_on)
+                n1, n2 = n[i, j], n[i + 1, j]
+                f = n1 + n2
+                t = (f * f - len2_c[i, j]) * (n1 * n2)
+                r = f / (t + reg2_c[i, j])
+                f_c[a, i, j] = 0.0 if (zero_on and t < lim_c[i, j]) else r
         for k in range(nk):
-            f_l[a, k] = _leg(p, a, q[nr - 1, k], d[k], n[nr - 1, k], core2)
+            dr = (px - qx[nr - 1, k]) * d[k, 0]
+            dr = dr + (py - qy[nr - 1, k]) * d[k, 1]
+            dr = dr + (pz - qz[nr - 1, k]) * d[k, 2]
+            nl = n[nr - 1, k]
+            f_l[a, k] = 1.0 / ((nl - dr) * nl + core2)
 
 
 @numba.njit(**_JIT)
-def _horseshoe_factors(p, q, d, reg2_s, len2_s, core2, zero_on, f_s, f_l):
-    nr, nk = q.shape[0], q.shape[1]
+def _horseshoe_factors(p, qx, qy, qz, d, reg2_s, lim_s, len2_s, core2, zero_on, f_s, f_l):
+    """:func:`_ring_factors` of a horseshoe system: bound legs on every row, a leg from every node."""
+    nr, nk = qx.shape[0], qx.shape[1]
     n = np.empty((nr, nk))
     for a in range(p.shape[0]):
-        _distances(p, a, q, n)
+        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
+        _distances(px, py, pz, qx, qy, qz, n)
         for i in range(nr):
             for j in range(nk - 1):
-                f_s[a, i, j] = _filament(n[i, j], n[i, j + 1], len2_s[i, j], reg2_s[i, j], zero_on)
+                n1, n2 = n[i, j], n[i, j + 1]
+                f = n1 + n2
+                t = (f * f - len2_s[i, j]) * (n1 * n2)
+                r = f / (t + reg2_s[i, j])
+                f_s[a, i, j] = 0.0 if (zero_on and t < lim_s[i, j]) else r
             for k in range(nk):
-                f_l[a, i * nk + k] = _leg(p, a, q[i, k], d[i * nk + k], n[i, k], core2)
+                dr = (px - qx[i, k]) * d[i * nk + k, 0]
+                dr = dr + (py - qy[i, k]) * d[i * nk + k, 1]
+                dr = dr + (pz - qz[i, k]) * d[i * nk + k, 2]
+                nl = n[i, k]
+                f_l[a, i * nk + k] = 1.0 / ((nl - dr) * nl + core2)
 
 
 @numba.njit(**_JIT)
-def _ring_normal(p, q, d, reg2_s, reg2_c, len2_s, len2_c, core2, c_s, c_c, c_l, sign, out):
-    """Ring normal influences into ``out``: ``influence._rings``'s sums, element by element in
-    its order (``a - b`` is ``a + (-b)`` in IEEE arithmetic, so the sign is exact)."""
-    nr, nk = q.shape[0], q.shape[1]
+def _ring_normal(p, qx, qy, qz, d, reg2_s, reg2_c, len2_s, len2_c, core2, c_s, c_c, c_l, sign, out):
+    """Ring normal influences into ``out``: the factors times the normals' products, then
+    ``influence._rings``'s sums, element by element in its order (``a - b`` is ``a + (-b)`` in
+    IEEE arithmetic, so the sign is exact)."""
+    nr, nk = qx.shape[0], qx.shape[1]
     nc, ns = nr - 1, nk - 1
     n = np.empty((nr, nk))
     ws, wc, wl = np.empty((nc, ns)), np.empty((nc, nk)), np.empty(nk)
     for a in range(p.shape[0]):
-        _distances(p, a, q, n)
+        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
+        _distances(px, py, pz, qx, qy, qz, n)
         for i in range(nc):
             for j in range(ns):
-                ws[i, j] = sign * (_filament(n[i, j], n[i, j + 1], len2_s[i, j], reg2_s[i, j], False)
-                                   * c_s[a, i * ns + j])
+                n1, n2 = n[i, j], n[i, j + 1]
+                f = n1 + n2
+                t = (f * f - len2_s[i, j]) * (n1 * n2)
+                ws[i, j] = sign * (f / (t + reg2_s[i, j]) * c_s[a, i * ns + j])
             for j in range(nk):
-                wc[i, j] = sign * (_filament(n[i, j], n[i + 1, j], len2_c[i, j], reg2_c[i, j], False)
-                                   * c_c[a, i * nk + j])
+                n1, n2 = n[i, j], n[i + 1, j]
+                f = n1 + n2
+                t = (f * f - len2_c[i, j]) * (n1 * n2)
+                wc[i, j] = sign * (f / (t + reg2_c[i, j]) * c_c[a, i * nk + j])
         for k in range(nk):
-            wl[k] = sign * (_leg(p, a, q[nc, k], d[k], n[nc, k], core2) * c_l[a, k])
+            dr = (px - qx[nc, k]) * d[k, 0]
+            dr = dr + (py - qy[nc, k]) * d[k, 1]
+            dr = dr + (pz - qz[nc, k]) * d[k, 2]
+            nl = n[nc, k]
+            wl[k] = sign * (1.0 / ((nl - dr) * nl + core2) * c_l[a, k])
         for i in range(nc):
             for j in range(ns):
                 o = out[a, i * ns + j] + ws[i, j]
@@ -127,6 +146,12 @@ def _ring_normal(p, q, d, reg2_s, reg2_c, len2_s, len2_c, core2, c_s, c_c, c_l, 
                 out[a, i * ns + j] = o
 
 
+def _planes(q):
+    """The nodes' x, y and z as three contiguous ``(rows, nodes)`` planes."""
+    return (np.ascontiguousarray(q[..., 0]), np.ascontiguousarray(q[..., 1]),
+            np.ascontiguousarray(q[..., 2]))
+
+
 def add_ring_normal_influence(out, points_m, normals, system: System, core_m) -> None:
     """:func:`coefpack.panel.influence.add_ring_normal_influence` with the factors, their products
     with the normals' matrix products and the ring sums in one compiled loop: the same bits."""
@@ -136,7 +161,7 @@ def add_ring_normal_influence(out, points_m, normals, system: System, core_m) ->
     p = np.ascontiguousarray(points_m, dtype=float)
     c = influence.normal_products(p, normals, system)
     c2 = 2.0 * core_m * core_m
-    _ring_normal(p, system.q_m, system.d, c2 * np.maximum(system.len2_s, 1e-300),
+    _ring_normal(p, *_planes(system.q_m), system.d, c2 * np.maximum(system.len2_s, 1e-300),
                  c2 * np.maximum(system.len2_c, 1e-300), system.len2_s, system.len2_c,
                  core_m * core_m, c[0], c[1], c[2], system.sign, out)
 
@@ -151,11 +176,12 @@ def factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     core2 = core_m * core_m
     if system.horseshoe:
         f_s, f_l = np.empty((m, q.shape[0], q.shape[1] - 1)), np.empty((m, q.shape[0] * q.shape[1]))
-        _horseshoe_factors(p, q, system.d, reg2_s, system.len2_s, core2, zero_on, f_s, f_l)
+        _horseshoe_factors(p, *_planes(q), system.d, reg2_s, ON_FILAMENT * reg2_s, system.len2_s, core2,
+                           zero_on, f_s, f_l)
         return f_s, np.zeros((m, q.shape[0], 0)), f_l
     f_s = np.empty((m, q.shape[0] - 1, q.shape[1] - 1))
     f_c, f_l = np.empty((m, q.shape[0] - 1, q.shape[1])), np.empty((m, q.shape[1]))
     reg2_c = c2 * np.maximum(system.len2_c, 1e-300)
-    _ring_factors(p, q, system.d, reg2_s, reg2_c, system.len2_s, system.len2_c, core2, zero_on,
-                  f_s, f_c, f_l)
+    _ring_factors(p, *_planes(q), system.d, reg2_s, reg2_c, ON_FILAMENT * reg2_s, ON_FILAMENT * reg2_c,
+                  system.len2_s, system.len2_c, core2, zero_on, f_s, f_c, f_l)
     return f_s, f_c, f_l
