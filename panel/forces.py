@@ -314,7 +314,7 @@ def run_case(sections: Sections | Lattice, flow: OnsetFlow, *, mirror_z_m: float
     ``"ring"`` (default), AeroSandbox's ``"horseshoe"`` or AVL's ``"planar"``
     (:mod:`coefpack.panel.horseshoe`);
     a lattice already built must be of that kind. ``factorization`` is the solver's
-    (:data:`coefpack.panel.solver.FACTORIZATIONS`): ``"inverse"`` spares a one-shot
+    (:data:`coefpack.panel.factorization.FACTORIZATIONS`): ``"inverse"`` spares a one-shot
     run scipy's import.
     """
     if isinstance(sections, Lattice):

@@ -91,7 +91,7 @@ def one_blas_thread():
 def _blas_controller(scipy_loaded: bool) -> ThreadpoolController:
     # Finding the loaded BLAS libraries takes ~1 ms per look-up (8 per cold case), so one look-up
     # serves the process -- one before scipy.linalg (and its own BLAS) is imported, one after:
-    # a one-shot run solves through numpy and never imports scipy (solver.InverseFactors).
+    # a one-shot run solves through numpy and never imports scipy (factorization.InverseFactors).
     del scipy_loaded
     return ThreadpoolController()
 
