@@ -30,12 +30,14 @@ from . import influence
 from .influence import ON_FILAMENT, System, zero_on_filament_needed
 
 _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
+# Helpers inlined into their callers at numba's level: a call per row costs 20-40 % here.
+_INLINE = {**_JIT, "inline": "always"}
 
 
 # The loops below write each operation out rather than call small helpers, and read the nodes'
 # coordinates as three planes (qx, qy, qz): so LLVM vectorizes them (1.8x on the bench's block),
 # and vector sqrt and division round as the scalar ones do, so the bits stay numpy's.
-@numba.njit(**_JIT)
+@numba.njit(**_INLINE)
 def _distances(px, py, pz, qx, qy, qz, n):
     """``|p - q[i, j]|`` into ``n`` (``influence._node_distances``'s order of sums)."""
     for i in range(qx.shape[0]):
@@ -49,36 +51,39 @@ def _distances(px, py, pz, qx, qy, qz, n):
             n[i, j] = math.sqrt(s)
 
 
+@numba.njit(**_INLINE)
+def _filament_row(n1, n2, length2, reg2, lim, zero_on, out):
+    """``2 pi F`` along one row of filaments as ``influence._factor`` forms it
+    (``t = ((n1 + n2)^2 - |b-a|^2) n1 n2``, zero where ``t < lim = ON_FILAMENT reg2``)."""
+    for j in range(out.shape[0]):
+        f = n1[j] + n2[j]
+        t = (f * f - length2[j]) * (n1[j] * n2[j])
+        r = f / (t + reg2[j])
+        out[j] = 0.0 if (zero_on and t < lim[j]) else r
+
+
+@numba.njit(**_INLINE)
+def _leg_row(px, py, pz, qx, qy, qz, d, nl, core2, out):
+    """``1 / (|r| (|r| - d.r) + core^2)`` of the legs from one row of nodes."""
+    for k in range(out.shape[0]):
+        dr = (px - qx[k]) * d[k, 0]
+        dr = dr + (py - qy[k]) * d[k, 1]
+        dr = dr + (pz - qz[k]) * d[k, 2]
+        out[k] = 1.0 / ((nl[k] - dr) * nl[k] + core2)
+
+
 @numba.njit(**_JIT)
 def _ring_factors(p, qx, qy, qz, d, reg2_s, reg2_c, lim_s, lim_c, len2_s, len2_c, core2, zero_on,
                   f_s, f_c, f_l):
-    """``influence._factors`` of a ring system: ``2 pi F`` as ``influence._factor`` forms it
-    (``t = ((n1 + n2)^2 - |b-a|^2) n1 n2``, zero where ``t < lim = ON_FILAMENT reg2``), and the
-    legs' ``1 / (|r| (|r| - d.r) + core^2)``."""
+    """``influence._factors`` of a ring system (spanwise, chordwise filaments, legs)."""
     nr, nk = qx.shape[0], qx.shape[1]
     n = np.empty((nr, nk))
     for a in range(p.shape[0]):
-        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
-        _distances(px, py, pz, qx, qy, qz, n)
+        _distances(p[a, 0], p[a, 1], p[a, 2], qx, qy, qz, n)
         for i in range(nr - 1):
-            for j in range(nk - 1):
-                n1, n2 = n[i, j], n[i, j + 1]
-                f = n1 + n2
-                t = (f * f - len2_s[i, j]) * (n1 * n2)
-                r = f / (t + reg2_s[i, j])
-                f_s[a, i, j] = 0.0 if (zero_on and t < lim_s[i, j]) else r
-            for j in range(nk):
-                n1, n2 = n[i, j], n[i + 1, j]
-                f = n1 + n2
-                t = (f * f - len2_c[i, j]) * (n1 * n2)
-                r = f / (t + reg2_c[i, j])
-                f_c[a, i, j] = 0.0 if (zero_on and t < lim_c[i, j]) else r
-        for k in range(nk):
-            dr = (px - qx[nr - 1, k]) * d[k, 0]
-            dr = dr + (py - qy[nr - 1, k]) * d[k, 1]
-            dr = dr + (pz - qz[nr - 1, k]) * d[k, 2]
-            nl = n[nr - 1, k]
-            f_l[a, k] = 1.0 / ((nl - dr) * nl + core2)
+            _filament_row(n[i, :-1], n[i, 1:], len2_s[i], reg2_s[i], lim_s[i], zero_on, f_s[a, i])
+            _filament_row(n[i], n[i + 1], len2_c[i], reg2_c[i], lim_c[i], zero_on, f_c[a, i])
+        _leg_row(p[a, 0], p[a, 1], p[a, 2], qx[nr - 1], qy[nr - 1], qz[nr - 1], d, n[nr - 1], core2, f_l[a])
 
 
 @numba.njit(**_JIT)
@@ -87,21 +92,11 @@ def _horseshoe_factors(p, qx, qy, qz, d, reg2_s, lim_s, len2_s, core2, zero_on, 
     nr, nk = qx.shape[0], qx.shape[1]
     n = np.empty((nr, nk))
     for a in range(p.shape[0]):
-        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
-        _distances(px, py, pz, qx, qy, qz, n)
+        _distances(p[a, 0], p[a, 1], p[a, 2], qx, qy, qz, n)
         for i in range(nr):
-            for j in range(nk - 1):
-                n1, n2 = n[i, j], n[i, j + 1]
-                f = n1 + n2
-                t = (f * f - len2_s[i, j]) * (n1 * n2)
-                r = f / (t + reg2_s[i, j])
-                f_s[a, i, j] = 0.0 if (zero_on and t < lim_s[i, j]) else r
-            for k in range(nk):
-                dr = (px - qx[i, k]) * d[i * nk + k, 0]
-                dr = dr + (py - qy[i, k]) * d[i * nk + k, 1]
-                dr = dr + (pz - qz[i, k]) * d[i * nk + k, 2]
-                nl = n[i, k]
-                f_l[a, i * nk + k] = 1.0 / ((nl - dr) * nl + core2)
+            _filament_row(n[i, :-1], n[i, 1:], len2_s[i], reg2_s[i], lim_s[i], zero_on, f_s[a, i])
+            _leg_row(p[a, 0], p[a, 1], p[a, 2], qx[i], qy[i], qz[i], d[i * nk:(i + 1) * nk], n[i], core2,
+                     f_l[a, i * nk:(i + 1) * nk])
 
 
 @numba.njit(**_JIT)
@@ -114,25 +109,17 @@ def _ring_normal(p, qx, qy, qz, d, reg2_s, reg2_c, len2_s, len2_c, core2, c_s, c
     n = np.empty((nr, nk))
     ws, wc, wl = np.empty((nc, ns)), np.empty((nc, nk)), np.empty(nk)
     for a in range(p.shape[0]):
-        px, py, pz = p[a, 0], p[a, 1], p[a, 2]
-        _distances(px, py, pz, qx, qy, qz, n)
+        _distances(p[a, 0], p[a, 1], p[a, 2], qx, qy, qz, n)
         for i in range(nc):
+            _filament_row(n[i, :-1], n[i, 1:], len2_s[i], reg2_s[i], reg2_s[i], False, ws[i])
+            _filament_row(n[i], n[i + 1], len2_c[i], reg2_c[i], reg2_c[i], False, wc[i])
             for j in range(ns):
-                n1, n2 = n[i, j], n[i, j + 1]
-                f = n1 + n2
-                t = (f * f - len2_s[i, j]) * (n1 * n2)
-                ws[i, j] = sign * (f / (t + reg2_s[i, j]) * c_s[a, i * ns + j])
+                ws[i, j] = sign * (ws[i, j] * c_s[a, i * ns + j])
             for j in range(nk):
-                n1, n2 = n[i, j], n[i + 1, j]
-                f = n1 + n2
-                t = (f * f - len2_c[i, j]) * (n1 * n2)
-                wc[i, j] = sign * (f / (t + reg2_c[i, j]) * c_c[a, i * nk + j])
+                wc[i, j] = sign * (wc[i, j] * c_c[a, i * nk + j])
+        _leg_row(p[a, 0], p[a, 1], p[a, 2], qx[nc], qy[nc], qz[nc], d, n[nc], core2, wl)
         for k in range(nk):
-            dr = (px - qx[nc, k]) * d[k, 0]
-            dr = dr + (py - qy[nc, k]) * d[k, 1]
-            dr = dr + (pz - qz[nc, k]) * d[k, 2]
-            nl = n[nc, k]
-            wl[k] = sign * (1.0 / ((nl - dr) * nl + core2) * c_l[a, k])
+            wl[k] = sign * (wl[k] * c_l[a, k])
         for i in range(nc):
             for j in range(ns):
                 o = out[a, i * ns + j] + ws[i, j]

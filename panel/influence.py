@@ -145,6 +145,13 @@ class System:
     len2_s: np.ndarray
     len2_c: np.ndarray
     horseshoe: bool = False
+    bounds_m: np.ndarray | None = None      # (2, 3): the nodes' bounding box (m), lower and upper
+
+    def __post_init__(self):
+        # Taken once: the on-filament test asks for it per block (a reduction over two
+        # strided axes, 60 us each time against 5 us for the comparison).
+        if self.bounds_m is None:
+            object.__setattr__(self, "bounds_m", np.stack([self.q_m.min(axis=(0, 1)), self.q_m.max(axis=(0, 1))]))
 
     @property
     def n_nodes(self) -> int:
@@ -224,7 +231,7 @@ def _factor(n1, n2, len2, reg2, zero_on_filament):
 def zero_on_filament_needed(points_m, system: System, core_m: float) -> bool:
     """Whether any point lies within a core radius of the system's bounding box (only such
     a point can lie on one of its filaments)."""
-    lo, hi = system.q_m.min(axis=(0, 1)) - core_m, system.q_m.max(axis=(0, 1)) + core_m
+    lo, hi = system.bounds_m[0] - core_m, system.bounds_m[1] + core_m
     return bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
 
 
