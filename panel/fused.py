@@ -34,9 +34,9 @@ _JIT = {"nogil": True, "cache": True, "fastmath": False, "error_model": "numpy"}
 _INLINE = {**_JIT, "inline": "always"}
 
 
-# The loops below write each operation out rather than call small helpers, and read the nodes'
-# coordinates as three planes (qx, qy, qz): so LLVM vectorizes them (1.8x on the bench's block),
-# and vector sqrt and division round as the scalar ones do, so the bits stay numpy's.
+# The loops read the nodes' coordinates as three planes (qx, qy, qz) and their helpers are
+# inlined, so LLVM vectorizes them (1.7x on the bench's block); vector sqrt and division round
+# as the scalar ones do, so the bits stay numpy's.
 @numba.njit(**_INLINE)
 def _distances(px, py, pz, qx, qy, qz, n):
     """``|p - q[i, j]|`` into ``n`` (``influence._node_distances``'s order of sums)."""
