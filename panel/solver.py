@@ -19,11 +19,11 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as la
 
 from coefpack.errors import CoefpackError
 
 from . import avlcore, influence
+from .factorization import FACTORIZATIONS, InverseFactors, LUFactors, factorize  # noqa: F401
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
                    check_conditioning, check_legs_run_aft, check_straight_legs, check_wake_geometry,
@@ -192,19 +192,27 @@ class Solver:
     forces : {"all", "spanwise"}
         Filaments whose forces :func:`coefpack.panel.forces.evaluate` books
         (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
+    kernel : {None, "numpy", "numba"}
+        Implementation of the Biot-Savart factors: by the lattice's size
+        (``influence.KERNELS``, None) or the one named. Both give the same bits.
+    factorization : {"lu", "inverse"}
+        scipy's LU, reused over onsets, or numpy's inverse for a one-shot run
+        (``FACTORIZATIONS``; the two agree to ~1e-13).
 
     Attributes
     ----------
-    lu : tuple
-        ``scipy.linalg.lu_factor`` of the *transposed* influence matrix, reused by
-        every solve (``lu_solve(..., trans=1)``). The C-ordered matrix is, read in
+    factors : LUFactors or InverseFactors
+        The factorized influence matrix (``factorization``), reused by every solve.
+        The LU is of the *transposed* matrix: the C-ordered matrix is, read in
         Fortran order, its own transpose, so LAPACK factorizes it in place without
         a copy; :attr:`aic` re-assembles the matrix when asked for.
     """
 
     def __init__(self, lattice: Lattice, wake_flow: OnsetFlow, mirror_z_m: float | None = None,
-                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all"):
+                 *, check_wake: bool = True, wake: str = "onset", forces: str = "all",
+                 kernel: str | None = None, factorization: str = "lu"):
         self.lattice = lattice
+        self.kernel = influence.kernel_for(lattice.n_panels, kernel)
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces
@@ -220,17 +228,33 @@ class Solver:
         self._bound_calls = 0
         if self.mirror_z_m is not None:
             check_above_image(lattice, self.mirror_z_m)
-        if check_wake:
-            check_wake_geometry(lattice, self.leg_dir)
         # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
         self._cored = lattice.kind == "planar" and len(lattice.names) > 1
         self._core_aic = self._core_bound = None
-        aic = self.normal_influence(lattice.collocation_m, lattice.normal)
+        # ||A||_inf = ||A^T||_1 (the LU is of A^T); a cored matrix's after its cores.
+        aic, norm = self.normal_influence(lattice.collocation_m, lattice.normal, with_norm=True)
         if self._cored:
             self._with_cores(aic)
-        norm = float(np.abs(aic).sum(axis=1).max())      # ||A||_inf = ||A^T||_1, the LU is of A^T
-        self.lu = factorize(aic)
-        check_conditioning(lattice, self.lu, norm)
+            norm = float(np.abs(aic).sum(axis=1).max())
+        make = convention(FACTORIZATIONS, factorization, "factorization")
+        self.factors = self._factorize_while(lambda: make(aic), (lambda: check_wake_geometry(
+            lattice, self.leg_dir)) if check_wake else None)
+        check_conditioning(lattice, singular=self.factors.singular(),
+                           rcond=lambda: self.factors.rcond(norm))
+
+    @staticmethod
+    def _factorize_while(factorize, check):
+        """:func:`factorize` ``aic``, running ``check`` (the wake checks) meanwhile on a thread: the
+        one-thread LU releases the GIL and leaves the second core idle. The check's error is raised
+        once the LU is done (its numbers are then discarded). The outer one-thread context spans
+        both, so no BLAS call of either runs on more threads."""
+        if check is None:
+            return factorize()
+        with influence.one_blas_thread(), ThreadPoolExecutor(max_workers=1) as pool:
+            pending = pool.submit(check)
+            factors = factorize()
+            pending.result()
+        return factors
 
     @property
     def aic(self) -> np.ndarray:
@@ -293,8 +317,9 @@ class Solver:
             with ThreadPoolExecutor(max_workers=_workers()) as pool:
                 return list(pool.map(fn, chunks))
 
-    def _fill(self, points_m, lead, add):
-        """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``.
+    def _fill(self, points_m, lead, add, finish=None):
+        """Matrix ``lead + (m, n)`` filled block by block in place: ``add(out_block, points, sl, system)``;
+        with ``finish``, also the list of ``finish(out_block)`` (taken while the block is in cache).
 
         Writing into one preallocated array spares a concatenation (a copy of the
         whole matrix, ~0.2 GB for the bound-filament velocities of 2000 panels).
@@ -305,21 +330,26 @@ class Solver:
         def block(sl):
             for system in self._systems:
                 add(out[..., sl, :], points_m[sl], sl, system)
+            return None if finish is None else finish(out[..., sl, :])
 
-        self._map_blocks(block, len(points_m))
-        return out
+        done = self._map_blocks(block, len(points_m))
+        return out if finish is None else (out, done)
 
-    def normal_influence(self, points_m, normals) -> np.ndarray:
-        """Normal velocity (m/s) at ``points_m`` per unit ring circulation: (m, n) matrix."""
+    def normal_influence(self, points_m, normals, *, with_norm: bool = False):
+        """Normal velocity (m/s) at ``points_m`` per unit ring circulation: (m, n) matrix; with
+        ``with_norm`` also its infinity norm (largest absolute row sum, block by block)."""
         normals = np.asarray(normals, dtype=float)
         per = self.lattice.n_chord * self.lattice.n_span
 
         def add(out, p, sl, system):
             off = system.offset
-            influence.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
-                                                self.core_m)
+            self.kernel.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
+                                                  self.core_m)
 
-        return self._fill(points_m, (), add)
+        if not with_norm:
+            return self._fill(points_m, (), add)
+        out, norms = self._fill(points_m, (), add, finish=lambda b: float(np.abs(b).sum(axis=1).max()))
+        return out, max(norms)
 
     def velocity_influence(self, points_m) -> np.ndarray:
         """Velocity (m/s) at ``points_m`` per unit ring circulation, images included: (3, m, n),
@@ -328,7 +358,8 @@ class Solver:
 
         def add(out, p, sl, system):
             off = system.offset
-            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m)
+            influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m,
+                                                  kernel=self.kernel.factors)
 
         return self._fill(points_m, (3,), add)
 
@@ -390,7 +421,7 @@ class Solver:
             p = points_m[sl]
             w = 0.0
             for system, wf in zip(self._systems, weighted):
-                w = w + influence.system_induced_sums(p, system, self.core_m, wf)
+                w = w + influence.system_induced_sums(p, system, self.core_m, wf, kernel=self.kernel.factors)
             return np.cross((p - self._origin_m)[:, :, None], w[:, 0], axis=1) + w[:, 1]
 
         out = np.concatenate(self._map_blocks(block, len(points_m)), axis=0)
@@ -405,19 +436,4 @@ class Solver:
         lat = self.lattice
         v = flow.velocity(lat.collocation_m) if isinstance(flow, OnsetFlow) else np.asarray(flow)
         rhs = -np.einsum("nc,nc...->n...", lat.normal, v)
-        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
-
-
-def factorize(aic: np.ndarray):
-    """``scipy.linalg.lu_factor`` of ``aic.T`` in place, one BLAS thread.
-
-    ``aic`` (C-ordered, as assembled row block by row block) is overwritten:
-    its transpose is a Fortran-ordered view, which LAPACK factorizes without a
-    copy. Solve ``aic x = b`` with ``lu_solve(lu, b, trans=1)``.
-
-    OpenBLAS's threaded ``getrf`` at n ~ 2000 on this 2-core machine reaches
-    only a third of the single-threaded rate (its panel steps synchronize the
-    threads; ``bench/bench_panel.py`` records both), so the LU runs on one.
-    """
-    with influence.one_blas_thread():
-        return la.lu_factor(aic.T, overwrite_a=True, check_finite=False)
+        return self.factors.solve(rhs)
