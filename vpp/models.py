@@ -138,7 +138,12 @@ class Halfspaces:
     def inside(self, x) -> np.ndarray:
         """``-(A s + b)`` for the rows of ``x`` (inputs in :data:`FOIL_INPUTS` order), ``(n, faces)``."""
         s = (np.atleast_2d(x) - self.lower) / self.span
-        return -(s @ self.a.T + self.b)
+        # Summed column by column, not ``s @ a.T``: BLAS picks its kernel by the number of rows, so a
+        # row's margin would change in the last bit with the rows evaluated beside it (vpp/lockstep.py).
+        d = self.b + s[:, :1] * self.a[:, 0]
+        for j in range(1, s.shape[1]):
+            d = d + s[:, j:j + 1] * self.a[:, j]
+        return -d
 
     def margin(self, x) -> np.ndarray:
         """Smooth lower bound of the distance inside the hull, ``(n,)``, fraction of the box.

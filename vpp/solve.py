@@ -35,6 +35,8 @@ may lie outside what the pack covers).
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import math
 import warnings
 from dataclasses import dataclass
@@ -46,6 +48,7 @@ from scipy.stats import qmc
 from coefpack.units import UNITS
 
 from . import feasibility, physics
+from .lockstep import side_by_side
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
@@ -156,6 +159,7 @@ class Problem:
         self.evaluations, self.budget, self.last_z = 0, math.inf, None
         self.watch = None      # a feasibility.StallWatch while a local solve may end early
         self.evaluations_total = 0
+        self.evaluator = None  # rows -> vectors of a twin whose calls are shared (vpp/lockstep.py)
         sail = models.sail(cond.sail_set)
         self.awa_range = sail.ranges["awa_deg"]
         self.fly_ranges = {"board": models.daggerboard.ranges["fly_mm"], "rudder": models.rudder.ranges["fly_mm"]}
@@ -178,6 +182,25 @@ class Problem:
     def evaluate_rows(self, z) -> dict:
         return physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps, self.side,
                                 self.states(z), extrapolate=True)
+
+    def vectors(self, z):
+        """Objective, equality and inequality vectors (scaled) of the rows of ``z``: one model call."""
+        x = self.states(z)
+        return self.scaled_vectors(physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
+                                                    self.side, x, extrapolate=True), x)
+
+    def twin(self, evaluator):
+        """A copy for one of several local solves run side by side: its own counters and cache, its model
+        calls made by ``evaluator(rows) -> vectors`` (:func:`coefpack.vpp.lockstep.side_by_side`)."""
+        twin = copy.copy(self)
+        twin._cache, twin.evaluations, twin.evaluations_total = {}, 0, 0
+        twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, evaluator
+        return twin
+
+    def absorb(self, twin) -> None:
+        """Count a finished twin's evaluations and keep its cached ones (their values are this problem's)."""
+        self.evaluations_total += twin.evaluations_total
+        self._cache.update(twin._cache)
 
     def scaled_vectors(self, out, x):
         """Objective, equality and inequality vectors (scaled) of evaluated rows."""
@@ -238,7 +261,7 @@ class Problem:
             z = np.asarray(z, float)
             self.last_z = z.copy()
             rows = np.vstack([z, z + self.STEP * np.eye(z.size)])
-            obj, eq, ineq = self.scaled_vectors(self.evaluate_rows(rows), self.states(rows))
+            obj, eq, ineq = (self.evaluator or self.vectors)(rows)
             d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
             hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
             if self.watch is not None and self.watch.stalled(
@@ -273,20 +296,24 @@ class _OutOfBudget(Exception):
     """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
 
 
-def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False):
+def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False,
+                quiet: bool = True):
     """One local solve from ``z0``: ``(z, success, feasible, message)``.
 
     Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
     major iterations only, and its line search can spend hundreds of
     evaluations at an infeasible stationary point). With ``stall`` a solve
     that stays infeasible without progress ends sooner
-    (:class:`~coefpack.vpp.feasibility.StallWatch`).
+    (:class:`~coefpack.vpp.feasibility.StallWatch`). ``quiet`` silences SciPy's
+    warnings here; ``False`` leaves that to the caller (the warning filters are
+    global, and changing them in one of several threads is not safe).
     """
     problem.evaluations, problem.budget = 0, maxiter
     problem.watch = feasibility.StallWatch(tol) if stall else None
     try:
         try:
-            return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
+            with _quiet() if quiet else contextlib.nullcontext():
+                return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
         finally:
             # The budget caps the optimizer only: judging where it stopped needs evaluations too
             # (trust-constr's last point lies outside the unit box, so its clipped copy is a new point).
@@ -298,22 +325,28 @@ def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, 
         return z, False, problem.violation(z) <= tol, f"stopped after {spent} evaluations {why}".strip()
 
 
+@contextlib.contextmanager
+def _quiet():
+    """SciPy's bound-clipping and delta_grad chatter silenced."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
+
+
 def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):
     bounds = optimize.Bounds(np.zeros(z0.size), np.ones(z0.size))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # SciPy's bound-clipping and delta_grad chatter
-        if method == "SLSQP":
-            cons = [{"type": "eq", "fun": problem.eq, "jac": problem.eq_jac},
-                    {"type": "ineq", "fun": problem.ineq, "jac": problem.ineq_jac}]
-            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="SLSQP",
-                                    bounds=bounds, constraints=cons,
-                                    options={"maxiter": maxiter, "ftol": 1e-9})
-        else:
-            cons = [optimize.NonlinearConstraint(problem.eq, 0.0, 0.0, jac=problem.eq_jac),
-                    optimize.NonlinearConstraint(problem.ineq, 0.0, np.inf, jac=problem.ineq_jac)]
-            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="trust-constr",
-                                    bounds=bounds, constraints=cons, hess=optimize.BFGS(),
-                                    options={"maxiter": maxiter, "gtol": 1e-8, "xtol": 1e-10})
+    if method == "SLSQP":
+        cons = [{"type": "eq", "fun": problem.eq, "jac": problem.eq_jac},
+                {"type": "ineq", "fun": problem.ineq, "jac": problem.ineq_jac}]
+        res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="SLSQP",
+                                bounds=bounds, constraints=cons,
+                                options={"maxiter": maxiter, "ftol": 1e-9})
+    else:
+        cons = [optimize.NonlinearConstraint(problem.eq, 0.0, 0.0, jac=problem.eq_jac),
+                optimize.NonlinearConstraint(problem.ineq, 0.0, np.inf, jac=problem.ineq_jac)]
+        res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="trust-constr",
+                                bounds=bounds, constraints=cons, hess=optimize.BFGS(),
+                                options={"maxiter": maxiter, "gtol": 1e-8, "xtol": 1e-10})
     z = np.clip(res.x, 0.0, 1.0)
     return z, bool(res.success), problem.violation(z) <= tol, str(res.message)
 
@@ -363,7 +396,8 @@ def scaled(problem: Problem, variables) -> np.ndarray:
 
 
 def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
-          seed: int | None = None, method: str | None = None, warm_start=None, speedups: bool = True) -> dict:
+          seed: int | None = None, method: str | None = None, warm_start=None, speedups: bool = True,
+          batched: bool = True) -> dict:
     """Optimize one condition from a Sobol multistart; the best feasible optimum.
 
     Parameters
@@ -384,6 +418,10 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         Issue 19's speed-up: a local solve that stays infeasible without
         progress ends early (:class:`~coefpack.vpp.feasibility.StallWatch`).
         ``False`` is the solver before it (the benchmark's and the tests' reference).
+    batched : bool
+        Run the local solves side by side, their model calls stacked into one
+        (:mod:`coefpack.vpp.lockstep`): the same record bit for bit, in fewer
+        calls. ``False`` runs them one after the other.
 
     Returns
     -------
@@ -400,14 +438,22 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     tol = boat.tolerance
     if not problem.free:
         raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
-    z_starts = start_points(problem, starts, seed)
-    runs = []
-    if warm_start is not None:
-        runs.append(local_solve(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol,
-                                stall=speedups))
-        if runs[0][2]:  # the neighbour's optimum led to a feasible one: a short multistart suffices
-            z_starts = z_starts[:WARM_SOBOL_STARTS]
-    runs += [local_solve(problem, z0, method, boat.solver_maxiter, tol, stall=speedups) for z0 in z_starts]
+    z_starts = list(start_points(problem, starts, seed))
+
+    def run(z0s):
+        solves = [lambda p, z0=z0: local_solve(p, z0, method, boat.solver_maxiter, tol, stall=speedups, quiet=False)
+                  for z0 in z0s]
+        return side_by_side(problem, solves) if batched else [s(problem) for s in solves]
+
+    with _quiet():
+        if warm_start is None:
+            runs = run(z_starts)
+        else:
+            # The warm start and the first Sobol start side by side; the rest only when the
+            # neighbour's optimum did not lead to a feasible one (a short multistart suffices then).
+            runs = run([scaled(problem, warm_start)] + z_starts[:WARM_SOBOL_STARTS])
+            if not runs[0][2]:
+                runs += run(z_starts[WARM_SOBOL_STARTS:])
     return _best(problem, runs)
 
 
@@ -436,64 +482,5 @@ def _best(problem: Problem, runs) -> dict:
                           f"last optimizer message: {msg}")
 
 
-def _limits(problem: Problem, z) -> str:
-    """Model validity bounds active at ``z`` (bounds the boat file does not also impose)."""
-    out = []
-    zz = np.asarray(z, float)
-    for i, name in enumerate(problem.free):
-        if name == TWA:
-            continue
-        lo, hi = problem.bounds[name]
-        blo, bhi = problem.boat.bounds[name]
-        if zz[i] >= 1.0 - 1e-6 and hi < bhi:
-            out.append(f"model validity {name} <= {hi:g}")
-        if zz[i] <= 1e-6 and lo > blo:
-            out.append(f"model validity {name} >= {lo:g}")
-    out_z = problem.evaluate_rows(np.atleast_2d(z))
-    wet = {side: float(out_z[f"buoyancy_{side}_m3"][0]) > 0.0 for side in ("lee", "wind")}
-    for label, g in problem.inequalities(out_z, problem.states(np.atleast_2d(z))):
-        if label and g[0] <= 1e-6 and ("while wet" not in label or wet["lee" if "(lee)" in label else "wind"]):
-            out.append(label)
-    return "; ".join(dict.fromkeys(out))
-
-
-def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
-           message: str) -> dict:
-    """The reported point: condition, variables, derived quantities and residuals (floats)."""
-    x = problem.states(z)
-    out = problem.evaluate_rows(np.atleast_2d(z))
-    c = problem.cond
-    rec = {"tws_kts": float(c.tws_kts), "objective": "vmg" if problem.vmg else "speed",
-           "direction": int(c.direction) if problem.vmg else 0, "side": problem.side,
-           "sail_set": c.sail_set}
-    for n in (TWA,) + VARIABLES:
-        rec[n] = float(x[n][0])
-    u = rec["u_mps"]
-    rec["u_kts"] = u / KNOT_MPS
-    rec["vmg_mps"] = float(out["vmg_mps"][0])
-    rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
-    rec["speed_ratio"] = u / float(kts_to_mps(c.tws_kts)) if c.tws_kts > 0 else math.nan
-    for k in ("awa_deg", "aws_mps", "buoyancy_m3", "buoyancy_lee_m3", "buoyancy_wind_m3", "hull_resistance_n",
-              "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
-              "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:
-        rec[k] = float(out[k][0])
-    rec["flying"] = bool(rec["buoyancy_m3"] <= 0.0)
-    rec["mode"] = "flying" if rec["flying"] else "displacement"
-    # The twist that acts (held at 0 where the pack's rates do not hold), and whether it could act here.
-    rec["twist_deg"] = float(out["twist_applied_deg"][0])
-    sail = problem.models.sail(c.sail_set)
-    rec["twist_applies"] = bool(problem.bounds["twist_deg"][1] > 0 and sail.applied_twist(
-        out["awa_deg"], x["flat"], np.minimum(1.0, problem.bounds["twist_deg"][1]))[0] > 0)
-    rec["yaw_balance"] = bool(problem.boat.yaw_balance)
-    rec["twist_fixed"] = bool(problem.bounds["twist_deg"] == (0.0, 0.0)
-                              and not problem.models.sail(c.sail_set).twist_available)
-    rec["feasible"] = bool(feasible)
-    rec["converged"] = bool(converged)
-    rec["max_residual_fraction"] = problem.violation(z)
-    rec["tolerance"] = problem.boat.tolerance
-    rec["starts"] = int(starts)
-    rec["starts_converged"] = int(n_ok)
-    rec["evaluations"] = int(problem.evaluations_total)   # model calls of the condition's local solves
-    rec["limited_by"] = _limits(problem, z) if feasible else ""
-    rec["message"] = message if not feasible else ""
-    return rec
+# The reported point lives in records.py (imported last: it reads this module's names).
+from .records import record  # noqa: E402
