@@ -1,21 +1,25 @@
-"""Local solves of one condition run side by side, their model calls evaluated as one (issue 19 item 6).
+"""Local solves run side by side, their force-model calls stacked into one (issue 19 item 6).
 
-A call of the force model costs about the same for 56 rows as for 14 (at the
-VPP's shapes the cost is numpy's and the readers' per-call overhead, not
-arithmetic: bench/bench_vpp.py's ``evaluation_ms``). A multistart's local
-solves are independent, so they can share calls: each solve runs in its own
-thread, and whenever **every** running solve waits for an evaluation, the
-rows of all of them are stacked into one call of the force model and the
-results handed back. The threads never run model code themselves and never
-run at the same time as the call, so the GIL serializes nothing useful.
+A call of the force model costs about the same for 112 rows as for 14: at the
+VPP's shapes its cost is numpy's and the readers' per-call overhead, not
+arithmetic (``bench/bench_vpp.py``, ``evaluation_ms``). A multistart's local
+solves are independent, and so are the chains of a polar (one per sail set,
+mode and tack), so they can share calls. :func:`together` runs callables in
+threads; a local solve in such a thread evaluates through a :func:`shared`
+twin of its problem, which posts its rows and waits. Whenever **every**
+running thread waits, the coordinating thread (the one that called
+:func:`together` first) stacks the rows of all of them into one force-model call per tack (sail set
+and wind speed per row) and hands each its share. Threads never run
+model code at the same time, so the GIL serializes nothing that could run in
+parallel; the process pool of :mod:`coefpack.vpp.polar` still spreads the
+work over cores.
 
-Each solve sees exactly the numbers it would see alone: every row of the
+Every solve sees exactly the numbers it would see alone: each row of the
 force model depends on that row only (the convex-hull margin is summed column
-by column for this, :meth:`coefpack.vpp.models.Halfspaces.inside`;
-tests/test_vpp_lockstep.py checks the records bit for bit), and which rows
-share a call is fixed by the solves themselves (one request from every
-running solve), never by thread timing. So a polar is byte-identical with or
-without side-by-side solves, on any executor.
+by column for this, :meth:`coefpack.vpp.models.Halfspaces.inside`), so the
+records are the same bit for bit whichever rows share a call
+(tests/test_vpp_lockstep.py), and a polar is byte-identical with or without
+side-by-side solves, on any executor.
 """
 
 from __future__ import annotations
@@ -24,86 +28,130 @@ import threading
 
 import numpy as np
 
+from . import physics
 
-def side_by_side(problem, solves) -> list:
-    """``[solve(twin) for solve in solves]``, each on its own twin of ``problem``, evaluated together.
+_here = threading.local()   # .scheduler, .tag of a thread run by together()
 
-    Parameters
-    ----------
-    problem : coefpack.vpp.solve.Problem
-        The condition; each solve gets a :meth:`~coefpack.vpp.solve.Problem.twin`
-        whose evaluations go through one shared call per round. The twins'
-        evaluation counts and cached evaluations are added to ``problem``'s.
-    solves : sequence of callables
-        ``solve(twin) -> result``, e.g. one local solve from one start.
 
-    Returns
-    -------
-    list
-        The results in the order of ``solves``. An exception of a solve is
-        raised here after every solve has ended.
-    """
-    solves = list(solves)
-    if len(solves) <= 1:
-        return [s(problem) for s in solves]
-    cv = threading.Condition()
-    pending, answers = {}, {}
-    results, errors = [None] * len(solves), [None] * len(solves)
-    running = [len(solves)]
+class _Scheduler:
+    """Counts the threads that may ask for evaluations and answers them when all of them wait."""
 
-    def ask(i, rows):
-        with cv:
-            pending[i] = rows
-            cv.notify_all()
-            cv.wait_for(lambda: i in answers)
-            answer = answers.pop(i)
-        if isinstance(answer, BaseException):
-            raise answer
-        return answer
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.ready = threading.Event()
+        self.pending: dict = {}
+        self.running = 0
 
-    def work(i, solve, twin):
+    def _check(self) -> None:       # under self.lock
+        if len(self.pending) == self.running:
+            self.ready.set()
+
+    def ask(self, tag, problem, rows):
+        """Post ``rows`` of ``problem`` and wait for their vectors (called from a worker thread)."""
+        box, done = [None], threading.Event()
+        with self.lock:
+            self.pending[tag] = (problem, rows, box, done)
+            self._check()
+        done.wait()
+        if isinstance(box[0], BaseException):
+            raise box[0]
+        return box[0]
+
+    def spawn(self, tag, fns, *, nested: bool) -> list:
+        """Run ``fns`` in threads; a nested caller lends them its own slot while it waits."""
+        results, errors, left = [None] * len(fns), [None] * len(fns), [len(fns)]
+
+        def work(i, fn):
+            _here.scheduler, _here.tag = self, tag + (i,)
+            try:
+                results[i] = fn()
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
+                errors[i] = exc
+            finally:
+                with self.lock:
+                    left[0] -= 1
+                    if left[0] or not nested:   # the last one hands the slot back to its waiting parent
+                        self.running -= 1
+                    self._check()
+
+        with self.lock:
+            self.running += len(fns) - (1 if nested else 0)
+        threads = [threading.Thread(target=work, args=(i, fn), daemon=True) for i, fn in enumerate(fns)]
+        for t in threads:
+            t.start()
+        if not nested:
+            self.coordinate()
+        for t in threads:
+            t.join()
+        for exc in errors:
+            if exc is not None:
+                raise exc
+        return results
+
+    def coordinate(self) -> None:
+        """Answer rounds of requests until no thread runs."""
+        while True:
+            self.ready.wait()
+            with self.lock:
+                self.ready.clear()
+                if len(self.pending) != self.running:
+                    continue
+                if not self.pending:
+                    return
+                batch = [self.pending[k] for k in sorted(self.pending)]
+                self.pending.clear()
+            _answer(batch)
+
+
+def _answer(batch) -> None:
+    """One force-model call per (models, tack) for the rows of every waiting solve (sail set and TWS per row)."""
+    groups: dict = {}
+    for item in batch:
+        p = item[0]
+        groups.setdefault((id(p.models), id(p.boat), p.side), []).append(item)
+    from .solve import stacked_vectors  # solve imports this module
+
+    for items in groups.values():
         try:
-            results[i] = solve(twin)
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the caller's thread
-            errors[i] = exc
-        finally:
-            with cv:
-                running[0] -= 1
-                cv.notify_all()
-
-    twins = [problem.twin(lambda rows, i=i: ask(i, rows)) for i in range(len(solves))]
-    threads = [threading.Thread(target=work, args=(i, s, t), daemon=True) for i, (s, t) in enumerate(zip(solves, twins))]
-    for t in threads:
-        t.start()
-    while True:
-        with cv:
-            cv.wait_for(lambda: len(pending) == running[0])
-            if not pending:
-                break
-            batch = sorted(pending.items())
-            pending.clear()
-        _answer(problem, batch, answers, cv)
-    for t in threads:
-        t.join()
-    for twin in twins:
-        problem.absorb(twin)
-    for exc in errors:
-        if exc is not None:
-            raise exc
-    return results
+            xs = [p.states(rows) for p, rows, *_ in items]
+            x = {k: np.concatenate([xi[k] for xi in xs]) for k in xs[0]}
+            tws = np.concatenate([np.full(rows.shape[0], p.tws_mps) for p, rows, *_ in items])
+            sets = [p.cond.sail_set for p, rows, *_ in items for _ in range(rows.shape[0])]
+            p0 = items[0][0]
+            out = physics.evaluate(p0.models, p0.boat, sets, tws, p0.side, x, extrapolate=True)
+            vectors = stacked_vectors([p for p, *_ in items], [rows.shape[0] for _, rows, *_ in items], out, x)
+            for (_, _, box, _), vec in zip(items, vectors):
+                box[0] = vec
+        except Exception as exc:  # noqa: BLE001 - each waiting solve raises it, as it would alone
+            for _, _, box, _ in items:
+                box[0] = exc
+        for *_, done in items:
+            done.set()
 
 
-def _answer(problem, batch, answers, cv) -> None:
-    """Evaluate the rows of every waiting solve in one call and hand each its share."""
-    try:
-        vectors = problem.vectors(np.vstack([rows for _, rows in batch]))
-        out, start = {}, 0
-        for i, rows in batch:
-            stop = start + rows.shape[0]
-            out[i] = tuple(v[start:stop] for v in vectors)
-            start = stop
-    except Exception as exc:  # noqa: BLE001 - each waiting solve raises it, as it would alone
-        out = {i: exc for i, _ in batch}
-    with cv:
-        answers.update(out)
-        cv.notify_all()
+def together(fns) -> list:
+    """``[fn() for fn in fns]``, run side by side in threads whose :func:`shared` problems share model calls.
+
+    Called inside such a thread, the new threads join its scheduler (nested
+    multistarts inside chains). One callable runs in the calling thread.
+    Exceptions of the callables are raised after all of them have ended.
+    """
+    fns = list(fns)
+    if len(fns) <= 1:
+        return [fn() for fn in fns]
+    sched = getattr(_here, "scheduler", None)
+    if sched is None:
+        return _Scheduler().spawn((), fns, nested=False)
+    return sched.spawn(_here.tag, fns, nested=True)
+
+
+def shared(problem):
+    """In a thread of :func:`together`, a twin of ``problem`` whose model calls are stacked with the
+    other threads' (:meth:`coefpack.vpp.solve.Problem.twin`); elsewhere ``problem`` itself."""
+    sched = getattr(_here, "scheduler", None)
+    if sched is None:
+        return problem
+    tag = _here.tag
+    twin = problem.twin(None)
+    twin.evaluator = lambda rows: sched.ask(tag, twin, rows)
+    return twin

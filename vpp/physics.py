@@ -149,12 +149,16 @@ def hull_buoyancy(boat: Boat, immersion_m) -> np.ndarray:
     return boat.hull_reference_volume_m3 * (d / boat.hull_reference_draft_m) ** boat.hull_draft_exponent
 
 
-def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: int,
+def evaluate(models: Models, boat: Boat, sail_set, tws_mps, side: int,
              x: Mapping[str, np.ndarray], *, extrapolate: bool = True) -> dict:
     """Forces, moments, residuals and derived quantities at ``n`` states.
 
     Parameters
     ----------
+    sail_set : str or sequence of str
+        The sail set of every row, or one per row.
+    tws_mps : float or array_like
+        True wind speed at the reference height, m/s: one for every row or one per row.
     x : mapping
         Every name of :data:`coefpack.vpp.boat.VARIABLES` and ``twa_deg``
         (the magnitude; ``side`` gives the tack), arrays broadcastable to ``(n,)``.
@@ -176,8 +180,9 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     v = dict(zip(_NAMES, arrays))
     n = arrays[0].size
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
-    out = _apparent_wind(models, boat, sail_set, tws_mps, s, v, R)
-    f_sail, m_total = _sails(models.sail(sail_set), boat, s, v, R, out, extrapolate)
+    groups = _sail_groups(sail_set)
+    out = _apparent_wind(models, boat, groups, tws_mps, s, v, R)
+    f_sail, m_total = _sails_of(models, groups, boat, s, v, R, out, extrapolate)
     f_total = f_sail.copy()
     _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate)
     heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
@@ -202,17 +207,43 @@ def evaluate(models: Models, boat: Boat, sail_set: str, tws_mps: float, side: in
     return out
 
 
-def _apparent_wind(models, boat, sail_set, tws_mps, s, v, R) -> dict:
+def _sail_groups(sail_set) -> list:
+    """``[(name, rows)]``: one sail set for every row (a name) or one per row (vpp/lockstep.py stacks
+    conditions of several sail sets and wind speeds into one call)."""
+    if isinstance(sail_set, str):
+        return [(sail_set, slice(None))]
+    names = np.asarray(sail_set)
+    return [(name, np.flatnonzero(names == name)) for name in dict.fromkeys(sail_set)]
+
+
+def _apparent_wind(models, boat, groups, tws_mps, s, v, R) -> dict:
     """AWA, AWS (eq. 14, vector form, in the plane normal to the mast) and the VMG of the states."""
     n, u = v["u_mps"].size, v["u_mps"]
-    tws_top = tws_mps * wind_profile_factor(boat, sail_height(boat, models, sail_set))
+    factor = np.empty(n)
+    for name, rows in groups:
+        factor[rows] = wind_profile_factor(boat, sail_height(boat, models, name))
+    tws_top = np.broadcast_to(np.asarray(tws_mps, float) * factor, (n,))
     beta = np.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
-    air = -tws_top * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
+    air = -tws_top[:, None] * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
     app_e = air - np.stack([u, np.zeros(n), np.zeros(n)], -1)
     app_b = _apply_t(R, app_e)
     return {"awa_deg": np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0])),
-            "aws_mps": np.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": np.full(n, tws_top),
+            "aws_mps": np.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": tws_top.copy(),
             "vmg_mps": u * np.cos(beta)}
+
+
+def _sails_of(models, groups, boat, s, v, R, out, extrapolate):
+    """:func:`_sails` of every group of rows with its own sail set."""
+    if len(groups) == 1:
+        return _sails(models.sail(groups[0][0]), boat, s, v, R, out, extrapolate)
+    n = R.shape[0]
+    f_sail, m_sail, out["twist_applied_deg"] = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+    for name, rows in groups:
+        sub = {k: out[k][rows] for k in ("awa_deg", "aws_mps")}
+        f_sail[rows], m_sail[rows] = _sails(models.sail(name), boat, s, {k: v[k][rows] for k in ("flat", "twist_deg")},
+                                            R[rows], sub, extrapolate)
+        out["twist_applied_deg"][rows] = sub["twist_applied_deg"]
+    return f_sail, m_sail
 
 
 def _sails(sail, boat, s, v, R, out, extrapolate):

@@ -21,7 +21,7 @@ from .boat import Boat
 from .errors import RangeError
 from .models import Models
 from .solve import MODES, Condition, kts_to_mps, solve
-from .warm import solve_chain, unchain, warm_chains
+from .warm import chain_blocks, solve_chains, unchain, warm_chains
 
 
 def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
@@ -96,13 +96,14 @@ def check_tws(models: Models, boat: Boat, tws_kts) -> None:
 
 
 def _solve_task(args):
-    models, boat, cond, starts, seed, method, speedups = args
-    return solve(models, boat, cond, starts=starts, seed=seed, method=method, speedups=speedups)
+    models, boat, cond, starts, seed, method, speedups, batched = args
+    return solve(models, boat, cond, starts=starts, seed=seed, method=method, speedups=speedups, batched=batched)
 
 
 def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor | None = None,
                    workers: int | None = None, starts: int | None = None, seed: int | None = None,
-                   method: str | None = None, warm_start: bool = True, speedups: bool = True) -> list[dict]:
+                   method: str | None = None, warm_start: bool = True, speedups: bool = True,
+                   batched: bool = True) -> list[dict]:
     """Solve every condition; records in the order of ``conditions``.
 
     ``executor`` (any ``concurrent.futures.Executor``) is used as given and
@@ -113,13 +114,19 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     the full multistart alone. ``speedups`` ends local solves that stay infeasible
     without progress (see :func:`~coefpack.vpp.solve.solve`);
     ``warm_start=False, speedups=False`` is the solver before issue 19.
+    ``batched`` solves the chains of one block of wind speeds (:func:`~coefpack.vpp.warm.chain_blocks`)
+    and the starts of each condition side by side, their model calls stacked
+    (:mod:`coefpack.vpp.lockstep`): the same records bit for bit, in fewer calls.
     """
     conditions = list(conditions)
     if warm_start:
         chains = warm_chains(conditions)
-        tasks = [(models, boat, [conditions[i] for i in ch], starts, seed, method, speedups) for ch in chains]
-        return unchain(chains, map_tasks(solve_chain, tasks, executor=executor, workers=workers))
-    tasks = [(models, boat, c, starts, seed, method, speedups) for c in conditions]
+        blocks = chain_blocks(conditions, chains)
+        tasks = [(models, boat, [[conditions[i] for i in chains[k]] for k in block], starts, seed, method,
+                  speedups, batched) for block in blocks]
+        done = map_tasks(solve_chains, tasks, executor=executor, workers=workers)
+        return unchain([chains[k] for block in blocks for k in block], [r for block in done for r in block])
+    tasks = [(models, boat, c, starts, seed, method, speedups, batched) for c in conditions]
     return map_tasks(_solve_task, tasks, executor=executor, workers=workers)
 
 

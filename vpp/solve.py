@@ -48,7 +48,7 @@ from scipy.stats import qmc
 from coefpack.units import UNITS
 
 from . import feasibility, physics
-from .lockstep import side_by_side
+from . import lockstep
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
@@ -191,7 +191,7 @@ class Problem:
 
     def twin(self, evaluator):
         """A copy for one of several local solves run side by side: its own counters and cache, its model
-        calls made by ``evaluator(rows) -> vectors`` (:func:`coefpack.vpp.lockstep.side_by_side`)."""
+        calls made by ``evaluator(rows) -> vectors`` (:func:`coefpack.vpp.lockstep.shared`)."""
         twin = copy.copy(self)
         twin._cache, twin.evaluations, twin.evaluations_total = {}, 0, 0
         twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, evaluator
@@ -204,12 +204,7 @@ class Problem:
 
     def scaled_vectors(self, out, x):
         """Objective, equality and inequality vectors (scaled) of evaluated rows."""
-        if self.vmg:
-            obj = -self.cond.direction * out["vmg_mps"]
-        else:
-            obj = -x["u_mps"]
-        eq = np.stack([out[k] / self.mg for k in self.residuals], -1)
-        return obj, eq, np.stack([g for _, g in self.inequalities(out, x)], -1)
+        return stacked_vectors([self], [np.size(x["u_mps"])], out, x)[0]
 
     def inequalities(self, out, x) -> list:
         """``(label, margin)`` of every inequality, ``margin >= 0`` when it holds (scaled).
@@ -217,32 +212,32 @@ class Problem:
         ``label`` names the model validity bound, ``""`` for the regime (mode)
         constraints, which are not validity bounds.
         """
-        sail, board, rudder = self.models.sail(self.cond.sail_set), self.models.daggerboard, self.models.rudder
-        lo, hi = self.awa_range
-        out_g = [(f"{sail.name} awa_deg >= {lo:g}", (out["awa_deg"] - lo) / 10.0),
-                 (f"{sail.name} awa_deg <= {hi:g}", (hi - out["awa_deg"]) / 10.0)]
-        for key in FOIL_KEYS:
-            model = board if key.startswith("board") else rudder
-            lo, hi = model.ranges["fly_mm"]
-            f = out[f"fly_{key}_mm"]
-            out_g += [(f"{model.name} fly_mm >= {lo:g} ({key})", (f - lo) / 100.0),
-                      (f"{model.name} fly_mm <= {hi:g} ({key})", (hi - f) / 100.0)]
-        for key in FOIL_KEYS:
-            model = board if key.startswith("board") else rudder
-            hs = getattr(model, "halfspaces", None)
-            if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
-                pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
-                out_g.append((f"{model.name} convex hull of the data ({key})", 10.0 * hs.margin(pts)))
-        lw_r = out["leeway_rudder_lee_deg"]
-        out_g += [(f"{rudder.name} leeway_deg <= {self.rudder_lw_hi:g} (with rudder angle)", self.rudder_lw_hi - lw_r),
-                  (f"{rudder.name} leeway_deg >= {self.rudder_lw_lo:g} (with rudder angle)", lw_r - self.rudder_lw_lo)]
-        hull = self.models.hull.name
-        for side in ("lee", "wind"):
-            vol = out[f"buoyancy_{side}_m3"]
-            out_g += [(f"{hull} buoyancy_m3 <= {self.hull_v_hi:g} ({side})", (self.hull_v_hi - vol) / self.hull_v_hi),
-                      (f"{hull} u_mps <= {self.hull_u_hi:g} while wet ({side})",
-                       vol / self.hull_v_hi * (self.hull_u_hi - x["u_mps"]))]
-        return out_g + MODES[self.cond.mode](out) if self.cond.mode else out_g
+        margins = _margins(self, out, x, *self.awa_range)
+        mode = MODES[self.cond.mode](out) if self.cond.mode else []
+        return list(zip(self.labels(), margins)) + mode
+
+    def labels(self) -> list:
+        """The labels of :meth:`inequalities`' validity bounds, in their order (formed once)."""
+        if getattr(self, "_labels", None) is None:
+            sail, board, rudder = self.models.sail(self.cond.sail_set), self.models.daggerboard, self.models.rudder
+            lo, hi = self.awa_range
+            out = [f"{sail.name} awa_deg >= {lo:g}", f"{sail.name} awa_deg <= {hi:g}"]
+            for key in FOIL_KEYS:
+                model = board if key.startswith("board") else rudder
+                lo, hi = model.ranges["fly_mm"]
+                out += [f"{model.name} fly_mm >= {lo:g} ({key})", f"{model.name} fly_mm <= {hi:g} ({key})"]
+            for key in FOIL_KEYS:
+                model = board if key.startswith("board") else rudder
+                if getattr(model, "halfspaces", None) is not None:
+                    out.append(f"{model.name} convex hull of the data ({key})")
+            out += [f"{rudder.name} leeway_deg <= {self.rudder_lw_hi:g} (with rudder angle)",
+                    f"{rudder.name} leeway_deg >= {self.rudder_lw_lo:g} (with rudder angle)"]
+            hull = self.models.hull.name
+            for side in ("lee", "wind"):
+                out += [f"{hull} buoyancy_m3 <= {self.hull_v_hi:g} ({side})",
+                        f"{hull} u_mps <= {self.hull_u_hi:g} while wet ({side})"]
+            self._labels = out
+        return self._labels
 
     def _at(self, z):
         """Objective, constraints and their forward-difference Jacobians at ``z``.
@@ -290,6 +285,49 @@ class Problem:
         """Largest scaled constraint violation at ``z`` (0 when feasible)."""
         _, e, i, *_ = self._at(z)
         return float(max(np.max(np.abs(e)), np.max(np.maximum(-i, 0.0))))
+
+
+def _margins(problem: Problem, out, x, awa_lo, awa_hi) -> list:
+    """The validity margins of :meth:`Problem.inequalities` (no mode constraints); the AWA bounds may be
+    one per row (:func:`stacked_vectors`)."""
+    board, rudder = problem.models.daggerboard, problem.models.rudder
+    g = [(out["awa_deg"] - awa_lo) / 10.0, (awa_hi - out["awa_deg"]) / 10.0]
+    for key in FOIL_KEYS:
+        lo, hi = (board if key.startswith("board") else rudder).ranges["fly_mm"]
+        f = out[f"fly_{key}_mm"]
+        g += [(f - lo) / 100.0, (hi - f) / 100.0]
+    for key in FOIL_KEYS:
+        hs = getattr(board if key.startswith("board") else rudder, "halfspaces", None)
+        if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
+            pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
+            g.append(10.0 * hs.margin(pts))
+    lw_r = out["leeway_rudder_lee_deg"]
+    g += [problem.rudder_lw_hi - lw_r, lw_r - problem.rudder_lw_lo]
+    v_hi, u_hi = problem.hull_v_hi, problem.hull_u_hi
+    for side in ("lee", "wind"):
+        vol = out[f"buoyancy_{side}_m3"]
+        g += [(v_hi - vol) / v_hi, vol / v_hi * (u_hi - x["u_mps"])]
+    return g
+
+
+def stacked_vectors(problems, counts, out, x) -> list:
+    """:meth:`Problem.scaled_vectors` of problems of one boat and models whose rows (``counts`` of each)
+    are stacked in ``out`` and ``x``: the shared margins formed once for all rows (vpp/lockstep.py)."""
+    p0 = problems[0]
+    awa = np.repeat(np.array([p.awa_range for p in problems], float), counts, axis=0)
+    common = np.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
+    eq = np.stack([out[k] / p0.mg for k in p0.residuals], -1)
+    res, start = [], 0
+    for p, count in zip(problems, counts):
+        part = slice(start, start + count)
+        start = part.stop
+        obj = -p.cond.direction * out["vmg_mps"][part] if p.vmg else -x["u_mps"][part]
+        ineq = common[part]
+        if p.cond.mode:
+            mode = MODES[p.cond.mode]({k: out[k][part] for k in ("hull_immersion_lee_m", "hull_immersion_wind_m")})
+            ineq = np.concatenate([ineq, np.stack([g for _, g in mode], -1)], axis=1)
+        res.append((obj, eq[part], ineq))
+    return res
 
 
 class _OutOfBudget(Exception):
@@ -421,7 +459,8 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     batched : bool
         Run the local solves side by side, their model calls stacked into one
         (:mod:`coefpack.vpp.lockstep`): the same record bit for bit, in fewer
-        calls. ``False`` runs them one after the other.
+        calls. ``False`` runs them one after the other (each still shares its calls when
+        ``solve`` itself runs in a thread of :func:`coefpack.vpp.lockstep.together`).
 
     Returns
     -------
@@ -440,10 +479,17 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
     z_starts = list(start_points(problem, starts, seed))
 
+    def one(z0):
+        twin = lockstep.shared(problem)
+        return twin, local_solve(twin, z0, method, boat.solver_maxiter, tol, stall=speedups, quiet=False)
+
     def run(z0s):
-        solves = [lambda p, z0=z0: local_solve(p, z0, method, boat.solver_maxiter, tol, stall=speedups, quiet=False)
-                  for z0 in z0s]
-        return side_by_side(problem, solves) if batched else [s(problem) for s in solves]
+        fns = [lambda z0=z0: one(z0) for z0 in z0s]
+        pairs = lockstep.together(fns) if batched else [fn() for fn in fns]
+        for twin, _ in pairs:
+            if twin is not problem:
+                problem.absorb(twin)
+        return [r for _, r in pairs]
 
     with _quiet():
         if warm_start is None:

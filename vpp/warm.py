@@ -11,6 +11,7 @@ so a polar is the same on any executor.
 
 from __future__ import annotations
 
+from . import lockstep
 from .solve import solve
 
 
@@ -40,15 +41,33 @@ def warm_chains(conditions) -> list[list[int]]:
     return chains
 
 
+def chain_blocks(conditions, chains) -> list[list[int]]:
+    """Indices of ``chains`` grouped by the wind speeds they hold: the chains of one block (every sail
+    set, mode and tack at those speeds) are solved side by side (:func:`solve_chains`)."""
+    blocks: dict = {}
+    for k, ch in enumerate(chains):
+        blocks.setdefault(tuple(sorted({conditions[i].tws_kts for i in ch})), []).append(k)
+    return [blocks[key] for key in sorted(blocks)]
+
+
 def solve_chain(args):
     """Solve a chain in order, each point warm-started from the previous one when that was feasible."""
-    models, boat, conds, starts, seed, method, speedups = args
+    models, boat, conds, starts, seed, method, speedups, batched = args
     out, warm = [], None
     for cond in conds:
-        rec = solve(models, boat, cond, starts=starts, seed=seed, method=method, warm_start=warm, speedups=speedups)
+        rec = solve(models, boat, cond, starts=starts, seed=seed, method=method, warm_start=warm,
+                    speedups=speedups, batched=batched)
         warm = rec if rec["feasible"] else None
         out.append(rec)
     return out
+
+
+def solve_chains(args):
+    """:func:`solve_chain` of several chains (``args[2]`` a list of them), side by side when ``batched``
+    (:func:`coefpack.vpp.lockstep.together`): the same records, fewer model calls."""
+    models, boat, chains, *rest = args
+    fns = [lambda conds=conds: solve_chain((models, boat, conds, *rest)) for conds in chains]
+    return lockstep.together(fns) if rest[-1] else [fn() for fn in fns]
 
 
 def unchain(chains, records_per_chain) -> list[dict]:
