@@ -48,11 +48,13 @@ class _Scheduler:
 
     def ask(self, tag, problem, rows):
         """Post ``rows`` of ``problem`` and wait for their vectors (called from a worker thread)."""
-        box, done = [None], threading.Event()
+        # A plain lock as a one-shot signal: cheaper than an Event, which is a Condition and a lock.
+        box, done = [None], threading.Lock()
+        done.acquire()
         with self.lock:
             self.pending[tag] = (problem, rows, box, done)
             self._check()
-        done.wait()
+        done.acquire()
         if isinstance(box[0], BaseException):
             raise box[0]
         return box[0]
@@ -126,7 +128,7 @@ def _answer(batch) -> None:
             for _, _, box, _ in items:
                 box[0] = exc
         for *_, done in items:
-            done.set()
+            done.release()
 
 
 def together(fns) -> list:

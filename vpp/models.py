@@ -31,6 +31,7 @@ References
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Mapping, Protocol, runtime_checkable
@@ -140,10 +141,17 @@ class Halfspaces:
         s = (np.atleast_2d(x) - self.lower) / self.span
         # Summed column by column, not ``s @ a.T``: BLAS picks its kernel by the number of rows, so a
         # row's margin would change in the last bit with the rows evaluated beside it (vpp/lockstep.py).
-        d = self.b + s[:, :1] * self.a[:, 0]
+        cols = self._columns
+        d = s[:, :1] * cols[0]
         for j in range(1, s.shape[1]):
-            d = d + s[:, j:j + 1] * self.a[:, j]
-        return -d
+            d += s[:, j:j + 1] * cols[j]
+        d += self.b
+        return np.negative(d, out=d)
+
+    @functools.cached_property
+    def _columns(self) -> tuple:
+        """The face normals' components, one contiguous array per input (:meth:`inside` sums them)."""
+        return tuple(np.ascontiguousarray(self.a[:, j]) for j in range(self.a.shape[1]))
 
     def margin(self, x) -> np.ndarray:
         """Smooth lower bound of the distance inside the hull, ``(n,)``, fraction of the box.

@@ -21,7 +21,7 @@ from .boat import Boat
 from .errors import RangeError
 from .models import Models
 from .solve import MODES, Condition, kts_to_mps, solve
-from .warm import chain_blocks, solve_chains, unchain, warm_chains
+from .warm import chain_blocks, solve_chains, spread_blocks, unchain, warm_chains
 
 
 def speed_conditions(boat: Boat, tws_kts, twa_deg) -> list[Condition]:
@@ -114,7 +114,8 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     the full multistart alone. ``speedups`` ends local solves that stay infeasible
     without progress (see :func:`~coefpack.vpp.solve.solve`);
     ``warm_start=False, speedups=False`` is the solver before issue 19.
-    ``batched`` solves the chains of one block of wind speeds (:func:`~coefpack.vpp.warm.chain_blocks`)
+    ``batched`` solves the chains of one block of wind speeds (:func:`~coefpack.vpp.warm.chain_blocks`;
+    without ``executor``, the blocks of one worker, :func:`~coefpack.vpp.warm.spread_blocks`)
     and the starts of each condition side by side, their model calls stacked
     (:mod:`coefpack.vpp.lockstep`): the same records bit for bit, in fewer calls.
     """
@@ -122,6 +123,8 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     if warm_start:
         chains = warm_chains(conditions)
         blocks = chain_blocks(conditions, chains)
+        if batched and executor is None:  # one task per worker: its chains side by side
+            blocks = spread_blocks(blocks, workers or os.cpu_count() or 1)
         tasks = [(models, boat, [[conditions[i] for i in chains[k]] for k in block], starts, seed, method,
                   speedups, batched) for block in blocks]
         done = map_tasks(solve_chains, tasks, executor=executor, workers=workers)

@@ -50,6 +50,13 @@ def chain_blocks(conditions, chains) -> list[list[int]]:
     return [blocks[key] for key in sorted(blocks)]
 
 
+def spread_blocks(blocks, tasks: int) -> list[list[int]]:
+    """``blocks`` merged round-robin into at most ``tasks`` groups (one per worker): chains solved side by
+    side share more model calls, and the records do not depend on how they are grouped."""
+    tasks = max(1, min(int(tasks), len(blocks)))
+    return [[k for b in blocks[t::tasks] for k in b] for t in range(tasks)]
+
+
 def solve_chain(args):
     """Solve a chain in order, each point warm-started from the previous one when that was feasible."""
     models, boat, conds, starts, seed, method, speedups, batched = args
