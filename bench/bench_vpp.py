@@ -1,25 +1,26 @@
-"""Benchmark of the compact VPP (vpp/) on the demo pack, with and without issue 19's speed-ups in one run.
+"""Benchmark of the compact VPP (vpp/) on the demo pack: this tree against main's, alternated in one run.
 
-``run()`` builds the Nacra 17 demo campaign into a temporary folder (set
-``COEFPACK_VPP_BENCH_PACK`` to a built pack to skip that), then times
+``run()`` times, each in a fresh Python process so that both trees start alike,
 
 * ``one_point``: one optimized point (TWS 12 kts, TWA 60 deg, the boat file's
-  multistart), min/median/max of 3, before and after, and ``evaluation_ms``:
-  one force-model call at its optimum, with one row and with the
-  forward-difference rows;
-* ``polar``: a polar of 8 TWS x 13 TWA (5-19 kts, 30-150 deg) with the boat
-  file's Sobol multistart on 2 workers (a ``ProcessPoolExecutor``) and warm
-  starts along TWA and TWS (:mod:`coefpack.vpp.warm`), ``before`` without the
-  speed-ups of issue 19 item 6 (``speedups=False``: the solver on main) and
-  ``after`` with them (:mod:`coefpack.vpp.feasibility`), alternated over the
-  repeats so that both see the same load (goal: 5 s on a quiet 2-core machine);
+  8-start multistart), the anchor of the polar row;
+* ``polar``: the 8 TWS x 13 TWA polar (5-19 kts, 30-150 deg) with the boat
+  file's multistart and warm starts on 2 workers (a ``ProcessPoolExecutor``):
+  ``now`` with this tree's interpreter, ``before`` with main's
+  (``/work/main/.venv/bin/python`` in ``/work/main``; ``COEFPACK_VPP_BENCH_BEFORE``
+  names another tree, an empty value skips it), alternated over the repeats so
+  that both see the same load (goal: 5 s on a quiet 2-core machine);
 
-and reports min/median/max wall seconds, the CPU seconds of each polar (this
-process and the pool's workers: on a busy machine wall time overstates the
-cost), the local solves and model evaluations run, the points that were feasible, how
-far the two polars' speeds are apart, and the load average. Run it with
-``python bench/bench_vpp.py [--repeats N]``; nothing is written outside the
-temporary folder.
+and reports min/median/max wall seconds, CPU seconds (the process and its
+pool's workers), the local solves and model evaluations, the force-model calls
+of ``now`` (:mod:`coefpack.vpp.lockstep` stacks the solves' evaluations into
+fewer calls), the feasible points, how far the two polars are apart (speeds,
+feasible set, sail set and mode), the load average, and the ``issue19`` row
+for ``make bench``. Both trees read one pack: ``COEFPACK_VPP_BENCH_PACK``, else
+this tree's newest ``fits/releases/nacra17-demo`` release, else the demo
+campaign built into a temporary folder. ``python bench/bench_vpp.py`` is the
+quick mode (one polar of each); ``--full`` runs three. Nothing is written
+outside the temporary folder.
 """
 
 from __future__ import annotations
@@ -27,128 +28,152 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
+import subprocess
+import sys
 import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parents[1]
-TWS_KTS = tuple(float(t) for t in range(5, 20, 2))          # 8 wind speeds
-TWA_DEG = tuple(float(a) for a in np.linspace(30.0, 150.0, 13))
+MAIN = Path("/work/main")
 WORKERS = 2
+GOAL_S = 5.0
+REPEATS_FULL = 3
 
+# Run by each tree's interpreter in that tree: only the public VPP API both trees have.
+_MEASURE = r"""
+import json, resource, sys, time
+import numpy as np
+from coefpack import load_pack
+from coefpack.vpp import physics
+from coefpack.vpp.boat import default_boat_path, load_boat
+from coefpack.vpp.models import models_from_pack
+from coefpack.vpp.polar import best_per_condition, check_tws, run_conditions, speed_conditions
+from coefpack.vpp.solve import Condition, solve
 
-def _pack(tmp: Path):
-    from coefpack import load_pack
+args = json.loads(sys.argv[1])
+boat = load_boat(default_boat_path())
+models = models_from_pack(load_pack(args["pack"]), boat)
+calls = [0]
+evaluate = physics.evaluate
+def counted(*a, **k):
+    calls[0] += 1
+    return evaluate(*a, **k)
+physics.evaluate = counted   # counts the calls of this process (workers=1 for the count)
 
-    given = os.environ.get("COEFPACK_VPP_BENCH_PACK")
-    if given:
-        return load_pack(given)
-    from coefpack.pipeline.build import build_campaign
-
-    out = tmp / "pack"
-    build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=out, cache_dir=tmp / "cache", progress=False)
-    return load_pack(out)
-
-
-def _cpu_s() -> float:
-    """CPU seconds of this process and its finished children (the pool's workers)."""
+def cpu():
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+t0, c0 = time.perf_counter(), cpu()
+if args["what"] == "point":
+    rec = solve(models, boat, Condition(12.0, "upwind", twa_deg=60.0))
+    raw = recs = [rec]
+else:
+    tws = [float(t) for t in range(5, 20, 2)]
+    twa = [float(a) for a in np.linspace(30.0, 150.0, 13)]
+    check_tws(models, boat, tws)
+    raw = run_conditions(models, boat, speed_conditions(boat, tws, twa), workers=args["workers"])
+    recs = best_per_condition(raw)
+out = {"wall_s": time.perf_counter() - t0, "cpu_s": cpu() - c0, "local_solves": sum(r["starts"] for r in raw),
+       "model_evaluations": sum(r["evaluations"] for r in raw), "model_calls_in_process": calls[0],
+       "points": [{k: r[k] for k in ("tws_kts", "twa_deg", "feasible", "u_kts", "sail_set", "mode", "buoyancy_m3")}
+                  for r in recs]}
+print(json.dumps(out))
+"""
+
+
+def _pack(tmp: Path) -> Path:
+    given = os.environ.get("COEFPACK_VPP_BENCH_PACK")
+    if given:
+        return Path(given).resolve()
+    releases = sorted((ROOT / "fits" / "releases" / "nacra17-demo").glob("*.*.*"),
+                      key=lambda p: tuple(int(x) for x in p.name.split(".") if x.isdigit()))
+    if releases:
+        return releases[-1]
+    from coefpack.pipeline.build import build_campaign
+
+    build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=tmp / "pack", cache_dir=tmp / "cache", progress=False)
+    return tmp / "pack"
+
+
+def _trees() -> dict:
+    """``{"now": (python, tree), "before": (python, tree)}``; ``before`` only when that tree's interpreter exists."""
+    trees = {"now": (sys.executable, ROOT)}
+    before = os.environ.get("COEFPACK_VPP_BENCH_BEFORE", str(MAIN))
+    python = Path(before) / ".venv" / "bin" / "python"
+    if before and python.exists() and Path(before).resolve() != ROOT.resolve():
+        trees["before"] = (str(python), Path(before))
+    return trees
+
+
+def _measure(python: str, tree: Path, what: str, pack: Path, workers: int = WORKERS) -> dict:
+    proc = subprocess.run([python, "-c", _MEASURE, json.dumps({"what": what, "pack": str(pack), "workers": workers})],
+                          cwd=tree, capture_output=True, text=True, check=False,
+                          env={**os.environ, "PYTHONHASHSEED": "0"})
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench_vpp: {python} in {tree} failed: {proc.stderr.strip().splitlines()[-1:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def _spread(values) -> dict:
     return {"min": round(min(values), 3), "median": round(statistics.median(values), 3),
-            "max": round(max(values), 3)}
+            "max": round(max(values), 3), "repeats": len(values)}
 
 
-def _polar_once(models, boat, speedups: bool):
-    from coefpack.vpp.polar import best_per_condition, check_tws, run_conditions, speed_conditions
-
-    t0, cpu0 = time.perf_counter(), _cpu_s()
-    check_tws(models, boat, TWS_KTS)
-    raw = run_conditions(models, boat, speed_conditions(boat, TWS_KTS, TWA_DEG), workers=WORKERS,
-                         speedups=speedups)
-    return time.perf_counter() - t0, _cpu_s() - cpu0, raw, best_per_condition(raw)
-
-
-def _speed_gap(before, after) -> dict:
-    """Largest difference of the best speeds of the two polars, kts and fraction, and the points that differ."""
-    a = np.array([r["u_kts"] if r["feasible"] else np.nan for r in before])
-    b = np.array([r["u_kts"] if r["feasible"] else np.nan for r in after])
-    both = np.isfinite(a) & np.isfinite(b)
-    d = np.abs(a - b)[both]
-    over = both & (np.abs(a - b) > 1e-3 * np.abs(a))
-    return {"max_kts": round(float(d.max()), 6) if d.size else 0.0,
-            "max_fraction": round(float((d / a[both]).max()), 6) if d.size else 0.0,
-            "over_0.1_percent": [{"tws_kts": before[i]["tws_kts"], "twa_deg": before[i]["twa_deg"],
-                                  "before_kts": round(a[i], 4), "after_kts": round(b[i], 4)}
-                                 for i in np.flatnonzero(over)],
-            "feasible_only_in_one": int(np.sum(np.isfinite(a) != np.isfinite(b)))}
-
-
-def _evaluation_ms(models, boat, cond, point) -> dict:
-    """ms per force-model call at the optimum ``point``: one row, and the point with its forward-difference
-    perturbations (what the solver evaluates), min/median/max of 5 blocks of 100 calls. Their ratio bounds
-    what analytic Jacobians could save per evaluation."""
-    from coefpack.vpp.solve import Problem, scaled
-
-    problem = Problem(models, boat, cond)
-    z = scaled(problem, point)
-    out = {}
-    for name, rows in (("one_row", z[None, :]), ("with_fd_rows", np.vstack([z, z + problem.STEP * np.eye(z.size)]))):
-        blocks = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(100):
-                problem.evaluate_rows(rows)
-            blocks.append((time.perf_counter() - t0) * 10.0)
-        out[name] = _spread(blocks)
-    return out
+def _compare(before: list, now: list) -> dict:
+    """How far two polars are apart: speeds of points feasible in both, the feasible set, sail set and mode."""
+    both = [(b, n) for b, n in zip(before, now) if b["feasible"] and n["feasible"]]
+    gaps = [abs(b["u_kts"] - n["u_kts"]) for b, n in both]
+    choice = [{"tws_kts": b["tws_kts"], "twa_deg": b["twa_deg"], "before": f"{b['sail_set']}/{b['mode']}",
+               "now": f"{n['sail_set']}/{n['mode']}", "buoyancy_m3": [b["buoyancy_m3"], n["buoyancy_m3"]]}
+              for b, n in both if (b["sail_set"], b["mode"]) != (n["sail_set"], n["mode"])]
+    return {"max_speed_gap_kts": round(max(gaps), 6) if gaps else 0.0,
+            "max_speed_gap_fraction": round(max((g / b["u_kts"] for g, (b, _) in zip(gaps, both)), default=0.0), 6),
+            "feasible_only_in_one": sum(b["feasible"] != n["feasible"] for b, n in zip(before, now)),
+            "feasible": [sum(r["feasible"] for r in before), sum(r["feasible"] for r in now)],
+            "points": len(now), "sail_set_or_mode_differs": choice}
 
 
 def run(repeats: int = 1) -> dict:
-    from coefpack.vpp.boat import default_boat_path, load_boat
-    from coefpack.vpp.models import models_from_pack
-    from coefpack.vpp.solve import Condition, solve
-
-    boat = load_boat(default_boat_path())
+    """Quick mode by default (one polar of each tree); ``repeats`` polars of each, alternated."""
+    trees = _trees()
     with tempfile.TemporaryDirectory() as tmp:
-        models = models_from_pack(_pack(Path(tmp)), boat)
-        times = {"before": [], "after": []}
-        for _ in range(3):
-            for name in times:
-                t0 = time.perf_counter()
-                point = solve(models, boat, Condition(12.0, "upwind", twa_deg=60.0), speedups=name == "after")
-                times[name].append(time.perf_counter() - t0)
-        evaluation_ms = _evaluation_ms(models, boat, Condition(12.0, "upwind", twa_deg=60.0), point)
-        runs = {"before": [], "after": []}
+        pack = _pack(Path(tmp))
+        load = list(os.getloadavg())
+        point = {name: [] for name in trees}
+        polar = {name: [] for name in trees}
         for _ in range(max(1, repeats)):
-            for name in runs:
-                runs[name].append(_polar_once(models, boat, name == "after"))
-    out = {"one_point_s": {k: _spread(v) for k, v in times.items()}, "one_point_u_kts": round(point["u_kts"], 3),
-           "one_point_feasible": point["feasible"], "evaluation_ms": evaluation_ms, "polar_workers": WORKERS,
-           "polar_starts_per_point": boat.solver_starts, "polar_repeats": max(1, repeats)}
-    for name, rs in runs.items():
-        _, _, raw, recs = rs[-1]
-        out[f"polar_{name}"] = {
-            "wall_s": _spread([r[0] for r in rs]), "cpu_s": _spread([r[1] for r in rs]),
-            "points": len(recs), "conditions": len(raw), "local_solves": sum(r["starts"] for r in raw),
-            "model_evaluations": sum(r["evaluations"] for r in raw),
-            "model_evaluations_of_infeasible_conditions": sum(r["evaluations"] for r in raw if not r["feasible"]),
-            "local_solves_of_infeasible_conditions": sum(r["starts"] for r in raw if not r["feasible"]),
-            "feasible": sum(r["feasible"] for r in recs), "converged": sum(r["converged"] for r in recs),
-            "at_validity_bound": sum(bool(r["limited_by"]) for r in recs)}
-    out["twist_free"] = not any(r["twist_fixed"] for r in runs["after"][-1][3])
-    out["polar_after_vs_before_speed"] = _speed_gap(runs["before"][-1][3], runs["after"][-1][3])
-    out["load_average_1min"] = round(os.getloadavg()[0], 2)
+            for name, (python, tree) in trees.items():   # now, before, now, before ...
+                point[name].append(_measure(python, tree, "point", pack))
+                polar[name].append(_measure(python, tree, "polar", pack))
+        calls = _measure(sys.executable, ROOT, "polar", pack, workers=1)  # the force-model calls, one process
+    out = {"pack": str(pack), "workers": WORKERS, "load_average_start": [round(x, 2) for x in load],
+           "load_average_end": [round(x, 2) for x in os.getloadavg()]}
+    for name in trees:
+        last = polar[name][-1]
+        out[f"polar_{name}"] = {"wall_s": _spread([r["wall_s"] for r in polar[name]]),
+                                "cpu_s": _spread([r["cpu_s"] for r in polar[name]]),
+                                "local_solves": last["local_solves"], "model_evaluations": last["model_evaluations"],
+                                "feasible": sum(p["feasible"] for p in last["points"]), "points": len(last["points"])}
+        out[f"one_point_{name}"] = {"wall_s": _spread([r["wall_s"] for r in point[name]]),
+                                    "u_kts": round(point[name][-1]["points"][0]["u_kts"], 4)}
+    out["polar_now"]["model_calls_one_process"] = calls["model_calls_in_process"]
+    if "before" in trees:
+        out["polar_now_vs_before"] = _compare(polar["before"][-1]["points"], polar["now"][-1]["points"])
+    now = out["polar_now"]["wall_s"]
+    out["issue19"] = [{
+        "row": "VPP polar 8 TWS x 13 TWA, 8 starts, 2 workers", "unit": "s", "now": now,
+        "anchor": {"name": "one point (12 kts, TWA 60, 8 starts), now", **out["one_point_now"]["wall_s"]},
+        "before": out["polar_before"]["wall_s"] if "before" in trees else None,
+        "goal": f"<= {GOAL_S:g} s (quiet machine)", "met": bool(now["median"] <= GOAL_S),
+        "load_average": out["load_average_start"]}]
     return out
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=1, help="polars of each kind (default 1)")
-    print(json.dumps(run(repeats=ap.parse_args().repeats), indent=1))
+    ap.add_argument("--full", action="store_true", help=f"{REPEATS_FULL} polars of each tree (default: one)")
+    ap.add_argument("--repeats", type=int, default=None, help="polars of each tree (overrides --full)")
+    a = ap.parse_args()
+    print(json.dumps(run(repeats=a.repeats or (REPEATS_FULL if a.full else 1)), indent=1))

@@ -317,15 +317,13 @@ def stacked_vectors(problems, counts, out, x) -> list:
     awa = np.repeat(np.array([p.awa_range for p in problems], float), counts, axis=0)
     common = np.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
     eq = np.stack([out[k] / p0.mg for k in p0.residuals], -1)
+    modes = {m: np.stack([g for _, g in MODES[m](out)], -1) for m in {p.cond.mode for p in problems} if m}
     res, start = [], 0
     for p, count in zip(problems, counts):
         part = slice(start, start + count)
         start = part.stop
         obj = -p.cond.direction * out["vmg_mps"][part] if p.vmg else -x["u_mps"][part]
-        ineq = common[part]
-        if p.cond.mode:
-            mode = MODES[p.cond.mode]({k: out[k][part] for k in ("hull_immersion_lee_m", "hull_immersion_wind_m")})
-            ineq = np.concatenate([ineq, np.stack([g for _, g in mode], -1)], axis=1)
+        ineq = np.concatenate([common[part], modes[p.cond.mode][part]], axis=1) if p.cond.mode else common[part]
         res.append((obj, eq[part], ineq))
     return res
 
