@@ -150,6 +150,7 @@ class Problem:
         self.free = tuple(n for n in names if self.bounds[n][1] > self.bounds[n][0])
         self.fixed = {n: self.bounds[n][0] for n in names if n not in self.free}
         self.lo = np.array([self.bounds[n][0] for n in self.free])
+        self._steps = self.STEP * np.eye(len(self.free))   # the forward-difference perturbations, formed once
         self.span = np.array([self.bounds[n][1] - self.bounds[n][0] for n in self.free])
         self.tws_mps = float(kts_to_mps(cond.tws_kts))
         self.side = 1 if cond.side >= 0 else -1
@@ -255,7 +256,7 @@ class Problem:
                 raise _OutOfBudget
             z = np.asarray(z, float)
             self.last_z = z.copy()
-            rows = np.vstack([z, z + self.STEP * np.eye(z.size)])
+            rows = np.vstack([z, z + self._steps])
             obj, eq, ineq = (self.evaluator or self.vectors)(rows)
             d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
             hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
