@@ -161,6 +161,7 @@ class Problem:
         self.watch = None      # a feasibility.StallWatch while a local solve may end early
         self.evaluations_total = 0
         self.evaluator = None  # rows -> vectors of a twin whose calls are shared (vpp/lockstep.py)
+        self._rows_memo = None
         sail = models.sail(cond.sail_set)
         self.awa_range = sail.ranges["awa_deg"]
         self.fly_ranges = {"board": models.daggerboard.ranges["fly_mm"], "rudder": models.rudder.ranges["fly_mm"]}
@@ -181,8 +182,13 @@ class Problem:
         return x
 
     def evaluate_rows(self, z) -> dict:
-        return physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps, self.side,
-                                self.states(z), extrapolate=True)
+        """The force model's outputs at the rows of ``z`` (read only: the last call's are kept, because
+        a record, its limits and its binding constraint ask for the same point in turn)."""
+        key = np.asarray(z, float).tobytes() + bytes(str(np.shape(z)), "ascii")
+        if self._rows_memo is None or self._rows_memo[0] != key:
+            self._rows_memo = (key, physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
+                                                     self.side, self.states(z), extrapolate=True))
+        return self._rows_memo[1]
 
     def vectors(self, z):
         """Objective, equality and inequality vectors (scaled) of the rows of ``z``: one model call."""
@@ -196,6 +202,7 @@ class Problem:
         twin = copy.copy(self)
         twin._cache, twin.evaluations, twin.evaluations_total = {}, 0, 0
         twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, evaluator
+        twin._rows_memo = None
         return twin
 
     def absorb(self, twin) -> None:
