@@ -7,6 +7,8 @@ force model evaluated one row at a time.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from test_vpp import demo, demo_pack, demo_path  # noqa: F401  (module fixtures: the demo pack)
@@ -77,12 +79,14 @@ def test_small_polar_side_by_side_has_every_record_of_the_solver_before(demo, mo
         return evaluate(*args, **kw)
 
     monkeypatch.setattr(physics, "evaluate", counted)
+    filters = list(warnings.filters)
     work, runs = {}, {}
     for batched in (False, True):
         calls["n"] = 0
         runs[batched] = run_conditions(models, boat, conds, workers=1, batched=batched)
         work[batched] = calls["n"]
     assert all(_same(a, b) == [] for a, b in zip(runs[False], runs[True]))
+    assert list(warnings.filters) == filters   # the threads left the process's warning filters as they were
     before, after = (best_per_condition(runs[b]) for b in (False, True))
     assert [(r["feasible"], r["sail_set"], r["mode"], r["u_kts"]) for r in before] == \
         [(r["feasible"], r["sail_set"], r["mode"], r["u_kts"]) for r in after]

@@ -147,6 +147,11 @@ def together(fns) -> list:
     return sched.spawn(_here.tag, fns, nested=True)
 
 
+def inside() -> bool:
+    """Whether the calling thread is one of :func:`together`'s."""
+    return getattr(_here, "scheduler", None) is not None
+
+
 def shared(problem):
     """In a thread of :func:`together`, a twin of ``problem`` whose model calls are stacked with the
     other threads' (:meth:`coefpack.vpp.solve.Problem.twin`); elsewhere ``problem`` itself."""

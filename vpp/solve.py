@@ -371,10 +371,18 @@ def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, 
 
 @contextlib.contextmanager
 def _quiet():
-    """SciPy's bound-clipping and delta_grad chatter silenced."""
+    """SciPy's bound-clipping and delta_grad chatter silenced; nothing inside a thread of
+    :func:`coefpack.vpp.lockstep.together` (the filters are global: the thread that started them
+    silences them for all, :func:`quiet`)."""
+    if lockstep.inside():
+        yield
+        return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         yield
+
+
+quiet = _quiet
 
 
 def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):

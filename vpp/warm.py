@@ -12,7 +12,7 @@ so a polar is the same on any executor.
 from __future__ import annotations
 
 from . import lockstep
-from .solve import solve
+from .solve import quiet, solve
 
 
 #: TWS values per warm-start chain: a chain starts with a full multistart, so the polar's points do
@@ -74,7 +74,10 @@ def solve_chains(args):
     (:func:`coefpack.vpp.lockstep.together`): the same records, fewer model calls."""
     models, boat, chains, *rest = args
     fns = [lambda conds=conds: solve_chain((models, boat, conds, *rest)) for conds in chains]
-    return lockstep.together(fns) if rest[-1] else [fn() for fn in fns]
+    if not rest[-1]:
+        return [fn() for fn in fns]
+    with quiet():   # here, in the thread that starts them: the warning filters are global
+        return lockstep.together(fns)
 
 
 def unchain(chains, records_per_chain) -> list[dict]:
