@@ -35,20 +35,23 @@ may lie outside what the pack covers).
 
 from __future__ import annotations
 
+import contextlib
+import copy
 import math
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import optimize
-from scipy.stats import qmc
 
 from coefpack.units import UNITS
 
 from . import feasibility, physics
+from . import lockstep
 from .boat import VARIABLES, Boat
 from .errors import RangeError
 from .models import Models
+from .starts import WARM_SOBOL_STARTS, scaled, start_points  # noqa: F401  (re-exported)
 
 KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 #: Free variable that joins the others for VMG optimization (eq. 25).
@@ -147,6 +150,7 @@ class Problem:
         self.free = tuple(n for n in names if self.bounds[n][1] > self.bounds[n][0])
         self.fixed = {n: self.bounds[n][0] for n in names if n not in self.free}
         self.lo = np.array([self.bounds[n][0] for n in self.free])
+        self._steps = self.STEP * np.eye(len(self.free))   # the forward-difference perturbations, formed once
         self.span = np.array([self.bounds[n][1] - self.bounds[n][0] for n in self.free])
         self.tws_mps = float(kts_to_mps(cond.tws_kts))
         self.side = 1 if cond.side >= 0 else -1
@@ -156,6 +160,8 @@ class Problem:
         self.evaluations, self.budget, self.last_z = 0, math.inf, None
         self.watch = None      # a feasibility.StallWatch while a local solve may end early
         self.evaluations_total = 0
+        self.evaluator = None  # rows -> vectors of a twin whose calls are shared (vpp/lockstep.py)
+        self._rows_memo = None
         sail = models.sail(cond.sail_set)
         self.awa_range = sail.ranges["awa_deg"]
         self.fly_ranges = {"board": models.daggerboard.ranges["fly_mm"], "rudder": models.rudder.ranges["fly_mm"]}
@@ -176,17 +182,37 @@ class Problem:
         return x
 
     def evaluate_rows(self, z) -> dict:
-        return physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps, self.side,
-                                self.states(z), extrapolate=True)
+        """The force model's outputs at the rows of ``z`` (read only: the last call's are kept, because
+        a record, its limits and its binding constraint ask for the same point in turn)."""
+        key = np.asarray(z, float).tobytes() + bytes(str(np.shape(z)), "ascii")
+        if self._rows_memo is None or self._rows_memo[0] != key:
+            self._rows_memo = (key, physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
+                                                     self.side, self.states(z), extrapolate=True))
+        return self._rows_memo[1]
+
+    def vectors(self, z):
+        """Objective, equality and inequality vectors (scaled) of the rows of ``z``: one model call."""
+        x = self.states(z)
+        return self.scaled_vectors(physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
+                                                    self.side, x, extrapolate=True), x)
+
+    def twin(self, evaluator):
+        """A copy for one of several local solves run side by side: its own counters and cache, its model
+        calls made by ``evaluator(rows) -> vectors`` (:func:`coefpack.vpp.lockstep.shared`)."""
+        twin = copy.copy(self)
+        twin._cache, twin.evaluations, twin.evaluations_total = {}, 0, 0
+        twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, evaluator
+        twin._rows_memo = None
+        return twin
+
+    def absorb(self, twin) -> None:
+        """Count a finished twin's evaluations and keep its cached ones (their values are this problem's)."""
+        self.evaluations_total += twin.evaluations_total
+        self._cache.update(twin._cache)
 
     def scaled_vectors(self, out, x):
         """Objective, equality and inequality vectors (scaled) of evaluated rows."""
-        if self.vmg:
-            obj = -self.cond.direction * out["vmg_mps"]
-        else:
-            obj = -x["u_mps"]
-        eq = np.stack([out[k] / self.mg for k in self.residuals], -1)
-        return obj, eq, np.stack([g for _, g in self.inequalities(out, x)], -1)
+        return stacked_vectors([self], [np.size(x["u_mps"])], out, x)[0]
 
     def inequalities(self, out, x) -> list:
         """``(label, margin)`` of every inequality, ``margin >= 0`` when it holds (scaled).
@@ -194,32 +220,32 @@ class Problem:
         ``label`` names the model validity bound, ``""`` for the regime (mode)
         constraints, which are not validity bounds.
         """
-        sail, board, rudder = self.models.sail(self.cond.sail_set), self.models.daggerboard, self.models.rudder
-        lo, hi = self.awa_range
-        out_g = [(f"{sail.name} awa_deg >= {lo:g}", (out["awa_deg"] - lo) / 10.0),
-                 (f"{sail.name} awa_deg <= {hi:g}", (hi - out["awa_deg"]) / 10.0)]
-        for key in FOIL_KEYS:
-            model = board if key.startswith("board") else rudder
-            lo, hi = model.ranges["fly_mm"]
-            f = out[f"fly_{key}_mm"]
-            out_g += [(f"{model.name} fly_mm >= {lo:g} ({key})", (f - lo) / 100.0),
-                      (f"{model.name} fly_mm <= {hi:g} ({key})", (hi - f) / 100.0)]
-        for key in FOIL_KEYS:
-            model = board if key.startswith("board") else rudder
-            hs = getattr(model, "halfspaces", None)
-            if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
-                pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
-                out_g.append((f"{model.name} convex hull of the data ({key})", 10.0 * hs.margin(pts)))
-        lw_r = out["leeway_rudder_lee_deg"]
-        out_g += [(f"{rudder.name} leeway_deg <= {self.rudder_lw_hi:g} (with rudder angle)", self.rudder_lw_hi - lw_r),
-                  (f"{rudder.name} leeway_deg >= {self.rudder_lw_lo:g} (with rudder angle)", lw_r - self.rudder_lw_lo)]
-        hull = self.models.hull.name
-        for side in ("lee", "wind"):
-            vol = out[f"buoyancy_{side}_m3"]
-            out_g += [(f"{hull} buoyancy_m3 <= {self.hull_v_hi:g} ({side})", (self.hull_v_hi - vol) / self.hull_v_hi),
-                      (f"{hull} u_mps <= {self.hull_u_hi:g} while wet ({side})",
-                       vol / self.hull_v_hi * (self.hull_u_hi - x["u_mps"]))]
-        return out_g + MODES[self.cond.mode](out) if self.cond.mode else out_g
+        margins = _margins(self, out, x, *self.awa_range)
+        mode = MODES[self.cond.mode](out) if self.cond.mode else []
+        return list(zip(self.labels(), margins)) + mode
+
+    def labels(self) -> list:
+        """The labels of :meth:`inequalities`' validity bounds, in their order (formed once)."""
+        if getattr(self, "_labels", None) is None:
+            sail, board, rudder = self.models.sail(self.cond.sail_set), self.models.daggerboard, self.models.rudder
+            lo, hi = self.awa_range
+            out = [f"{sail.name} awa_deg >= {lo:g}", f"{sail.name} awa_deg <= {hi:g}"]
+            for key in FOIL_KEYS:
+                model = board if key.startswith("board") else rudder
+                lo, hi = model.ranges["fly_mm"]
+                out += [f"{model.name} fly_mm >= {lo:g} ({key})", f"{model.name} fly_mm <= {hi:g} ({key})"]
+            for key in FOIL_KEYS:
+                model = board if key.startswith("board") else rudder
+                if getattr(model, "halfspaces", None) is not None:
+                    out.append(f"{model.name} convex hull of the data ({key})")
+            out += [f"{rudder.name} leeway_deg <= {self.rudder_lw_hi:g} (with rudder angle)",
+                    f"{rudder.name} leeway_deg >= {self.rudder_lw_lo:g} (with rudder angle)"]
+            hull = self.models.hull.name
+            for side in ("lee", "wind"):
+                out += [f"{hull} buoyancy_m3 <= {self.hull_v_hi:g} ({side})",
+                        f"{hull} u_mps <= {self.hull_u_hi:g} while wet ({side})"]
+            self._labels = out
+        return self._labels
 
     def _at(self, z):
         """Objective, constraints and their forward-difference Jacobians at ``z``.
@@ -237,8 +263,8 @@ class Problem:
                 raise _OutOfBudget
             z = np.asarray(z, float)
             self.last_z = z.copy()
-            rows = np.vstack([z, z + self.STEP * np.eye(z.size)])
-            obj, eq, ineq = self.scaled_vectors(self.evaluate_rows(rows), self.states(rows))
+            rows = np.vstack([z, z + self._steps])
+            obj, eq, ineq = (self.evaluator or self.vectors)(rows)
             d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
             hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
             if self.watch is not None and self.watch.stalled(
@@ -269,24 +295,69 @@ class Problem:
         return float(max(np.max(np.abs(e)), np.max(np.maximum(-i, 0.0))))
 
 
+def _margins(problem: Problem, out, x, awa_lo, awa_hi) -> list:
+    """The validity margins of :meth:`Problem.inequalities` (no mode constraints); the AWA bounds may be
+    one per row (:func:`stacked_vectors`)."""
+    board, rudder = problem.models.daggerboard, problem.models.rudder
+    g = [(out["awa_deg"] - awa_lo) / 10.0, (awa_hi - out["awa_deg"]) / 10.0]
+    for key in FOIL_KEYS:
+        lo, hi = (board if key.startswith("board") else rudder).ranges["fly_mm"]
+        f = out[f"fly_{key}_mm"]
+        g += [(f - lo) / 100.0, (hi - f) / 100.0]
+    for key in FOIL_KEYS:
+        hs = getattr(board if key.startswith("board") else rudder, "halfspaces", None)
+        if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
+            pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
+            g.append(10.0 * hs.margin(pts))
+    lw_r = out["leeway_rudder_lee_deg"]
+    g += [problem.rudder_lw_hi - lw_r, lw_r - problem.rudder_lw_lo]
+    v_hi, u_hi = problem.hull_v_hi, problem.hull_u_hi
+    for side in ("lee", "wind"):
+        vol = out[f"buoyancy_{side}_m3"]
+        g += [(v_hi - vol) / v_hi, vol / v_hi * (u_hi - x["u_mps"])]
+    return g
+
+
+def stacked_vectors(problems, counts, out, x) -> list:
+    """:meth:`Problem.scaled_vectors` of problems of one boat and models whose rows (``counts`` of each)
+    are stacked in ``out`` and ``x``: the shared margins formed once for all rows (vpp/lockstep.py)."""
+    p0 = problems[0]
+    awa = np.repeat(np.array([p.awa_range for p in problems], float), counts, axis=0)
+    common = np.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
+    eq = np.stack([out[k] / p0.mg for k in p0.residuals], -1)
+    modes = {m: np.stack([g for _, g in MODES[m](out)], -1) for m in {p.cond.mode for p in problems} if m}
+    res, start = [], 0
+    for p, count in zip(problems, counts):
+        part = slice(start, start + count)
+        start = part.stop
+        obj = -p.cond.direction * out["vmg_mps"][part] if p.vmg else -x["u_mps"][part]
+        ineq = np.concatenate([common[part], modes[p.cond.mode][part]], axis=1) if p.cond.mode else common[part]
+        res.append((obj, eq[part], ineq))
+    return res
+
+
 class _OutOfBudget(Exception):
     """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
 
 
-def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False):
+def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False,
+                quiet: bool = True):
     """One local solve from ``z0``: ``(z, success, feasible, message)``.
 
     Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
     major iterations only, and its line search can spend hundreds of
     evaluations at an infeasible stationary point). With ``stall`` a solve
     that stays infeasible without progress ends sooner
-    (:class:`~coefpack.vpp.feasibility.StallWatch`).
+    (:class:`~coefpack.vpp.feasibility.StallWatch`). ``quiet`` silences SciPy's
+    warnings here; ``False`` leaves that to the caller (the warning filters are
+    global, and changing them in one of several threads is not safe).
     """
     problem.evaluations, problem.budget = 0, maxiter
     problem.watch = feasibility.StallWatch(tol) if stall else None
     try:
         try:
-            return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
+            with _quiet() if quiet else contextlib.nullcontext():
+                return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
         finally:
             # The budget caps the optimizer only: judging where it stopped needs evaluations too
             # (trust-constr's last point lies outside the unit box, so its clipped copy is a new point).
@@ -298,72 +369,43 @@ def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, 
         return z, False, problem.violation(z) <= tol, f"stopped after {spent} evaluations {why}".strip()
 
 
+@contextlib.contextmanager
+def _quiet():
+    """SciPy's bound-clipping and delta_grad chatter silenced; nothing inside a thread of
+    :func:`coefpack.vpp.lockstep.together` (the filters are global: the thread that started them
+    silences them for all, :func:`quiet`)."""
+    if lockstep.inside():
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
+
+
+quiet = _quiet
+
+
 def _minimize(problem: Problem, z0, method: str, maxiter: int, tol: float):
     bounds = optimize.Bounds(np.zeros(z0.size), np.ones(z0.size))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # SciPy's bound-clipping and delta_grad chatter
-        if method == "SLSQP":
-            cons = [{"type": "eq", "fun": problem.eq, "jac": problem.eq_jac},
-                    {"type": "ineq", "fun": problem.ineq, "jac": problem.ineq_jac}]
-            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="SLSQP",
-                                    bounds=bounds, constraints=cons,
-                                    options={"maxiter": maxiter, "ftol": 1e-9})
-        else:
-            cons = [optimize.NonlinearConstraint(problem.eq, 0.0, 0.0, jac=problem.eq_jac),
-                    optimize.NonlinearConstraint(problem.ineq, 0.0, np.inf, jac=problem.ineq_jac)]
-            res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="trust-constr",
-                                    bounds=bounds, constraints=cons, hess=optimize.BFGS(),
-                                    options={"maxiter": maxiter, "gtol": 1e-8, "xtol": 1e-10})
+    if method == "SLSQP":
+        cons = [{"type": "eq", "fun": problem.eq, "jac": problem.eq_jac},
+                {"type": "ineq", "fun": problem.ineq, "jac": problem.ineq_jac}]
+        res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="SLSQP",
+                                bounds=bounds, constraints=cons,
+                                options={"maxiter": maxiter, "ftol": 1e-9})
+    else:
+        cons = [optimize.NonlinearConstraint(problem.eq, 0.0, 0.0, jac=problem.eq_jac),
+                optimize.NonlinearConstraint(problem.ineq, 0.0, np.inf, jac=problem.ineq_jac)]
+        res = optimize.minimize(problem.objective, z0, jac=problem.objective_grad, method="trust-constr",
+                                bounds=bounds, constraints=cons, hess=optimize.BFGS(),
+                                options={"maxiter": maxiter, "gtol": 1e-8, "xtol": 1e-10})
     z = np.clip(res.x, 0.0, 1.0)
     return z, bool(res.success), problem.violation(z) <= tol, str(res.message)
 
 
-def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
-    """Regime-stratified Sobol starts in scaled variables, ``(starts, n_free)``.
-
-    A scrambled Sobol sequence fills the unit box; even-numbered starts are
-    then placed in the displacement regime (fly height between its lower bound
-    and the hull touching the water, boat speed 0.4-1.2 TWS) and odd-numbered
-    ones in the flying regime (fly height above, 0.8-2.2 TWS). Without this,
-    most starts of a box that is mostly "flying" end in the flying regime's
-    near-feasible local minimum in light air, where only the displacement
-    regime has an equilibrium.
-
-    A condition of one mode (:data:`MODES`) keeps that mode's half of the
-    starts, so a point solved once per mode costs what one solve over both did.
-    """
-    mode = problem.cond.mode
-    starts = max(starts, 2) if mode else starts
-    n = len(problem.free)
-    sobol = qmc.Sobol(d=n, scramble=True, seed=seed)
-    z = sobol.random_base2(m=max(0, math.ceil(math.log2(max(starts, 1)))))[:starts].copy()
-    tws = problem.tws_mps
-    for name, wet, dry in (("fly_m", (None, 0.0), (0.0, None)), ("u_mps", (0.4 * tws, 1.2 * tws),
-                                                                 (0.8 * tws, 2.2 * tws))):
-        if name not in problem.free:
-            continue
-        i = problem.free.index(name)
-        lo, span = problem.lo[i], problem.span[i]
-        for rows, (a, b) in ((slice(0, None, 2), wet), (slice(1, None, 2), dry)):
-            a = lo if a is None else min(max(a, lo), lo + span)
-            b = lo + span if b is None else min(max(b, lo), lo + span)
-            z[rows, i] = ((a + z[rows, i] * (b - a)) - lo) / span
-    z = np.clip(z, 0.0, 1.0)
-    return z if mode is None else z[0::2] if mode == "displacement" else z[1::2]
-
-
-#: Sobol starts that still follow a warm start whose local solve ended feasible (the rest are skipped).
-WARM_SOBOL_STARTS = 1
-
-
-def scaled(problem: Problem, variables) -> np.ndarray:
-    """``z`` of physical ``variables`` (a record or mapping with every free name), clipped to the unit box."""
-    x = np.array([float(variables[n]) for n in problem.free])
-    return np.clip((x - problem.lo) / problem.span, 0.0, 1.0)
-
-
 def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = None,
-          seed: int | None = None, method: str | None = None, warm_start=None, speedups: bool = True) -> dict:
+          seed: int | None = None, method: str | None = None, warm_start=None, speedups: bool = True,
+          batched: bool = True) -> dict:
     """Optimize one condition from a Sobol multistart; the best feasible optimum.
 
     Parameters
@@ -384,6 +426,11 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         Issue 19's speed-up: a local solve that stays infeasible without
         progress ends early (:class:`~coefpack.vpp.feasibility.StallWatch`).
         ``False`` is the solver before it (the benchmark's and the tests' reference).
+    batched : bool
+        Run the local solves side by side, their model calls stacked into one
+        (:mod:`coefpack.vpp.lockstep`): the same record bit for bit, in fewer
+        calls. ``False`` runs them one after the other (each still shares its calls when
+        ``solve`` itself runs in a thread of :func:`coefpack.vpp.lockstep.together`).
 
     Returns
     -------
@@ -400,14 +447,29 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
     tol = boat.tolerance
     if not problem.free:
         raise RangeError("every free variable is fixed by its bounds; nothing to optimize")
-    z_starts = start_points(problem, starts, seed)
-    runs = []
-    if warm_start is not None:
-        runs.append(local_solve(problem, scaled(problem, warm_start), method, boat.solver_maxiter, tol,
-                                stall=speedups))
-        if runs[0][2]:  # the neighbour's optimum led to a feasible one: a short multistart suffices
-            z_starts = z_starts[:WARM_SOBOL_STARTS]
-    runs += [local_solve(problem, z0, method, boat.solver_maxiter, tol, stall=speedups) for z0 in z_starts]
+    z_starts = list(start_points(problem, starts, seed))
+
+    def one(z0):
+        twin = lockstep.shared(problem)
+        return twin, local_solve(twin, z0, method, boat.solver_maxiter, tol, stall=speedups, quiet=False)
+
+    def run(z0s):
+        fns = [lambda z0=z0: one(z0) for z0 in z0s]
+        pairs = lockstep.together(fns) if batched else [fn() for fn in fns]
+        for twin, _ in pairs:
+            if twin is not problem:
+                problem.absorb(twin)
+        return [r for _, r in pairs]
+
+    with _quiet():
+        if warm_start is None:
+            runs = run(z_starts)
+        else:
+            # The warm start and the first Sobol start side by side; the rest only when the
+            # neighbour's optimum did not lead to a feasible one (a short multistart suffices then).
+            runs = run([scaled(problem, warm_start)] + z_starts[:WARM_SOBOL_STARTS])
+            if not runs[0][2]:
+                runs += run(z_starts[WARM_SOBOL_STARTS:])
     return _best(problem, runs)
 
 
@@ -436,64 +498,5 @@ def _best(problem: Problem, runs) -> dict:
                           f"last optimizer message: {msg}")
 
 
-def _limits(problem: Problem, z) -> str:
-    """Model validity bounds active at ``z`` (bounds the boat file does not also impose)."""
-    out = []
-    zz = np.asarray(z, float)
-    for i, name in enumerate(problem.free):
-        if name == TWA:
-            continue
-        lo, hi = problem.bounds[name]
-        blo, bhi = problem.boat.bounds[name]
-        if zz[i] >= 1.0 - 1e-6 and hi < bhi:
-            out.append(f"model validity {name} <= {hi:g}")
-        if zz[i] <= 1e-6 and lo > blo:
-            out.append(f"model validity {name} >= {lo:g}")
-    out_z = problem.evaluate_rows(np.atleast_2d(z))
-    wet = {side: float(out_z[f"buoyancy_{side}_m3"][0]) > 0.0 for side in ("lee", "wind")}
-    for label, g in problem.inequalities(out_z, problem.states(np.atleast_2d(z))):
-        if label and g[0] <= 1e-6 and ("while wet" not in label or wet["lee" if "(lee)" in label else "wind"]):
-            out.append(label)
-    return "; ".join(dict.fromkeys(out))
-
-
-def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
-           message: str) -> dict:
-    """The reported point: condition, variables, derived quantities and residuals (floats)."""
-    x = problem.states(z)
-    out = problem.evaluate_rows(np.atleast_2d(z))
-    c = problem.cond
-    rec = {"tws_kts": float(c.tws_kts), "objective": "vmg" if problem.vmg else "speed",
-           "direction": int(c.direction) if problem.vmg else 0, "side": problem.side,
-           "sail_set": c.sail_set}
-    for n in (TWA,) + VARIABLES:
-        rec[n] = float(x[n][0])
-    u = rec["u_mps"]
-    rec["u_kts"] = u / KNOT_MPS
-    rec["vmg_mps"] = float(out["vmg_mps"][0])
-    rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
-    rec["speed_ratio"] = u / float(kts_to_mps(c.tws_kts)) if c.tws_kts > 0 else math.nan
-    for k in ("awa_deg", "aws_mps", "buoyancy_m3", "buoyancy_lee_m3", "buoyancy_wind_m3", "hull_resistance_n",
-              "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
-              "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:
-        rec[k] = float(out[k][0])
-    rec["flying"] = bool(rec["buoyancy_m3"] <= 0.0)
-    rec["mode"] = "flying" if rec["flying"] else "displacement"
-    # The twist that acts (held at 0 where the pack's rates do not hold), and whether it could act here.
-    rec["twist_deg"] = float(out["twist_applied_deg"][0])
-    sail = problem.models.sail(c.sail_set)
-    rec["twist_applies"] = bool(problem.bounds["twist_deg"][1] > 0 and sail.applied_twist(
-        out["awa_deg"], x["flat"], np.minimum(1.0, problem.bounds["twist_deg"][1]))[0] > 0)
-    rec["yaw_balance"] = bool(problem.boat.yaw_balance)
-    rec["twist_fixed"] = bool(problem.bounds["twist_deg"] == (0.0, 0.0)
-                              and not problem.models.sail(c.sail_set).twist_available)
-    rec["feasible"] = bool(feasible)
-    rec["converged"] = bool(converged)
-    rec["max_residual_fraction"] = problem.violation(z)
-    rec["tolerance"] = problem.boat.tolerance
-    rec["starts"] = int(starts)
-    rec["starts_converged"] = int(n_ok)
-    rec["evaluations"] = int(problem.evaluations_total)   # model calls of the condition's local solves
-    rec["limited_by"] = _limits(problem, z) if feasible else ""
-    rec["message"] = message if not feasible else ""
-    return rec
+# The reported point lives in records.py (imported last: it reads this module's names).
+from .records import record  # noqa: E402
