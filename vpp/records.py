@@ -12,6 +12,11 @@ import numpy as np
 from .boat import VARIABLES
 from .solve import KNOT_MPS, RESIDUALS, TWA, Problem, kts_to_mps
 
+#: Immersed volume (m³) below which a point is reported as flying: a hull that touches the
+#: water by round-off (1e-29 m³ at one optimum of the bench polar) is not sailing on it.
+#: 1 cm³ is about 3e-6 of a Nacra 17's displacement.
+FLYING_VOLUME_M3 = 1e-6
+
 
 def _limits(problem: Problem, z) -> str:
     """Model validity bounds active at ``z`` (bounds the boat file does not also impose)."""
@@ -54,7 +59,7 @@ def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int,
               "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
               "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:
         rec[k] = float(out[k][0])
-    rec["flying"] = bool(rec["buoyancy_m3"] <= 0.0)
+    rec["flying"] = bool(rec["buoyancy_m3"] <= FLYING_VOLUME_M3)
     rec["mode"] = "flying" if rec["flying"] else "displacement"
     # The twist that acts (held at 0 where the pack's rates do not hold), and whether it could act here.
     rec["twist_deg"] = float(out["twist_applied_deg"][0])
