@@ -73,6 +73,7 @@ def test_numba_kernels_give_the_numpy_kernels_bits(case):
 
 
 def test_the_kernel_follows_the_table_and_a_wrong_name_is_refused():
+    pytest.importorskip("numba")                           # without it every size takes numpy
     # In a fresh interpreter: numba only where one case pays its start-up, then from fewer panels.
     fresh, loaded = influence.NUMBA_MIN_PANELS_FRESH, influence.NUMBA_MIN_PANELS_LOADED
     code = ("from coefpack.panel import influence as i\n"
