@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = {"coefpack": "coefpack", "pipeline": "coefpack.pipeline", "panel": "coefpack.panel",
             "vpp": "coefpack.vpp", "synthetic": "coefpack.synthetic"}
 GROUND_FLOOR = ("coefpack/errors.py", "coefpack/cli_args.py", "coefpack/_shadow.py")
-READER = ("pipeline/pack/reader.py", "pipeline/pack/numerics.py", "pipeline/pack/models/*.py")
+READER = ("pipeline/pack/reader.py", "pipeline/pack/numerics.py", "pipeline/pack/hullcells.py", "pipeline/pack/models/*.py")
 FITTING_LIBRARIES = ("scipy", "sklearn", "pandas", "cvxpy", "trimesh", "pyarrow")
 
 

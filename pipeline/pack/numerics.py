@@ -19,10 +19,18 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .hullcells import HullCells
+
 #: How far ``extrapolate=True`` may go, in widths of the validity range beyond
 #: its nearer end. Generous (the VPP's solver probes a few widths out), yet it
 #: keeps 1e308 and the like from overflowing the splines into inf and NaN.
 MAX_EXTRAPOLATION = 100.0
+
+#: The hull test goes through a :class:`hullcells.HullCells` tree (built once per validity range, on
+#: the first call whose plain test would cost more than this many point-facet products) for calls
+#: of at least ``CELL_TREE_MIN_POINTS`` points; smaller calls (the VPP's ~14) test every facet.
+CELL_TREE_MIN_WORK = 1 << 22
+CELL_TREE_MIN_POINTS = 64
 
 # Points per chunk in tensor evaluation: bounds the (n, (k+1)**d, n_out) gather.
 _CHUNK = 16384
@@ -315,7 +323,13 @@ class Validity:
 
     def _outside_scaled(self, s: np.ndarray) -> np.ndarray:
         out = np.any((s < -self.tolerance) | (s > 1 + self.tolerance), axis=1)
-        if self._facets is not None:
+        if self._facets is None:
+            return out
+        tree = self._cell_tree(s.shape[0])
+        if tree is not None:
+            inside_box = np.flatnonzero(~out)
+            out[inside_box] = tree.outside(s[inside_box])
+        else:
             a, b = self._facets
             # Chunked: a 5-D hull of scattered points has ~10^4 facets, and
             # (points x facets) at once would need gigabytes for 10^5 points.
@@ -324,6 +338,22 @@ class Validity:
                 sl = slice(start, start + step)
                 out[sl] |= np.any(s[sl] @ a.T + b > 1e-7, axis=1)
         return out
+
+    def _cell_tree(self, n_points: int) -> HullCells | None:
+        """The hull's cell tree if a call of ``n_points`` should use it (built on first need), else None.
+
+        Its answer is the plain facet test's for every point (:mod:`hullcells`); it only saves work.
+        """
+        if n_points < CELL_TREE_MIN_POINTS:
+            return None
+        tree = self.__dict__.get("_tree")
+        if tree is None:
+            a, b = self._facets
+            if n_points * a.shape[0] < CELL_TREE_MIN_WORK:
+                return None
+            tree = HullCells(normals=a, offsets=b, tolerance=1e-7, box_tolerance=self.tolerance)
+            object.__setattr__(self, "_tree", tree)
+        return tree
 
     def check(self, points: np.ndarray, extrapolate: bool, model: str) -> np.ndarray:
         """Raise :class:`OutOfRangeError` for points outside, unless ``extrapolate``.
