@@ -44,6 +44,7 @@ import numpy as np
 
 from .. import numerics
 from . import FAMILY, surface_local, surface_smooth
+from .surface_tensor import CellContraction
 from .surface_rbf import WORK_FLOATS, RBFPart, monomials
 
 #: Version of the ``surface`` document layout this reader understands.
@@ -60,9 +61,10 @@ class _SplinePart:
         self.spline = numerics.TensorBSpline.from_dict(doc["spline"])
         if self.spline.n_inputs != n_inputs:
             raise ValueError("surface: tensor_spline part has the wrong number of inputs")
-        # numerics gathers (points, (k+1)**d, m) at once: bound that by chunking here.
-        terms = int(np.prod([k + 1 for k in self.spline.degrees])) * self.spline.n_outputs
-        self.chunk = max(1, WORK_FLOATS // max(terms, 1))
+        self.cells = CellContraction(self.spline)
+        # Blocks of points bound the per-axis basis arrays and the sort; work inside a cell is
+        # bounded by the cell's coefficient block.
+        self.chunk = max(1, WORK_FLOATS // (sum(self.cells.widths) * (1 + n_inputs)))
 
     def evaluate(self, points: np.ndarray, gradient: bool):
         n, m = points.shape[0], self.spline.n_outputs
@@ -70,10 +72,10 @@ class _SplinePart:
         jac = np.empty((n, m, points.shape[1])) if gradient else None
         for s in range(0, n, self.chunk):
             sl = slice(s, min(s + self.chunk, n))
+            v, g = self.cells.evaluate(points[sl], gradient)
+            values[sl] = v
             if gradient:
-                values[sl], jac[sl] = self.spline.evaluate(points[sl], gradient=True)
-            else:
-                values[sl] = self.spline.evaluate(points[sl])
+                jac[sl] = g
         return values, jac
 
 

@@ -1,0 +1,98 @@
+"""The ``tensor_spline`` part of a surface, evaluated cell by cell and axis by axis (numpy only).
+
+A tensor-product B-spline of degrees ``k_i`` over ``d`` inputs is, on each
+cell of its knot grid, a polynomial whose value at ``x`` is the contraction
+
+    s(x) = sum_{r_1..r_d} B_1[r_1](x_1) ... B_d[r_d](x_d) C[j_1 + r_1, ..., j_d + r_d, :]
+
+of the ``(k_1 + 1) ... (k_d + 1)`` local coefficients ``C`` with the non-zero
+basis values of each input (C. de Boor, "A Practical Guide to Splines",
+Springer 2001, ch. XVII; the basis by The NURBS Book's A2.2, ``numerics``).
+Done term by term (``numerics.TensorBSpline``) a point gathers all
+``prod (k_i + 1) · m`` coefficients and multiplies them by as many products
+of ``d`` basis values. Here the points are sorted by cell and each cell's
+coefficient block is contracted one input at a time: the first input by one
+matrix product for all the cell's points (BLAS), each later one by a
+multiply-and-sum that divides the work by ``k_i + 1``; the Jacobian carries
+``d`` more channels that take the basis derivative on their own axis. Per
+point this reads no coefficient array and costs about ``2 m prod (k_i + 1)``
+flops (1.2e4 for a 5-D cubic spline with 6 outputs, 3.8e2 multilinear).
+
+The document is ``numerics.TensorBSpline.to_dict()`` (docs/pack-format.md,
+"Tensor-product B-splines"): this is a faster evaluation of the same
+formula. The sums are grouped differently from the term-by-term evaluation,
+so results agree with it to rounding (measured 2e-16 of each output's
+magnitude, tested at 1e-13), not bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import numerics
+
+#: Below this many points a call goes term by term (``numerics.TensorBSpline``): sorting into cells
+#: costs more than it saves for the VPP's ~14 points.
+CELL_MIN_POINTS = 64
+
+
+class CellContraction:
+    """Values and Jacobian of a :class:`numerics.TensorBSpline`, contracted cell by cell."""
+
+    def __init__(self, spline: numerics.TensorBSpline):
+        self.spline = spline
+        self.widths = tuple(k + 1 for k in spline.degrees)
+        # Cells of the knot grid: the intervals between distinct interior knots, indexed by their
+        # first basis function j = span - k (0 .. n_i - k_i - 1 on axis i).
+        self.cells = tuple(int(n - k) for n, k in zip(spline.coefficients.shape[:-1], spline.degrees))
+
+    def evaluate(self, points: np.ndarray, gradient: bool):
+        """Values ``(n, m)`` and, with ``gradient``, the Jacobian ``(n, m, d)`` at ``points`` ``(n, d)``."""
+        spline = self.spline
+        n, d, m = points.shape[0], spline.n_inputs, spline.n_outputs
+        if n < CELL_MIN_POINTS:
+            return spline.evaluate(points, gradient=True) if gradient else (spline.evaluate(points), None)
+        first, bases, derivs = [], [], []
+        for i in range(d):
+            x, t, k = points[:, i], spline.knots[i], spline.degrees[i]
+            span = numerics.find_span(x, t, k)
+            first.append(span - k)
+            bases.append(numerics.local_basis(x, t, k, span))
+            if gradient:
+                derivs.append(numerics.local_basis_derivative(x, t, k, span))
+        cell = np.ravel_multi_index(tuple(first), self.cells)
+        order = np.argsort(cell, kind="stable")
+        cuts = np.flatnonzero(np.diff(cell[order])) + 1
+        values = np.empty((n, m))
+        jac = np.empty((n, m, d)) if gradient else None
+        for rows in np.split(order, cuts):
+            r0 = rows[0]
+            block = spline.coefficients[tuple(slice(f[r0], f[r0] + w) for f, w in zip(first, self.widths))]
+            out = self._contract(block, [b[rows] for b in bases], [g[rows] for g in derivs] if gradient else None)
+            values[rows] = out[0]
+            if gradient:
+                jac[rows] = np.moveaxis(out[1:], 0, -1)
+        return values, jac
+
+    def _contract(self, block: np.ndarray, bases: list, derivs: list | None) -> np.ndarray:
+        """Channels ``(1 + d, p, m)`` (value, then d/dx_i; only the value without ``derivs``) of one cell.
+
+        Channel 0 takes every input's basis values; channel ``1 + i`` takes the basis derivative on
+        input ``i`` and the values elsewhere, so the d derivatives share every contraction before
+        their own axis.
+        """
+        p = bases[0].shape[0]
+        w0 = bases[0] if derivs is None else np.concatenate([bases[0], derivs[0]])
+        # A stack of small products, not one large one: numpy's BLAS would split a large product over
+        # threads, which on a busy machine costs ten times the arithmetic (measured).
+        flat = block.reshape(self.widths[0], -1)
+        chans = np.matmul(w0[:, None, :], np.broadcast_to(flat, (w0.shape[0],) + flat.shape))
+        chans = chans.reshape(-1, p, flat.shape[1])
+        for i in range(1, len(bases)):
+            # (channels, p, w_i, rest): one (1 x w_i) @ (w_i x rest) product per point and channel.
+            chans = chans.reshape(chans.shape[0], p, self.widths[i], -1)
+            nxt = np.matmul(bases[i][None, :, None, :], chans)[:, :, 0]
+            if derivs is not None:
+                nxt = np.concatenate([nxt, np.matmul(derivs[i][:, None, :], chans[0])[None, :, 0]])
+            chans = nxt  # value, d/dx_0, ..., d/dx_i: derivative channels appended in input order
+        return chans
