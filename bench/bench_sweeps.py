@@ -48,11 +48,18 @@ from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.pack.models.surface import ResponseSurface
 from coefpack.pipeline.stages.sweeps import fit_sweep
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import surface_eval  # noqa: E402  (the evaluation rows; a sibling file, not a package)
+
 INPUTS = ("awa_deg", "m_tv", "m_hr", "j_tv", "j_hr")
 OUTPUTS = ("cfx", "cfy", "cfz", "cmx", "cmy", "cmz")
 LOWER = np.array([9.0, -1.0, 0.0, -1.0, 0.0])
 UPPER = np.array([24.0, 1.0, 1.0, 1.0, 1.0])
 N_EVAL = 100_000
+#: Evaluation points of the quick mode (``make bench``).
+N_EVAL_QUICK = 20_000
+#: The interpreter of main's checkout: the "before" of the evaluation rows, when it exists.
+BASELINE = "/work/main/.venv/bin/python" if Path("/work/main/.venv/bin/python").exists() else None
 
 
 def panel_like(X: np.ndarray) -> np.ndarray:
@@ -84,15 +91,25 @@ def scattered_points(n: int = 2250) -> np.ndarray:
 DEMO = Path(__file__).resolve().parents[1] / "raw_data" / "nacra17-demo"
 
 
+def _sweep(X: np.ndarray, name: str, model: str | None = None):
+    """The table and ``[[sweep]]`` of ``panel_like(X)`` (``model`` forces a family)."""
+    frame = pd.DataFrame(np.column_stack([X, panel_like(X)]), columns=INPUTS + OUTPUTS)
+    table = records.Table(f"bem/{name}.csv", frame, np.arange(len(frame)) + 2, "sweep")
+    config = records.SweepConfig(name, f"bem/{name}.csv", INPUTS, OUTPUTS,
+                                 moment_point_m=(0.0, 0.0, 0.0), vpp_origin_m=(0.5, 0.0, -0.2),
+                                 reference_area_m2=16.8, reference_length_m=4.1, model=model, independent=True)
+    return table, config
+
+
+def _fit(X: np.ndarray, name: str, model: str | None = None) -> dict:
+    """The surface document of ``panel_like(X)`` fitted by the stage."""
+    return fit_sweep(*_sweep(X, name, model), seed=0).models[f"surface/{name}"]
+
+
 def _case(X: np.ndarray, name: str, table=None, config=None, n_eval: int = N_EVAL) -> tuple[dict, object]:
     """Figures of one fit and its ``StageOutput``; ``table``/``config`` default to ``panel_like(X)``."""
     if table is None:
-        Y = panel_like(X)
-        frame = pd.DataFrame(np.column_stack([X, Y]), columns=INPUTS + OUTPUTS)
-        table = records.Table(f"bem/{name}.csv", frame, np.arange(len(frame)) + 2, "sweep")
-        config = records.SweepConfig(name, f"bem/{name}.csv", INPUTS, OUTPUTS,
-                                     moment_point_m=(0.0, 0.0, 0.0), vpp_origin_m=(0.5, 0.0, -0.2),
-                                     reference_area_m2=16.8, reference_length_m=4.1, independent=True)
+        table, config = _sweep(X, name)
     t0 = time.perf_counter()
     out = fit_sweep(table, config, seed=0)
     t_fit = time.perf_counter() - t0
@@ -161,11 +178,27 @@ def _demo() -> dict:
     return figures
 
 
-def run() -> dict:
-    """Fit and evaluate both 2,250-point sweeps and the demo sweep; return the measurements."""
-    return {"grid": _case(grid_points(), "bench-grid")[0],
-            "scattered": _case(scattered_points(), "bench-scattered")[0],
-            "demo": _demo()}
+def run(*, full: bool = False, baseline: str | None = BASELINE) -> dict:
+    """Fit and evaluate both 2,250-point sweeps and the demo sweep; return the measurements.
+
+    ``"issue19"`` holds the evaluation rows of issue 19 (``surface_eval.py``): by default the quick
+    mode (20,000 points, one repeat); with ``full`` 100,000 points, three repeats and a
+    20,000-point scattered sweep.
+    """
+    n_eval = N_EVAL if full else N_EVAL_QUICK
+    data = {"grid": grid_points(), "scattered": scattered_points()}
+    grid, grid_out = _case(data["grid"], "bench-grid", n_eval=n_eval)
+    scattered, scattered_out = _case(data["scattered"], "bench-scattered", n_eval=n_eval)
+    docs = {"grid": grid_out.models["surface/bench-grid"],
+            "scattered": scattered_out.models["surface/bench-scattered"],
+            "spline": _fit(data["grid"], "bench-grid", model="spline")}
+    data["spline"] = data["grid"]
+    if full:
+        data["s20000"] = scattered_points(20_000)
+        docs["s20000"] = _fit(data["s20000"], "bench-scattered")
+    out = {"grid": grid, "scattered": scattered, "demo": _demo()}
+    out.update(surface_eval.evaluation(docs, data, n_points=n_eval, repeats=3 if full else 1, baseline=baseline))
+    return out
 
 
 SCALING_SIZES = (500, 1_000, 2_000, 5_000, 10_000, 20_000)
@@ -229,10 +262,13 @@ if __name__ == "__main__":
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds per scaling child")
     parser.add_argument("--sizes", type=int, nargs="*", default=list(SCALING_SIZES))
     parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
+    parser.add_argument("--full", action="store_true", help="evaluation rows on 100,000 points, 3 repeats, "
+                        "and the 20,000-point sweep (default: the quick mode of make bench)")
+    parser.add_argument("--eval-baseline", default=BASELINE, help="interpreter of main's checkout (the rows' before)")
     args = parser.parse_args()
     if args.child:
         print(json.dumps(_scaling_child(args.child)))
     elif args.scaling:
         print(json.dumps(scaling(args.python, args.timeout, args.sizes, args.baseline), indent=2))
     else:
-        print(json.dumps(run(), indent=2))
+        print(json.dumps(run(full=args.full, baseline=args.eval_baseline), indent=2))

@@ -84,7 +84,9 @@ def random_spline(degrees, stations, m, seed):
 
 @pytest.mark.parametrize("degrees, stations", [((3, 3, 3, 3, 2), (7, 6, 5, 6, 4)), ((1,) * 5, (4, 5, 3, 4, 5)),
                                                ((3, 1, 2), (9, 4, 6)), ((3,), (12,))])
-def test_agrees_with_term_by_term_and_scipy_ndbspline(degrees, stations):
+def test_agrees_with_term_by_term_and_scipy_ndbspline(degrees, stations, monkeypatch):
+    monkeypatch.setattr(surface_tensor, "POINTS_PER_CELL", 1)  # the cell path whatever the cell count
+    monkeypatch.setattr(surface_tensor, "TERMS_MIN", 0)
     spline = random_spline(degrees, stations, m=6, seed=len(stations))
     rng = np.random.default_rng(3)
     d = len(degrees)
@@ -102,10 +104,19 @@ def test_agrees_with_term_by_term_and_scipy_ndbspline(degrees, stations):
     assert (np.abs(values[inside] - sci).max(axis=0) <= 1e-13 * scale).all()
 
 
-def test_small_calls_are_the_term_by_term_evaluation_bit_for_bit():
-    spline = random_spline((3, 2, 3), (6, 5, 7), m=2, seed=9)
-    P = np.random.default_rng(4).random((surface_tensor.CELL_MIN_POINTS - 1, 3)) * 2
+@pytest.mark.parametrize("n_points, stations", [(63, (6, 5, 7)),      # fewer than CELL_MIN_POINTS
+                                                (500, (30, 30, 30))])  # fewer than 16 points a cell
+def test_calls_the_cells_cannot_speed_up_are_the_term_by_term_evaluation_bit_for_bit(n_points, stations):
+    spline = random_spline((3, 2, 3), stations, m=2, seed=9)
+    P = np.random.default_rng(4).random((n_points, 3)) * 2
     values, jac = CellContraction(spline).evaluate(P, gradient=True)
     ref, ref_jac = spline.evaluate(P, gradient=True)
     np.testing.assert_array_equal(values, ref)
     np.testing.assert_array_equal(jac, ref_jac)
+    # ... and the cell path, forced, gives the same numbers to rounding.
+    cells = CellContraction(spline)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(surface_tensor, "POINTS_PER_CELL", 1)
+        m.setattr(surface_tensor, "CELL_MIN_POINTS", 1)
+        forced, _ = cells.evaluate(P, gradient=False)
+    assert np.abs(forced - ref).max() <= 1e-13 * np.abs(ref).max()

@@ -31,9 +31,14 @@ import numpy as np
 
 from .. import numerics
 
-#: Below this many points a call goes term by term (``numerics.TensorBSpline``): sorting into cells
-#: costs more than it saves for the VPP's ~14 points.
+#: A call goes term by term (``numerics.TensorBSpline``) below this many points (the VPP's ~14),
+#: below this many points per occupied cell (a cell costs ~20 numpy calls), or when a point has at
+#: most this many terms (multilinear in 3 inputs: gathering 8 terms is cheaper than sorting). Measured
+#: by ``bench/surface_eval.py``'s ``tensor_forms`` (5-D multilinear on 3,125 cells, 6 points a cell:
+#: term by term 2x faster; 5-D cubic on 243 cells: cell by cell 20x faster).
 CELL_MIN_POINTS = 64
+POINTS_PER_CELL = 16
+TERMS_MIN = 8
 
 
 class CellContraction:
@@ -50,19 +55,19 @@ class CellContraction:
         """Values ``(n, m)`` and, with ``gradient``, the Jacobian ``(n, m, d)`` at ``points`` ``(n, d)``."""
         spline = self.spline
         n, d, m = points.shape[0], spline.n_inputs, spline.n_outputs
-        if n < CELL_MIN_POINTS:
-            return spline.evaluate(points, gradient=True) if gradient else (spline.evaluate(points), None)
-        first, bases, derivs = [], [], []
-        for i in range(d):
-            x, t, k = points[:, i], spline.knots[i], spline.degrees[i]
-            span = numerics.find_span(x, t, k)
-            first.append(span - k)
-            bases.append(numerics.local_basis(x, t, k, span))
-            if gradient:
-                derivs.append(numerics.local_basis_derivative(x, t, k, span))
+        spans = [numerics.find_span(points[:, i], spline.knots[i], spline.degrees[i]) for i in range(d)]
+        first = [s - k for s, k in zip(spans, spline.degrees)]
         cell = np.ravel_multi_index(tuple(first), self.cells)
         order = np.argsort(cell, kind="stable")
         cuts = np.flatnonzero(np.diff(cell[order])) + 1
+        if n < CELL_MIN_POINTS or n < POINTS_PER_CELL * (cuts.size + 1) or np.prod(self.widths) <= TERMS_MIN:
+            return spline.evaluate(points, gradient=True) if gradient else (spline.evaluate(points), None)
+        bases, derivs = [], []
+        for i in range(d):
+            x, t, k = points[:, i], spline.knots[i], spline.degrees[i]
+            bases.append(numerics.local_basis(x, t, k, spans[i]))
+            if gradient:
+                derivs.append(numerics.local_basis_derivative(x, t, k, spans[i]))
         values = np.empty((n, m))
         jac = np.empty((n, m, d)) if gradient else None
         for rows in np.split(order, cuts):
