@@ -178,12 +178,12 @@ def _demo() -> dict:
     return figures
 
 
-def run(*, full: bool = False, baseline: str | None = BASELINE) -> dict:
+def run(*, full: bool = False, baseline: str | None = BASELINE, repeats: int | None = None) -> dict:
     """Fit and evaluate both 2,250-point sweeps and the demo sweep; return the measurements.
 
     ``"issue19"`` holds the evaluation rows of issue 19 (``surface_eval.py``): by default the quick
     mode (20,000 points, one repeat); with ``full`` 100,000 points, three repeats and a
-    20,000-point scattered sweep.
+    20,000-point scattered sweep; ``repeats`` overrides the repeats of either.
     """
     n_eval = N_EVAL if full else N_EVAL_QUICK
     data = {"grid": grid_points(), "scattered": scattered_points()}
@@ -197,7 +197,8 @@ def run(*, full: bool = False, baseline: str | None = BASELINE) -> dict:
         data["s20000"] = scattered_points(20_000)
         docs["s20000"] = _fit(data["s20000"], "bench-scattered")
     out = {"grid": grid, "scattered": scattered, "demo": _demo()}
-    out.update(surface_eval.evaluation(docs, data, n_points=n_eval, repeats=3 if full else 1, baseline=baseline))
+    out.update(surface_eval.evaluation(docs, data, n_points=n_eval,
+                                       repeats=repeats or (3 if full else 1), baseline=baseline))
     return out
 
 
@@ -264,6 +265,7 @@ if __name__ == "__main__":
     parser.add_argument("--child", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--full", action="store_true", help="evaluation rows on 100,000 points, 3 repeats, "
                         "and the 20,000-point sweep (default: the quick mode of make bench)")
+    parser.add_argument("--repeats", type=int, help="repeats of the evaluation rows (default 1, 3 with --full)")
     parser.add_argument("--eval-baseline", default=BASELINE, help="interpreter of main's checkout (the rows' before)")
     args = parser.parse_args()
     if args.child:
@@ -271,4 +273,4 @@ if __name__ == "__main__":
     elif args.scaling:
         print(json.dumps(scaling(args.python, args.timeout, args.sizes, args.baseline), indent=2))
     else:
-        print(json.dumps(run(full=args.full, baseline=args.eval_baseline), indent=2))
+        print(json.dumps(run(full=args.full, baseline=args.eval_baseline, repeats=args.repeats), indent=2))

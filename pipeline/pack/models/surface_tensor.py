@@ -11,18 +11,20 @@ Springer 2001, ch. XVII; the basis by The NURBS Book's A2.2, ``numerics``).
 Done term by term (``numerics.TensorBSpline``) a point gathers all
 ``prod (k_i + 1) · m`` coefficients and multiplies them by as many products
 of ``d`` basis values. Here the points are sorted by cell and each cell's
-coefficient block is contracted one input at a time: the first input by one
-matrix product for all the cell's points (BLAS), each later one by a
-multiply-and-sum that divides the work by ``k_i + 1``; the Jacobian carries
-``d`` more channels that take the basis derivative on their own axis. Per
-point this reads no coefficient array and costs about ``2 m prod (k_i + 1)``
-flops (1.2e4 for a 5-D cubic spline with 6 outputs, 3.8e2 multilinear).
+coefficient block is contracted one input at a time, each input by one
+small ``(1 x (k_i + 1)) @ ((k_i + 1) x rest)`` product per point (numpy's
+stacked ``matmul``), which divides the work by ``k_i + 1``; the Jacobian
+carries ``d`` more channels that take the basis derivative on their own
+input. A cell's block is read once for all its points (nothing is gathered
+per point), and a point costs about ``2 m prod (k_i + 1)`` flops (1.2e4 for
+a 5-D cubic spline with 6 outputs, 3.8e2 multilinear).
 
 The document is ``numerics.TensorBSpline.to_dict()`` (docs/pack-format.md,
 "Tensor-product B-splines"): this is a faster evaluation of the same
 formula. The sums are grouped differently from the term-by-term evaluation,
-so results agree with it to rounding (measured 2e-16 of each output's
-magnitude, tested at 1e-13), not bit for bit.
+so results agree with it to rounding (on the 2,250-point bench grid 3e-15 of
+each output's largest magnitude for values, 1e-14 for the Jacobian; tested
+at 1e-13), not bit for bit.
 """
 
 from __future__ import annotations
@@ -96,8 +98,13 @@ class CellContraction:
         for i in range(1, len(bases)):
             # (channels, p, w_i, rest): one (1 x w_i) @ (w_i x rest) product per point and channel.
             chans = chans.reshape(chans.shape[0], p, self.widths[i], -1)
-            nxt = np.matmul(bases[i][None, :, None, :], chans)[:, :, 0]
-            if derivs is not None:
-                nxt = np.concatenate([nxt, np.matmul(derivs[i][:, None, :], chans[0])[None, :, 0]])
-            chans = nxt  # value, d/dx_0, ..., d/dx_i: derivative channels appended in input order
+            if derivs is None:
+                chans = np.matmul(bases[i][None, :, None, :], chans)[:, :, 0]
+                continue
+            nxt = np.empty((chans.shape[0] + 1, p, chans.shape[-1]))
+            # Every channel so far takes the values of input i (the value channel exactly as without the
+            # Jacobian); d/dx_i, the value channel with the derivative, is appended: input order.
+            nxt[:-1] = np.matmul(bases[i][None, :, None, :], chans)[:, :, 0]
+            nxt[-1] = np.matmul(derivs[i][:, None, :], chans[0])[:, 0]
+            chans = nxt
         return chans
