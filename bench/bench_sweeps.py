@@ -16,6 +16,17 @@ and the largest error against the generator's function at 20,000 random
 points (relative to the output's range): the figures of docs/sweeps.md. Run
 it with ``python bench/bench_sweeps.py``; nothing is written.
 
+``run()`` also gives the evaluation rows of issue 19 (``"issue19"``, from
+``bench/surface_eval.py``): the chosen surfaces of both sweeps, the grid's
+interpolating tensor spline (``model = "spline"``), the validity test alone
+and its cell tree's build, each timed with this code and with main's
+(``--eval-baseline``, default ``/work/main/.venv/bin/python``) in alternating
+child processes, beside the term-by-term tensor B-spline as anchor; plus the
+tensor forms for d = 2, 3, 5 and what numpy reaches here. Quick by default
+(20,000 points, one repeat, the ``make bench`` mode); ``--full`` uses 100,000
+points, three repeats and adds a 20,000-point scattered sweep (pu_rbf);
+``--repeats N`` sets the repeats.
+
 ``python bench/bench_sweeps.py --scaling`` measures how the stage grows: the
 scattered sweep (``panel_like``, 6 outputs) at n = 500 ... 20,000 points, each
 fitted in a child process (fit time, peak RSS of the child, evaluation

@@ -7,13 +7,16 @@ load. A child loads the stored surface documents, makes one untimed call on
 tree) and times one call on all points. Points are random convex
 combinations of three data points (inside the data's hull). The anchor of the
 grid rows, "a tensor-product cubic B-spline in numpy", is the term-by-term
-evaluation ``numerics.TensorBSpline.evaluate`` of the interpolating spline of
-the same grid, timed in the same children.
+evaluation ``numerics.TensorBSpline.evaluate`` (in blocks, as main's reader
+calls it) of the interpolating spline of the same grid, timed in the same
+children.
 
 ``tensor_forms`` are in-process figures of the cell-by-cell contraction
 (``pipeline/pack/models/surface_tensor.py``) for d = 2, 3, 5 inputs, degree 1
 and 3, six outputs, beside the term-by-term evaluation, with the flops per
-point. Run alone: ``python bench/surface_eval.py SPEC`` is the child.
+point, and ``numpy_rates`` what numpy reaches per element and per matrix
+product on the machine. Run alone: ``python bench/surface_eval.py SPEC`` is
+the child.
 """
 
 from __future__ import annotations
@@ -40,14 +43,21 @@ def _inside_points(X: np.ndarray, n: int, seed: int = 2) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- child
+def _terms(spline, P, *, gradient: bool) -> list:
+    """The term-by-term evaluation in blocks of 2^21 gathered floats (main's reader's blocks): one call on
+    every point would gather (points, terms, outputs) at once and spend its time in memory."""
+    step = max(1, (1 << 21) // (int(np.prod([k + 1 for k in spline.degrees])) * spline.n_outputs))
+    return [spline.evaluate(P[s:s + step], gradient=gradient) for s in range(0, len(P), step)]
+
+
 def _calls(surf, spline, P):
     """Call name -> function of the points, for one surface document."""
     kw = lambda Q: {c: Q[:, i] for i, c in enumerate(surf.inputs)}  # noqa: E731
     calls = {"predict": lambda Q: surf.predict(**kw(Q)), "jacobian": lambda Q: surf.jacobian(**kw(Q)),
              "validity": lambda Q: surf.validity.outside(Q)}
     if spline is not None:
-        calls["terms_values"] = lambda Q: spline.evaluate(Q)
-        calls["terms_jacobian"] = lambda Q: spline.evaluate(Q, gradient=True)
+        calls["terms_values"] = lambda Q: _terms(spline, Q, gradient=False)
+        calls["terms_jacobian"] = lambda Q: _terms(spline, Q, gradient=True)
     return calls
 
 
@@ -145,7 +155,29 @@ def evaluation(docs: dict, data: dict, *, n_points: int, repeats: int, baseline:
                  "now": _stats(tree_build), "anchor": None, "before": None,
                  "goal": "<= 1 s, once per validity range", "met": statistics.median(tree_build) <= 1.0,
                  "load_average": load})
-    return {"issue19": rows, "evaluation_points": n_points, "tensor_forms": tensor_forms()}
+    return {"issue19": rows, "evaluation_points": n_points, "tensor_forms": tensor_forms(),
+            "numpy_rates": numpy_rates()}
+
+
+def numpy_rates(repeats: int = 5) -> dict:
+    """What numpy reaches here: ns per element of ``a * b + c`` (two passes) in cache and out of it,
+    and GFlop/s of a 512 x 512 matrix product (the yardsticks of the forms' limits in docs/sweeps.md)."""
+    rng = np.random.default_rng(0)
+    out = {}
+    for label, n in (("in_cache_32k", 1 << 15), ("out_of_cache_8M", 1 << 23)):
+        a, b, c = (rng.random(n) for _ in range(3))
+        best = min(_seconds(lambda: np.add(np.multiply(a, b), c)) for _ in range(repeats))
+        out[f"multiply_add_ns_per_element_{label}"] = round(best / n * 1e9, 3)
+    A = rng.random((512, 512))
+    best = min(_seconds(lambda: A @ A) for _ in range(repeats))
+    out["matmul_512_gflops"] = round(2 * 512 ** 3 / best / 1e9, 2)
+    return out
+
+
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
 def _tree_build_seconds(doc: dict, repeats: int) -> list:
@@ -179,10 +211,11 @@ def tensor_forms(n_points: int = 20_000, m: int = 6) -> dict:
             cells = CellContraction(spline)
             figures = {"flops_per_point_values": 2 * m * (k + 1) ** d,
                        "coefficient_bytes_per_cell": 8 * m * (k + 1) ** d}
-            for label, fn in (("cells_values", lambda: cells.evaluate(P, False)),
-                              ("cells_jacobian", lambda: cells.evaluate(P, True)),
-                              ("terms_values", lambda: spline.evaluate(P)),
-                              ("terms_jacobian", lambda: spline.evaluate(P, gradient=True))):
+            # "reader": surface_tensor's choice (cell by cell, or term by term where that is faster).
+            for label, fn in (("reader_values", lambda: cells.evaluate(P, False)),
+                              ("reader_jacobian", lambda: cells.evaluate(P, True)),
+                              ("terms_values", lambda: _terms(spline, P, gradient=False)),
+                              ("terms_jacobian", lambda: _terms(spline, P, gradient=True))):
                 fn()
                 t0 = time.perf_counter()
                 fn()

@@ -71,6 +71,10 @@ def test_cell_tree_answers_as_the_plain_test(d, n, monkeypatch):
     X = validity.lower + pts * (validity.upper - validity.lower)
     np.testing.assert_array_equal(validity.outside(X), truth)
     assert validity.__dict__.get("_tree") is not None
+    X[:3, 0] = [np.nan, np.inf, -np.inf]  # outside() (not check()) takes them: the plain test's answer
+    with np.errstate(invalid="ignore"):
+        want = plain_outside((X - validity.lower) / (validity.upper - validity.lower), hull.equations)
+    np.testing.assert_array_equal(validity.outside(X), want)
     # Both sides of the tolerance were probed, and both answers occur among the near-facet points.
     assert 0.05 < truth.mean() < 0.95
 

@@ -327,7 +327,9 @@ class Validity:
             return out
         tree = self._cell_tree(s.shape[0])
         if tree is not None:
-            inside_box = np.flatnonzero(~out)
+            # NaN rows pass the box and, as in the plain test, every facet (NaN > tol is False):
+            # they stay False without a cell to look up.
+            inside_box = np.flatnonzero(~out & np.isfinite(s).all(axis=1))
             out[inside_box] = tree.outside(s[inside_box])
         else:
             a, b = self._facets
