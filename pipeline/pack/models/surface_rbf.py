@@ -17,6 +17,10 @@ import numpy as np
 # Work arrays per evaluation chunk are bounded to about this many floats
 # (RBF distance arrays, spline term gathers), whatever the number of points.
 WORK_FLOATS = 1 << 21
+#: Floats of one (points, centres) array of an RBF chunk: 1 MiB, so that the distance passes stay in
+#: cache (measured on the 2,250-centre bench surface: 64-point chunks 2.5 times the speed of 233-point
+#: ones for values, 1.5 times for the Jacobian; docs/sweeps.md, "Evaluation speed").
+CACHE_FLOATS = 1 << 17
 
 
 # --------------------------------------------------------------------------- #
@@ -101,8 +105,8 @@ class RBFPart:
         # For the gradient: sum_c g (eps u - eps c) w = eps u (G @ W) - G @ (eps c * W).
         self.centers_weights = (self.centers_eps[:, :, None] * self.weights[:, None, :]).reshape(
             self.centers.shape[0], -1)
-        # Work arrays are (chunk, centres), a few of them at a time.
-        self.chunk = max(1, WORK_FLOATS // (4 * self.centers.shape[0]))
+        # Work arrays are (chunk, centres), a few of them at a time, sized to stay in cache.
+        self.chunk = max(1, CACHE_FLOATS // self.centers.shape[0])
 
     def _distances(self, u_eps: np.ndarray) -> np.ndarray:
         """``|eps u - eps c|`` for every point and centre, shape (points, centres).
@@ -111,8 +115,9 @@ class RBFPart:
         sums its squared differences: no (points, centres, inputs) temporary.
         """
         r2 = np.zeros((u_eps.shape[0], self.centers_eps.shape[0]))
+        t = np.empty_like(r2)  # one buffer for every input's squared differences
         for k in range(u_eps.shape[1]):
-            t = u_eps[:, k, None] - self.centers_eps[None, :, k]
+            np.subtract(u_eps[:, k, None], self.centers_eps[None, :, k], out=t)
             t *= t
             r2 += t
         return np.sqrt(r2, out=r2)
