@@ -20,6 +20,7 @@ from .ingest import ingest
 from .records import Campaign
 from .reproducibility import platform_id
 from .stages import STAGE_NAMES, STAGES, Stage, Task
+from .taskpool import TaskPool, default_workers
 from .uptodate import open_digests, package_versions, save_record
 
 log = logging.getLogger("coefpack.build")
@@ -48,9 +49,15 @@ class Build:
         Show a progress bar over the stages.
     stages : collection of str, optional
         Run only these of ``stages.STAGE_NAMES``; the others are recorded as missing.
+    workers : int, optional
+        Processes that compute stage tasks side by side (``taskpool``); 1
+        computes them one after the other in this process. Default: the
+        cores this process may use. The pack's bytes do not depend on it.
     """
 
-    def __init__(self, campaign_dir, cache_dir=None, progress: bool = False, stages=None):
+    def __init__(self, campaign_dir, cache_dir=None, progress: bool = False, stages=None,
+                 workers: int | None = None):
+        self.workers = default_workers() if workers is None else max(1, int(workers))
         self.campaign_dir = Path(campaign_dir)
         self.cache = StageCache(cache_dir)
         self.progress = progress
@@ -60,16 +67,22 @@ class Build:
         self.stages = tuple(STAGE_NAMES if stages is None else stages)
 
     # -- stage runner ------------------------------------------------------------
-    def _run(self, result: BuildResult, stage: Stage, task: Task) -> dict:
+    def _run(self, result: BuildResult, stage: Stage, task: Task, found: dict) -> dict:
         label = task.label
         key = stage_key(label, stage.module, task.inputs, task.settings)
-        cached = self.cache.get(label.replace("/", "-"), key)
+        known = found.get((label, key))
+        cached = known[1] if known is not None and known[0] == "hit" else \
+            None if known is not None else self.cache.get(label.replace("/", "-"), key)
         if cached is not None:
             result.cache_hits.append(label)
             return cached
-        start = time.perf_counter()
-        doc = task.compute()
-        result.seconds[label] = round(time.perf_counter() - start, 3)
+        if known is not None:  # computed by a worker of _prefetch
+            doc, seconds = known[1], known[2]
+        else:
+            start = time.perf_counter()
+            doc = task.compute()
+            seconds = time.perf_counter() - start
+        result.seconds[label] = round(seconds, 3)
         log.info("%s: %.2f s", label, result.seconds[label])
         self.cache.put(label.replace("/", "-"), key, doc)
         return doc
@@ -83,6 +96,61 @@ class Build:
             result.missing.append({"stage": stage.name, "reason": "not selected for this build"})
         return reason is None and stage.name in self.stages
 
+    def _prefetch(self, campaign: Campaign, runnable: list, missing: dict) -> dict:
+        """Cache look-ups of every task, and the tasks to compute computed in up to ``workers`` processes.
+
+        Returns ``{(label, key): ("hit", doc) | ("computed", doc, seconds)}``.
+        A stage's tasks start once the stages it needs are done, the latest
+        stages of the table first (the sweeps, the costliest, need nothing
+        and so start at once). A task that failed, and the stages waiting
+        for it, are left to :meth:`run`'s serial loop, which raises the
+        serial build's error.
+        """
+        found, plans, pending = {}, {}, list(runnable)
+        names = {stage.name for stage in runnable}
+        pool = TaskPool(self.workers)
+
+        def done(name):
+            return name not in names or (name in plans and all(k in found for k in plans[name]))
+
+        def last(name):
+            return found[plans[name][-1]][1] if plans.get(name) else None
+
+        try:
+            while True:
+                starts = []  # (stage index, key, compute): plan until no more stage is ready
+                while ready := [s for s in pending if all(done(n) for n in s.needs)]:
+                    for stage in ready:
+                        pending.remove(stage)
+                        starts += self._plan(stage, campaign, {n: (last(n), missing.get(n)) for n in stage.needs},
+                                             plans, found)
+                for _, key, compute in sorted(starts, key=lambda s: -s[0]):  # stable: task order kept
+                    pool.submit(key, compute)
+                if not pool.busy:
+                    return found
+                for key, doc, seconds in pool.collect():
+                    if doc is not None:
+                        found[key] = ("computed", doc, seconds)
+        finally:
+            pool.close()
+
+    def _plan(self, stage: Stage, campaign: Campaign, upstream: dict, plans: dict, found: dict) -> list:
+        """The keys of ``stage``'s tasks into ``plans``, cache hits into ``found``; the tasks to compute."""
+        try:
+            tasks = stage.tasks(campaign, upstream)
+        except Exception:  # raised again, in order, by the serial loop
+            return []
+        plans[stage.name], starts = [], []
+        for task in tasks:
+            key = (task.label, stage_key(task.label, stage.module, task.inputs, task.settings))
+            plans[stage.name].append(key)
+            cached = self.cache.get(task.label.replace("/", "-"), key[1])
+            if cached is not None:
+                found[key] = ("hit", cached)
+            else:
+                starts.append((STAGES.index(stage), key, task.compute))
+        return starts
+
     def run(self) -> BuildResult:
         """Ingest, run every stage of :data:`~coefpack.pipeline.stages.STAGES` in order, assemble the pack."""
         from tqdm import tqdm
@@ -94,13 +162,14 @@ class Build:
         runnable = [stage for stage in STAGES if self._runnable(result, stage)]
         docs: dict[str, dict] = {}  # stage name -> document of its last task, for the stages that need it
         missing = {m["stage"]: m["reason"] for m in result.missing}
+        found = self._prefetch(result.campaign, runnable, missing) if self.workers > 1 else {}
         with tqdm(total=len(runnable), desc=result.campaign.config.name, unit="stage",
                   disable=not self.progress, leave=False) as bar:
             for stage in runnable:
                 upstream = {n: (docs.get(n), missing.get(n)) for n in stage.needs}
                 for task in stage.tasks(result.campaign, upstream):
                     bar.set_postfix_str(task.label)
-                    docs[stage.name] = self._run(result, stage, task)
+                    docs[stage.name] = self._run(result, stage, task, found)
                     result.outputs[task.label] = stage.output(docs[stage.name])
                 bar.update()
         result.gates = apply_gates(result.campaign.config, result.outputs)
@@ -139,7 +208,8 @@ def _settings(cfg) -> dict:
     return doc
 
 
-def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, stages=None) -> tuple[Path, BuildResult]:
+def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, stages=None,
+                   workers=None) -> tuple[Path, BuildResult]:
     """Build ``campaign_dir`` and install the pack atomically at ``out_dir``.
 
     Returns the pack folder and the build result. On any error nothing is
@@ -156,7 +226,7 @@ def build_campaign(campaign_dir, out_dir=None, cache_dir=None, progress=False, s
     check_target(out, "pack", make_parents=default)
     if cache_dir is not None:
         check_cache_dir(cache_dir)
-    result = Build(campaign_dir, cache_dir=cache_dir, progress=progress, stages=stages).run()
+    result = Build(campaign_dir, cache_dir=cache_dir, progress=progress, stages=stages, workers=workers).run()
     failed = [g for g in result.gates if g["status"] == "failed" and g["on_fail"] == "error"]
     if failed:
         raise CoefpackError("QA gate failed: " + "; ".join(g["message"] for g in failed))

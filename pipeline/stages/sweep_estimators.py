@@ -147,37 +147,36 @@ class TensorSplineSurface:
 
     @staticmethod
     def _complete(values, present, axes, knots, degrees):
-        """Fill absent nodes so that the coefficient roughness is least."""
+        """Fill absent nodes so that the coefficient roughness is least.
+
+        The roughness of the coefficients ``c = (B_1^-1 x ... x B_d^-1) v`` of
+        the node values ``v`` is ``|R v|^2`` with ``R`` stacking, per input
+        ``i``, the second (and a faint first) differences along ``i``: each
+        block is a Kronecker product of one small matrix per input, so ``R^T R``
+        is a sum of Kronecker products of the small ``A^T A``
+        (:func:`roughness_gram_terms`). Its absent-absent block is then a sum
+        of elementwise products of those matrices gathered at the absent nodes'
+        stations, and the right-hand side ``R^T R v`` a few products along
+        axes: no dense ``(rows x absent)`` matrix (5.9 GB of work for one fold
+        of the demo's 2,500 nodes otherwise).
+        """
         shape = present.shape
-        inv = [np.linalg.inv(BSpline.design_matrix(a, t, k).toarray())
-               for a, t, k in zip(axes, knots, degrees)]
-        diff2 = [np.diff(np.eye(n), 2, axis=0) for n in shape]
-        diff1 = [np.diff(np.eye(n), 1, axis=0) for n in shape]
-
-        def along(mat, arr, i):
-            return np.moveaxis(np.tensordot(mat, arr, axes=(1, i)), 0, i)
-
-        def roughness(v):  # v: shape + (q,) -> stacked penalty rows (rows, q)
-            c = v
-            for i, b in enumerate(inv):
-                c = along(b, c, i)
-            rows = []
-            for i, n in enumerate(shape):
-                if n >= 3:
-                    rows.append(along(diff2[i], c, i).reshape(-1, v.shape[-1]))
-                # A faint first-difference term only breaks ties where the
-                # second differences leave a node free (2-station inputs).
-                rows.append(1e-3 * along(diff1[i], c, i).reshape(-1, v.shape[-1]))
-            return np.concatenate(rows, axis=0)
-
+        terms = roughness_gram_terms(axes, knots, degrees)
         missing = np.flatnonzero(~present.ravel())
-        unit = np.zeros((present.size, missing.size))
-        unit[missing, np.arange(missing.size)] = 1.0
-        a = roughness(unit.reshape(shape + (missing.size,)))
-        b = roughness(np.where(present[..., None], values, 0.0))
-        ata = a.T @ a
+        at = np.unravel_index(missing, shape)
+        ata = np.zeros((missing.size, missing.size))
+        rhs = np.zeros((present.size, values.shape[-1]))
+        known = np.where(present[..., None], values, 0.0)
+        for weight, mats in terms:
+            block = np.full((missing.size, missing.size), weight)
+            applied = known
+            for i, mat in enumerate(mats):
+                block *= mat[np.ix_(at[i], at[i])]
+                applied = np.moveaxis(np.tensordot(mat, applied, axes=(1, i)), 0, i)
+            ata += block
+            rhs += weight * applied.reshape(rhs.shape)
         ata[np.diag_indices_from(ata)] += 1e-12 * max(np.trace(ata) / missing.size, 1e-300)
-        fill = -np.linalg.solve(ata, a.T @ b)
+        fill = -np.linalg.solve(ata, rhs[missing])
         out = values.reshape(-1, values.shape[-1]).copy()
         out[missing] = fill
         return out.reshape(values.shape)
@@ -189,6 +188,33 @@ class TensorSplineSurface:
     def to_parts(self, outputs: Sequence[str]) -> list:
         spline = numerics.TensorBSpline(self.knots_, self.degrees_, self.coefficients_)
         return [{"form": "tensor_spline", "outputs": list(outputs), "spline": spline.to_dict()}]
+
+
+def roughness_gram_terms(axes, knots, degrees) -> list:
+    """``R^T R`` of :meth:`TensorSplineSurface._complete` as ``[(weight, [M_1, ..., M_d]), ...]``.
+
+    ``R^T R = sum weight * (M_1 x ... x M_d)`` (Kronecker products in the
+    nodes' C order). Per input ``i`` with 3 or more stations one term has
+    ``M_i = (D2 B_i^-1)^T (D2 B_i^-1)`` (second differences of the
+    coefficients along ``i``), and one term per input, of weight ``1e-6``,
+    has ``M_i = (D1 B_i^-1)^T (D1 B_i^-1)``: a faint first difference that
+    only breaks ties where the second differences leave a node free
+    (2-station inputs); every other factor is ``B_j^-T B_j^-1``.
+    ``B_i`` is the collocation matrix of input ``i``'s B-spline basis at its
+    stations (Eilers and Marx 1996, "Flexible smoothing with B-splines and
+    penalties", Statist. Sci. 11(2), the P-spline penalty on coefficients).
+    """
+    inv = [np.linalg.inv(BSpline.design_matrix(a, t, k).toarray()) for a, t, k in zip(axes, knots, degrees)]
+    gram = [b.T @ b for b in inv]
+    terms = []
+    for i, b in enumerate(inv):
+        n = b.shape[0]
+        for order, weight in ((2, 1.0), (1, 1e-6)):
+            if order == 2 and n < 3:
+                continue
+            diff = np.diff(np.eye(n), order, axis=0) @ b
+            terms.append((weight, [diff.T @ diff if j == i else g for j, g in enumerate(gram)]))
+    return terms
 
 
 class RBFSurface:

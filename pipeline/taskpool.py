@@ -1,0 +1,113 @@
+"""Stage tasks computed side by side in forked worker processes (docs/architecture.md, "The build").
+
+A stage task is a pure function of its inputs (``stages.Task.compute``
+returns a JSON document), so where it runs cannot change what it returns:
+the build computes the tasks that do not wait for one another in up to
+``workers`` processes at once (:func:`prefetch`), and then makes the pack by
+its one serial loop, which takes a prefetched document where there is one
+and computes the rest itself. A task that fails in a worker (a ``FitError``,
+or a worker killed for memory) is therefore simply computed again by that
+loop, in the serial order, so the build raises exactly the error a serial
+build raises. Each stage fits with one BLAS thread (threadpoolctl), in a
+worker as in the build's own process, so the numbers are the same bits.
+
+Workers are forked (POSIX ``fork``): a task's closure and the validated
+tables it reads are inherited, nothing is pickled on the way in; the
+document comes back through a pipe.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+from dataclasses import dataclass
+from multiprocessing.connection import wait
+from typing import Callable
+
+
+def default_workers() -> int:
+    """The cores this process may run on (1 where ``fork`` is not available: the serial build)."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no affinity call on this platform
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class Job:
+    """One task started in a worker: its key, process and the read end of its pipe."""
+
+    key: tuple
+    process: object
+    reader: object
+
+
+def _work(compute: Callable[[], dict], writer) -> None:
+    """In the worker: compute, send ``(doc, seconds)`` or ``None`` when the task raised."""
+    start = time.perf_counter()
+    try:
+        doc = compute()
+        writer.send((doc, time.perf_counter() - start))
+    except BaseException:  # the serial loop computes it again and raises the real error
+        writer.send(None)
+    finally:
+        writer.close()
+
+
+class TaskPool:
+    """At most ``workers`` tasks at a time, each in its own forked process.
+
+    ``submit(key, compute)`` starts a task (or queues it while every worker
+    is busy); ``collect()`` waits until one or more tasks end and returns
+    ``[(key, doc, seconds) or (key, None, None) for a failed one]``.
+    ``close()`` ends any worker still running (used when the build stops).
+    """
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+        self.context = multiprocessing.get_context("fork")
+        self.queued: list[tuple[tuple, Callable]] = []
+        self.running: list[Job] = []
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.running or self.queued)
+
+    def submit(self, key: tuple, compute: Callable[[], dict]) -> None:
+        self.queued.append((key, compute))
+        self._start()
+
+    def _start(self) -> None:
+        while self.queued and len(self.running) < self.workers:
+            key, compute = self.queued.pop(0)
+            reader, writer = self.context.Pipe(duplex=False)
+            process = self.context.Process(target=_work, args=(compute, writer), daemon=False)
+            process.start()
+            writer.close()  # the worker holds the only write end: EOF when it dies
+            self.running.append(Job(key, process, reader))
+
+    def collect(self) -> list[tuple]:
+        ready = wait([job.reader for job in self.running])
+        done = []
+        for job in [j for j in self.running if j.reader in ready]:
+            try:
+                message = job.reader.recv()
+            except (EOFError, OSError):  # killed (out of memory, a signal): the serial loop computes it
+                message = None
+            job.reader.close()
+            job.process.join()
+            self.running.remove(job)
+            done.append((job.key, *(message if message is not None else (None, None))))
+        self._start()
+        return done
+
+    def close(self) -> None:
+        self.queued.clear()
+        for job in self.running:
+            job.process.terminate()
+            job.process.join()
+            job.reader.close()
+        self.running.clear()

@@ -1,0 +1,158 @@
+"""The fast build (issue 19 item 2): stage tasks in worker processes, and the sweeps' cheaper numerics.
+
+Every speed-up here must leave the numbers alone: the parallel build's pack is
+byte-identical to the serial one, its errors are the serial build's, and the
+rewritten numerics equal their dense definitions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import make_interp_spline
+
+from coefpack.pipeline import taskpool
+from coefpack.pipeline.build import Build, build_campaign
+from coefpack.pipeline.errors import FitError
+from coefpack.pipeline.stages import sweep_rbf
+from coefpack.pipeline.stages.sweep_estimators import SPLINE_MAX_DEGREE, TensorSplineSurface
+
+from conftest import CAMPAIGN_TOML, DEMO, FILES, tree_digest, write_campaign
+
+HEAD = CAMPAIGN_TOML.split("[windtunnel]")[0]
+FOIL_AND_SWEEP = HEAD + """
+[[foil]]
+name = "daggerboard"
+file = "cfd/daggerboard.csv"
+
+[[foil]]
+name = "rudder"
+file = "cfd/rudder.csv"
+
+[hull]
+file = "cfd/hull.csv"
+
+[[sweep]]
+name = "bem-sails"
+file = "bem/sails.csv"
+inputs = ["awa_deg", "m_tv", "m_hr"]
+outputs = ["cfx", "cmx"]
+reference_area_m2 = 220.0
+reference_length_m = 1.0
+independent = true
+"""
+
+
+def _sweep_csv(n: int = 60, seed: int = 3) -> str:
+    u = np.random.default_rng(seed).random((n, 3))
+    x = np.array([9.0, 0.0, 0.0]) + u * np.array([9.0, 1.0, 1.0])
+    cfx = 0.1 + 0.02 * x[:, 0] - 0.1 * x[:, 1] * x[:, 2]
+    cmx = np.sin(0.2 * x[:, 0]) + 0.3 * x[:, 1] ** 2
+    rows = "\n".join(",".join(repr(float(v)) for v in r) for r in np.column_stack([x, cfx, cmx]))
+    return "awa_deg,m_tv,m_hr,cfx,cmx\n" + rows + "\n"
+
+
+@pytest.fixture
+def four_task_campaign(tmp_path):
+    """Two foils, the hull (the demo's files) and a 60-point sweep: four independent tasks."""
+    files = {f"cfd/{f}.csv": (DEMO / "cfd" / f"{f}.csv").read_text() for f in ("daggerboard", "rudder", "hull")}
+    files["bem/sails.csv"] = _sweep_csv()
+    return write_campaign(tmp_path / "raw" / "mini", toml=FOIL_AND_SWEEP, files=files)
+
+
+def test_parallel_build_is_byte_identical_to_the_serial_build(tmp_path, four_task_campaign, monkeypatch):
+    started = []
+    real = taskpool.TaskPool.submit
+    monkeypatch.setattr(taskpool.TaskPool, "submit", lambda self, key, compute: started.append(key[0])
+                        or real(self, key, compute))
+    serial, _ = build_campaign(four_task_campaign, out_dir=tmp_path / "serial", workers=1)
+    assert started == []  # one worker: every task in this process, as before
+    parallel, result = build_campaign(four_task_campaign, out_dir=tmp_path / "parallel", workers=2)
+    # every task went to a worker, the latest stage of the table first
+    assert started == ["surface/bem-sails", "hull", "foil/daggerboard", "foil/rudder"]
+    assert tree_digest(serial) == tree_digest(parallel)
+    assert set(result.seconds) == set(started) and list(result.outputs) == \
+        ["foil/daggerboard", "foil/rudder", "hull", "surface/bem-sails"]
+
+
+def test_parallel_build_uses_and_fills_the_cache_like_the_serial_one(tmp_path, four_task_campaign):
+    cache = tmp_path / "cache"
+    first, _ = build_campaign(four_task_campaign, out_dir=tmp_path / "a", cache_dir=cache, workers=2)
+    again = Build(four_task_campaign, cache_dir=cache, workers=2).run()
+    assert sorted(again.cache_hits) == ["foil/daggerboard", "foil/rudder", "hull", "surface/bem-sails"]
+    assert again.seconds == {}
+    serial = Build(four_task_campaign, cache_dir=None, workers=1).run()
+    assert again.files == serial.files
+
+
+def test_a_task_failing_in_a_worker_raises_the_serial_builds_error(tmp_path):
+    # Two stages fail: the foil (too few converged cases) and the sweep (4 points for 3 inputs). The
+    # sweep starts first in the pool, yet the serial order decides: the foil's error, as serially.
+    files = {"cfd/daggerboard.csv": FILES["cfd/daggerboard.csv"],
+             "bem/sails.csv": "awa_deg,m_tv,m_hr,cfx\n20,0,0,0.3\n20,1,0,0.35\n30,0,1,0.4\n30,1,1,0.45\n"}
+    toml = FOIL_AND_SWEEP.replace('outputs = ["cfx", "cmx"]', 'outputs = ["cfx"]')
+    toml = toml.replace('[[foil]]\nname = "rudder"\nfile = "cfd/rudder.csv"\n', "").replace(
+        '[hull]\nfile = "cfd/hull.csv"\n', "")
+    root = write_campaign(tmp_path / "raw" / "bad", toml=toml, files=files)
+    messages = []
+    for workers in (1, 2):
+        with pytest.raises(FitError) as info:
+            build_campaign(root, out_dir=tmp_path / f"out{workers}", workers=workers)
+        messages.append(str(info.value))
+        assert not (tmp_path / f"out{workers}").exists()
+    assert messages[0] == messages[1] and messages[0].startswith("foil/daggerboard:")
+
+
+def test_a_killed_worker_is_computed_again_in_the_build(tmp_path, four_task_campaign, monkeypatch):
+    import os
+    import signal
+
+    # The worker dies without a word (as when the kernel ends it for memory): the serial loop computes it.
+    monkeypatch.setattr(taskpool, "_work", lambda compute, writer: os.kill(os.getpid(), signal.SIGKILL))
+    killed = Build(four_task_campaign, workers=2).run()
+    assert killed.files == Build(four_task_campaign, workers=1).run().files
+
+
+def _dense_roughness(shape, axes, degrees):
+    """The roughness rows of every grid node's unit value, built from the definition (no Kronecker algebra).
+
+    Coefficients of the interpolating tensor spline of a node's unit value (SciPy's
+    ``make_interp_spline`` one axis after the other), then their second differences along each input
+    with 3 or more stations and ``1e-3`` times their first differences along every input.
+    """
+    n = int(np.prod(shape))
+    columns = []
+    for node in range(n):
+        c = np.zeros(n)
+        c[node] = 1.0
+        c = c.reshape(shape)
+        for i, (a, k) in enumerate(zip(axes, degrees)):
+            c = np.moveaxis(make_interp_spline(a, c, k=k, axis=i).c, 0, i)
+        rows = [np.diff(c, 2, axis=i).ravel() for i in range(len(shape)) if shape[i] >= 3]
+        rows += [1e-3 * np.diff(c, 1, axis=i).ravel() for i in range(len(shape))]
+        columns.append(np.concatenate(rows))
+    return np.array(columns).T
+
+
+def test_spline_fill_of_absent_nodes_is_the_least_roughness_fill():
+    axes = (np.array([0.0, 1.0, 2.5, 4.0]), np.array([0.0, 1.0]), np.array([-1.0, 0.0, 0.5, 1.5, 3.0]))
+    shape = tuple(a.size for a in axes)
+    degrees = tuple(min(SPLINE_MAX_DEGREE, s - 1) for s in shape)
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    values = np.column_stack([np.sin(grid[:, 0]) * grid[:, 2], grid[:, 1] + grid[:, 2] ** 2])
+    present = np.ones(grid.shape[0], dtype=bool)
+    present[np.random.default_rng(1).choice(grid.shape[0], 12, replace=False)] = False
+    fit = TensorSplineSurface(axes=axes).fit(grid[present], values[present])
+    filled = fit.predict(grid)
+    # Truth: the least-squares minimiser of |R v| over the absent nodes, R from the definition.
+    R = _dense_roughness(shape, axes, degrees)
+    known = np.where(present[:, None], values, 0.0)
+    want = np.linalg.lstsq(R[:, ~present], -R @ known, rcond=None)[0]
+    assert np.allclose(filled[present], values[present], rtol=0, atol=1e-12)  # it still interpolates
+    np.testing.assert_allclose(filled[~present], want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
+
+
+def test_thin_plate_kernel_is_r2_log_r_to_the_last_bit():
+    r = np.concatenate([[0.0], np.geomspace(1e-12, 10.0, 498), [1.0, 0.5, 0.0]]).reshape(2, -1)
+    want = np.array([[x * x * np.log(x) if x > 0 else 0.0 for x in row] for row in r])
+    assert np.array_equal(sweep_rbf.KERNELS["thin_plate_spline"][0](r), want)
