@@ -7,6 +7,8 @@ rewritten numerics equal their dense definitions.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.interpolate import make_interp_spline
@@ -156,3 +158,22 @@ def test_thin_plate_kernel_is_r2_log_r_to_the_last_bit():
     r = np.concatenate([[0.0], np.geomspace(1e-12, 10.0, 498), [1.0, 0.5, 0.0]]).reshape(2, -1)
     want = np.array([[x * x * np.log(x) if x > 0 else 0.0 for x in row] for row in r])
     assert np.array_equal(sweep_rbf.KERNELS["thin_plate_spline"][0](r), want)
+
+
+def test_sweep_cross_validation_in_workers_gives_the_serial_document(monkeypatch):
+    from coefpack.pipeline.pack.format import canonical_json
+    from coefpack.pipeline.stages import output_to_json, sweeps
+    from test_sweeps import ac75_slice, config, table
+
+    axes = np.meshgrid(np.linspace(9.0, 18.0, 5), np.linspace(0.0, 1.0, 4), np.linspace(0.0, 1.0, 3), indexing="ij")
+    X = np.stack(axes, axis=-1).reshape(-1, 3)
+    Y = ac75_slice(X)
+    groups = []
+    real = taskpool.TaskPool.submit
+    monkeypatch.setattr(taskpool.TaskPool, "submit", lambda self, key, compute: groups.append(key)
+                        or real(self, key, compute))
+    docs = [canonical_json(output_to_json(sweeps.fit_sweep(table(X, Y), config(), workers=w))) for w in (1, 2)]
+    assert groups == [(i,) for i in range(len(groups))] and len(groups) >= 4  # spline, three kernels' groups
+    assert docs[0] == docs[1]
+    qa = json.loads(docs[1])["qa"]["surface/t"]["outputs"]["cfx"]["candidates"]
+    assert {"spline", "rbf:thin_plate_spline", "rbf:quintic", "rbf:cubic+polynomial:2"} <= set(qa)

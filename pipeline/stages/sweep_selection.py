@@ -57,6 +57,8 @@ REGRESSION_MIN_GAIN = 1e-4
 #: A fit "reproduces the points" when every residual is within this fraction
 #: of the output's largest magnitude.
 EXACT_RTOL = 1e-9
+#: ``Candidate.share`` of the trend kernel's RBFs and the polynomials whose fold fits their trends reuse.
+TREND_SHARE = "trend"
 
 
 def fold_assignment(X: np.ndarray, folds: int, seed: int = 0) -> np.ndarray:
@@ -107,6 +109,11 @@ class Candidate:
     #: Candidates this one is the equal-weight mean of (``MeanSurface``): its
     #: held-out predictions are the mean of theirs, its full fit theirs.
     members: tuple = ()
+    #: Candidates of one ``share`` label reuse one another's work in
+    #: cross-validation (one factorization cache, a trend's polynomial fold
+    #: fits), so :func:`heldout_predictions` runs them in one process; empty:
+    #: the candidate's own name.
+    share: str = ""
 
 
 @dataclass
@@ -164,7 +171,8 @@ def _interpolant_and_regression_candidates(X, grid, n_train, out, skipped) -> No
     cells, cache = cell_counts(n, d), {}
     if not global_rbf:
         out.append(Candidate(f"pu-rbf:{TREND_KERNEL}", "rbf",
-                             lambda: PartitionRBFSurface(None, TREND_KERNEL, lo, hi, cells, cache=cache), True))
+                             lambda: PartitionRBFSurface(None, TREND_KERNEL, lo, hi, cells, cache=cache), True,
+                             share=TREND_SHARE))
     for kernel in RBF_KERNELS:
         tail = math.comb(d + (2 if kernel == "quintic" else 1), d)
         if not global_rbf:
@@ -176,7 +184,8 @@ def _interpolant_and_regression_candidates(X, grid, n_train, out, skipped) -> No
         shared = cache if kernel == TREND_KERNEL else None  # only the trend kernel has several users
         out.append(Candidate(f"rbf:{kernel}", "rbf",
                              lambda k=kernel, c=shared: RBFSurface(k, input_offset=lo, input_scale=hi - lo,
-                                                                   cache=c), True))
+                                                                   cache=c), True,
+                             share=TREND_SHARE if kernel == TREND_KERNEL else ""))
     max_exp = [a.size - 1 for a in grid.axes]
     previous = -1
     for degree in POLYNOMIAL_DEGREES:
@@ -190,18 +199,18 @@ def _interpolant_and_regression_candidates(X, grid, n_train, out, skipped) -> No
             continue
         out.append(Candidate(f"polynomial:{degree}", "polynomial",
                              lambda g=degree: PolynomialSurface(g, (lo + hi) / 2, (hi - lo) / 2, max_exp),
-                             False))
+                             False, share=TREND_SHARE))
         if degree >= 2 and not global_rbf:
             skipped[f"rbf:{TREND_KERNEL}+polynomial:{degree}"] = too_many
             out.append(Candidate(f"pu-rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
                                  lambda g=degree, trend=None: PartitionRBFSurface(g, TREND_KERNEL, lo, hi, cells,
                                                                                   max_exp, trend, cache=cache),
-                                 True, trend=f"polynomial:{degree}"))
+                                 True, trend=f"polynomial:{degree}", share=TREND_SHARE))
         elif degree >= 2:  # a linear trend is what the RBF tails already have
             out.append(Candidate(f"rbf:{TREND_KERNEL}+polynomial:{degree}", "rbf",
                                  lambda g=degree, trend=None: TrendRBFSurface(g, TREND_KERNEL, lo, hi,
                                                                               max_exp, trend, cache),
-                                 True, trend=f"polynomial:{degree}"))
+                                 True, trend=f"polynomial:{degree}", share=TREND_SHARE))
 
 
 def _smoothing_candidates(X, grid, group_columns, out, skipped) -> None:
@@ -255,6 +264,53 @@ def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np
         if with_std:
             std[test] = est.predict_std(X[test])
     return (pred, std) if with_std else pred
+
+
+def heldout_predictions(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *,
+                        workers: int = 1) -> dict:
+    """Held-out predictions of every candidate but the means, by :func:`cross_validate`.
+
+    Returns ``name -> pred`` (``(pred, std)`` for the smoothing families), or
+    ``name -> message`` (a ``str``) when its fits failed (a singular system,
+    too few points). Candidates of one ``share`` make one task, in which the
+    polynomials come first (the trends reuse their fold fits); the tasks run
+    in up to ``workers`` forked processes (``pipeline/taskpool.py``), the
+    largest first. Each fits with the BLAS threads its caller set (one, in
+    :func:`sweeps.fit_sweep`), so the predictions are the same bits for any
+    ``workers``; a task whose worker failed is computed again here.
+    """
+    from ..taskpool import TaskPool
+
+    groups: dict[str, list] = {}
+    for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
+        groups.setdefault(c.share or c.name, []).append(c)
+    tasks = sorted(groups.values(), key=len, reverse=True)  # stable: the candidates' order on ties
+    done: dict = {}
+    if workers > 1 and len(tasks) > 1:
+        pool = TaskPool(workers)
+        try:
+            for i, group in enumerate(tasks):
+                pool.submit((i,), lambda g=group: _heldout_group(g, X, Y, folds))
+            while pool.busy:
+                done.update({key[0]: got for key, got, _ in pool.collect() if got is not None})
+        finally:
+            pool.close()
+    out: dict = {}
+    for i, group in enumerate(tasks):
+        out.update(done[i] if i in done else _heldout_group(group, X, Y, folds))
+    return out
+
+
+def _heldout_group(group: Sequence[Candidate], X, Y, folds) -> dict:
+    fold_fits: dict = {}
+    out: dict = {}
+    for c in group:
+        try:
+            with np.errstate(all="ignore"):
+                out[c.name] = cross_validate(c, X, Y, folds, fold_fits, with_std=c.family in SMOOTHING_FAMILIES)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            out[c.name] = str(exc)
+    return out
 
 
 def choose(output: str, scores: Mapping[str, dict], order: Sequence[Candidate], n_folds: int,

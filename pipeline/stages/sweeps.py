@@ -70,6 +70,7 @@ from threadpoolctl import threadpool_limits
 from coefpack.units import unit_symbol
 
 from .. import errors, records
+from ..taskpool import default_workers
 from ..pack.models import surface as surface_reader
 # The stage's parts, re-exported: callers and tests use ``sweeps.<name>``.
 from .sweep_estimators import (POLYNOMIAL_DEGREES, RBF_KERNELS, SPLINE_MAX_DEGREE, TREND_KERNEL,  # noqa: F401
@@ -81,7 +82,7 @@ from .sweep_smoothers import MeanSurface
 from .sweep_selection import (DEFAULT_FOLDS, EXACT_RTOL, FAMILIES, GATE_SPAN_FACTOR,  # noqa: F401
                               SMOOTHING_FAMILIES,
                               REGRESSION_MARGIN, REGRESSION_MIN_GAIN, Candidate, Choice, candidates,
-                              choose, cross_validate, fold_assignment, group_folds)
+                              choose, cross_validate, fold_assignment, group_folds, heldout_predictions)
 
 #: Reader self-check: numpy evaluation vs the fitted SciPy/scikit-learn model.
 READER_RTOL = 1e-10
@@ -94,7 +95,7 @@ READER_RTOL_GP = 1e-8
 # The stage
 # --------------------------------------------------------------------------- #
 def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 0,
-              folds: int = DEFAULT_FOLDS) -> records.StageOutput:
+              folds: int = DEFAULT_FOLDS, workers: int | None = None) -> records.StageOutput:
     """Fit the response surfaces of one ``[[sweep]]``.
 
     Parameters
@@ -109,6 +110,10 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
         Seed of the cross-validation fold assignment.
     folds : int
         Number of cross-validation folds (fewer when there are fewer points).
+    workers : int, optional
+        Processes the candidates' cross-validation is spread over
+        (``sweep_selection.heldout_predictions``); default the cores this
+        process may use. The document does not depend on it.
 
     Returns
     -------
@@ -134,7 +139,7 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
     # thread also fixes the summation order, so the pack is byte-identical
     # whatever the machine's core count.
     with threadpool_limits(limits=1, user_api="blas"):
-        return _fit_sweep(table, config, seed, folds)
+        return _fit_sweep(table, config, seed, folds, default_workers() if workers is None else workers)
 
 
 def _cv_plan(X: np.ndarray, config: records.SweepConfig, inputs: Sequence[str], folds: int, seed: int,
@@ -169,36 +174,34 @@ def _cv_plan(X: np.ndarray, config: records.SweepConfig, inputs: Sequence[str], 
     return fold_assignment(X, k, seed), None, [], {"kind": "k-fold", "independent": True}
 
 
-def _score(cands, X, Y, fold, outputs, heldout: dict) -> dict:
+def _score(cands, X, Y, fold, outputs, heldout: dict, workers: int = 1) -> dict:
     """Every candidate's held-out RMSE, largest error and RMSE over the spread, per output.
 
     ``heldout`` receives, per smoothing candidate, its held-out predictions and
     standard deviations (the band's coverage on held-out designs goes to QA).
+    The candidates are cross-validated in up to ``workers`` processes
+    (``sweep_selection.heldout_predictions``); means last, from their members'
+    held-out predictions.
     """
     scores = {o: {} for o in outputs}
-    fold_fits: dict = {}
-    # Polynomials first, so that the trend candidates reuse their fold fits;
-    # means last, from their members' held-out predictions.
-    for c in sorted(cands, key=lambda c: (c.family == "mean", c.family != "polynomial")):
-        try:
-            with np.errstate(all="ignore"):
-                if c.members:
-                    if not all(m in heldout for m in c.members):
-                        raise ValueError(f"a member of {c.name} could not be cross-validated")
-                    heldout[c.name] = tuple(sum(heldout[m][i] for m in c.members) / len(c.members)
-                                            for i in (0, 1))
-                    pred = heldout[c.name][0]
-                elif c.family in SMOOTHING_FAMILIES:
-                    heldout[c.name] = cross_validate(c, X, Y, fold, fold_fits, with_std=True)
-                    pred = heldout[c.name][0]
-                else:
-                    pred = cross_validate(c, X, Y, fold, fold_fits)
-            err = pred - Y
-            ok = np.all(np.isfinite(err), axis=0)
-        except (np.linalg.LinAlgError, ValueError) as exc:
+    predictions = heldout_predictions(cands, X, Y, fold, workers=workers)
+    for c in sorted(cands, key=lambda c: c.family == "mean"):
+        got = predictions.get(c.name)
+        if c.members and all(not isinstance(predictions.get(m), (str, type(None))) for m in c.members):
+            got = tuple(sum(predictions[m][i] for m in c.members) / len(c.members) for i in (0, 1))
+            predictions[c.name] = got
+        elif c.members:
+            got = f"a member of {c.name} could not be cross-validated"
+        if isinstance(got, str):
             for o in outputs:
-                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": str(exc)}
+                scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": got}
             continue
+        if c.members or c.family in SMOOTHING_FAMILIES:
+            heldout[c.name] = got
+            got = got[0]
+        with np.errstate(all="ignore"):
+            err = got - Y
+            ok = np.all(np.isfinite(err), axis=0)
         for j, o in enumerate(outputs):
             if not ok[j]:
                 scores[o][c.name] = {"family": c.family, "cv_rmse": None, "failed": "non-finite predictions"}
@@ -294,7 +297,8 @@ def _std_docs(choices, fits, outputs) -> dict:
     return {o: std[o] for o in outputs}
 
 
-def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, folds: int) -> records.StageOutput:
+def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, folds: int,
+               workers: int) -> records.StageOutput:
     model = f"surface/{config.name}"
     inputs, outputs = tuple(config.inputs), tuple(config.outputs)
     X, Y, lines = validated_arrays(table, config, model)
@@ -318,7 +322,7 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
         why = "; ".join(f"{c}: {r}" for c, r in skipped.items() if c.split(":")[0] == config.model)
         raise errors.FitError(model, f"model = '{config.model}' cannot be fitted to this sweep ({why})")
     heldout: dict = {}
-    scores = _score(cands, X, Y, fold, outputs, heldout)
+    scores = _score(cands, X, Y, fold, outputs, heldout, workers)
     fits, sample = _Fits(cands, X, Y), sweep_qa.gate_points(validity, seed=seed)
     choices = _choose_gated(outputs, scores, cands, k, config.model, fits, sample, Y, model)
     doc, fitted_values = _document(config, table, inputs, outputs, validity, moment_record, choices,
