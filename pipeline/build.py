@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 import platform
 import time
@@ -20,10 +21,16 @@ from .ingest import ingest
 from .records import Campaign
 from .reproducibility import platform_id
 from .stages import STAGE_NAMES, STAGES, Stage, Task
-from .taskpool import TaskPool, default_workers
+from .taskpool import TaskPool, default_workers, limited
 from .uptodate import open_digests, package_versions, save_record
 
 log = logging.getLogger("coefpack.build")
+
+#: Fitting libraries a stage's tasks import when they run (lazily, so that a
+#: build without the stage never loads them). Before the first of those tasks
+#: is forked the build imports them itself: forked workers inherit them, where
+#: otherwise each worker would import cvxpy (1 s of CPU) and scipy.stats (0.5 s) again.
+WORKER_IMPORTS = {"aero": ("cvxpy",), "foils": ("cvxpy", "scipy.stats", "scipy.optimize"), "hull": ("cvxpy",)}
 
 @dataclass
 class BuildResult:
@@ -70,7 +77,7 @@ class Build:
     def _run(self, result: BuildResult, stage: Stage, task: Task, found: dict) -> dict:
         label = task.label
         key = stage_key(label, stage.module, task.inputs, task.settings)
-        known = found.get((label, key))
+        known = found.get(label)
         cached = known[1] if known is not None and known[0] == "hit" else \
             None if known is not None else self.cache.get(label.replace("/", "-"), key)
         if cached is not None:
@@ -99,16 +106,20 @@ class Build:
     def _prefetch(self, campaign: Campaign, runnable: list, missing: dict) -> dict:
         """Cache look-ups of every task, and the tasks to compute computed in up to ``workers`` processes.
 
-        Returns ``{(label, key): ("hit", doc) | ("computed", doc, seconds)}``.
+        Returns ``{label: ("hit", doc) | ("computed", doc, seconds)}``.
         A stage's tasks start once the stages it needs are done, the latest
         stages of the table first (the sweeps, the costliest, need nothing
         and so start at once). A task that failed, and the stages waiting
         for it, are left to :meth:`run`'s serial loop, which raises the
         serial build's error.
         """
+        from tqdm import tqdm
+
         found, plans, pending = {}, {}, list(runnable)
         names = {stage.name for stage in runnable}
         pool = TaskPool(self.workers)
+        bar = tqdm(total=len(runnable), desc=campaign.config.name, unit="stage", disable=not self.progress,
+                   leave=False)
 
         def done(name):
             return name not in names or (name in plans and all(k in found for k in plans[name]))
@@ -124,47 +135,65 @@ class Build:
                         pending.remove(stage)
                         starts += self._plan(stage, campaign, {n: (last(n), missing.get(n)) for n in stage.needs},
                                              plans, found)
-                for _, key, compute in sorted(starts, key=lambda s: -s[0]):  # stable: task order kept
+                for index, key, compute in sorted(starts, key=lambda s: -s[0]):  # stable: task order kept
+                    for module in WORKER_IMPORTS.get(STAGES[index].name, ()):
+                        importlib.import_module(module)  # while the workers already started compute
                     pool.submit(key, compute)
+                # While the workers compute: the code hashes of the stage keys and the provenance
+                # (every module reachable from here parsed once; 0.5-1 s without a cache folder).
+                code_sha256("coefpack.pipeline.build")
                 if not pool.busy:
                     return found
                 for key, doc, seconds in pool.collect():
                     if doc is not None:
-                        found[key] = ("computed", doc, seconds)
+                        found[key[0]] = ("computed", doc, seconds)
+                        bar.set_postfix_str(key[0])
+                bar.update(sum(done(s.name) for s in runnable if s.name in plans) - bar.n)
         finally:
             pool.close()
+            bar.close()
 
     def _plan(self, stage: Stage, campaign: Campaign, upstream: dict, plans: dict, found: dict) -> list:
-        """The keys of ``stage``'s tasks into ``plans``, cache hits into ``found``; the tasks to compute."""
+        """The labels of ``stage``'s tasks into ``plans``, cache hits into ``found``; the tasks to compute."""
         try:
             tasks = stage.tasks(campaign, upstream)
         except Exception:  # raised again, in order, by the serial loop
             return []
         plans[stage.name], starts = [], []
         for task in tasks:
-            key = (task.label, stage_key(task.label, stage.module, task.inputs, task.settings))
-            plans[stage.name].append(key)
-            cached = self.cache.get(task.label.replace("/", "-"), key[1])
-            if cached is not None:
-                found[key] = ("hit", cached)
-            else:
-                starts.append((STAGES.index(stage), key, task.compute))
+            plans[stage.name].append(task.label)
+            if self.cache.folder is not None:  # without a cache the key is hashed later, in _run
+                key = stage_key(task.label, stage.module, task.inputs, task.settings)
+                cached = self.cache.get(task.label.replace("/", "-"), key)
+                if cached is not None:
+                    found[task.label] = ("hit", cached)
+                    continue
+            starts.append((STAGES.index(stage), (task.label,), task.compute))
         return starts
 
     def run(self) -> BuildResult:
         """Ingest, run every stage of :data:`~coefpack.pipeline.stages.STAGES` in order, assemble the pack."""
-        from tqdm import tqdm
-
         from .qa import apply_gates
 
         digests = open_digests(self.cache.folder)  # code hashes skip unchanged source files
         result = BuildResult(files={}, campaign=ingest(self.campaign_dir))
         runnable = [stage for stage in STAGES if self._runnable(result, stage)]
-        docs: dict[str, dict] = {}  # stage name -> document of its last task, for the stages that need it
         missing = {m["stage"]: m["reason"] for m in result.missing}
-        found = self._prefetch(result.campaign, runnable, missing) if self.workers > 1 else {}
+        with limited(self.workers):
+            found = self._prefetch(result.campaign, runnable, missing) if self.workers > 1 else {}
+            self._serial(result, runnable, missing, found, progress=self.progress and self.workers == 1)
+        result.gates = apply_gates(result.campaign.config, result.outputs)
+        result.files = self.assemble(result)
+        digests.save()
+        return result
+
+    def _serial(self, result: BuildResult, runnable: list, missing: dict, found: dict, progress: bool) -> None:
+        """Every task in the table's order: from ``found`` (the cache, the workers) or computed here."""
+        from tqdm import tqdm
+
+        docs: dict[str, dict] = {}  # stage name -> document of its last task, for the stages that need it
         with tqdm(total=len(runnable), desc=result.campaign.config.name, unit="stage",
-                  disable=not self.progress, leave=False) as bar:
+                  disable=not progress, leave=False) as bar:
             for stage in runnable:
                 upstream = {n: (docs.get(n), missing.get(n)) for n in stage.needs}
                 for task in stage.tasks(result.campaign, upstream):
@@ -172,10 +201,6 @@ class Build:
                     docs[stage.name] = self._run(result, stage, task, found)
                     result.outputs[task.label] = stage.output(docs[stage.name])
                 bar.update()
-        result.gates = apply_gates(result.campaign.config, result.outputs)
-        result.files = self.assemble(result)
-        digests.save()
-        return result
 
     # -- pack assembly ---------------------------------------------------------------
     def assemble(self, result: BuildResult) -> dict:

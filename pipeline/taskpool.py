@@ -21,19 +21,37 @@ from __future__ import annotations
 import multiprocessing
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Callable
 
 
+#: Upper bound on :func:`default_workers` set by :func:`limited` (``None``: the cores).
+LIMIT: int | None = None
+
+
 def default_workers() -> int:
-    """The cores this process may run on (1 where ``fork`` is not available: the serial build)."""
+    """The cores this process may run on, at most :data:`LIMIT` (1 without POSIX ``fork``: serial)."""
     if "fork" not in multiprocessing.get_all_start_methods():
         return 1
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        cores = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # no affinity call on this platform
-        return max(1, os.cpu_count() or 1)
+        cores = max(1, os.cpu_count() or 1)
+    return cores if LIMIT is None else max(1, min(cores, LIMIT))
+
+
+@contextmanager
+def limited(workers: int):
+    """Within: :func:`default_workers` is at most ``workers`` (a build with ``workers=1`` is serial
+    throughout, the stages' own pools included; forked workers inherit the bound)."""
+    global LIMIT
+    saved, LIMIT = LIMIT, max(1, int(workers))
+    try:
+        yield
+    finally:
+        LIMIT = saved
 
 
 @dataclass

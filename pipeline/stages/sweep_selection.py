@@ -287,6 +287,11 @@ def heldout_predictions(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray
     tasks = sorted(groups.values(), key=len, reverse=True)  # stable: the candidates' order on ties
     done: dict = {}
     if workers > 1 and len(tasks) > 1:
+        if any(c.family == "polynomial" for c in cands):
+            # Imported once here, inherited by the workers, instead of once per worker and again for
+            # the final fits (0.6 s of CPU each).
+            import sklearn.linear_model  # noqa: F401
+            import sklearn.preprocessing  # noqa: F401
         pool = TaskPool(workers)
         try:
             for i, group in enumerate(tasks):
