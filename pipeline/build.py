@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib
 import logging
 import platform
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -135,9 +136,11 @@ class Build:
                         pending.remove(stage)
                         starts += self._plan(stage, campaign, {n: (last(n), missing.get(n)) for n in stage.needs},
                                              plans, found)
-                for index, key, compute in sorted(starts, key=lambda s: -s[0]):  # stable: task order kept
+                # Tasks whose libraries are loaded first, so that the workers start while the build
+                # imports the others; then the latest stages first. Stable: the tasks' order kept.
+                for index, key, compute in sorted(starts, key=lambda s: (_unloaded(STAGES[s[0]].name), -s[0])):
                     for module in WORKER_IMPORTS.get(STAGES[index].name, ()):
-                        importlib.import_module(module)  # while the workers already started compute
+                        importlib.import_module(module)
                     pool.submit(key, compute)
                 # While the workers compute: the code hashes of the stage keys and the provenance
                 # (every module reachable from here parsed once; 0.5-1 s without a cache folder).
@@ -219,6 +222,11 @@ class Build:
         }
         return pack_files(campaign=campaign, outputs=result.outputs, missing=result.missing, gates=result.gates,
                           provenance=provenance)
+
+
+def _unloaded(stage: str) -> bool:
+    """Whether a library of :data:`WORKER_IMPORTS` of ``stage`` is not imported yet."""
+    return any(module not in sys.modules for module in WORKER_IMPORTS.get(stage, ()))
 
 
 def _code_version() -> str:
