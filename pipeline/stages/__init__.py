@@ -136,13 +136,19 @@ def _hull_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
 SWEEP_SEED = 0
 
 
+def _fit_sweep(table, config) -> dict:
+    from . import sweeps  # scipy.interpolate (0.5 s): imported by a fit, not by a build that finds it cached
+
+    return output_to_json(sweeps.fit_sweep(table, config, seed=SWEEP_SEED))
+
+
 def _sweep_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
-    from . import panel_sweep, sweeps
+    from . import panel_sweep
 
     def task(sweep) -> Task:
         return Task(f"surface/{sweep.name}", {"file": campaign.raw_sha256[sweep.file]},
                     {"sweep": asdict(sweep), "seed": SWEEP_SEED},
-                    lambda: output_to_json(sweeps.fit_sweep(campaign.sweeps[sweep.name], sweep, seed=SWEEP_SEED)))
+                    lambda: _fit_sweep(campaign.sweeps[sweep.name], sweep))
     # [[panel_sweep]]: the panel_sweep stage's generated tables, fitted as a [[sweep]] of them would be
     generated = (upstream.get("panel_sweep") or (None, None))[0] or {"tables": {}}
 
@@ -154,8 +160,7 @@ def _sweep_tasks(campaign: Campaign, upstream: dict) -> list[Task]:
         return Task(f"surface/{config.name}", {"panel_sweep": panel_sweep.table_sha256(doc)},
                     {"sweep": asdict(panel_sweep.sweep_config(config, doc)), "seed": SWEEP_SEED,
                      "table_code": code_sha256("coefpack.pipeline.stages.panel_sweep")},
-                    lambda: output_to_json(sweeps.fit_sweep(panel_sweep.sweep_table(config, doc),
-                                                            panel_sweep.sweep_config(config, doc), seed=SWEEP_SEED)))
+                    lambda: _fit_sweep(panel_sweep.sweep_table(config, doc), panel_sweep.sweep_config(config, doc)))
     return [task(sweep) for sweep in campaign.config.sweeps] + [
         panel_task(c) for c in campaign.config.panel_sweeps if c.name in generated["tables"]]
 
