@@ -22,7 +22,7 @@ from .ingest import ingest
 from .records import Campaign
 from .reproducibility import platform_id
 from .stages import STAGE_NAMES, STAGES, Stage, Task
-from .taskpool import TaskPool, default_workers, limited
+from .taskpool import TaskPool, default_workers, limited, usable
 from .uptodate import open_digests, package_versions, save_record
 
 log = logging.getLogger("coefpack.build")
@@ -65,7 +65,7 @@ class Build:
 
     def __init__(self, campaign_dir, cache_dir=None, progress: bool = False, stages=None,
                  workers: int | None = None):
-        self.workers = default_workers() if workers is None else max(1, int(workers))
+        self.workers = default_workers() if workers is None else usable(workers)
         self.campaign_dir = Path(campaign_dir)
         self.cache = StageCache(cache_dir)
         self.progress = progress

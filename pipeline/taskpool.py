@@ -29,11 +29,18 @@ from typing import Callable
 
 #: Upper bound on :func:`default_workers` set by :func:`limited` (``None``: the cores).
 LIMIT: int | None = None
+#: Whether workers can be forked (POSIX); without, every pool is the serial loop.
+CAN_FORK = "fork" in multiprocessing.get_all_start_methods()
+
+
+def usable(workers: int) -> int:
+    """``workers``, or 1 where no worker can be forked."""
+    return max(1, int(workers)) if CAN_FORK else 1
 
 
 def default_workers() -> int:
     """The cores this process may run on, at most :data:`LIMIT` (1 without POSIX ``fork``: serial)."""
-    if "fork" not in multiprocessing.get_all_start_methods():
+    if not CAN_FORK:
         return 1
     try:
         cores = max(1, len(os.sched_getaffinity(0)))
@@ -113,7 +120,7 @@ class TaskPool:
         for job in [j for j in self.running if j.reader in ready]:
             try:
                 message = job.reader.recv()
-            except (EOFError, OSError):  # killed (out of memory, a signal): the serial loop computes it
+            except Exception:  # killed (out of memory, a signal), or unreadable: the serial loop computes it
                 message = None
             job.reader.close()
             job.process.join()

@@ -19,10 +19,10 @@ from coefpack.pipeline.errors import FitError
 from coefpack.pipeline.stages import sweep_rbf
 from coefpack.pipeline.stages.sweep_estimators import SPLINE_MAX_DEGREE, TensorSplineSurface
 
-from conftest import CAMPAIGN_TOML, DEMO, FILES, tree_digest, write_campaign
+from conftest import DEMO, FILES, tree_digest, write_campaign
+from test_sweeps import SWEEP_TOML, ac75_slice, config, scattered, sweep_csv, table
 
-HEAD = CAMPAIGN_TOML.split("[windtunnel]")[0]
-FOIL_AND_SWEEP = HEAD + """
+FOIL_AND_SWEEP = SWEEP_TOML + """
 [[foil]]
 name = "daggerboard"
 file = "cfd/daggerboard.csv"
@@ -33,32 +33,14 @@ file = "cfd/rudder.csv"
 
 [hull]
 file = "cfd/hull.csv"
-
-[[sweep]]
-name = "bem-sails"
-file = "bem/sails.csv"
-inputs = ["awa_deg", "m_tv", "m_hr"]
-outputs = ["cfx", "cmx"]
-reference_area_m2 = 220.0
-reference_length_m = 1.0
-independent = true
 """
-
-
-def _sweep_csv(n: int = 60, seed: int = 3) -> str:
-    u = np.random.default_rng(seed).random((n, 3))
-    x = np.array([9.0, 0.0, 0.0]) + u * np.array([9.0, 1.0, 1.0])
-    cfx = 0.1 + 0.02 * x[:, 0] - 0.1 * x[:, 1] * x[:, 2]
-    cmx = np.sin(0.2 * x[:, 0]) + 0.3 * x[:, 1] ** 2
-    rows = "\n".join(",".join(repr(float(v)) for v in r) for r in np.column_stack([x, cfx, cmx]))
-    return "awa_deg,m_tv,m_hr,cfx,cmx\n" + rows + "\n"
 
 
 @pytest.fixture
 def four_task_campaign(tmp_path):
     """Two foils, the hull (the demo's files) and a 60-point sweep: four independent tasks."""
     files = {f"cfd/{f}.csv": (DEMO / "cfd" / f"{f}.csv").read_text() for f in ("daggerboard", "rudder", "hull")}
-    files["bem/sails.csv"] = _sweep_csv()
+    files["bem/sails.csv"] = sweep_csv(scattered(60))
     return write_campaign(tmp_path / "raw" / "mini", toml=FOIL_AND_SWEEP, files=files)
 
 
@@ -163,7 +145,6 @@ def test_thin_plate_kernel_is_r2_log_r_to_the_last_bit():
 def test_sweep_cross_validation_in_workers_gives_the_serial_document(monkeypatch):
     from coefpack.pipeline.pack.format import canonical_json
     from coefpack.pipeline.stages import output_to_json, sweeps
-    from test_sweeps import ac75_slice, config, table
 
     axes = np.meshgrid(np.linspace(9.0, 18.0, 5), np.linspace(0.0, 1.0, 4), np.linspace(0.0, 1.0, 3), indexing="ij")
     X = np.stack(axes, axis=-1).reshape(-1, 3)

@@ -279,8 +279,9 @@ def heldout_predictions(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray
     :func:`sweeps.fit_sweep`), so the predictions are the same bits for any
     ``workers``; a task whose worker failed is computed again here.
     """
-    from ..taskpool import TaskPool
+    from ..taskpool import TaskPool, usable
 
+    workers = usable(workers)
     groups: dict[str, list] = {}
     for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
         groups.setdefault(c.share or c.name, []).append(c)
