@@ -136,10 +136,13 @@ def test_spline_fill_of_absent_nodes_is_the_least_roughness_fill():
     np.testing.assert_allclose(filled[~present], want, rtol=1e-7, atol=1e-9 * np.abs(want).max())
 
 
-def test_thin_plate_kernel_is_r2_log_r_to_the_last_bit():
+def test_in_place_kernels_are_scipys_formulas_to_the_last_bit():
     r = np.concatenate([[0.0], np.geomspace(1e-12, 10.0, 498), [1.0, 0.5, 0.0]]).reshape(2, -1)
-    want = np.array([[x * x * np.log(x) if x > 0 else 0.0 for x in row] for row in r])
-    assert np.array_equal(sweep_rbf.KERNELS["thin_plate_spline"][0](r), want)
+    want = {"thin_plate_spline": np.array([[x * x * np.log(x) if x > 0 else 0.0 for x in row] for row in r]),
+            "cubic": r ** 3, "quintic": -r ** 5}  # SciPy RBFInterpolator's kernels
+    for name, (phi, _) in sweep_rbf.KERNELS.items():
+        work = r.copy()
+        assert np.array_equal(phi(work), want[name]), name
 
 
 def test_sweep_cross_validation_in_workers_gives_the_serial_document(monkeypatch):

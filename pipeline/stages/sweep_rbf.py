@@ -32,17 +32,28 @@ from scipy.linalg import lu_factor, lu_solve
 from scipy.spatial.distance import cdist
 
 
+# The kernels overwrite their argument (a distance matrix made for them): each n^2
+# temporary is a fresh mapping the kernel page-faults in (30 ms per 50 MB here),
+# so the factorizations and evaluations make one matrix where they made two to
+# four. In place the ufuncs give the same bits.
 def _thin_plate(r: np.ndarray) -> np.ndarray:
-    # One log pass over the positive distances only, in place: 3x faster than
-    # two np.where passes over n^2 temporaries, and the same bits (the
-    # product is the same two factors).
-    out = np.log(r, out=np.zeros_like(r), where=r > 0)
-    out *= r * r
-    return out
+    square = r * r
+    np.log(r, out=r, where=r > 0)  # zero distances stay 0: r^2 log r -> 0
+    r *= square                    # (r * r) * log(r), the product of the same two factors
+    return r
+
+
+def _cubic(r: np.ndarray) -> np.ndarray:
+    return np.power(r, 3, out=r)
+
+
+def _quintic(r: np.ndarray) -> np.ndarray:
+    return np.negative(np.power(r, 5, out=r), out=r)
 
 
 #: kernel -> (phi, degree of the polynomial tail): SciPy's defaults for the polyharmonic kernels.
-KERNELS = {"thin_plate_spline": (_thin_plate, 1), "cubic": (lambda r: r ** 3, 1), "quintic": (lambda r: -r ** 5, 2)}
+#: ``phi(r)`` overwrites ``r``.
+KERNELS = {"thin_plate_spline": (_thin_plate, 1), "cubic": (_cubic, 1), "quintic": (_quintic, 2)}
 
 
 def monomial_powers(n_inputs: int, degree: int) -> np.ndarray:
