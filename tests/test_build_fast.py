@@ -161,3 +161,17 @@ def test_sweep_cross_validation_in_workers_gives_the_serial_document(monkeypatch
     assert docs[0] == docs[1]
     qa = json.loads(docs[1])["qa"]["surface/t"]["outputs"]["cfx"]["candidates"]
     assert {"spline", "rbf:thin_plate_spline", "rbf:quintic", "rbf:cubic+polynomial:2"} <= set(qa)
+
+
+def test_small_pages_turns_numpys_huge_page_advice_off_and_restores_it():
+    from numpy._core import multiarray
+
+    from coefpack.pipeline.build import small_pages
+
+    before = multiarray._set_madvise_hugepage(True)
+    try:
+        with small_pages():
+            assert multiarray._set_madvise_hugepage(False) is False  # off inside (the call returns the old value)
+        assert multiarray._set_madvise_hugepage(True) is True  # and on again after
+    finally:
+        multiarray._set_madvise_hugepage(before)
