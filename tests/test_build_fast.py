@@ -175,3 +175,43 @@ def test_small_pages_turns_numpys_huge_page_advice_off_and_restores_it():
         assert multiarray._set_madvise_hugepage(True) is True  # and on again after
     finally:
         multiarray._set_madvise_hugepage(before)
+
+
+def test_nested_pools_compute_in_at_most_workers_processes():
+    """A worker that opens its own pool lends its slot while it waits: never more busy processes than workers."""
+    import multiprocessing
+    import time
+
+    ctx = multiprocessing.get_context("fork")
+    now, peak = ctx.Value("i", 0), ctx.Value("i", 0)
+
+    def busy():
+        with now.get_lock():
+            now.value += 1
+            peak.value = max(peak.value, now.value)
+        time.sleep(0.3)  # long enough to overlap with the others: without the slots 3 would be busy at once
+        with now.get_lock():
+            now.value -= 1
+        return {}
+
+    def outer():
+        inner = taskpool.TaskPool(2)
+        try:
+            for i in range(3):
+                inner.submit((i,), busy)
+            while inner.busy:
+                assert all(doc == {} for _, doc, _ in inner.collect())
+        finally:
+            inner.close()
+        return {"inner": "done"}
+
+    pool, results = taskpool.TaskPool(2), []
+    try:
+        for key, compute in (("outer",), outer), (("b",), busy), (("c",), busy):
+            pool.submit(key, compute)
+        while pool.busy:
+            results += pool.collect()
+    finally:
+        pool.close()
+    assert sorted((key[0], doc) for key, doc, _ in results) == [("b", {}), ("c", {}), ("outer", {"inner": "done"})]
+    assert peak.value == 2 and taskpool._SLOTS is None
