@@ -237,8 +237,10 @@ def small_pages():
     private (``_set_madvise_hugepage``, numpy >= 1.20): without it nothing
     changes.
     """
-    from numpy._core import multiarray
-
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy 1.x names it numpy.core
+        from numpy.core import multiarray
     setter = getattr(multiarray, "_set_madvise_hugepage", None)
     if setter is None:
         yield
