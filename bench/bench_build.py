@@ -8,8 +8,8 @@ Each figure is a whole ``coefpack build`` process (start-up and imports
 included), timed from outside: wall by a monotonic clock around the child,
 CPU (user + system) and peak memory from ``os.wait4`` (the peak is the
 largest single process among the build and the workers it waited for, not
-their sum). "now" is this tree's interpreter; "before" is main's
-(``/work/main/.venv/bin/python`` by default), its runs alternating with
+their sum). "now" is this tree's interpreter; "before" is
+the checkout named by ``COEFPACK_BENCH_BEFORE`` (bench/table.py; unset: none), its runs alternating with
 "now"'s in the same call so that a drift in the machine's load moves both.
 The no-op anchor is make's own no-op (``make -q fits``: make reads the
 Makefile and stats the files, runs nothing).
@@ -39,8 +39,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMPAIGN = ROOT / "raw_data" / "nacra17-demo"
-RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.2.0"
-BEFORE = Path("/work/main/.venv/bin/python")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table import before_python, newest_release  # noqa: E402  (bench/table.py)
+
+RELEASE = newest_release("nacra17-demo")
+#: The "before" checkout's interpreter ($COEFPACK_BENCH_BEFORE, bench/table.py), or None.
+BEFORE = Path(before_python()) if before_python() else None
 GOALS = {"clean": 5.0, "cached": 0.3, "noop": 0.3}
 
 
@@ -155,7 +159,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, help="clean builds per tree (default 1; cached and no-op: 3 or more)")
     parser.add_argument("--full", action="store_true", help="5 clean builds, 7 cached and no-op builds per tree")
-    parser.add_argument("--before", default=str(BEFORE), help="main's interpreter, or 'none'")
+    parser.add_argument("--before", default=str(BEFORE) if BEFORE else "none",
+                        help="an older tree's interpreter, or 'none' (default: $COEFPACK_BENCH_BEFORE's)")
     args = parser.parse_args()
     before = None if args.before == "none" else Path(args.before)
     print(json.dumps(run(args.repeats, before, args.full), indent=1))

@@ -54,8 +54,8 @@ runs (quote the median; the spread says how busy the shared machine was), and
 * ``cold_row``: the cold case, the one-thread LU of its matrix and the cold case of the
   checkout before, alternated round by round (``ratio_to_lu`` pair by pair);
 * ``issue19``: the rows of issue 19's table in the shape of docs/benchmarks.md, each
-  ``now`` beside its anchor and, when ``COEFPACK_BENCH_BEFORE`` (default ``/work/main``)
-  is a checkout with its own ``.venv``, ``before``: that checkout's code timed in the
+  ``now`` beside its anchor and, when ``COEFPACK_BENCH_BEFORE`` (bench/table.py)
+  names a checkout with its own ``.venv``, ``before``: that checkout's code timed in the
   same run, alternated with ``now`` (the cold case in a subprocess after a warm-up).
 
 ``run()`` is the quick mode (3 repeats, about a minute); ``bench_panel.py --full`` repeats 7 times.
@@ -87,7 +87,11 @@ JIB_WINDWARD_M = 0.5
 REPEAT = 3                      # quick mode; --full sets FULL_REPEAT
 FULL_REPEAT = 7
 N_DGEMM = 2000
-BEFORE = Path(os.environ.get("COEFPACK_BENCH_BEFORE", "/work/main"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table import before_checkout  # noqa: E402  (bench/table.py)
+
+#: The "before" checkout ($COEFPACK_BENCH_BEFORE, bench/table.py), or None.
+BEFORE = before_checkout()
 
 
 def bench_sections() -> geometry.Sections:
@@ -268,8 +272,7 @@ print(json.dumps(time.perf_counter() - t0))
 
 def before_python():
     """The interpreter of the checkout ``BEFORE`` (main's code, untouched until a merge), or None."""
-    python = BEFORE / ".venv" / "bin" / "python"
-    return python if python.is_file() and BEFORE.resolve() != ROOT.resolve() else None
+    return BEFORE / ".venv" / "bin" / "python" if BEFORE else None
 
 
 def before_cold_s() -> float:

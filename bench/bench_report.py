@@ -2,8 +2,8 @@
 
 ``run()`` times ``coefpack report fits/releases/nacra17-demo/<newest>`` into a
 temporary folder (wall, CPU and peak RSS of the process), alternated with the
-same command of an older tree (``before_python``: that tree's venv interpreter)
-when given. ``python bench/bench_report.py [--before PYTHON]`` prints the JSON.
+same command of the "before" checkout (``$COEFPACK_BENCH_BEFORE``, bench/table.py)
+when set. ``python bench/bench_report.py [--quick]`` prints the JSON.
 """
 
 from __future__ import annotations
@@ -15,19 +15,14 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from table import paired, row  # noqa: E402
+from table import before_python as before_tree_python, newest_release, paired, row  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 GOAL_S = 10.0
 
 
-def newest_release(campaign: str = "nacra17-demo") -> Path:
-    versions = [p for p in (ROOT / "fits" / "releases" / campaign).iterdir() if (p / "manifest.json").exists()]
-    return max(versions, key=lambda p: tuple(int(x) for x in p.name.split(".")))
-
-
-def run(*, quick: bool = False, before_python: str | None = None) -> dict:
-    pack = newest_release()
+def run(*, quick: bool = False) -> dict:
+    pack, before_python = newest_release(), before_tree_python()
     with tempfile.TemporaryDirectory() as tmp:
         def command(python: str, name: str) -> list:
             return [python, "-m", "coefpack.pipeline.cli", "-q", "report", str(pack), "--out", f"{tmp}/{name}"]
@@ -45,7 +40,6 @@ def run(*, quick: bool = False, before_python: str | None = None) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--before", help="interpreter of an older tree, alternated with this one")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
-    print(json.dumps(run(quick=args.quick, before_python=args.before), indent=1))
+    print(json.dumps(run(quick=args.quick), indent=1))

@@ -3,8 +3,9 @@ aero stage at 100,000 tunnel points, each size fitted in a fresh child process.
 
 The measurements are ``bench_sweeps.scaling`` and ``bench_aero.scaling`` (run those
 scripts alone for every size and field); this area turns them into table rows:
-time, peak RSS and the growth exponent ``t ~ n^p`` over 2,000-20,000 points. With
-``before_python`` the older tree's children run too, alternating size by size.
+time, peak RSS and the growth exponent ``t ~ n^p`` over 2,000-20,000 points. With a
+"before" checkout (``$COEFPACK_BENCH_BEFORE``, bench/table.py) its children run
+too, alternating size by size.
 ``--quick`` fits 2,000 and 20,000 sweep points only (the exponent from two sizes).
 """
 
@@ -18,7 +19,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from table import row  # noqa: E402
+from table import before_python, row  # noqa: E402
 
 SWEEP_GOAL_S, SWEEP_GOAL_MIB, SWEEP_GOAL_EXPONENT = 60.0, 4096.0, 1.5
 AERO_GOAL_S, AERO_GOAL_MIB, AERO_FACTOR = 30.0, 1024.0, 760  # 760 x the demo's 131 points: 99,560
@@ -71,15 +72,15 @@ def aero_rows(*, before_python: str | None) -> tuple[dict, list]:
     return figures, rows
 
 
-def run(*, quick: bool = False, before_python: str | None = None) -> dict:
-    sweeps, rows = sweep_rows(quick=quick, before_python=before_python)
-    aero, more = aero_rows(before_python=before_python)
+def run(*, quick: bool = False) -> dict:
+    before = before_python()
+    sweeps, rows = sweep_rows(quick=quick, before_python=before)
+    aero, more = aero_rows(before_python=before)
     return {"sweeps": sweeps, "aero": aero, "issue19": rows + more}
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--before", help="interpreter of an older tree, run size by size with this one")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
-    print(json.dumps(run(quick=args.quick, before_python=args.before), indent=1))
+    print(json.dumps(run(quick=args.quick), indent=1))

@@ -19,8 +19,8 @@ it with ``python bench/bench_sweeps.py``; nothing is written.
 ``run()`` also gives the evaluation rows of issue 19 (``"issue19"``, from
 ``bench/surface_eval.py``): the chosen surfaces of both sweeps, the grid's
 interpolating tensor spline (``model = "spline"``), the validity test alone
-and its cell tree's build, each timed with this code and with main's
-(``--eval-baseline``, default ``/work/main/.venv/bin/python``) in alternating
+and its cell tree's build, each timed with this code and with
+the checkout named by ``COEFPACK_BENCH_BEFORE`` (bench/table.py; unset: none) (``--eval-baseline``) in alternating
 child processes, beside the term-by-term tensor B-spline as anchor; plus the
 tensor forms for d = 2, 3, 5 and what numpy reaches here. Quick by default
 (20,000 points, one repeat, the ``make bench`` mode); ``--full`` uses 100,000
@@ -69,8 +69,10 @@ UPPER = np.array([24.0, 1.0, 1.0, 1.0, 1.0])
 N_EVAL = 100_000
 #: Evaluation points of the quick mode (``make bench``).
 N_EVAL_QUICK = 20_000
-#: The interpreter of main's checkout: the "before" of the evaluation rows, when it exists.
-BASELINE = "/work/main/.venv/bin/python" if Path("/work/main/.venv/bin/python").exists() else None
+#: The "before" checkout's interpreter (bench/table.py): the "before" of the evaluation rows.
+from table import before_python  # noqa: E402  (bench/table.py)
+
+BASELINE = before_python()
 
 
 def panel_like(X: np.ndarray) -> np.ndarray:
@@ -277,7 +279,7 @@ if __name__ == "__main__":
     parser.add_argument("--full", action="store_true", help="evaluation rows on 100,000 points, 3 repeats, "
                         "and the 20,000-point sweep (default: the quick mode of make bench)")
     parser.add_argument("--repeats", type=int, help="repeats of the evaluation rows (default 1, 3 with --full)")
-    parser.add_argument("--eval-baseline", default=BASELINE, help="interpreter of main's checkout (the rows' before)")
+    parser.add_argument("--eval-baseline", default=BASELINE, help="interpreter of an older checkout (the rows' before)")
     args = parser.parse_args()
     if args.child:
         print(json.dumps(_scaling_child(args.child)))

@@ -6,9 +6,8 @@
   8-start multistart), the anchor of the polar row;
 * ``polar``: the 8 TWS x 13 TWA polar (5-19 kts, 30-150 deg) with the boat
   file's multistart and warm starts on 2 workers (a ``ProcessPoolExecutor``):
-  ``now`` with this tree's interpreter, ``before`` with main's
-  (``/work/main/.venv/bin/python`` in ``/work/main``; ``COEFPACK_VPP_BENCH_BEFORE``
-  names another tree, an empty value skips it), alternated over the repeats so
+  ``now`` with this tree's interpreter, ``before`` with
+  the checkout named by ``COEFPACK_BENCH_BEFORE`` (bench/table.py; unset: none), alternated over the repeats so
   that both see the same load (goal: 5 s on a quiet 2-core machine);
 
 and reports min/median/max wall seconds, CPU seconds (the process and its
@@ -35,7 +34,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MAIN = Path("/work/main")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table import before_checkout  # noqa: E402  (bench/table.py)
 WORKERS = 2
 GOAL_S = 5.0
 REPEATS_FULL = 3
@@ -100,10 +100,9 @@ def _pack(tmp: Path) -> Path:
 def _trees() -> dict:
     """``{"now": (python, tree), "before": (python, tree)}``; ``before`` only when that tree's interpreter exists."""
     trees = {"now": (sys.executable, ROOT)}
-    before = os.environ.get("COEFPACK_VPP_BENCH_BEFORE", str(MAIN))
-    python = Path(before) / ".venv" / "bin" / "python"
-    if before and python.exists() and Path(before).resolve() != ROOT.resolve():
-        trees["before"] = (str(python), Path(before))
+    before = before_checkout()
+    if before:
+        trees["before"] = (str(before / ".venv" / "bin" / "python"), before)
     return trees
 
 

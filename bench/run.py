@@ -6,11 +6,14 @@ The figures belong to the machine that made them, so they are written to
 ``bench/results/<machine>.json`` (the CPU model, BLAS kernel and core count
 in the name), never to one file that reads as if it held for every machine.
 
-Each ``bench/bench_<area>.py`` has ``run() -> dict`` of JSON-able figures.
-The build itself is timed here: `make fits` from clean (a fresh output and
-cache folder) and a no-op `make fits` (nothing changed, nothing rebuilt).
-Timings are wall-clock medians of a few repetitions on an otherwise idle
-machine; compare figures only between runs on the same machine.
+Each ``bench/bench_<area>.py`` has ``run() -> dict`` of JSON-able figures
+(the build's own: ``bench/bench_build.py``). Areas that measure a row of issue
+19's table return it under ``"issue19"`` (``bench/table.py``): min / median /
+max over repeats, its anchor and, with ``--before DIR`` (an older checkout
+with its own ``.venv``), the older code's figure, all timed in the same run.
+The rows are written beside the results as ``bench/results/<machine>.md``,
+the table docs/benchmarks.md shows. ``--quick`` takes fewer repeats and sizes.
+Compare figures only between runs on the same machine.
 """
 
 from __future__ import annotations
@@ -21,17 +24,13 @@ import inspect
 import json
 import os
 import platform
-import shutil
-import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
-from table import markdown  # noqa: E402  (bench/table.py, beside this script)
+from table import BEFORE_ENV, markdown  # noqa: E402  (bench/table.py, beside this script)
 
 
 def machine() -> dict:
@@ -76,48 +75,18 @@ def machine_slug(desc: dict) -> str:
     return "-".join(re.findall(r"[a-z0-9.]+", words)) + f"-{desc['cores']}c"
 
 
-def _median_seconds(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return round(statistics.median(times), 4)
-
-
-def bench_build() -> dict:
-    coefpack = [sys.executable, "-m", "coefpack.pipeline.cli", "-q"]
-    out = {}
-    for toml in sorted((ROOT / "raw_data").glob("*/campaign.toml")):
-        name = toml.parent.name
-        with tempfile.TemporaryDirectory() as tmp:
-            def clean_build():
-                shutil.rmtree(Path(tmp) / "cache", ignore_errors=True)
-                subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
-                                           f"{tmp}/cache"], check=True)
-
-            def cached_build():  # nothing changed: the build record says the pack is up to date
-                subprocess.run(coefpack + ["build", str(toml.parent), "--out", f"{tmp}/pack", "--cache",
-                                           f"{tmp}/cache"], check=True)
-
-            def rewrite_build():  # every stage cached, the pack gone: ingest, assemble, write
-                shutil.rmtree(Path(tmp) / "pack", ignore_errors=True)
-                cached_build()
-
-            out[name] = {"build_from_clean_s": _median_seconds(clean_build, 2),
-                         "build_all_stages_cached_s": _median_seconds(cached_build, 3),
-                         "build_stages_cached_pack_rewritten_s": _median_seconds(rewrite_build, 3)}
-    subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True)
-    out["make_fits_noop_s"] = _median_seconds(
-        lambda: subprocess.run(["make", "-s", "fits"], cwd=ROOT, check=True, capture_output=True), 5)
-    return out
-
-
-def _call(run, *, quick: bool, before_python: str | None) -> dict:
-    """An area's ``run()``, given the options its signature takes (``quick``, ``before_python``)."""
+def _call(run, *, quick: bool) -> dict:
+    """An area's ``run()`` in quick or full mode, by the option its signature takes
+    (``full``, ``quick``, or ``repeats``: 3 for a full run). The "before" checkout
+    reaches every area through ``$COEFPACK_BENCH_BEFORE`` (bench/table.py)."""
     params = inspect.signature(run).parameters
-    options = {"quick": quick, "before_python": before_python}
-    return run(**{k: v for k, v in options.items() if k in params})
+    if "full" in params:
+        return run(full=not quick)
+    if "quick" in params:
+        return run(quick=quick)
+    if "repeats" in params and not quick:
+        return run(repeats=3)
+    return run()
 
 
 def issue19_rows(results: dict) -> list:
@@ -130,16 +99,17 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="results file (default bench/results/<machine>.json)")
     parser.add_argument("--only", nargs="*", help="run only these areas (build, panel, aero, ...)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a few minutes)")
-    parser.add_argument("--before", default=os.environ.get("COEFPACK_BENCH_BEFORE"),
-                        help="interpreter of an older tree's venv, timed in the same run as 'before' "
-                             "(default $COEFPACK_BENCH_BEFORE; none: no 'before' column)")
+    parser.add_argument("--before", type=Path, help="an older checkout with its own .venv, timed in the same "
+                        "run as the 'before' column (default $COEFPACK_BENCH_BEFORE; unset: no such column)")
     args = parser.parse_args()
+    if args.before is not None:
+        os.environ[BEFORE_ENV] = str(args.before.resolve())
 
     results = {"machine": machine(), "results": {}}
     if args.out is None:
         args.out = ROOT / "bench" / "results" / f"{machine_slug(results['machine'])}.json"
         args.out.parent.mkdir(exist_ok=True)
-    areas = {"build": bench_build}
+    areas = {}
     for path in sorted((ROOT / "bench").glob("bench_*.py")):
         area = path.stem.removeprefix("bench_")
         if args.only and area not in args.only:
@@ -156,7 +126,7 @@ def main() -> None:
             continue
         print(f"bench {area} ...", flush=True)
         start = time.perf_counter()
-        results["results"][area] = _call(run, quick=args.quick, before_python=args.before)
+        results["results"][area] = _call(run, quick=args.quick)
         print(f"  {time.perf_counter() - start:.1f} s: {json.dumps(results['results'][area])[:300]}", flush=True)
     results["machine"]["load_average_end"] = [round(x, 2) for x in os.getloadavg()]
     if args.only and args.out.exists():  # keep the other areas' last figures

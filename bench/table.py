@@ -99,3 +99,39 @@ def paired(commands: dict, *, repeats: int, **kwargs) -> dict:
         for name, command in commands.items():
             runs[name].append(time_process(command, **kwargs))
     return {name: {key: summary([r[key] for r in rs]) for key in rs[0]} for name, rs in runs.items()}
+
+
+#: The environment variable naming the checkout whose code is the "before" column: a
+#: clone of an older commit with its own ``.venv`` (``make venv`` there). ``make bench``
+#: sets it from ``bench/run.py --before DIR``; unset, no area times a "before".
+BEFORE_ENV = "COEFPACK_BENCH_BEFORE"
+
+
+def before_checkout():
+    """The "before" checkout (a ``Path`` holding ``.venv/bin/python``), or None.
+
+    None where the variable is unset or empty, the folder has no venv, or it is
+    this very checkout (before and now would be the same code).
+    """
+    from pathlib import Path
+
+    value = os.environ.get(BEFORE_ENV, "")
+    if not value:
+        return None
+    tree, here = Path(value).resolve(), Path(__file__).resolve().parents[1]
+    return tree if (tree / ".venv" / "bin" / "python").is_file() and tree != here else None
+
+
+def before_python():
+    """The "before" checkout's interpreter as a string, or None (:func:`before_checkout`)."""
+    tree = before_checkout()
+    return str(tree / ".venv" / "bin" / "python") if tree else None
+
+
+def newest_release(campaign: str = "nacra17-demo"):
+    """The newest committed release folder of ``campaign`` (by version number)."""
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "fits" / "releases" / campaign
+    versions = [p for p in folder.iterdir() if (p / "manifest.json").exists()]
+    return max(versions, key=lambda p: tuple(int(x) for x in p.name.split(".")))
