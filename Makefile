@@ -18,7 +18,8 @@ raw_files = $(shell find raw_data/$(1) -type f -not -path '*/truth/*')
 help:
 	@echo "make fits     build every campaign under raw_data/ into fits/<campaign>/"
 	@echo "make test     run the test suite"
-	@echo "make bench    run the benchmarks, write bench/results/<machine>.json"
+	@echo "make bench    run the benchmarks, write bench/results/<machine>.json and .md"
+	@echo "               [BEFORE=old-checkout-with-.venv] [QUICK=1]"
 	@echo "make report   QA report of every build (fits/reports/<campaign>/report.html, qa.json)"
 	@echo "make release CAMPAIGN=name VERSION=X.Y.Z   release a verified build and commit it"
 	@echo "make clean    remove builds and caches (never releases)"
@@ -45,7 +46,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m pip install --quiet --disable-pip-version-check --require-hashes -r requirements-bench.lock
-	$(PY) bench/run.py
+	$(PY) bench/run.py $(if $(BEFORE),--before $(BEFORE)) $(if $(QUICK),--quick)
 
 report: fits
 	@for c in $(CAMPAIGNS); do $(COEFPACK) report fits/$$c || exit 1; done
