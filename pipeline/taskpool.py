@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -82,9 +83,32 @@ _HOLDING = False
 SLOT_WAIT_S = 60.0
 
 
-def _work(compute: Callable[[], dict], writer) -> None:
+#: How often (s) a worker looks whether the process that forked it is still there.
+ORPHAN_POLL_S = 0.1
+
+
+def _end_when_orphaned(parent_pid: int) -> None:
+    """In a worker: exit at once once the process that forked it is gone.
+
+    A build killed outright (SIGKILL, or SIGTERM's default action) runs no
+    cleanup, so its workers would go on computing for no one, holding the
+    pipes of its standard output (a caller waiting for their end would wait
+    with them) or waiting forever for a computing slot the dead build held.
+    Nothing a worker does is kept (documents reach the cache only through the
+    build's serial loop), so ending it loses nothing.
+    """
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(ORPHAN_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="coefpack-orphan-watch", daemon=True).start()
+
+
+def _work(compute: Callable[[], dict], writer, parent_pid: int) -> None:
     """In the worker: with a slot, compute; send ``(doc, seconds)`` or ``None`` when the task raised."""
     global _HOLDING
+    _end_when_orphaned(parent_pid)
     _SLOTS.acquire()
     _HOLDING = True
     start = time.perf_counter()
@@ -135,7 +159,7 @@ class TaskPool:
         while self.queued and len(self.running) < self.workers:
             key, compute = self.queued.pop(0)
             reader, writer = self.context.Pipe(duplex=False)
-            process = self.context.Process(target=_work, args=(compute, writer), daemon=False)
+            process = self.context.Process(target=_work, args=(compute, writer, os.getpid()), daemon=False)
             process.start()
             writer.close()  # the worker holds the only write end: EOF when it dies
             self.running.append(Job(key, process, reader))

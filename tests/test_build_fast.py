@@ -215,3 +215,43 @@ def test_nested_pools_compute_in_at_most_workers_processes():
         pool.close()
     assert sorted((key[0], doc) for key, doc, _ in results) == [("b", {}), ("c", {}), ("outer", {"inner": "done"})]
     assert peak.value == 2 and taskpool._SLOTS is None
+
+
+ORPHAN_PROBE = """
+import os, sys, time
+from coefpack.pipeline import taskpool
+pidfile = sys.argv[1]
+def task():
+    with open(pidfile, "w") as f:
+        f.write(str(os.getpid()))
+    time.sleep(60)  # a long stage
+    return {}
+pool = taskpool.TaskPool(1)
+pool.submit(("long",), task)
+while not os.path.exists(pidfile) or not open(pidfile).read():
+    time.sleep(0.02)
+os.kill(os.getpid(), 9)  # the build killed outright: no cleanup runs
+"""
+
+
+def test_a_worker_ends_when_the_build_that_forked_it_is_killed(tmp_path):
+    # Truth: nothing reads a killed build's results, so its workers must not go on computing
+    # (and holding its output pipes, on which a waiting caller hung in `make faults`).
+    import os
+    import subprocess
+    import sys
+    import time
+
+    pidfile = tmp_path / "worker.pid"
+    done = subprocess.run([sys.executable, "-c", ORPHAN_PROBE, str(pidfile)], capture_output=True, timeout=60)
+    assert done.returncode == -9
+    worker = int(pidfile.read_text())
+    deadline = time.monotonic() + 20 * taskpool.ORPHAN_POLL_S + 10.0  # a liveness bound, not a speed figure
+    while time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.05)
+    os.kill(worker, 9)
+    pytest.fail(f"worker {worker} outlived the build that forked it")

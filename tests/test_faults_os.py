@@ -77,7 +77,9 @@ def test_two_builds_racing_on_one_cache(tmp_path, campaign):
         _, err = p.communicate()
         assert p.returncode == 0, err
     assert tree_digest(tmp_path / "out0") == clean == tree_digest(tmp_path / "out1")
-    assert assert_cache_valid(cache) == 3  # hull, foil/daggerboard, foil/rudder: written twice, all intact
+    assert_cache_valid(cache)  # every entry intact, the build records (pipeline/uptodate.py) too
+    stages = sorted(p.parent.name for p in cache.glob("*/*.json") if p.parent.name != "build")
+    assert stages == ["foil-daggerboard", "foil-rudder", "hull"]  # written twice, one entry each
 
 
 def test_prune_racing_a_build(tmp_path, campaign):
