@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from run import _median_seconds as median_seconds  # noqa: E402  (bench/run.py: the shared timer)
+from table import median_seconds  # noqa: E402  (bench/table.py: the shared timer)
 
 from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.pack.models.aero import AeroModel

@@ -135,3 +135,15 @@ def newest_release(campaign: str = "nacra17-demo"):
     folder = Path(__file__).resolve().parents[1] / "fits" / "releases" / campaign
     versions = [p for p in folder.iterdir() if (p / "manifest.json").exists()]
     return max(versions, key=lambda p: tuple(int(x) for x in p.name.split(".")))
+
+
+def median_seconds(fn, repeat: int) -> float:
+    """Median wall seconds of ``repeat`` calls of ``fn`` (rounded to 0.1 ms)."""
+    import time
+
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return round(statistics.median(times), 4)
