@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -41,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from table import median_seconds  # noqa: E402  (bench/table.py: the shared timer)
+from table import median_seconds, peak_rss_mib  # noqa: E402  (bench/table.py: the shared timer)
 
 from coefpack.pipeline.ingest import ingest
 from coefpack.pipeline.pack.models.aero import AeroModel
@@ -125,13 +124,13 @@ def scaling_child(factor: int) -> dict:
     """One size of :func:`scaling`, in this (fresh) process: stage time and peak RSS."""
     tables = replicated_tables(factor)
     cfg = ingest(DEMO).config
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss_before = peak_rss_mib()
     start = time.perf_counter()
     out = aero.fit_aero(tables, cfg.boat, cfg.windtunnel, None)
     seconds = time.perf_counter() - start
     span = out.models["aero/upwind"]["effective_span"]
     return {"factor": factor, "points": int(sum(len(t.frame) for t in tables)), "stage_s": round(seconds, 3),
-            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1),
+            "peak_rss_mb": round(peak_rss_mib(), 1),
             "rss_before_stage_mb": round(rss_before, 1), "effective_span_m": span["effective_span_m"],
             "ce": span["ce"], "ce_stderr": span["ce_stderr"]}
 

@@ -44,7 +44,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -70,7 +69,7 @@ N_EVAL = 100_000
 #: Evaluation points of the quick mode (``make bench``).
 N_EVAL_QUICK = 20_000
 #: The "before" checkout's interpreter (bench/table.py): the "before" of the evaluation rows.
-from table import before_python  # noqa: E402  (bench/table.py)
+from table import before_python, peak_rss_mib  # noqa: E402  (bench/table.py)
 
 BASELINE = before_python()
 
@@ -225,7 +224,7 @@ def _scaling_child(n: int) -> dict:
     figures, out = _case(scattered_points(n), "bench-scattered", n_eval=N_EVAL_SCALING)
     qa = out.qa["surface/bench-scattered"]
     figures["skipped"] = qa["cross_validation"]["not_applicable"]
-    figures["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    figures["peak_rss_mb"] = round(peak_rss_mib(), 1)
     return figures
 
 

@@ -62,9 +62,11 @@ def markdown(rows: list, machine: dict) -> str:
     for r in rows:
         anchor = r.get("anchor")
         anchor_text = f"{anchor.get('name', '')}: {_triple(anchor, r['unit'])}" if anchor else "—"
+        goal = r["goal"] if r.get("goal") not in (None, "None") else "—"   # a figure shown beside a goal row
+        met = "—" if goal == "—" else ("yes" if r["met"] else "**no**")
         head.append(f"| {r['row']} | {r['unit']} | {_triple(r['now'], r['unit'])} | "
-                    f"{_triple(r.get('before'), r['unit'])} | {anchor_text} | {r['goal']} | "
-                    f"{'yes' if r['met'] else '**no**'} | {r['load_average'][0]:.1f} |")
+                    f"{_triple(r.get('before'), r['unit'])} | {anchor_text} | {goal} | {met} | "
+                    f"{r['load_average'][0]:.1f} |")
     return "\n".join(head) + "\n"
 
 
@@ -147,3 +149,23 @@ def median_seconds(fn, repeat: int) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return round(statistics.median(times), 4)
+
+
+def peak_rss_mib() -> float:
+    """This process's peak resident memory (MiB) since it was started by ``exec``.
+
+    Linux keeps ``getrusage``'s ``ru_maxrss`` across ``fork`` and ``exec``: a child
+    of a large bench process reports the parent's size. ``VmHWM`` belongs to the
+    address space, which ``exec`` replaces, so it is the child's own peak; where
+    ``/proc`` is absent, ``ru_maxrss`` is the answer.
+    """
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
