@@ -49,7 +49,7 @@ runs (quote the median; the spread says how busy the shared machine was), and
   coefficient, at the pipeline's default 10 x 40 lattice with the water-plane image);
 * ``numba``: its start-up in a fresh interpreter (import, first call loading the cached
   machine code; CPU seconds), paid once per process, and the cold case on the numpy
-  kernels (``cold_numpy_s``) beside the table's choice (``influence.KERNELS``, numba for
+  kernels (``cold_numpy_s``) beside the table's choice (``kernels.KERNELS``, numba for
   2,000 panels once its start-up is paid, as here);
 * ``cold_row``: the cold case, the one-thread LU of its matrix and the cold case of the
   checkout before, alternated round by round (``ratio_to_lu`` pair by pair);
@@ -76,7 +76,7 @@ import numpy as np
 import scipy.linalg as la
 from threadpoolctl import threadpool_limits
 
-from coefpack.panel import forces, geometry, influence
+from coefpack.panel import forces, geometry, kernels
 from coefpack.panel.solver import OnsetFlow, Solver, check_wakes, factorize
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -283,8 +283,8 @@ def before_cold_s() -> float:
 
 NUMBA_STARTUP = """import time
 t0 = time.process_time()
-from coefpack.panel import influence
-kernel = influence.kernel_for(0, "numba")
+from coefpack.panel import kernels
+kernel = kernels.kernel_for(0, "numba")
 t1 = time.process_time()
 from coefpack.panel import geometry, mesh
 from coefpack.panel.solver import OnsetFlow, Solver
@@ -314,8 +314,8 @@ def numba_figures(sections) -> dict:
     table_s, fast = _timed(lambda: coefpack_cold(sections))
     return {"import_cpu_s": spread([float(r[1]) for r in runs]),
             "first_call_cpu_s": spread([float(r[2]) for r in runs]),
-            "thresholds_panels": {"fresh": influence.NUMBA_MIN_PANELS_FRESH,
-                                  "loaded": influence.NUMBA_MIN_PANELS_LOADED},
+            "thresholds_panels": {"fresh": kernels.NUMBA_MIN_PANELS_FRESH,
+                                  "loaded": kernels.NUMBA_MIN_PANELS_LOADED},
             "cold_numpy_s": numpy_s, "cold_table_s": table_s, "kernel_at_2000": fast[0].kernel.name,
             "same_bits": bool(np.array_equal(ref.gamma, fast[1].gamma) and ref.cl == fast[1].cl
                               and ref.cdi == fast[1].cdi and np.array_equal(ref.force_n, fast[1].force_n))}
@@ -397,7 +397,7 @@ def run(full: bool = False) -> dict:
     REPEAT = FULL_REPEAT if full else REPEAT
     before = load_average()
     sections = bench_sections()
-    influence.kernel_for(0, "numba")        # numba's start-up paid here, as in any long-lived process
+    kernels.kernel_for(0, "numba")        # numba's start-up paid here, as in any long-lived process
     kernels = numba_figures(sections)
     ours = coefpack_figures(sections)
     loads = {"cold": load_average()}

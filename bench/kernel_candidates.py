@@ -4,7 +4,7 @@
 
 Issue 19 item 1 asks to fuse the elementwise passes of the influence and force
 kernels with numba, numexpr or blocked numpy, measuring each. The work that
-dominates both is ``coefpack.panel.influence._factors`` (about 60 % of the
+dominates both is ``coefpack.panel.influence.factors`` (about 60 % of the
 assembly's CPU time and 80 % of the first force evaluation's): the node
 distances ``|p - q|``, the finite-filament factors ``2 pi F`` and the legs'
 factors (module doc of ``influence``). On the block size the solver uses
@@ -13,7 +13,7 @@ factors (module doc of ``influence``). On the block size the solver uses
 * ``numpy``: the solver's kernels as they are (cache-blocked passes);
 * ``numexpr``: one fused expression each for the distances and the spanwise
   factor, one numexpr thread (the solver's own threads already split the blocks);
-* ``numba``: all of ``_factors`` as one loop per point (``njit``, no fastmath,
+* ``numba``: all of ``factors`` as one loop per point (``njit``, no fastmath,
   the same IEEE operations in the same order: ``coefpack.panel.fused``), on the
   block and in the bench's whole cold case on ``Solver(kernel="numba")``,
   alternated with ``kernel="numpy"``;
@@ -49,7 +49,7 @@ ROUNDS, CALLS, IMPORTS = 5, 100, 5
 
 
 def block():
-    """One block of points against one surface's nodes, as ``Solver`` feeds ``_factors``."""
+    """One block of points against one surface's nodes, as ``Solver`` feeds ``factors``."""
     rng = np.random.default_rng(0)
     q = rng.standard_normal((N_CHORD + 1, N_SPAN + 1, 3))
     m = max(1, influence.BLOCK_ENTRIES // (2 * q.shape[0] * q.shape[1]))
@@ -79,7 +79,7 @@ def numexpr_kernel():
 
 
 def numba_factors():
-    """The shipped numba kernel (``coefpack.panel.fused.factors``: ``influence._factors`` as one
+    """The shipped numba kernel (``coefpack.panel.fused.factors``: ``influence.factors`` as one
     loop per point, the same IEEE operations in the same order, so the same bits)."""
     from coefpack.panel import fused
 
@@ -166,7 +166,7 @@ def run() -> dict:
 
 
 def numba_figures(args) -> dict:
-    """The whole ``_factors`` (distances, both filament families, legs) on the block, and a cold case."""
+    """The whole ``factors`` (distances, both filament families, legs) on the block, and a cold case."""
     p, q, len2, _ = args
     system = influence.make_system(q, np.tile([-1.0, 0.0, 0.0], (q.shape[1], 1)), 1.0, 0, np.zeros(3))
     core_m = 1e-7
@@ -177,9 +177,9 @@ def numba_figures(args) -> dict:
         first_s = time.perf_counter() - t0
     except ImportError as exc:
         return {"skipped": str(exc)}
-    ref = influence._factors(p, system, core_m, True)
+    ref = influence.factors(p, system, core_m, True)
     return {"factors_cpu_ms": cpu_ms(lambda *_: factors(p, system, core_m, True), args),
-            "numpy_factors_cpu_ms": cpu_ms(lambda *_: influence._factors(p, system, core_m, True), args),
+            "numpy_factors_cpu_ms": cpu_ms(lambda *_: influence.factors(p, system, core_m, True), args),
             "same_bits": all(np.array_equal(a, b) for a, b in zip(ref, value)),
             "first_call_s": first_s, "import_s": import_s("numba"), "cold_case": cold_case_seconds(factors)}
 

@@ -1,6 +1,6 @@
 """The scalar factors of :mod:`.influence` compiled with numba: one loop per point, the same bits.
 
-:func:`coefpack.panel.influence._factors` (numpy, the reference) forms the node
+:func:`coefpack.panel.influence.factors` (numpy, the reference) forms the node
 distances, the finite filaments' ``2 pi F`` and the legs' factors in about
 twenty elementwise passes over a (points x nodes) block; here each point's row
 is done in one loop that keeps its distances in a small buffer. Every value
@@ -13,7 +13,7 @@ follow (BLAS) are shared by both kernels.
 numba is imported with this module only, and this module only by
 :func:`coefpack.panel.influence.factor_kernel` for lattices at or above the size
 where the import and the loading of the cached machine code pay
-(``influence.KERNELS``). Compiled code is cached (``cache=True``): next to this
+(``kernels.KERNELS``). Compiled code is cached (``cache=True``): next to this
 module when its ``__pycache__`` is writable, else in numba's user cache
 (``NUMBA_CACHE_DIR`` or ``~/.cache/numba``); a stale or missing cache only
 costs a compile (1-3 s), never a different result.
@@ -75,7 +75,7 @@ def _leg_row(px, py, pz, qx, qy, qz, d, nl, core2, out):
 @numba.njit(**_JIT)
 def _ring_factors(p, qx, qy, qz, d, reg2_s, reg2_c, lim_s, lim_c, len2_s, len2_c, core2, zero_on,
                   f_s, f_c, f_l):
-    """``influence._factors`` of a ring system (spanwise, chordwise filaments, legs)."""
+    """``influence.factors`` of a ring system (spanwise, chordwise filaments, legs)."""
     nr, nk = qx.shape[0], qx.shape[1]
     n = np.empty((nr, nk))
     for a in range(p.shape[0]):
@@ -154,7 +154,7 @@ def add_ring_normal_influence(out, points_m, normals, system: System, core_m) ->
 
 
 def factors(points_m, system: System, core_m: float, zero_on_filament: bool):
-    """:func:`coefpack.panel.influence._factors`, compiled: the same arrays, bit for bit."""
+    """:func:`coefpack.panel.influence.factors`, compiled: the same arrays, bit for bit."""
     p = np.ascontiguousarray(points_m, dtype=float)
     q, m = system.q_m, len(p)
     c2 = 2.0 * core_m * core_m

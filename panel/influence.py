@@ -62,7 +62,6 @@ import sys
 from dataclasses import dataclass
 
 from functools import lru_cache
-from typing import Callable, NamedTuple
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -235,51 +234,7 @@ def zero_on_filament_needed(points_m, system: System, core_m: float) -> bool:
     return bool(np.any(np.all((points_m >= lo) & (points_m <= hi), axis=1)))
 
 
-# Which implementation of the kernels a lattice of n panels uses: the last row, among those of
-# whether numba's start-up is already paid in this process, whose threshold n reaches. Both
-# give the same bits (panel/fused.py). The start-up (import ~0.3 s CPU, loading the cached
-# machine code on the first call ~0.4 s CPU, measured in bench/bench_panel.py "numba") is paid
-# once per process: a cold case of 3,000 panels saves about that much, and once it is paid
-# the compiled kernels are faster from a few hundred panels on (docs/panel.md "Kernels").
-NUMBA_MIN_PANELS_FRESH = 3000
-NUMBA_MIN_PANELS_LOADED = 800
-KERNELS = (  # (smallest lattice in panels, numba's start-up already paid, kernel)
-    (0, False, "numpy"),
-    (NUMBA_MIN_PANELS_FRESH, False, "numba"),
-    (0, True, "numpy"),
-    (NUMBA_MIN_PANELS_LOADED, True, "numba"),
-)
-
-
-class Kernel(NamedTuple):
-    """One implementation of the kernels: :func:`_factors` and :func:`add_ring_normal_influence`."""
-
-    name: str
-    factors: Callable
-    add_ring_normal_influence: Callable
-
-
-def kernel_for(n_panels: int, name: str | None = None) -> Kernel:
-    """The :class:`Kernel` for a lattice of ``n_panels`` (``KERNELS``), or the one named
-    ``"numpy"`` / ``"numba"``; numba is imported here, on first use (``kernel_for(0, "numba")``
-    pays its start-up ahead, in a process about to solve many lattices). Without numba
-    installed the numpy kernel (the same bits) is used."""
-    if name is None:
-        paid = "coefpack.panel.fused" in sys.modules
-        name = [kernel for threshold, loaded, kernel in KERNELS if loaded == paid and n_panels >= threshold][-1]
-    if name not in ("numpy", "numba"):
-        raise ValueError(f"kernel must be one of 'numpy', 'numba' or None, not {name!r}")
-    if name == "numba":
-        try:
-            from . import fused
-        except ImportError:
-            name = "numpy"
-        else:
-            return Kernel("numba", fused.factors, fused.add_ring_normal_influence)
-    return Kernel("numpy", _factors, add_ring_normal_influence)
-
-
-def _factors(points_m, system: System, core_m: float, zero_on_filament: bool):
+def factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     """Scalar factors of the spanwise ``(m, nc, ns)`` and chordwise ``(m, nc, ns+1)``
     filaments (``2 pi F``) and of the legs ``(m, ns+1)`` (``1 / (|r| (|r| - d.r) + core^2)``).
 
@@ -351,7 +306,7 @@ def _rings(ws, wc, wl, out=None, sign=1.0, horseshoe=False):
     return out
 
 
-def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, kernel=_factors) -> None:
+def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, kernel=factors) -> None:
     """Add the normal velocity at ``points_m`` per unit circulation of each ring of one
     system, times ``system.sign``, to ``out`` (an ``(m, nc * ns)`` view), in place.
 
@@ -376,7 +331,7 @@ def normal_products(points_m, normals, system: System):
 _CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 
 
-def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel=_factors) -> None:
+def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel=factors) -> None:
     """Add the velocity at ``points_m`` per unit circulation of each ring of one system, times
     ``system.sign``, to ``out`` (a ``(3, m, nc * ns)`` view, component first so that each
     component's rows are contiguous), in place. Points on a filament get none from it."""
@@ -429,7 +384,7 @@ def weighted_filaments(system: System, strengths):
     return out
 
 
-def system_induced_sums(points_m, system: System, core_m, weighted, *, kernel=_factors) -> np.ndarray:
+def system_induced_sums(points_m, system: System, core_m, weighted, *, kernel=factors) -> np.ndarray:
     """Sums giving the velocity (m/s) at ``points_m`` induced by one system.
 
     Returns ``W`` ``(m, 2, 3, k)``: ``sum_f g_f F_f tan_f`` and

@@ -22,7 +22,7 @@ import numpy as np
 
 from coefpack.errors import CoefpackError
 
-from . import avlcore, influence
+from . import avlcore, influence, kernels
 from .factorization import FACTORIZATIONS, InverseFactors, LUFactors, factorize  # noqa: F401
 from .lattice import Lattice
 from .wake import (IllConditionedLatticeError, IllPosedWakeError, check_above_image,  # noqa: F401
@@ -194,7 +194,7 @@ class Solver:
         (``FORCE_CONVENTIONS``; the peers' convention is "spanwise").
     kernel : {None, "numpy", "numba"}
         Implementation of the Biot-Savart factors: by the lattice's size
-        (``influence.KERNELS``, None) or the one named. Both give the same bits.
+        (``kernels.KERNELS``, None) or the one named. Both give the same bits.
     factorization : {"lu", "inverse"}
         scipy's LU, reused over onsets, or numpy's inverse for a one-shot run
         (``FACTORIZATIONS``; the two agree to ~1e-13).
@@ -212,7 +212,7 @@ class Solver:
                  *, check_wake: bool = True, wake: str = "onset", forces: str = "all",
                  kernel: str | None = None, factorization: str = "lu"):
         self.lattice = lattice
-        self.kernel = influence.kernel_for(lattice.n_panels, kernel)
+        self.kernel = kernels.kernel_for(lattice.n_panels, kernel)
         self.mirror_z_m = None if mirror_z_m is None else float(mirror_z_m)
         self.wake_flow = wake_flow
         self.wake, self.forces = wake, forces

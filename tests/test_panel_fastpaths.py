@@ -1,7 +1,7 @@
 """The fast paths of the lattice against the reference paths they stand in for.
 
 * The numba kernels (panel/fused.py) against the numpy ones (panel/influence.py): numba is
-  imported only for large lattices (``influence.KERNELS``), so it must not change a single
+  imported only for large lattices (``kernels.KERNELS``), so it must not change a single
   result. On every kind of lattice (rings, horseshoes, AVL's planar one with its cores), twin
   sails, with and without the image plane, the influence matrix, the circulations, the
   forces, cl and cdi are compared bit for bit, on a forced kernel choice.
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coefpack.panel import forces, geometry, influence, mesh
+from coefpack.panel import forces, geometry, kernels, mesh
 from coefpack.panel.lattice import Incidence
 from coefpack.panel.solver import OnsetFlow, Solver
 
@@ -75,15 +75,15 @@ def test_numba_kernels_give_the_numpy_kernels_bits(case):
 def test_the_kernel_follows_the_table_and_a_wrong_name_is_refused():
     pytest.importorskip("numba")                           # without it every size takes numpy
     # In a fresh interpreter: numba only where one case pays its start-up, then from fewer panels.
-    fresh, loaded = influence.NUMBA_MIN_PANELS_FRESH, influence.NUMBA_MIN_PANELS_LOADED
-    code = ("from coefpack.panel import influence as i\n"
+    fresh, loaded = kernels.NUMBA_MIN_PANELS_FRESH, kernels.NUMBA_MIN_PANELS_LOADED
+    code = ("from coefpack.panel import kernels as i\n"
             f"print(*[i.kernel_for(n).name for n in (0, {loaded}, {fresh - 1}, {fresh})])\n"
             "i.kernel_for(0, 'numba')\n"
             f"print(*[i.kernel_for(n).name for n in (0, {loaded - 1}, {loaded})])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.split("\n")[:2] == ["numpy numpy numpy numba", "numpy numpy numba"]
     with pytest.raises(ValueError, match="kernel must be one of"):
-        influence.kernel_for(10, "fortran")
+        kernels.kernel_for(10, "fortran")
 
 
 def _modules_after(code: str) -> str:
@@ -99,7 +99,7 @@ def test_the_default_command_line_run_does_not_import_numba():
     assert "numba" not in _modules_after(code)
     code = ("import coefpack.pipeline.cli as cli\n"
             f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25', '--n-chord', '10', "
-            f"'--n-span', '{influence.NUMBA_MIN_PANELS_FRESH // 20}']) == 0")
+            f"'--n-span', '{kernels.NUMBA_MIN_PANELS_FRESH // 20}']) == 0")
     assert "numba" in _modules_after(code)
 
 

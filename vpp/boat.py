@@ -53,6 +53,10 @@ VARIABLES = (
     "crew_x_m",               # longitudinal crew position (l_crew of eq. 24)
     "crew_y_m",               # lateral crew position, + to windward of the centreline (roll balance)
 )
+#: Free variable that joins the others for VMG optimization (eq. 25).
+TWA = "twa_deg"
+#: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.
+RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_mx_nm", "res_my_nm", "res_mz_nm")
 
 _SCHEMA_FILE = "boat.schema.json"
 

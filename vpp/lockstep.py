@@ -111,8 +111,6 @@ def _answer(batch) -> None:
     for item in batch:
         p = item[0]
         groups.setdefault((id(p.models), id(p.boat), p.side), []).append(item)
-    from .solve import stacked_vectors  # solve imports this module
-
     for items in groups.values():
         try:
             xs = [p.states(rows) for p, rows, *_ in items]
@@ -121,7 +119,7 @@ def _answer(batch) -> None:
             sets = [p.cond.sail_set for p, rows, *_ in items for _ in range(rows.shape[0])]
             p0 = items[0][0]
             out = physics.evaluate(p0.models, p0.boat, sets, tws, p0.side, x, extrapolate=True)
-            vectors = stacked_vectors([p for p, *_ in items], [rows.shape[0] for _, rows, *_ in items], out, x)
+            vectors = p0.stacked_vectors([p for p, *_ in items], [rows.shape[0] for _, rows, *_ in items], out, x)
             for (_, _, box, _), vec in zip(items, vectors):
                 box[0] = vec
         except Exception as exc:  # noqa: BLE001 - each waiting solve raises it, as it would alone

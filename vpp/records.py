@@ -9,8 +9,11 @@ import math
 
 import numpy as np
 
-from .boat import VARIABLES
-from .solve import KNOT_MPS, RESIDUALS, TWA, Problem, kts_to_mps
+from coefpack.units import UNITS
+
+from .boat import RESIDUALS, TWA, VARIABLES
+
+KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py), as solve.py
 
 #: Immersed volume (m³) below which a point is reported as flying: a hull that touches the
 #: water by round-off (1e-29 m³ at one optimum of the bench polar) is not sailing on it.
@@ -18,7 +21,7 @@ from .solve import KNOT_MPS, RESIDUALS, TWA, Problem, kts_to_mps
 FLYING_VOLUME_M3 = 1e-6
 
 
-def _limits(problem: Problem, z) -> str:
+def _limits(problem, z) -> str:
     """Model validity bounds active at ``z`` (bounds the boat file does not also impose)."""
     out = []
     zz = np.asarray(z, float)
@@ -39,7 +42,7 @@ def _limits(problem: Problem, z) -> str:
     return "; ".join(dict.fromkeys(out))
 
 
-def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
+def record(problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: int,
            message: str) -> dict:
     """The reported point: condition, variables, derived quantities and residuals (floats)."""
     x = problem.states(z)
@@ -54,7 +57,7 @@ def record(problem: Problem, z, *, feasible: bool, converged: bool, starts: int,
     rec["u_kts"] = u / KNOT_MPS
     rec["vmg_mps"] = float(out["vmg_mps"][0])
     rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
-    rec["speed_ratio"] = u / float(kts_to_mps(c.tws_kts)) if c.tws_kts > 0 else math.nan
+    rec["speed_ratio"] = u / float(c.tws_kts) * KNOT_MPS if c.tws_kts > 0 else math.nan
     for k in ("awa_deg", "aws_mps", "buoyancy_m3", "buoyancy_lee_m3", "buoyancy_wind_m3", "hull_resistance_n",
               "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
               "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:

@@ -48,16 +48,12 @@ from coefpack.units import UNITS
 
 from . import feasibility, physics
 from . import lockstep
-from .boat import VARIABLES, Boat
+from .boat import RESIDUALS, TWA, VARIABLES, Boat  # noqa: F401  (TWA, RESIDUALS re-exported)
 from .errors import RangeError
 from .models import Models
 from .starts import WARM_SOBOL_STARTS, scaled, start_points  # noqa: F401  (re-exported)
 
 KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
-#: Free variable that joins the others for VMG optimization (eq. 25).
-TWA = "twa_deg"
-#: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.
-RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_mx_nm", "res_my_nm", "res_mz_nm")
 FOIL_KEYS = ("board_lee", "board_wind", "rudder_lee", "rudder_wind")
 #: Hull immersion scale of the regime constraints, m.
 _IMMERSION_SCALE_M = 0.1
@@ -209,6 +205,11 @@ class Problem:
         """Count a finished twin's evaluations and keep its cached ones (their values are this problem's)."""
         self.evaluations_total += twin.evaluations_total
         self._cache.update(twin._cache)
+
+    @staticmethod
+    def stacked_vectors(problems, counts, out, x) -> list:
+        """:func:`stacked_vectors` (vpp/lockstep.py calls it through a problem, not an import)."""
+        return stacked_vectors(problems, counts, out, x)
 
     def scaled_vectors(self, out, x):
         """Objective, equality and inequality vectors (scaled) of evaluated rows."""

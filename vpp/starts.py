@@ -6,16 +6,13 @@ Split from :mod:`coefpack.vpp.solve` (which re-exports these names) to keep modu
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import qmc
 
-if TYPE_CHECKING:  # the annotations only: solve.py imports this module
-    from .solve import Problem
 
 
-def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
+def start_points(problem, starts: int, seed: int) -> np.ndarray:
     """Regime-stratified Sobol starts in scaled variables, ``(starts, n_free)``.
 
     A scrambled Sobol sequence fills the unit box; even-numbered starts are
@@ -53,7 +50,7 @@ def start_points(problem: Problem, starts: int, seed: int) -> np.ndarray:
 WARM_SOBOL_STARTS = 1
 
 
-def scaled(problem: Problem, variables) -> np.ndarray:
+def scaled(problem, variables) -> np.ndarray:
     """``z`` of physical ``variables`` (a record or mapping with every free name), clipped to the unit box."""
     x = np.array([float(variables[n]) for n in problem.free])
     return np.clip((x - problem.lo) / problem.span, 0.0, 1.0)
