@@ -51,29 +51,11 @@ from . import lockstep
 from .boat import RESIDUALS, TWA, VARIABLES, Boat  # noqa: F401  (TWA, RESIDUALS re-exported)
 from .errors import RangeError
 from .models import Models
+from .modes import MODES  # noqa: F401  (re-exported: vpp/polar.py)
 from .starts import WARM_SOBOL_STARTS, scaled, start_points  # noqa: F401  (re-exported)
 
 KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 FOIL_KEYS = ("board_lee", "board_wind", "rudder_lee", "rudder_wind")
-#: Hull immersion scale of the regime constraints, m.
-_IMMERSION_SCALE_M = 0.1
-
-
-def _flying(out):
-    """Both hull bottoms at or above the water: no buoyancy."""
-    return [("", -out["hull_immersion_lee_m"] / _IMMERSION_SCALE_M),
-            ("", -out["hull_immersion_wind_m"] / _IMMERSION_SCALE_M)]
-
-
-def _displacement(out):
-    """The platform's centreline at the hulls at or below the water: at least one hull wet."""
-    return [("", 0.5 * (out["hull_immersion_lee_m"] + out["hull_immersion_wind_m"]) / _IMMERSION_SCALE_M)]
-
-
-#: Sailing modes (regimes): their inequality constraints and whether their starts fly (:func:`start_points`).
-MODES = {"flying": _flying, "displacement": _displacement}
-
-
 def kts_to_mps(v_kts):
     """Knots to m/s."""
     return np.asarray(v_kts, dtype=float) * KNOT_MPS
