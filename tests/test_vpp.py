@@ -587,3 +587,31 @@ def test_polar_plot_keeps_its_marker_key_under_a_custom_title_and_marks_vmg_targ
     assert markers.count("*") == 1
     plots.plot_trim_twa(speed, tmp_path / "trim_twa.png", title="My boat")
     assert [label.split(" ")[0] for label in seen["trim_twa.png"][2]] == ["flat", "twist", "heel", "crew", "rudder"]
+
+
+@pytest.mark.parametrize("volume_m3, mode", [(0.0, "flying"), (3e-7, "flying"), (3e-6, "displacement"),
+                                             (1e-3, "displacement")])
+def test_a_point_flies_while_its_hulls_displace_at_most_one_cubic_centimetre(demo, volume_m3, mode):
+    """records.FLYING_VOLUME_M3: a hull touching the water by round-off (7.9e-29 m^3 was seen) is flying;
+    a real immersion, however small, is displacement sailing. The fly height is bisected to the volume."""
+    from coefpack.vpp.records import record
+    from coefpack.vpp.solve import Problem
+
+    _, boat, models = demo
+    problem = Problem(models, boat, Condition(12.0, "upwind", twa_deg=60.0))
+    z = np.full(len(problem.free), 0.5)
+    i = problem.free.index("fly_m")
+
+    def volume(fly):
+        z[i] = fly
+        return float(problem.evaluate_rows(z[None, :])["buoyancy_m3"][0])
+
+    lo, hi = 0.0, 1.0              # fly_m at its lower bound immerses the hulls; at its upper they are dry
+    assert volume(lo) > 1e-3 and volume(hi) == 0.0
+    for _ in range(200):           # the highest fly height that still displaces volume_m3
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if volume(mid) > volume_m3 else (lo, mid)
+    v = volume(hi)
+    assert v <= volume_m3 and (volume_m3 == 0.0 or v >= 0.9 * volume_m3)
+    rec = record(problem, z, feasible=False, converged=False, starts=1, n_ok=0, message="")
+    assert rec["buoyancy_m3"] == v and rec["mode"] == mode and rec["flying"] == (mode == "flying")

@@ -55,6 +55,15 @@ VARIABLES = (
 )
 #: Free variable that joins the others for VMG optimization (eq. 25).
 TWA = "twa_deg"
+#: The variables of a state, in the row order of ``Problem.state_matrix`` (vpp/solve.py).
+STATE_NAMES = (TWA,) + VARIABLES
+
+
+def state_dict(matrix) -> dict:
+    """``{name: row}`` of a state matrix (``(len(STATE_NAMES), k)``; the rows are views)."""
+    return dict(zip(STATE_NAMES, matrix))
+
+
 #: Equilibrium residuals imposed (eq. 22 with the roll balance); ``res_mz_nm`` joins them with yaw balance.
 RESIDUALS = ("res_fx_n", "res_fy_n", "res_fz_n", "res_mx_nm", "res_my_nm", "res_mz_nm")
 

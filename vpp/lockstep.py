@@ -29,6 +29,7 @@ import threading
 import numpy as np
 
 from . import physics
+from .boat import state_dict
 
 _here = threading.local()   # .scheduler, .tag of a thread run by together()
 
@@ -113,8 +114,7 @@ def _answer(batch) -> None:
         groups.setdefault((id(p.models), id(p.boat), p.side), []).append(item)
     for items in groups.values():
         try:
-            xs = [p.states(rows) for p, rows, *_ in items]
-            x = {k: np.concatenate([xi[k] for xi in xs]) for k in xs[0]}
+            x = state_dict(np.concatenate([p.state_matrix(rows) for p, rows, *_ in items], axis=1))
             tws = np.concatenate([np.full(rows.shape[0], p.tws_mps) for p, rows, *_ in items])
             sets = [p.cond.sail_set for p, rows, *_ in items for _ in range(rows.shape[0])]
             p0 = items[0][0]

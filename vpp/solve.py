@@ -48,7 +48,7 @@ from coefpack.units import UNITS
 
 from . import feasibility, physics
 from . import lockstep
-from .boat import RESIDUALS, TWA, VARIABLES, Boat  # noqa: F401  (TWA, RESIDUALS re-exported)
+from .boat import RESIDUALS, STATE_NAMES, TWA, VARIABLES, Boat, state_dict  # noqa: F401  (re-exported)
 from .errors import RangeError
 from .models import Models
 from .modes import MODES  # noqa: F401  (re-exported: vpp/polar.py)
@@ -124,9 +124,8 @@ class Problem:
     def __init__(self, models: Models, boat: Boat, cond: Condition):
         self.models, self.boat, self.cond = models, boat, cond
         self.bounds = _box(models, boat, cond)
-        names = (TWA,) + VARIABLES
-        self.free = tuple(n for n in names if self.bounds[n][1] > self.bounds[n][0])
-        self.fixed = {n: self.bounds[n][0] for n in names if n not in self.free}
+        self.free = tuple(n for n in STATE_NAMES if self.bounds[n][1] > self.bounds[n][0])
+        self.fixed = {n: self.bounds[n][0] for n in STATE_NAMES if n not in self.free}
         self.lo = np.array([self.bounds[n][0] for n in self.free])
         self._steps = self.STEP * np.eye(len(self.free))   # the forward-difference perturbations, formed once
         self.span = np.array([self.bounds[n][1] - self.bounds[n][0] for n in self.free])
@@ -152,12 +151,18 @@ class Problem:
     # -- states -----------------------------------------------------------------
     def states(self, z) -> dict:
         """Variables (physical units) of the rows of ``z`` (shape ``(k, n_free)``)."""
+        return state_dict(self.state_matrix(z))
+
+    def state_matrix(self, z) -> np.ndarray:
+        """:meth:`states` as one ``(len(STATE_NAMES), k)`` array, a row per name: the rows of several
+        problems are stacked by one concatenation (vpp/lockstep.py)."""
         z = np.atleast_2d(np.asarray(z, float))
-        x = {n: np.full(z.shape[0], v) for n, v in self.fixed.items()}
-        phys = self.lo + z * self.span
-        for i, n in enumerate(self.free):
-            x[n] = phys[:, i]
-        return x
+        if getattr(self, "_template", None) is None:
+            self._template = np.array([self.fixed.get(n, 0.0) for n in STATE_NAMES])[:, None]
+            self._free_rows = np.array([STATE_NAMES.index(n) for n in self.free], dtype=np.intp)
+        out = np.repeat(self._template, z.shape[0], axis=1)
+        out[self._free_rows] = (self.lo + z * self.span).T
+        return out
 
     def evaluate_rows(self, z) -> dict:
         """The force model's outputs at the rows of ``z`` (read only: the last call's are kept, because

@@ -6,10 +6,22 @@ Split from :mod:`coefpack.vpp.solve` (which re-exports these names) to keep modu
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from scipy.stats import qmc
 
+
+
+@lru_cache(maxsize=64)
+def sobol_points(*, n_dims: int, m: int, seed: int) -> np.ndarray:
+    """The first ``2**m`` points of the scrambled Sobol sequence of ``seed`` in ``n_dims`` dimensions
+    (read only). Kept per process: making the sequence (its direction numbers and scrambling) costs
+    about 5 ms, more than the local solves of a warm-started condition, and every condition of a
+    polar with the same free variables asks for the same points."""
+    out = qmc.Sobol(d=n_dims, scramble=True, seed=seed).random_base2(m=m)
+    out.flags.writeable = False
+    return out
 
 
 def start_points(problem, starts: int, seed: int) -> np.ndarray:
@@ -28,9 +40,7 @@ def start_points(problem, starts: int, seed: int) -> np.ndarray:
     """
     mode = problem.cond.mode
     starts = max(starts, 2) if mode else starts
-    n = len(problem.free)
-    sobol = qmc.Sobol(d=n, scramble=True, seed=seed)
-    z = sobol.random_base2(m=max(0, math.ceil(math.log2(max(starts, 1)))))[:starts].copy()
+    z = sobol_points(n_dims=len(problem.free), m=max(0, math.ceil(math.log2(max(starts, 1)))), seed=seed)[:starts].copy()
     tws = problem.tws_mps
     for name, wet, dry in (("fly_m", (None, 0.0), (0.0, None)), ("u_mps", (0.4 * tws, 1.2 * tws),
                                                                  (0.8 * tws, 2.2 * tws))):
