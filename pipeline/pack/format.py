@@ -23,6 +23,7 @@ from itertools import accumulate
 from typing import Any
 
 from ..errors import PackError
+from . import canonical
 
 FORMAT_VERSION = "1.0"
 MANIFEST = "manifest.json"
@@ -42,10 +43,11 @@ def canonical_json(doc: Any) -> bytes:
     """Deterministic JSON: sorted keys, no NaN or infinity, trailing newline.
 
     Floats are written with ``repr`` (shortest round-trip), so a value read
-    back is bit-identical to the value written.
+    back is bit-identical to the value written. The text is
+    ``json.dumps(doc, sort_keys=True, indent=1, allow_nan=False, ensure_ascii=False)``,
+    written by :func:`.canonical.dumps` (the same text, several times faster).
     """
-    return (json.dumps(doc, sort_keys=True, indent=1, allow_nan=False, ensure_ascii=False)
-            + "\n").encode("utf-8")
+    return (canonical.dumps(doc) + "\n").encode("utf-8")
 
 
 _JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
