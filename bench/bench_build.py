@@ -15,8 +15,11 @@ The no-op anchor is make's own no-op (``make -q fits``: make reads the
 Makefile and stats the files, runs nothing).
 
 * clean: fresh output and cache folders, ``--no-cache``;
-* cached: the cache of a finished build, the pack removed: every stage from
-  the cache, the pack assembled and written again;
+* cached: the cache of a finished build, the pack removed: the build record
+  has its pack's files (``pipeline/uptodate.py``), so the pack is restored;
+* assembled: the same with those files pruned from the cache: every stage from
+  the cache, the pack assembled and written again (what "cached" was before
+  the record kept its pack);
 * no-op: nothing changed: the build record says the pack is up to date.
 
 ``run()`` also checks that this tree's clean pack has the numbers of the
@@ -45,7 +48,7 @@ from table import before_python, newest_release  # noqa: E402  (bench/table.py)
 RELEASE = newest_release("nacra17-demo")
 #: The "before" checkout's interpreter ($COEFPACK_BENCH_BEFORE, bench/table.py), or None.
 BEFORE = Path(before_python()) if before_python() else None
-GOALS = {"clean": 5.0, "cached": 0.3, "noop": 0.3}
+GOALS = {"clean": 5.0, "cached": 0.3, "assembled": None, "noop": 0.3}
 
 
 def timed(argv: list[str], *, cwd: Path = ROOT) -> dict:
@@ -88,6 +91,13 @@ class Tree:
         if not self.cache.is_dir():
             self.build("--cache", str(self.cache))  # fills the cache (not timed)
         shutil.rmtree(self.out, ignore_errors=True)
+        return self.build("--cache", str(self.cache))
+
+    def assembled(self) -> dict:
+        if not self.cache.is_dir():
+            self.build("--cache", str(self.cache))
+        shutil.rmtree(self.out, ignore_errors=True)
+        shutil.rmtree(self.cache / "blobs", ignore_errors=True)  # absent in trees older than the blobs
         return self.build("--cache", str(self.cache))
 
     def noop(self) -> dict:
@@ -137,7 +147,8 @@ def run(repeats: int | None = None, before: Path | None = BEFORE, full: bool = F
             trees["before"] = Tree(Path(before), Path(tmp) / "before")
         rows, out = [], {}
         for action, label, n in (("clean", "demo build from clean, all stages", clean_n),
-                                 ("cached", "build with every stage cached (pack rewritten)", quick_n),
+                                 ("cached", "build with every stage cached, pack removed (restored)", quick_n),
+                                 ("assembled", "build with every stage cached, pack assembled and written", quick_n),
                                  ("noop", "build with nothing changed (no-op)", quick_n)):
             load = [round(x, 2) for x in os.getloadavg()]
             runs = _alternate(trees, action, n)

@@ -18,9 +18,13 @@ def factorize(aic: np.ndarray):
     its transpose is a Fortran-ordered view, which LAPACK factorizes without a
     copy. Solve ``aic x = b`` with ``lu_solve(lu, b, trans=1)``.
 
-    OpenBLAS's threaded ``getrf`` at n ~ 2000 on this 2-core machine reaches
-    only a third of the single-threaded rate (its panel steps synchronize the
-    threads; ``bench/bench_panel.py`` records both), so the LU runs on one.
+    The LU runs on one BLAS thread. OpenBLAS's two-thread ``getrf`` of
+    n = 2,000 takes 0.06 s against 0.10 s when the machine's second core is
+    idle, but 0.12-0.27 s against 0.12 s when it is busy (its threads wait for
+    each other at every panel; measured 2026-12-18 on the 2-core bench machine,
+    ``bench/bench_panel.py`` records both rates), and its last bits differ from
+    the one-thread result: one thread is never slower by more than the idle
+    case's 0.04 s and gives the same bits on any load.
     """
     import scipy.linalg as la   # here: a one-shot run solves through numpy (InverseFactors)
 

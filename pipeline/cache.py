@@ -3,7 +3,8 @@
 A stage's output is stored under a key made from the content of its inputs,
 its settings and the source code it runs (the stage module and every module of
 this project it imports, found by reading their import statements), so a
-change reruns exactly the stages that depend on it. Entries are pure JSON.
+change reruns exactly the stages that depend on it. Entries are pure JSON; the
+build records also keep their packs' files as blobs (``pipeline/uptodate.py``).
 
 Every entry carries the SHA-256 of its content and its own key, both checked on
 read: a rotted or hand-edited entry is refitted and replaced, never used. An
@@ -46,7 +47,8 @@ DEFAULT_MAX_BYTES = 512 * 2**20
 MAX_MB_VARIABLE = "COEFPACK_CACHE_MAX_MB"
 CACHEDIR_TAG = "CACHEDIR.TAG"
 TAG_SIGNATURE = "Signature: 8a477f597d28d172789f06886806bc55"  # fixed by the cachedir spec
-ENTRY_NAME = re.compile(r"^[0-9a-f]{64}\.json$")
+#: Files pruning may remove: entries, and the blobs of the packs the build records keep (pipeline/uptodate.py).
+ENTRY_NAME = re.compile(r"^[0-9a-f]{64}\.(json|blob)$")
 #: A temporary file older than this is the leftover of a killed write, not one in progress.
 STALE_TMP_SECONDS = 3600.0
 

@@ -30,7 +30,7 @@ PLUGINS = ("coefpack.panel.cli", "coefpack.vpp.cli", "coefpack.pipeline.report.c
 
 # The bare install (numpy) reads packs; every other command needs an extra
 # (pyproject.toml). A library missing at run time is named with the extra to install.
-EXTRA_OF_COMMAND = {"build": "build", "archive": "build", "sweep": "build", "panel": "build", "design": "build",
+EXTRA_OF_COMMAND = {"build": "build", "sweep": "build", "panel": "build", "design": "build",
                     "vpp": "vpp", "report": "report", "release": "report", "diff": "report"}
 
 
@@ -38,17 +38,21 @@ def _build(args) -> int:
     if not args.no_cache:
         from .outputs import check_cache_dir, check_target
         from .stages import STAGE_NAMES
-        from .uptodate import find_record
+        from .uptodate import find_record, restore_pack
 
         check_cache_dir(args.cache)
         found = find_record(campaign_dir=args.campaign_dir, cache_dir=args.cache, out_dir=args.out,
                             stages=STAGE_NAMES)
         if found is not None:
-            out, record = found
-            check_target(out, "pack")  # the guard's verdict holds for a pack left in place too
-            _log_build(record["gates"], record["exclusions"], record["missing"])
-            print(f"{out} is up to date ({record['outputs']} stages; nothing fitted or written)")
-            return 0
+            out, record, current = found
+            # The guard's verdict holds for a pack left in place too.
+            check_target(out, "pack", make_parents=args.out is None)
+            if current or restore_pack(out=out, record=record, cache_dir=args.cache):
+                _log_build(record["gates"], record["exclusions"], record["missing"])
+                print(f"{out} is up to date ({record['outputs']} stages; nothing fitted or written)" if current
+                      else f"built {out} ({record['outputs']} stages, the pack restored from the cache: "
+                           "nothing fitted)")
+                return 0
     from .build import build_campaign
 
     out, result = build_campaign(args.campaign_dir, out_dir=args.out, cache_dir=None if args.no_cache else args.cache,

@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 import platform
 import re
@@ -215,10 +216,23 @@ def cpu_model() -> str:
     return cpu
 
 
+#: The libraries whose BLAS computes a pack's numbers (numpy's, SciPy's, and the SCS solver's under cvxpy).
+#: :func:`platform_id` loads them before it lists the BLAS libraries, so that the list does not depend on
+#: which stages ran in the process: a build whose stages all come from the cache loads none of them, and
+#: its pack.json listed numpy's library alone where a fresh build of the same inputs listed all three.
+BLAS_USERS = ("numpy", "scipy.linalg", "scs")
+
+
 def platform_id() -> dict:
-    """What makes the last bits of a fit: machine, CPU model and the BLAS kernels threadpoolctl reports."""
+    """What makes the last bits of a fit: machine, CPU model and the BLAS kernels threadpoolctl reports
+    for the libraries of :data:`BLAS_USERS` (those installed)."""
     from threadpoolctl import threadpool_info
 
+    for name in BLAS_USERS:
+        try:
+            importlib.import_module(name)
+        except ImportError:   # not installed: its BLAS computes nothing here
+            pass
     cpu = cpu_model()
     blas = sorted({f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
                    for i in threadpool_info() if i.get("user_api") == "blas"})

@@ -82,16 +82,26 @@ def test_show_works_with_numpy_only():
     assert len(summary["models"]) == 6
 
 
-@pytest.mark.parametrize("command, extra", [("build", "build"), ("archive", "build")])
+@pytest.mark.parametrize("command, extra", [("build", "build")])
 def test_a_command_whose_extra_is_missing_names_it_in_one_line(tmp_path, command, extra):
-    args = {"build": ["build", str(ROOT / "raw_data" / "nacra17-demo"), "--out", str(tmp_path / "p")],
-            "archive": ["archive", str(RELEASE), str(tmp_path / "a.zip")]}[command]
-    done = bare(*args)
+    # --no-cache: a build whose pack the cache holds restores it with numpy alone (tests/test_uptodate.py)
+    args = {"build": ["build", str(ROOT / "raw_data" / "nacra17-demo"), "--out", str(tmp_path / "p"), "--no-cache"]}
+    done = bare(*args[command])
     assert done.returncode == 1
     first, *rest = done.stderr.splitlines()
     assert first.startswith(f"error: coefpack {command} needs ") and first.endswith(f"pip install 'coefpack[{extra}]'")
     assert rest[0].startswith("LOADED")  # one line, then the blocker's own report: no traceback
-    assert not (tmp_path / "p").exists() and not (tmp_path / "a.zip").exists()
+    assert not (tmp_path / "p").exists()
+
+
+def test_archive_works_with_numpy_only(tmp_path):
+    out = tmp_path / "a.zip"
+    done = bare("archive", str(RELEASE), str(out))
+    assert done.returncode == 0, done.stderr
+    full = subprocess.run([sys.executable, "-m", "coefpack.pipeline.cli", "archive", str(RELEASE),
+                           str(tmp_path / "b.zip")], capture_output=True, text=True)
+    assert full.returncode == 0, full.stderr
+    assert out.read_bytes() == (tmp_path / "b.zip").read_bytes()   # the same deterministic archive
 
 
 def lock_pins(name: str) -> dict[str, str]:

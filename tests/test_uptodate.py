@@ -1,7 +1,9 @@
 """The no-op build (pipeline/uptodate.py) and the stat-first digests (pipeline/digests.py).
 
 Truths checked: a second ``coefpack build`` with nothing changed writes nothing
-and needs no fitting library; any change a rebuild would see (a raw byte, a
+and needs no fitting library; a removed or edited pack is restored from the
+cache's blobs byte for byte, also without fitting, and a damaged or pruned blob
+makes a full build instead; any change a rebuild would see (a raw byte, a
 pack file, a file added to the pack, the campaign file) is seen; a remembered
 digest is used only for a file whose stat is unchanged and that had aged
 before it was hashed; the import walk finds the modules ``importlib`` finds.
@@ -9,6 +11,7 @@ before it was hashed; the import walk finds the modules ``importlib`` finds.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import time
@@ -93,6 +96,58 @@ def test_any_change_rebuilds(built, change):
         return
     assert done.returncode == 0, done.stderr
     assert done.stdout.startswith(f"built {out}")
+
+
+def test_a_removed_pack_is_restored_from_the_cache_byte_for_byte_without_fitting(built):
+    raw, out, store = built
+    before = tree_digest(out)
+    shutil.rmtree(out)
+    code = ("import sys; from coefpack.pipeline.cli import main; "
+            f"sys.exit(main(['build', {str(raw)!r}, '--out', {str(out)!r}, '--cache', {str(store)!r}]))")
+    done = run_blocked(code, {"pandas", "scipy", "sklearn", "cvxpy", "pyarrow", "jsonschema", "trimesh"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"built {out}") and "restored from the cache" in done.stdout
+    assert tree_digest(out) == before
+    again = run_cli("build", str(raw), "--out", str(out), "--cache", str(store))
+    assert "is up to date" in again.stdout, again.stderr
+
+
+def test_an_edited_pack_is_put_back_as_built(built):
+    raw, out, store = built
+    before = tree_digest(out)
+    model = out / "models" / "foil-daggerboard.json"
+    model.write_bytes(model.read_bytes().replace(b"1", b"2", 1))
+    done = run_cli("build", str(raw), "--out", str(out), "--cache", str(store))
+    assert done.returncode == 0 and "restored from the cache" in done.stdout, done.stderr
+    assert tree_digest(out) == before
+
+
+@pytest.mark.parametrize("damage", ["blob rotted", "blob pruned", "manifest blob pruned"])
+def test_a_damaged_or_pruned_blob_makes_a_full_build_of_the_same_pack(built, damage):
+    raw, out, store = built
+    before = tree_digest(out)
+    manifest_blob = store / "blobs" / f"{before['manifest.json']}.blob"
+    model_blob = store / "blobs" / f"{before['models/foil-daggerboard.json']}.blob"
+    if damage == "blob rotted":
+        model_blob.write_bytes(model_blob.read_bytes().replace(b"1", b"2", 1))
+    else:
+        (manifest_blob if damage == "manifest blob pruned" else model_blob).unlink()
+    shutil.rmtree(out)
+    done = run_cli("build", str(raw), "--out", str(out), "--cache", str(store))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"built {out}") and "restored" not in done.stdout
+    assert tree_digest(out) == before
+    assert hashlib.sha256(model_blob.read_bytes()).hexdigest() == model_blob.stem  # kept again, intact
+
+
+def test_pruning_keeps_the_cache_under_its_cap_blobs_included(built):
+    raw, out, store = built
+    assert any((store / "blobs").iterdir())
+    result = cache.prune(store, max_bytes=0)
+    assert result.kept == 0 and not list((store / "blobs").iterdir())
+    shutil.rmtree(out)
+    done = run_cli("build", str(raw), "--out", str(out), "--cache", str(store))
+    assert done.returncode == 0 and "restored" not in done.stdout, done.stderr
 
 
 def test_no_cache_always_builds(built):

@@ -174,5 +174,34 @@ def test_readers_see_the_old_pack_or_the_new_one(setup, tmp_path):
     assert titles <= {"OLD", "NEW"} and titles
     # A load straddling two replaces is refused as a whole, in one line naming the pack: the manifest
     # and a file from different versions, or a file of the old version gone by the time it is read.
-    straddled = ("does not match", "not in the manifest", "vanished while the pack was read", "does not hold")
+    # Or the folder found replaced after reading: a listing begun in the old folder as the writer deleted it.
+    straddled = ("does not match", "not in the manifest", "vanished while the pack was read", "does not hold",
+                 "replaced while the pack was read")
     assert all(any(w in e for w in straddled) and str(out) in e and "\n" not in e for e in errors), errors[:3]
+
+
+def test_a_folder_swapped_while_it_is_read_is_refused_in_one_line(setup, tmp_path, monkeypatch):
+    """The exact interleaving behind a rare failure of the test above under load: the reader lists the
+    folder at the path, the writer swaps the new folder in and deletes the old one, and the reader goes
+    on in a folder that is not the one it began with. It must say so, not "no manifest.json"."""
+    from coefpack.pipeline.pack import reader
+
+    old, new, out = setup
+    other = tmp_path / "other"
+    assert cli("build", str(new), "--out", str(other)).returncode == 0
+    if not writer.exchange(other, out):   # swapped back below; only to learn whether the call exists
+        pytest.skip("no renameat2(RENAME_EXCHANGE) here: the writer renames twice instead")
+    writer.exchange(other, out)
+    real = reader._folder_listing
+
+    def listing_then_swap(path):
+        listed = real(path)
+        writer.exchange(other, out)       # the writer's install, between the reader's first look and its reads
+        return listed
+
+    monkeypatch.setattr(reader, "_folder_listing", listing_then_swap)
+    with pytest.raises(PackError) as info:
+        read_files(out)
+    assert str(info.value) == f"{out}: replaced while the pack was read (by a rebuild?); load it again"
+    monkeypatch.undo()
+    assert load_pack(out).title == "NEW"  # the next load reads the pack the swap left whole

@@ -39,6 +39,7 @@ def read_files(path: Path) -> dict[str, bytes]:
 
 
 def _read_folder(path: Path) -> dict[str, bytes]:
+    before = _identity(path)
     files, total, listed = {}, 0, _folder_listing(path)
     try:
         for p in sorted(path.rglob("*")):
@@ -57,7 +58,20 @@ def _read_folder(path: Path) -> dict[str, bytes]:
                         "rebuild?); load it again") from None
     except OSError as exc:
         raise PackError(f"{path}: cannot read '{exc.filename}': {exc.strerror}") from None
+    if _identity(path) != before:
+        # The writer swaps a whole new folder in (pack/writer.py) and then deletes the old one, which a
+        # listing begun before the swap may still be reading: its files then seem to be missing.
+        raise PackError(f"{path}: replaced while the pack was read (by a rebuild?); load it again")
     return files
+
+
+def _identity(path: Path) -> tuple[int, int]:
+    """The folder at ``path`` (device and inode): a replace puts another one there."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise PackError(f"{path}: replaced while the pack was read (by a rebuild?); load it again") from None
+    return st.st_dev, st.st_ino
 
 
 def _folder_listing(path: Path) -> set[str] | None:

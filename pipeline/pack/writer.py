@@ -37,10 +37,8 @@ from pathlib import Path
 from coefpack.units import UNITS, split_unit
 
 from ..errors import CoefpackError
-from . import conformance
 from .format import (FORMAT_VERSION, MANIFEST, METADATA, UNRELEASED_VERSION, canonical_json, model_file, qa_file,
                      sha256_hex, work_prefix)
-from .tables import content_sha256, parquet_bytes, read_parquet
 
 LOCK_WAIT_S = 60.0   # a second writer waits this long for the first, then refuses
 _RENAME_EXCHANGE = 2  # linux/fs.h
@@ -48,6 +46,8 @@ _AT_FDCWD = -100
 
 
 def manifest_for(files: dict[str, bytes]) -> bytes:
+    from .tables import content_sha256, read_parquet  # here: installing a pack needs no pyarrow
+
     entries = []
     for path in sorted(files):
         entry = {"path": path, "sha256": sha256_hex(files[path]), "bytes": len(files[path])}
@@ -70,6 +70,9 @@ def assemble(metadata: dict, models: dict, qa: dict, tables: dict) -> dict[str, 
     tables : dict
         File path inside the pack -> DataFrame.
     """
+    from . import conformance
+    from .tables import parquet_bytes
+
     files: dict[str, bytes] = {}
     for entry, doc in models.values():
         files[entry["file"]] = canonical_json(doc)
