@@ -16,9 +16,9 @@ from scipy.stats import qmc
 @lru_cache(maxsize=64)
 def sobol_points(*, n_dims: int, m: int, seed: int) -> np.ndarray:
     """The first ``2**m`` points of the scrambled Sobol sequence of ``seed`` in ``n_dims`` dimensions
-    (read only). Kept per process: making the sequence (its direction numbers and scrambling) costs
-    about 5 ms, more than the local solves of a warm-started condition, and every condition of a
-    polar with the same free variables asks for the same points."""
+    (read only). Kept per process: every condition of a polar with the same free variables asks for
+    the same points, and making them anew (``qmc.Sobol`` reads its direction numbers from a
+    compressed file and scrambles them) took 3.5 s of a profiled 8 x 13 polar's 272 conditions."""
     out = qmc.Sobol(d=n_dims, scramble=True, seed=seed).random_base2(m=m)
     out.flags.writeable = False
     return out
