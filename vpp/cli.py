@@ -177,12 +177,38 @@ def _progress_executor(executor, workers, *, enabled: bool):
 
 def run(args) -> int:
     from coefpack import load_pack
+    from coefpack.pipeline.outputs import check_target
 
-    from . import plots
+    from . import plots  # noqa: F401  (here: a missing plotting library fails before any solve)
     from .boat import load_boat
     from .models import models_from_pack
-    from .polar import polar
 
+    _check_args(args)
+    boat = load_boat(args.boat)
+    check_target(args.out, "polar")  # before the pack and any solve: a wrong --out fails at once
+    pack = load_pack(args.pack)
+    models = models_from_pack(pack, boat)
+    quiet = args.quiet or args.json
+    for note in models.notes if not quiet else ():
+        print(f"note: {note}")
+    records = _solve(args, pack, boat, models, progress=not quiet and sys.stderr.isatty())
+    title = f"{pack.campaign} {pack.version}{' (SYNTHETIC data)' if pack.synthetic else ''}, {boat.name}"
+    written = _write(records, Path(args.out), title)
+    if args.json:
+        print(json.dumps({"points": [{k: _json_value(v) for k, v in r.items()} for r in records],
+                          "written": [str(p) for p in written]}, indent=1, allow_nan=False))
+        return 0
+    for r in records if not args.quiet else ():
+        print(_summary_line(r))
+    n_bad = sum(not r["feasible"] for r in records)
+    n_lim = sum(bool(r["limited_by"]) for r in records)
+    print(f"{len(records)} points: {len(records) - n_bad} feasible, {n_bad} infeasible, "
+          f"{n_lim} at a model validity bound; wrote {', '.join(str(p) for p in written)}")
+    return 0
+
+
+def _check_args(args) -> None:
+    """Refuse option values the parser cannot (one line each, before any file is read)."""
     for name, v in (("--workers", args.workers), ("--starts", args.starts)):
         if v is not None and v < 1:
             raise VppError(f"{name} must be at least 1 (got {v})")
@@ -190,17 +216,14 @@ def run(args) -> int:
         raise VppError(f"--band-samples must be 0 (linearized only) or at least 2 (got {args.band_samples})")
     if not args.twa_deg and not args.vmg:
         raise VppError("give --twa-deg angles for a speed polar, or --vmg, or both")
-    boat = load_boat(args.boat)
-    from coefpack.pipeline.outputs import check_target
 
-    check_target(args.out, "polar")  # before the pack and any solve: a wrong --out fails at once
-    pack = load_pack(args.pack)
-    models = models_from_pack(pack, boat)
-    quiet = args.quiet or args.json
-    for note in models.notes if not quiet else ():
-        print(f"note: {note}")
+
+def _solve(args, pack, boat, models, *, progress: bool) -> list[dict]:
+    """The polar's records (with their bands when asked), on Dask, a process pool or this process."""
+    from .polar import polar
+
     client, executor = _dask_executor(args.scheduler) if args.scheduler else (None, None)
-    pool, bar = _progress_executor(executor, args.workers, enabled=not quiet and sys.stderr.isatty())
+    pool, bar = _progress_executor(executor, args.workers, enabled=progress)
     try:
         records = polar(models, boat, sorted(set(args.tws_kts)), sorted(set(args.twa_deg)), vmg=args.vmg,
                         executor=bar, workers=args.workers, starts=args.starts, seed=args.seed,
@@ -215,11 +238,16 @@ def run(args) -> int:
             pool.shutdown()
         if client is not None:
             client.close()
-    out = Path(args.out)
+    return records
+
+
+def _write(records: list[dict], out: Path, title: str) -> list[Path]:
+    """The speed and VMG tables and their plots in ``out``; the paths written."""
+    from . import plots
+
     out.mkdir(parents=True, exist_ok=True)
     speed = [r for r in records if r["objective"] == "speed"]
     vmg = [r for r in records if r["objective"] == "vmg"]
-    title = f"{pack.campaign} {pack.version}{' (SYNTHETIC data)' if pack.synthetic else ''}, {boat.name}"
     written = []
     if speed:
         written += write_table(speed, out / "polar")
@@ -229,14 +257,4 @@ def run(args) -> int:
         written += write_table(vmg, out / "vmg")
         written.append(plots.plot_vmg(vmg, out / "vmg.png", title=f"VMG optima: {title}"))
         written.append(plots.plot_trim(vmg, out / "trim.png", title=f"Trim at the VMG optima: {title}"))
-    if args.json:
-        print(json.dumps({"points": [{k: _json_value(v) for k, v in r.items()} for r in records],
-                          "written": [str(p) for p in written]}, indent=1, allow_nan=False))
-        return 0
-    for r in records if not args.quiet else ():
-        print(_summary_line(r))
-    n_bad = sum(not r["feasible"] for r in records)
-    n_lim = sum(bool(r["limited_by"]) for r in records)
-    print(f"{len(records)} points: {len(records) - n_bad} feasible, {n_bad} infeasible, "
-          f"{n_lim} at a model validity bound; wrote {', '.join(str(p) for p in written)}")
-    return 0
+    return written

@@ -68,34 +68,39 @@ def vmg_change(pack_a, pack_b, boat, tws_kts, *, executor=None, workers=None, st
     """
     boat = boat if isinstance(boat, Boat) else load_boat(boat)
     tws = [float(t) for t in tws_kts]
-    runs = []
-    for p in (pack_a, pack_b):
-        pack = _pack(p)
-        recs = polar(models_from_pack(pack, boat), boat, tws, (), vmg=True, executor=executor, workers=workers,
-                     starts=starts, seed=seed)
-        if bands:
-            from .bands import polar_bands
+    runs = [_vmg_optima(p, boat, tws, bands=bands, executor=executor, workers=workers, starts=starts, seed=seed)
+            for p in (pack_a, pack_b)]
+    return [_change(t, direction, label, runs[0][(t, direction)], runs[1][(t, direction)], bands=bands)
+            for t in tws for direction, label in ((1, "upwind"), (-1, "downwind"))]
 
-            recs = polar_bands(pack, boat, recs, samples=0, objective_only=True, executor=executor,
-                               workers=workers)
-        runs.append({(r["tws_kts"], r["direction"]): r for r in recs})
-    out = []
-    for t in tws:
-        for direction, label in ((1, "upwind"), (-1, "downwind")):
-            a, b = runs[0][(t, direction)], runs[1][(t, direction)]
-            va = direction * a["vmg_mps"] / KNOT_MPS if a["feasible"] else None
-            vb = direction * b["vmg_mps"] / KNOT_MPS if b["feasible"] else None
-            change = vb - va if va is not None and vb is not None else None
-            out.append({
-                "tws_kts": t, "direction": label, "vmg_a_kts": va, "vmg_b_kts": vb, "change_kts": change,
-                "change_pct": 100.0 * change / va if change is not None and va else None,
-                "twa_a_deg": a["twa_deg"], "twa_b_deg": b["twa_deg"], "u_a_kts": a["u_kts"], "u_b_kts": b["u_kts"],
-                "flying_a": a["flying"], "flying_b": b["flying"], "feasible_a": a["feasible"],
-                "feasible_b": b["feasible"], "limited_a": a["limited_by"], "limited_b": b["limited_by"],
-            })
-            if bands:
-                out[-1].update(band_verdict(change, a.get("vmg_kts_std"), b.get("vmg_kts_std")))
-    return out
+
+def _vmg_optima(pack, boat, tws, *, bands: bool, executor, workers, starts, seed) -> dict:
+    """``{(tws_kts, direction): record}`` of the VMG optima of one pack (with their bands)."""
+    pack = _pack(pack)
+    recs = polar(models_from_pack(pack, boat), boat, tws, (), vmg=True, executor=executor, workers=workers,
+                 starts=starts, seed=seed)
+    if bands:
+        from .bands import polar_bands
+
+        recs = polar_bands(pack, boat, recs, samples=0, objective_only=True, executor=executor, workers=workers)
+    return {(r["tws_kts"], r["direction"]): r for r in recs}
+
+
+def _change(t: float, direction: int, label: str, a: dict, b: dict, *, bands: bool) -> dict:
+    """One row of :func:`vmg_change`: the optima ``a`` and ``b`` of one TWS and direction."""
+    va = direction * a["vmg_mps"] / KNOT_MPS if a["feasible"] else None
+    vb = direction * b["vmg_mps"] / KNOT_MPS if b["feasible"] else None
+    change = vb - va if va is not None and vb is not None else None
+    row = {
+        "tws_kts": t, "direction": label, "vmg_a_kts": va, "vmg_b_kts": vb, "change_kts": change,
+        "change_pct": 100.0 * change / va if change is not None and va else None,
+        "twa_a_deg": a["twa_deg"], "twa_b_deg": b["twa_deg"], "u_a_kts": a["u_kts"], "u_b_kts": b["u_kts"],
+        "flying_a": a["flying"], "flying_b": b["flying"], "feasible_a": a["feasible"],
+        "feasible_b": b["feasible"], "limited_a": a["limited_by"], "limited_b": b["limited_by"],
+    }
+    if bands:
+        row.update(band_verdict(change, a.get("vmg_kts_std"), b.get("vmg_kts_std")))
+    return row
 
 
 #: Two-sided 95 % normal quantile: a change beyond it is "outside the bands".
