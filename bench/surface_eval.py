@@ -1,7 +1,7 @@
 """Evaluation speed of the sweep surfaces in the numpy-only reader: the issue-19 rows of ``bench_sweeps.run()``.
 
 Every row is timed in child processes, this code's interpreter ("now") and
-main's (``before``, given), alternating repeat by repeat so both see the same
+the checkout named by ``COEFPACK_BENCH_BEFORE`` ("before", bench/table.py), alternating repeat by repeat so both see the same
 load. A child loads the stored surface documents, makes one untimed call on
 4,096 points (it builds what a reader builds once, e.g. the hull's cell
 tree) and times one call on all points. Points are random convex
@@ -189,7 +189,7 @@ def _tree_build_seconds(doc: dict, repeats: int) -> list:
     out = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        HullCells(normals=a, offsets=b, tolerance=1e-7, box_tolerance=v.tolerance)
+        HullCells(normals=a, offsets=b, tolerance=numerics.FACET_TOLERANCE, box_tolerance=v.tolerance)
         out.append(time.perf_counter() - t0)
     return out
 

@@ -62,7 +62,7 @@ def markdown(rows: list, machine: dict) -> str:
     for r in rows:
         anchor = r.get("anchor")
         anchor_text = f"{anchor.get('name', '')}: {_triple(anchor, r['unit'])}" if anchor else "—"
-        goal = r["goal"] if r.get("goal") not in (None, "None") else "—"   # a figure shown beside a goal row
+        goal = r["goal"] if r.get("goal") is not None else "—"   # a figure shown beside a goal row
         met = "—" if goal == "—" else ("yes" if r["met"] else "**no**")
         head.append(f"| {r['row']} | {r['unit']} | {_triple(r['now'], r['unit'])} | "
                     f"{_triple(r.get('before'), r['unit'])} | {anchor_text} | {goal} | {met} | "
@@ -81,11 +81,11 @@ def time_process(command: list, *, cwd=None, env=None) -> dict:
 
     start = time.perf_counter()
     child = subprocess.Popen(command, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    stderr = child.stderr.read().decode(errors="replace")  # first: a child filling the pipe would never end
+    child.stderr.close()
     _, status, usage = os.wait4(child.pid, 0)
     wall = time.perf_counter() - start
     child.returncode = os.waitstatus_to_exitcode(status)
-    stderr = child.stderr.read().decode(errors="replace")
-    child.stderr.close()
     if child.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, command))} exited {child.returncode}: {stderr.strip()[-300:]}")
     return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "peak_rss_mib": usage.ru_maxrss / 1024}

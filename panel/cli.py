@@ -186,7 +186,7 @@ def _format(result, awa_start_deg: float, mirror_z_m, twist_deg: float, conventi
 
 # Largest lattice (panels) a one-shot run solves through numpy's inverse instead of scipy's LU:
 # it spares the 0.2-0.4 s import of scipy.linalg, and up to here the inverse's three times
-# the LU's flops cost less than that (docs/panel.md "Start-up").
+# the LU's flops cost less than that (docs/panel.md "Factorizations").
 INVERSE_MAX_PANELS = 2500
 
 

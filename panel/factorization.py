@@ -73,7 +73,9 @@ class InverseFactors:
             return self.inverse @ rhs
 
     def singular(self) -> bool:
-        # An exactly singular matrix, or one whose condition number a 1e-12 pivot would give.
+        # Only an exactly singular matrix (or an inverse that overflowed): unlike LUFactors' 1e-12 pivot
+        # test, a nearly coinciding pair of surfaces reaches check_conditioning's limit instead, and is
+        # refused as ill-conditioned rather than as coinciding.
         return self.inverse is None or not np.all(np.isfinite(self.inverse))
 
     def rcond(self, norm: float) -> float:

@@ -6,17 +6,17 @@ twenty elementwise passes over a (points x nodes) block; here each point's row
 is done in one loop that keeps its distances in a small buffer. Every value
 goes through the same IEEE operations in the same order as the numpy kernel
 (no ``fastmath``, so no reassociation and no fused multiply-adds), hence the
-same bits: ``tests/test_panel_fused.py`` compares the two on ring, horseshoe
+same bits: ``tests/test_panel_fastpaths.py`` compares the two on ring, horseshoe
 and planar lattices, twin sails and the image plane. The matrix products that
 follow (BLAS) are shared by both kernels.
 
 numba is imported with this module only, and this module only by
-:func:`coefpack.panel.influence.factor_kernel` for lattices at or above the size
+:func:`coefpack.panel.kernels.kernel_for` for lattices at or above the size
 where the import and the loading of the cached machine code pay
 (``kernels.KERNELS``). Compiled code is cached (``cache=True``): next to this
 module when its ``__pycache__`` is writable, else in numba's user cache
 (``NUMBA_CACHE_DIR`` or ``~/.cache/numba``); a stale or missing cache only
-costs a compile (1-3 s), never a different result.
+costs a compile (1-4 s, docs/panel.md), never a different result.
 """
 
 from __future__ import annotations

@@ -117,7 +117,8 @@ def _work(compute: Callable[[], dict], writer, parent_pid: int) -> None:
     except BaseException:  # the serial loop computes it again and raises the real error
         message = None
     finally:
-        _SLOTS.release()  # before sending: a reader may wait for a slot to read the pipe
+        if _HOLDING:  # not when its nested pool lent the slot and could not get it back (close)
+            _SLOTS.release()  # before sending: a reader may wait for a slot to read the pipe
         _HOLDING = False
     try:
         writer.send(message)
@@ -180,15 +181,15 @@ class TaskPool:
         return done
 
     def close(self) -> None:
-        global _SLOTS
+        global _SLOTS, _HOLDING
         self.queued.clear()
         for job in self.running:
             job.process.terminate()
             job.process.join()
             job.reader.close()
         self.running.clear()
-        if self.lent:  # this worker computes again: its slot back
-            _SLOTS.acquire(timeout=SLOT_WAIT_S)
+        if self.lent:  # this worker computes again: its slot back (held only if it came back in time)
+            _HOLDING = _SLOTS.acquire(timeout=SLOT_WAIT_S)
             self.lent = False
         if self.owner:
             _SLOTS, self.owner = None, False

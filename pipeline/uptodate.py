@@ -185,21 +185,20 @@ def _read_blob(folder: Path, sha256: str) -> bytes | None:
     return data if hashlib.sha256(data).hexdigest() == sha256 else None
 
 
-def _keep_blobs(cache_dir, out: Path) -> None:
-    """Copy every file of the pack at ``out`` (its manifest included) into the cache's blobs."""
+def _keep_blobs(cache_dir, out: Path, files: dict[str, bytes]) -> None:
+    """Keep every file of the pack just written at ``out`` (``files``: its bytes, manifest included)
+    in the cache's blobs, then hold the cache to its size cap."""
     folder = Path(cache_dir) / BLOB_FOLDER
     try:
         folder.mkdir(exist_ok=True)
-        manifest = (out / MANIFEST).read_bytes()
-        for rel in [MANIFEST] + [f["path"] for f in json.loads(manifest)["files"]]:
-            data = (out / rel).read_bytes()
+        for data in files.values():
             path = folder / f"{hashlib.sha256(data).hexdigest()}.blob"
             if not _holds(path, data):   # absent, or rotted since it was kept
                 tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
                 tmp.write_bytes(data)
                 os.replace(tmp, path)   # whole or absent, never a truncated blob
         prune(cache_dir, max_bytes=configured_max_bytes())
-    except (OSError, ValueError, KeyError, TypeError) as exc:  # a full or read-only cache: no restore later
+    except OSError as exc:  # a full or read-only cache: no restore later
         log.warning("%s: the pack is not kept in the cache (%s); a removed pack will be rebuilt", out, exc)
 
 
@@ -220,5 +219,5 @@ def save_record(*, campaign_dir, cache_dir, out: Path, stages, result) -> None:
     }
     StageCache(cache_dir).put(RECORD_STAGE, key, record)
     if is_cache_folder(Path(cache_dir)):
-        _keep_blobs(cache_dir, Path(out))
+        _keep_blobs(cache_dir, Path(out), result.files)
     digests.save()

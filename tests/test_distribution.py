@@ -82,14 +82,12 @@ def test_show_works_with_numpy_only():
     assert len(summary["models"]) == 6
 
 
-@pytest.mark.parametrize("command, extra", [("build", "build")])
-def test_a_command_whose_extra_is_missing_names_it_in_one_line(tmp_path, command, extra):
+def test_a_command_whose_extra_is_missing_names_it_in_one_line(tmp_path):
     # --no-cache: a build whose pack the cache holds restores it with numpy alone (tests/test_uptodate.py)
-    args = {"build": ["build", str(ROOT / "raw_data" / "nacra17-demo"), "--out", str(tmp_path / "p"), "--no-cache"]}
-    done = bare(*args[command])
+    done = bare("build", str(ROOT / "raw_data" / "nacra17-demo"), "--out", str(tmp_path / "p"), "--no-cache")
     assert done.returncode == 1
     first, *rest = done.stderr.splitlines()
-    assert first.startswith(f"error: coefpack {command} needs ") and first.endswith(f"pip install 'coefpack[{extra}]'")
+    assert first.startswith("error: coefpack build needs ") and first.endswith("pip install 'coefpack[build]'")
     assert rest[0].startswith("LOADED")  # one line, then the blocker's own report: no traceback
     assert not (tmp_path / "p").exists()
 

@@ -23,6 +23,7 @@ import pytest
 from coefpack.panel import forces, geometry, kernels, mesh
 from coefpack.panel.lattice import Incidence
 from coefpack.panel.solver import OnsetFlow, Solver
+from test_panel_imports import loaded_after
 
 ROOT = Path(__file__).resolve().parents[1]
 CSV = ROOT / "raw_data" / "nacra17-demo" / "geometry" / "sailplan.csv"
@@ -86,21 +87,15 @@ def test_the_kernel_follows_the_table_and_a_wrong_name_is_refused():
         kernels.kernel_for(10, "fortran")
 
 
-def _modules_after(code: str) -> str:
-    probe = f"import sys\n{code}\nprint(' '.join(sorted(sys.modules)))"
-    return subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT,
-                          check=True).stdout.split()
-
-
 def test_the_default_command_line_run_does_not_import_numba():
     # 800 panels (10 x 40 per sail, two sails): below the threshold, numpy's kernels.
     code = ("import coefpack.pipeline.cli as cli\n"
             f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25']) == 0")
-    assert "numba" not in _modules_after(code)
+    assert "numba" not in loaded_after(code, watched=("numba",))
     code = ("import coefpack.pipeline.cli as cli\n"
             f"assert cli.main(['panel', {str(CSV)!r}, '--awa-deg', '25', '--n-chord', '10', "
             f"'--n-span', '{kernels.NUMBA_MIN_PANELS_FRESH // 20}']) == 0")
-    assert "numba" in _modules_after(code)
+    assert "numba" in loaded_after(code, watched=("numba",))
 
 
 @pytest.mark.parametrize("case", ["rings, image plane", "horseshoes, image plane"])

@@ -3,8 +3,9 @@
 The reader evaluates ``CACHE_FLOATS // centres`` points at a time; the sums
 over centres are BLAS products whose grouping may follow the chunk's row
 count, so values agree with SciPy (the truth: the fitted interpolant) to the
-rounding of a sum that cancels, not bit for bit: 1e-12 of each output's
-magnitude here, for every chunk size, values and gradient.
+rounding of a sum that cancels, not bit for bit: values to 1e-12 of each
+output's magnitude for every chunk size, gradients to 1e-10 between chunk
+sizes and to 1e-5 against finite differences.
 """
 
 import numpy as np

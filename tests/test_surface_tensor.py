@@ -120,3 +120,25 @@ def test_calls_the_cells_cannot_speed_up_are_the_term_by_term_evaluation_bit_for
         m.setattr(surface_tensor, "CELL_MIN_POINTS", 1)
         forced, _ = cells.evaluate(P, gradient=False)
     assert np.abs(forced - ref).max() <= 1e-13 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("where", ["term by term", "one cell"])
+def test_a_call_makes_no_work_array_much_above_its_bound(where):
+    """5-D cubic, 6 outputs: 1,024 terms a point, so 4,000 points gathered at once are 25 M floats
+    (values) to 150 M (Jacobian). Within ``work_floats`` (2^21 floats, 16 MiB) the peak stays small,
+    and the numbers are the same as one whole evaluation's to rounding."""
+    import tracemalloc
+
+    stations = (8,) * 5 if where == "term by term" else (4,) * 5   # 3,125 cells, or 1 cell of all points
+    spline = random_spline((3,) * 5, stations, m=6, seed=2)
+    P = np.random.default_rng(5).random((4000, 5)) * (3.0 if where == "term by term" else 1.0)
+    cells = CellContraction(spline)
+    tracemalloc.start()
+    values, jac = cells.evaluate(P, gradient=True, work_floats=1 << 21)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out = values.nbytes + jac.nbytes
+    assert peak - out < 8 * (1 << 21) * 4, f"{peak / 2**20:.0f} MiB at peak"
+    ref, ref_jac = spline.evaluate(P[:500], gradient=True)
+    assert np.abs(values[:500] - ref).max() <= 1e-13 * np.abs(ref).max()
+    assert np.abs(jac[:500] - ref_jac).max() <= 1e-13 * np.abs(ref_jac).max()

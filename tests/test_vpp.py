@@ -615,3 +615,4 @@ def test_a_point_flies_while_its_hulls_displace_at_most_one_cubic_centimetre(dem
     assert v <= volume_m3 and (volume_m3 == 0.0 or v >= 0.9 * volume_m3)
     rec = record(problem, z, feasible=False, converged=False, starts=1, n_ok=0, message="")
     assert rec["buoyancy_m3"] == v and rec["mode"] == mode and rec["flying"] == (mode == "flying")
+    assert rec["speed_ratio"] == pytest.approx(rec["u_kts"] / 12.0, rel=1e-12)  # boat speed over TWS, in kts

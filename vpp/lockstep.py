@@ -2,7 +2,7 @@
 
 A call of the force model costs about the same for 112 rows as for 14: at the
 VPP's shapes its cost is numpy's and the readers' per-call overhead, not
-arithmetic (``bench/bench_vpp.py``, ``evaluation_ms``). A multistart's local
+arithmetic (docs/vpp.md, "Side by side"). A multistart's local
 solves are independent, and so are the chains of a polar (one per sail set,
 mode and tack), so they can share calls. :func:`together` runs callables in
 threads; a local solve in such a thread evaluates through a :func:`shared`
@@ -17,9 +17,9 @@ work over cores.
 Every solve sees exactly the numbers it would see alone: each row of the
 force model depends on that row only (the convex-hull margin is summed column
 by column for this, :meth:`coefpack.vpp.models.Halfspaces.inside`), so the
-records are the same bit for bit whichever rows share a call
-(tests/test_vpp_lockstep.py), and a polar is byte-identical with or without
-side-by-side solves, on any executor.
+records are the same bit for bit whichever rows share a call, every field but
+``evaluations`` (tests/test_vpp_lockstep.py: side by side, each solve starts
+with its own evaluation cache, where solves one after the other share one).
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def together(fns) -> list:
     """``[fn() for fn in fns]``, run side by side in threads whose :func:`shared` problems share model calls.
 
     Called inside such a thread, the new threads join its scheduler (nested
-    multistarts inside chains). One callable runs in the calling thread.
+    multistarts inside chains). A single callable runs in the calling thread.
     Exceptions of the callables are raised after all of them have ended.
     """
     fns = list(fns)
@@ -157,6 +157,6 @@ def shared(problem):
     if sched is None:
         return problem
     tag = _here.tag
-    twin = problem.twin(None)
+    twin = problem.twin()
     twin.evaluator = lambda rows: sched.ask(tag, twin, rows)
     return twin

@@ -71,7 +71,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .boat import VARIABLES, Boat
+from .boat import STATE_NAMES, Boat
 from .models import Models
 
 FOILS = (  # (key, role, which side, pitch variable, adds rudder angle)
@@ -176,8 +176,8 @@ def evaluate(models: Models, boat: Boat, sail_set, tws_mps, side: int,
     force components for reporting.
     """
     s = 1 if side >= 0 else -1
-    arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in _NAMES))
-    v = dict(zip(_NAMES, arrays))
+    arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in STATE_NAMES))
+    v = dict(zip(STATE_NAMES, arrays))
     n = arrays[0].size
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
     groups = _sail_groups(sail_set)
@@ -308,6 +308,3 @@ def _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
         m_total += _cross(p_h[i], f_h)
         out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol[i], immersion[i]
         out[f"hull_resistance_{key}_n"] = res_h
-
-
-_NAMES = ("twa_deg",) + VARIABLES

@@ -117,7 +117,8 @@ def run_conditions(models: Models, boat: Boat, conditions, *, executor: Executor
     ``batched`` solves the chains of one block of wind speeds (:func:`~coefpack.vpp.warm.chain_blocks`;
     without ``executor``, the blocks of one worker, :func:`~coefpack.vpp.warm.spread_blocks`)
     and the starts of each condition side by side, their model calls stacked
-    (:mod:`coefpack.vpp.lockstep`): the same records bit for bit, in fewer calls.
+    (:mod:`coefpack.vpp.lockstep`): the same records bit for bit (but their
+    ``evaluations`` counts), in fewer calls.
     """
     conditions = list(conditions)
     if warm_start:

@@ -11,12 +11,12 @@ import numpy as np
 
 from coefpack.units import UNITS
 
-from .boat import RESIDUALS, TWA, VARIABLES
+from .boat import RESIDUALS, STATE_NAMES, TWA
 
-KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py), as solve.py
+KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 
 #: Immersed volume (m³) below which a point is reported as flying: a hull that touches the
-#: water by round-off (1e-29 m³ at one optimum of the bench polar) is not sailing on it.
+#: water by round-off (7.9e-29 m³ at one optimum of the bench polar) is not sailing on it.
 #: 1 cm³ is about 3e-6 of a Nacra 17's displacement.
 FLYING_VOLUME_M3 = 1e-6
 
@@ -51,13 +51,13 @@ def record(problem, z, *, feasible: bool, converged: bool, starts: int, n_ok: in
     rec = {"tws_kts": float(c.tws_kts), "objective": "vmg" if problem.vmg else "speed",
            "direction": int(c.direction) if problem.vmg else 0, "side": problem.side,
            "sail_set": c.sail_set}
-    for n in (TWA,) + VARIABLES:
+    for n in STATE_NAMES:
         rec[n] = float(x[n][0])
     u = rec["u_mps"]
     rec["u_kts"] = u / KNOT_MPS
     rec["vmg_mps"] = float(out["vmg_mps"][0])
     rec["vmg_kts"] = rec["vmg_mps"] / KNOT_MPS
-    rec["speed_ratio"] = u / float(c.tws_kts) * KNOT_MPS if c.tws_kts > 0 else math.nan
+    rec["speed_ratio"] = u / (float(c.tws_kts) * KNOT_MPS) if c.tws_kts > 0 else math.nan
     for k in ("awa_deg", "aws_mps", "buoyancy_m3", "buoyancy_lee_m3", "buoyancy_wind_m3", "hull_resistance_n",
               "heeling_moment_nm", "righting_moment_max_nm", "fly_board_lee_mm", "fly_board_wind_mm",
               "fly_rudder_lee_mm", "fly_rudder_wind_mm") + RESIDUALS:

@@ -44,18 +44,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from coefpack.units import UNITS
-
 from . import feasibility, physics
 from . import lockstep
 from .boat import RESIDUALS, STATE_NAMES, TWA, VARIABLES, Boat, state_dict  # noqa: F401  (re-exported)
 from .errors import RangeError
 from .models import Models
 from .modes import MODES  # noqa: F401  (re-exported: vpp/polar.py)
+from .records import KNOT_MPS, record  # noqa: F401  (KNOT_MPS re-exported)
 from .starts import WARM_SOBOL_STARTS, scaled, start_points  # noqa: F401  (re-exported)
 
-KNOT_MPS = UNITS["kts"].to_si  # the one unit table (coefpack/units.py)
 FOIL_KEYS = ("board_lee", "board_wind", "rudder_lee", "rudder_wind")
+
+
 def kts_to_mps(v_kts):
     """Knots to m/s."""
     return np.asarray(v_kts, dtype=float) * KNOT_MPS
@@ -179,12 +179,12 @@ class Problem:
         return self.scaled_vectors(physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
                                                     self.side, x, extrapolate=True), x)
 
-    def twin(self, evaluator):
-        """A copy for one of several local solves run side by side: its own counters and cache, its model
-        calls made by ``evaluator(rows) -> vectors`` (:func:`coefpack.vpp.lockstep.shared`)."""
+    def twin(self):
+        """A copy for one of several local solves run side by side: its own counters and cache; the caller
+        sets its ``evaluator(rows) -> vectors``, which makes its model calls (:func:`coefpack.vpp.lockstep.shared`)."""
         twin = copy.copy(self)
         twin._cache, twin.evaluations, twin.evaluations_total = {}, 0, 0
-        twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, evaluator
+        twin.budget, twin.last_z, twin.watch, twin.evaluator = math.inf, None, None, None
         twin._rows_memo = None
         return twin
 
@@ -416,7 +416,7 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         ``False`` is the solver before it (the benchmark's and the tests' reference).
     batched : bool
         Run the local solves side by side, their model calls stacked into one
-        (:mod:`coefpack.vpp.lockstep`): the same record bit for bit, in fewer
+        (:mod:`coefpack.vpp.lockstep`): the same record bit for bit (but its ``evaluations`` count), in fewer
         calls. ``False`` runs them one after the other (each still shares its calls when
         ``solve`` itself runs in a thread of :func:`coefpack.vpp.lockstep.together`).
 
@@ -484,7 +484,3 @@ def _best(problem: Problem, runs) -> dict:
                   message=f"no feasible equilibrium from {starts} starts (least violation "
                           f"{fallback_v:.2g} of m g; binding: {feasibility.binding(problem, z)}); "
                           f"last optimizer message: {msg}")
-
-
-# The reported point lives in records.py (imported last: it reads this module's names).
-from .records import record  # noqa: E402

@@ -12,7 +12,6 @@ import numpy as np
 from scipy.stats import qmc
 
 
-
 @lru_cache(maxsize=64)
 def sobol_points(*, n_dims: int, m: int, seed: int) -> np.ndarray:
     """The first ``2**m`` points of the scrambled Sobol sequence of ``seed`` in ``n_dims`` dimensions

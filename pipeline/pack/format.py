@@ -45,7 +45,7 @@ def canonical_json(doc: Any) -> bytes:
     Floats are written with ``repr`` (shortest round-trip), so a value read
     back is bit-identical to the value written. The text is
     ``json.dumps(doc, sort_keys=True, indent=1, allow_nan=False, ensure_ascii=False)``,
-    written by :func:`.canonical.dumps` (the same text, several times faster).
+    written by :func:`.canonical.dumps` (the same text, 1.7-2 times faster).
     """
     return (canonical.dumps(doc) + "\n").encode("utf-8")
 

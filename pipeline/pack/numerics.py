@@ -31,6 +31,9 @@ MAX_EXTRAPOLATION = 100.0
 #: of at least ``CELL_TREE_MIN_POINTS`` points; smaller calls (the VPP's ~14) test every facet.
 CELL_TREE_MIN_WORK = 1 << 22
 CELL_TREE_MIN_POINTS = 64
+#: A point is outside the hull when any facet has ``a . s + b`` above this (scaled inputs); the plain
+#: test and the cell tree must use the same figure to give the same answers.
+FACET_TOLERANCE = 1e-7
 
 # Points per chunk in tensor evaluation: bounds the (n, (k+1)**d, n_out) gather.
 _CHUNK = 16384
@@ -338,7 +341,7 @@ class Validity:
             step = max(1, (1 << 22) // a.shape[0])
             for start in range(0, s.shape[0], step):
                 sl = slice(start, start + step)
-                out[sl] |= np.any(s[sl] @ a.T + b > 1e-7, axis=1)
+                out[sl] |= np.any(s[sl] @ a.T + b > FACET_TOLERANCE, axis=1)
         return out
 
     def _cell_tree(self, n_points: int) -> HullCells | None:
@@ -353,7 +356,7 @@ class Validity:
             a, b = self._facets
             if n_points * a.shape[0] < CELL_TREE_MIN_WORK:
                 return None
-            tree = HullCells(normals=a, offsets=b, tolerance=1e-7, box_tolerance=self.tolerance)
+            tree = HullCells(normals=a, offsets=b, tolerance=FACET_TOLERANCE, box_tolerance=self.tolerance)
             object.__setattr__(self, "_tree", tree)
         return tree
 

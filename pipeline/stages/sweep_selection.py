@@ -66,7 +66,10 @@ def fold_assignment(X: np.ndarray, folds: int, seed: int = 0) -> np.ndarray:
 
     Points are ranked lexicographically by their inputs and the ranks are
     dealt to folds by a permutation from ``numpy.random.default_rng(seed)``,
-    so the same set of points always gets the same folds.
+    so the same set of points always gets the same folds. Used only for a
+    sweep whose campaign says ``independent = true`` (``sweeps._cv_plan``);
+    rows of one hull, run or series go through :func:`group_folds`, and a
+    sweep that says neither is refused.
     """
     n = X.shape[0]
     order = np.lexsort(X.T[::-1])

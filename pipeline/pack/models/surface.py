@@ -62,8 +62,8 @@ class _SplinePart:
         if self.spline.n_inputs != n_inputs:
             raise ValueError("surface: tensor_spline part has the wrong number of inputs")
         self.cells = CellContraction(self.spline)
-        # Blocks of points bound the per-axis basis arrays and the sort; work inside a cell is
-        # bounded by the cell's coefficient block.
+        # Blocks of points bound the per-axis basis arrays and the sort; CellContraction bounds the
+        # term-by-term gathers and each cell's products itself.
         self.chunk = max(1, WORK_FLOATS // (sum(self.cells.widths) * (1 + n_inputs)))
 
     def evaluate(self, points: np.ndarray, gradient: bool):

@@ -14,11 +14,12 @@ from typing import Mapping
 
 import numpy as np
 
-# Work arrays per evaluation chunk are bounded to about this many floats
-# (RBF distance arrays, spline term gathers), whatever the number of points.
+# Work arrays per evaluation chunk are bounded to about this many floats (the polynomial part's
+# terms, the tensor part's gathers and cells: surface.py, surface_tensor.py), whatever the number of
+# points; the RBF part's own chunks are bounded by CACHE_FLOATS below.
 WORK_FLOATS = 1 << 21
 #: Floats of one (points, centres) array of an RBF chunk: 1 MiB, so that the distance passes stay in
-#: cache (measured on the 2,250-centre bench surface: 64-point chunks 2.5 times the speed of 233-point
+#: cache (measured on the 2,250-centre bench surface: 58-point chunks 2.5 times the speed of 233-point
 #: ones for values, 1.5 times for the Jacobian; docs/sweeps.md, "Evaluation speed").
 CACHE_FLOATS = 1 << 17
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import numerics
+from .surface_rbf import WORK_FLOATS
 
 #: A call goes term by term (``numerics.TensorBSpline``) below this many points (the VPP's ~14),
 #: below this many points per occupied cell (a cell costs ~20 numpy calls), or when a point has at
@@ -53,17 +54,23 @@ class CellContraction:
         # first basis function j = span - k (0 .. n_i - k_i - 1 on axis i).
         self.cells = tuple(int(n - k) for n, k in zip(spline.coefficients.shape[:-1], spline.degrees))
 
-    def evaluate(self, points: np.ndarray, gradient: bool):
-        """Values ``(n, m)`` and, with ``gradient``, the Jacobian ``(n, m, d)`` at ``points`` ``(n, d)``."""
+    def evaluate(self, points: np.ndarray, gradient: bool, *, work_floats: int = WORK_FLOATS):
+        """Values ``(n, m)`` and, with ``gradient``, the Jacobian ``(n, m, d)`` at ``points`` ``(n, d)``;
+        no work array is much larger than ``work_floats`` floats, whatever the points."""
         spline = self.spline
         n, d, m = points.shape[0], spline.n_inputs, spline.n_outputs
+        terms = int(np.prod(self.widths))
+        # Term by term gathers (points, terms, m) per channel: blocks of points bound it.
+        by_terms = max(1, work_floats // (terms * m * (1 + d * gradient)))
+        if n < CELL_MIN_POINTS or terms <= TERMS_MIN:   # decided before the cells are looked up
+            return self._term_by_term(points, gradient, by_terms)
         spans = [numerics.find_span(points[:, i], spline.knots[i], spline.degrees[i]) for i in range(d)]
         first = [s - k for s, k in zip(spans, spline.degrees)]
         cell = np.ravel_multi_index(tuple(first), self.cells)
         order = np.argsort(cell, kind="stable")
         cuts = np.flatnonzero(np.diff(cell[order])) + 1
-        if n < CELL_MIN_POINTS or n < POINTS_PER_CELL * (cuts.size + 1) or np.prod(self.widths) <= TERMS_MIN:
-            return spline.evaluate(points, gradient=True) if gradient else (spline.evaluate(points), None)
+        if n < POINTS_PER_CELL * (cuts.size + 1):
+            return self._term_by_term(points, gradient, by_terms)
         bases, derivs = [], []
         for i in range(d):
             x, t, k = points[:, i], spline.knots[i], spline.degrees[i]
@@ -72,13 +79,29 @@ class CellContraction:
                 derivs.append(numerics.local_basis_derivative(x, t, k, spans[i]))
         values = np.empty((n, m))
         jac = np.empty((n, m, d)) if gradient else None
-        for rows in np.split(order, cuts):
+        # A cell's first product makes (2 p, terms / w_0 * m) floats (values and derivatives of input 0).
+        per_cell = max(1, work_floats // (2 * (terms // self.widths[0]) * m))
+        for rows in (part for cell_rows in np.split(order, cuts)
+                     for part in np.split(cell_rows, range(per_cell, cell_rows.size, per_cell))):
             r0 = rows[0]
             block = spline.coefficients[tuple(slice(f[r0], f[r0] + w) for f, w in zip(first, self.widths))]
             out = self._contract(block, [b[rows] for b in bases], [g[rows] for g in derivs] if gradient else None)
             values[rows] = out[0]
             if gradient:
                 jac[rows] = np.moveaxis(out[1:], 0, -1)
+        return values, jac
+
+    def _term_by_term(self, points: np.ndarray, gradient: bool, chunk: int):
+        """``numerics.TensorBSpline.evaluate`` in blocks of ``chunk`` points."""
+        n, m = points.shape[0], self.spline.n_outputs
+        values = np.empty((n, m))
+        jac = np.empty((n, m, points.shape[1])) if gradient else None
+        for s in range(0, n, chunk):
+            sl = slice(s, min(s + chunk, n))
+            if gradient:
+                values[sl], jac[sl] = self.spline.evaluate(points[sl], gradient=True)
+            else:
+                values[sl] = self.spline.evaluate(points[sl])
         return values, jac
 
     def _contract(self, block: np.ndarray, bases: list, derivs: list | None) -> np.ndarray:
