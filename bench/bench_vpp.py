@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,7 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from table import before_checkout  # noqa: E402  (bench/table.py)
+from table import before_checkout, newest_release, row, summary  # noqa: E402  (bench/table.py)
 WORKERS = 2
 GOAL_S = 5.0
 REPEATS_FULL = 3
@@ -87,14 +86,14 @@ def _pack(tmp: Path) -> Path:
     given = os.environ.get("COEFPACK_VPP_BENCH_PACK")
     if given:
         return Path(given).resolve()
-    releases = sorted((ROOT / "fits" / "releases" / "nacra17-demo").glob("*.*.*"),
-                      key=lambda p: tuple(int(x) for x in p.name.split(".") if x.isdigit()))
-    if releases:
-        return releases[-1]
-    from coefpack.pipeline.build import build_campaign
+    try:
+        return newest_release("nacra17-demo")
+    except (FileNotFoundError, ValueError):   # no release committed: build the demo here
+        from coefpack.pipeline.build import build_campaign
 
-    build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=tmp / "pack", cache_dir=tmp / "cache", progress=False)
-    return tmp / "pack"
+        build_campaign(ROOT / "raw_data" / "nacra17-demo", out_dir=tmp / "pack", cache_dir=tmp / "cache",
+                       progress=False)
+        return tmp / "pack"
 
 
 def _trees() -> dict:
@@ -116,8 +115,8 @@ def _measure(python: str, tree: Path, what: str, pack: Path, workers: int = WORK
 
 
 def _spread(values) -> dict:
-    return {"min": round(min(values), 3), "median": round(statistics.median(values), 3),
-            "max": round(max(values), 3), "repeats": len(values)}
+    """:func:`table.summary` rounded to the millisecond."""
+    return {k: round(v, 3) if k != "repeats" else v for k, v in summary(values).items()}
 
 
 def _compare(before: list, now: list) -> dict:
@@ -161,12 +160,12 @@ def run(repeats: int = 1) -> dict:
     if "before" in trees:
         out["polar_now_vs_before"] = _compare(polar["before"][-1]["points"], polar["now"][-1]["points"])
     now = out["polar_now"]["wall_s"]
-    out["issue19"] = [{
-        "row": "VPP polar 8 TWS x 13 TWA, 8 starts, 2 workers", "unit": "s", "now": now,
-        "anchor": {"name": "one point (12 kts, TWA 60, 8 starts), now", **out["one_point_now"]["wall_s"]},
-        "before": out["polar_before"]["wall_s"] if "before" in trees else None,
-        "goal": f"<= {GOAL_S:g} s (quiet machine)", "met": bool(now["median"] <= GOAL_S),
-        "load_average": out["load_average_start"]}]
+    out["issue19"] = [row("VPP polar 8 TWS x 13 TWA, 8 starts, 2 workers", unit="s", now=now,
+                          anchor=out["one_point_now"]["wall_s"],
+                          anchor_name="one point (12 kts, TWA 60, 8 starts), now",
+                          before=out["polar_before"]["wall_s"] if "before" in trees else None,
+                          goal=f"<= {GOAL_S:g} s (quiet machine)", met=now["median"] <= GOAL_S,
+                          load_average=out["load_average_start"])]
     return out
 
 

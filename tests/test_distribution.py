@@ -22,7 +22,7 @@ from conftest import run_blocked
 ROOT = Path(__file__).resolve().parents[1]
 RELEASE = ROOT / "fits" / "releases" / "nacra17-demo" / "1.0.0"
 EXTRA_LIBRARIES = ("scipy", "pandas", "pyarrow", "sklearn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
-                   "tqdm", "threadpoolctl", "dask", "distributed", "argcomplete")
+                   "tqdm", "threadpoolctl", "dask", "distributed", "argcomplete", "greenlet")
 
 COMMAND = """
 from coefpack.pipeline.cli import main
@@ -50,7 +50,7 @@ def test_pyproject_base_dependencies_are_numpy_only_and_extras_cover_the_locks()
               if "==" in line}
     # every library the code imports at its top is in some extra, and pinned in the runtime lock
     for library in ("scipy", "pandas", "pyarrow", "scikit-learn", "cvxpy", "trimesh", "jsonschema", "matplotlib",
-                    "tqdm", "threadpoolctl", "argcomplete"):
+                    "tqdm", "threadpoolctl", "argcomplete", "greenlet"):
         assert library in named and library in locked, library
 
 

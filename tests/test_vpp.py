@@ -589,11 +589,13 @@ def test_polar_plot_keeps_its_marker_key_under_a_custom_title_and_marks_vmg_targ
     assert [label.split(" ")[0] for label in seen["trim_twa.png"][2]] == ["flat", "twist", "heel", "crew", "rudder"]
 
 
-@pytest.mark.parametrize("volume_m3, mode", [(0.0, "flying"), (3e-7, "flying"), (3e-6, "displacement"),
-                                             (1e-3, "displacement")])
+@pytest.mark.parametrize("volume_m3, mode", [(0.0, "flying"), (3e-8, "flying"), (3e-7, "flying"),
+                                             (3e-6, "displacement"), (1e-3, "displacement")])
 def test_a_point_flies_while_its_hulls_displace_at_most_one_cubic_centimetre(demo, volume_m3, mode):
-    """records.FLYING_VOLUME_M3: a hull touching the water by round-off (7.9e-29 m^3 was seen) is flying;
-    a real immersion, however small, is displacement sailing. The fly height is bisected to the volume."""
+    """records.FLYING_VOLUME_M3: a hull touching the water by round-off (7.9e-29 m^3 was seen) is flying,
+    and does not name its wet-speed limit (at 3e-8 m^3 that margin is below the 1e-6 that makes a bound
+    active); a real immersion, however small, is displacement sailing. The fly height is bisected to
+    the volume."""
     from coefpack.vpp.records import record
     from coefpack.vpp.solve import Problem
 
@@ -616,3 +618,8 @@ def test_a_point_flies_while_its_hulls_displace_at_most_one_cubic_centimetre(dem
     rec = record(problem, z, feasible=False, converged=False, starts=1, n_ok=0, message="")
     assert rec["buoyancy_m3"] == v and rec["mode"] == mode and rec["flying"] == (mode == "flying")
     assert rec["speed_ratio"] == pytest.approx(rec["u_kts"] / 12.0, rel=1e-12)  # boat speed over TWS, in kts
+    # and a hull that is not in the water by that threshold never names its wet-speed limit
+    wet_limits = [s for s in record(problem, z, feasible=True, converged=True, starts=1, n_ok=1,
+                                    message="")["limited_by"].split("; ") if "while wet" in s]
+    if mode == "flying":
+        assert wet_limits == []

@@ -115,3 +115,18 @@ def test_together_keeps_order_nests_and_raises_after_every_callable_ended():
     with pytest.raises(ValueError, match="one callable fails"):
         lockstep.together([fine, boom, fine])
     assert ended == [1, 1]
+
+
+def test_tasks_take_turns_in_the_callers_thread():
+    # greenlets, not threads: no operating-system hand-off per request, and the caller's thread state
+    import threading
+
+    caller = threading.get_ident()
+    before = threading.active_count()
+
+    def inner(i):
+        return lockstep.together([lambda: (threading.get_ident(), threading.active_count())] * 2)
+
+    seen = [pair for group in lockstep.together([lambda i=i: inner(i) for i in range(3)]) for pair in group]
+    assert seen == [(caller, before)] * 6
+    assert not lockstep.inside()

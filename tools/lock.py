@@ -16,7 +16,7 @@ from pathlib import Path
 
 RUNTIME = ["numpy==2.4.6", "scipy==1.17.1", "pandas==3.1.2", "pyarrow==26.0.1", "scikit-learn==1.9.1",
            "cvxpy==1.9.3", "trimesh==5.2.4", "jsonschema==4.26.0", "matplotlib==3.11.2", "tqdm==4.70.1",
-           "argcomplete==3.9.1",
+           "argcomplete==3.9.1", "greenlet==3.5.6",
            "numba==0.68.1"]
 DEV = ["pytest==9.2.0", "dask[distributed]==2026.11.0", "panel==1.9.4", "hypothesis==6.170.15"]
 BENCH = ["aerosandbox==4.2.10"]

@@ -163,7 +163,11 @@ class Halfspaces:
         """
         d = self.inside(x)
         m = d.min(axis=1)
-        return m - self.TAU * np.log(np.exp(-(d - m[:, None]) / self.TAU).sum(axis=1))
+        # In place, the same operations as -(d - m) / TAU (IEEE negation and division commute):
+        # the VPP asks for four hulls per force-model call.
+        np.subtract(d, m[:, None], out=d)
+        np.divide(d, -self.TAU, out=d)
+        return m - self.TAU * np.log(np.exp(d, out=d).sum(axis=1))
 
 
 def halfspaces_of(validity, names) -> Halfspaces | None:

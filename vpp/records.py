@@ -35,7 +35,8 @@ def _limits(problem, z) -> str:
         if zz[i] <= 1e-6 and lo > blo:
             out.append(f"model validity {name} >= {lo:g}")
     out_z = problem.evaluate_rows(np.atleast_2d(z))
-    wet = {side: float(out_z[f"buoyancy_{side}_m3"][0]) > 0.0 for side in ("lee", "wind")}
+    # A hull's speed limit binds only on a hull in the water, by the threshold that names the mode.
+    wet = {side: float(out_z[f"buoyancy_{side}_m3"][0]) > FLYING_VOLUME_M3 for side in ("lee", "wind")}
     for label, g in problem.inequalities(out_z, problem.states(np.atleast_2d(z))):
         if label and g[0] <= 1e-6 and ("while wet" not in label or wet["lee" if "(lee)" in label else "wind"]):
             out.append(label)

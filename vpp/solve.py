@@ -328,23 +328,21 @@ class _OutOfBudget(Exception):
     """A local solve used its evaluation budget (SLSQP's line search can loop at an infeasible point)."""
 
 
-def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False,
-                quiet: bool = True):
+def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, stall: bool = False):
     """One local solve from ``z0``: ``(z, success, feasible, message)``.
 
     Model evaluations are capped at ``maxiter`` (SLSQP's ``maxiter`` counts
     major iterations only, and its line search can spend hundreds of
     evaluations at an infeasible stationary point). With ``stall`` a solve
     that stays infeasible without progress ends sooner
-    (:class:`~coefpack.vpp.feasibility.StallWatch`). ``quiet`` silences SciPy's
-    warnings here; ``False`` leaves that to the caller (the warning filters are
-    global, and changing them in one of several threads is not safe).
+    (:class:`~coefpack.vpp.feasibility.StallWatch`). SciPy's warnings are
+    silenced (:func:`_quiet`).
     """
     problem.evaluations, problem.budget = 0, maxiter
     problem.watch = feasibility.StallWatch(tol) if stall else None
     try:
         try:
-            with _quiet() if quiet else contextlib.nullcontext():
+            with _quiet():
                 return _minimize(problem, np.asarray(z0, float), method, maxiter, tol)
         finally:
             # The budget caps the optimizer only: judging where it stopped needs evaluations too
@@ -359,9 +357,9 @@ def local_solve(problem: Problem, z0, method: str, maxiter: int, tol: float, *, 
 
 @contextlib.contextmanager
 def _quiet():
-    """SciPy's bound-clipping and delta_grad chatter silenced; nothing inside a thread of
-    :func:`coefpack.vpp.lockstep.together` (the filters are global: the thread that started them
-    silences them for all, :func:`quiet`)."""
+    """SciPy's bound-clipping and delta_grad chatter silenced; nothing inside a task of
+    :func:`coefpack.vpp.lockstep.together`: the filters are global, and tasks that take turns would
+    restore each other's, so the caller that started them silences them for all (:func:`quiet`)."""
     if lockstep.inside():
         yield
         return
@@ -418,7 +416,7 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
         Run the local solves side by side, their model calls stacked into one
         (:mod:`coefpack.vpp.lockstep`): the same record bit for bit (but its ``evaluations`` count), in fewer
         calls. ``False`` runs them one after the other (each still shares its calls when
-        ``solve`` itself runs in a thread of :func:`coefpack.vpp.lockstep.together`).
+        ``solve`` itself runs in a task of :func:`coefpack.vpp.lockstep.together`).
 
     Returns
     -------
@@ -439,7 +437,7 @@ def solve(models: Models, boat: Boat, cond: Condition, *, starts: int | None = N
 
     def one(z0):
         twin = lockstep.shared(problem)
-        return twin, local_solve(twin, z0, method, boat.solver_maxiter, tol, stall=speedups, quiet=False)
+        return twin, local_solve(twin, z0, method, boat.solver_maxiter, tol, stall=speedups)
 
     def run(z0s):
         fns = [lambda z0=z0: one(z0) for z0 in z0s]

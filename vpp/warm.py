@@ -76,7 +76,7 @@ def solve_chains(args):
     fns = [lambda conds=conds: solve_chain((models, boat, conds, *rest)) for conds in chains]
     if not rest[-1]:
         return [fn() for fn in fns]
-    with quiet():   # here, in the thread that starts them: the warning filters are global
+    with quiet():   # here, in the caller that starts the tasks: the warning filters are global
         return lockstep.together(fns)
 
 
