@@ -398,7 +398,7 @@ def run(full: bool = False) -> dict:
     before = load_average()
     sections = bench_sections()
     kernels.kernel_for(0, "numba")        # numba's start-up paid here, as in any long-lived process
-    kernels = numba_figures(sections)
+    numba = numba_figures(sections)
     ours = coefpack_figures(sections)
     loads = {"cold": load_average()}
     cold = cold_row_figures(sections)
@@ -408,7 +408,7 @@ def run(full: bool = False) -> dict:
     cli = cli_figures()
     out = {"lattice": {"n_chord": N_CHORD, "n_span": N_SPAN, "surfaces": ["main", "jib"],
                        "awa_deg": AWA_DEG, "image_plane": None},
-           "coefpack": ours, "cold_row": cold, "aerosandbox": theirs, "cli": cli, "numba": kernels,
+           "coefpack": ours, "cold_row": cold, "aerosandbox": theirs, "cli": cli, "numba": numba,
            "twist_sweep": twist_sweep_figures(), "repeats": REPEAT}
     if "run_s" in theirs:
         out["speedup_cold"] = theirs["ratio"]

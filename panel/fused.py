@@ -139,17 +139,33 @@ def _planes(q):
             np.ascontiguousarray(q[..., 2]))
 
 
-def add_ring_normal_influence(out, points_m, normals, system: System, core_m) -> None:
+def _derived(system: System, core_m: float) -> dict:
+    """The per-system arrays of the kernels' arguments (the node planes, the regularized squared
+    lengths and their on-filament limits), made on a system's first block and kept in
+    ``system.memo``: per block they were a dozen small numpy calls holding the GIL, while the
+    blocks run on threads."""
+    key = ("fused", float(core_m))
+    got = system.memo.get(key)
+    if got is None:
+        c2 = 2.0 * core_m * core_m
+        reg2_s = c2 * np.maximum(system.len2_s, 1e-300)
+        reg2_c = c2 * np.maximum(system.len2_c, 1e-300)
+        got = {"planes": _planes(system.q_m), "reg2_s": reg2_s, "reg2_c": reg2_c,
+               "lim_s": ON_FILAMENT * reg2_s, "lim_c": ON_FILAMENT * reg2_c}
+        system.memo[key] = got
+    return got
+
+
+def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, rows: int | None = None) -> None:
     """:func:`coefpack.panel.influence.add_ring_normal_influence` with the factors, their products
     with the normals' matrix products and the ring sums in one compiled loop: the same bits."""
     if system.horseshoe:
-        influence.add_ring_normal_influence(out, points_m, normals, system, core_m, kernel=factors)
+        influence.add_ring_normal_influence(out, points_m, normals, system, core_m, kernel=factors, rows=rows)
         return
     p = np.ascontiguousarray(points_m, dtype=float)
-    c = influence.normal_products(p, normals, system)
-    c2 = 2.0 * core_m * core_m
-    _ring_normal(p, *_planes(system.q_m), system.d, c2 * np.maximum(system.len2_s, 1e-300),
-                 c2 * np.maximum(system.len2_c, 1e-300), system.len2_s, system.len2_c,
+    c = influence.normal_products(p, normals, system, rows=rows)
+    k = _derived(system, core_m)
+    _ring_normal(p, *k["planes"], system.d, k["reg2_s"], k["reg2_c"], system.len2_s, system.len2_c,
                  core_m * core_m, c[0], c[1], c[2], system.sign, out)
 
 
@@ -157,18 +173,16 @@ def factors(points_m, system: System, core_m: float, zero_on_filament: bool):
     """:func:`coefpack.panel.influence.factors`, compiled: the same arrays, bit for bit."""
     p = np.ascontiguousarray(points_m, dtype=float)
     q, m = system.q_m, len(p)
-    c2 = 2.0 * core_m * core_m
     zero_on = zero_on_filament and zero_on_filament_needed(p, system, core_m)
-    reg2_s = c2 * np.maximum(system.len2_s, 1e-300)
+    k = _derived(system, core_m)
     core2 = core_m * core_m
     if system.horseshoe:
         f_s, f_l = np.empty((m, q.shape[0], q.shape[1] - 1)), np.empty((m, q.shape[0] * q.shape[1]))
-        _horseshoe_factors(p, *_planes(q), system.d, reg2_s, ON_FILAMENT * reg2_s, system.len2_s, core2,
+        _horseshoe_factors(p, *k["planes"], system.d, k["reg2_s"], k["lim_s"], system.len2_s, core2,
                            zero_on, f_s, f_l)
         return f_s, np.zeros((m, q.shape[0], 0)), f_l
     f_s = np.empty((m, q.shape[0] - 1, q.shape[1] - 1))
     f_c, f_l = np.empty((m, q.shape[0] - 1, q.shape[1])), np.empty((m, q.shape[1]))
-    reg2_c = c2 * np.maximum(system.len2_c, 1e-300)
-    _ring_factors(p, *_planes(q), system.d, reg2_s, reg2_c, ON_FILAMENT * reg2_s, ON_FILAMENT * reg2_c,
+    _ring_factors(p, *k["planes"], system.d, k["reg2_s"], k["reg2_c"], k["lim_s"], k["lim_c"],
                   system.len2_s, system.len2_c, core2, zero_on, f_s, f_c, f_l)
     return f_s, f_c, f_l

@@ -58,9 +58,9 @@ Callers feed cache-sized blocks of points (:func:`blocks`).
 
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass
-
 from functools import lru_cache
 
 import numpy as np
@@ -95,11 +95,31 @@ def _blas_controller(scipy_loaded: bool) -> ThreadpoolController:
     return ThreadpoolController()
 
 
-def blocks(n_points: int, n_nodes: int):
-    """Yield ``slice`` objects that split ``n_points`` into cache-sized blocks."""
-    step = max(1, BLOCK_ENTRIES // max(1, n_nodes))
+def rows_per_product(n_nodes: int) -> int:
+    """Points of one cache-sized block against ``n_nodes`` nodes: the rows of every BLAS product
+    here, whatever block a kernel takes (a product's last bits may depend on its row count)."""
+    return max(1, BLOCK_ENTRIES // max(1, n_nodes))
+
+
+def blocks(n_points: int, n_nodes: int, *, per_block: int = 1):
+    """Yield ``slice`` objects that split ``n_points`` into blocks of ``per_block`` cache-sized
+    blocks (:func:`rows_per_product` points each)."""
+    step = rows_per_product(n_nodes) * max(1, int(per_block))
     for start in range(0, n_points, step):
         yield slice(start, min(n_points, start + step))
+
+
+def _dot_rows(a, b, rows: int | None):
+    """``np.dot(a, b)`` of 2-D ``a`` in row blocks of ``rows``: the same BLAS calls, so the same bits,
+    as when ``a`` itself was a block of that many rows. ``np.dot``, not ``@``: the same call and
+    bits, but it releases the GIL, which numpy's matmul does not for one small product, and the
+    blocks run on threads (``Solver._map_blocks``)."""
+    if rows is None or len(a) <= rows:
+        return np.dot(a, b)
+    out = np.empty((len(a), b.shape[1]))
+    for start in range(0, len(a), rows):
+        np.dot(a[start:start + rows], b, out=out[start:start + rows])
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +175,17 @@ class System:
     @property
     def n_nodes(self) -> int:
         return self.q_m.shape[0] * self.q_m.shape[1]
+
+    @functools.cached_property
+    def normal_weights(self) -> tuple:
+        """``[tan, mom]^T`` of each filament family, ``(6, filaments)``: the right operands of
+        :func:`normal_products`, formed once per system instead of once per block."""
+        return tuple(np.hstack([tan, mom]).T for tan, mom in _split(self))
+
+    @functools.cached_property
+    def memo(self) -> dict:
+        """Per-system arrays a kernel derives once (panel/fused.py), keyed by the kernel."""
+        return {}
 
     @property
     def n_rings(self) -> int:
@@ -306,35 +337,39 @@ def _rings(ws, wc, wl, out=None, sign=1.0, horseshoe=False):
     return out
 
 
-def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, kernel=factors) -> None:
+def add_ring_normal_influence(out, points_m, normals, system: System, core_m, *, kernel=factors,
+                              rows: int | None = None) -> None:
     """Add the normal velocity at ``points_m`` per unit circulation of each ring of one
     system, times ``system.sign``, to ``out`` (an ``(m, nc * ns)`` view), in place.
 
     Rings are numbered ``i * ns + j``. The triple product
     ``n.(r1 x r2) = (a-b).(n x p') + n.(a' x b')`` (legs alike) is one matrix
-    product per filament family.
+    product per filament family (in blocks of ``rows`` points, :func:`_dot_rows`).
     """
     factors = kernel(points_m, system, core_m, False)
-    for f, c in zip(factors, normal_products(points_m, normals, system)):
+    for f, c in zip(factors, normal_products(points_m, normals, system, rows=rows)):
         f *= c.reshape(f.shape)
     _rings(*factors, out=out, sign=system.sign, horseshoe=system.horseshoe)
 
 
-def normal_products(points_m, normals, system: System):
+def normal_products(points_m, normals, system: System, *, rows: int | None = None):
     """``n.(p' x t + w)`` of every (point, filament) pair, ``(m, filaments)`` per family: the
-    spanwise, chordwise filaments and the legs (one matrix product each, BLAS)."""
+    spanwise, chordwise filaments and the legs (one matrix product each, BLAS, in blocks of
+    ``rows`` points)."""
     nrm = np.hstack([np.cross(normals, points_m - system.origin_m), normals])   # (m, 6)
-    return [nrm @ np.hstack([tan, mom]).T for tan, mom in _split(system)]
+    return [_dot_rows(nrm, weights, rows) for weights in system.normal_weights]
 
 
 # Component k of r1 x r2 = p' x t + w is [p'_i, -p'_j, 1] . [t_j, t_i, w_k] with (k, i, j) cyclic.
 _CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 
 
-def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel=factors) -> None:
+def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel=factors,
+                                rows: int | None = None) -> None:
     """Add the velocity at ``points_m`` per unit circulation of each ring of one system, times
     ``system.sign``, to ``out`` (a ``(3, m, nc * ns)`` view, component first so that each
-    component's rows are contiguous), in place. Points on a filament get none from it."""
+    component's rows are contiguous), in place. Points on a filament get none from it.
+    The matrix products run in blocks of ``rows`` points (:func:`_dot_rows`)."""
     m = len(points_m)
     factors = kernel(points_m, system, core_m, True)
     p = points_m - system.origin_m
@@ -342,7 +377,7 @@ def add_ring_velocity_influence(out, points_m, system: System, core_m, *, kernel
         pk = np.column_stack([p[:, i], -p[:, j], np.ones(m)])
         w = []
         for f, (tan, mom) in zip(factors, _split(system)):
-            c = (pk @ np.column_stack([tan[:, j], tan[:, i], mom[:, k]]).T).reshape(f.shape)
+            c = _dot_rows(pk, np.column_stack([tan[:, j], tan[:, i], mom[:, k]]).T, rows).reshape(f.shape)
             c *= f
             w.append(c)
         _rings(*w, out=out[k], sign=system.sign, horseshoe=system.horseshoe)
@@ -384,19 +419,20 @@ def weighted_filaments(system: System, strengths):
     return out
 
 
-def system_induced_sums(points_m, system: System, core_m, weighted, *, kernel=factors) -> np.ndarray:
+def system_induced_sums(points_m, system: System, core_m, weighted, *, kernel=factors,
+                        rows: int | None = None) -> np.ndarray:
     """Sums giving the velocity (m/s) at ``points_m`` induced by one system.
 
     Returns ``W`` ``(m, 2, 3, k)``: ``sum_f g_f F_f tan_f`` and
     ``sum_f g_f F_f mom_f`` over all filaments and legs, from ``weighted``
     (:func:`weighted_filaments`); the velocity is ``p' x W[:, 0] + W[:, 1]``,
     summed over systems sharing the origin first. Points on a filament get
-    none from it.
+    none from it. The matrix products run in blocks of ``rows`` points (:func:`_dot_rows`).
     """
     m = len(points_m)
     w = 0.0
     for f, wf in zip(kernel(points_m, system, core_m, True), weighted):
-        w = w + f.reshape(m, -1) @ wf
+        w = w + _dot_rows(f.reshape(m, -1), wf, rows)
     return w.reshape(m, 2, 3, -1)
 
 

@@ -29,12 +29,23 @@ KERNELS = (  # (smallest lattice in panels, numba's start-up already paid, kerne
 )
 
 
+# Cache-sized blocks (influence.rows_per_product) per block of points a kernel takes. The numpy
+# kernels make about twenty passes over a block and want it in cache; numba's take each point in
+# one loop, and at one cache-sized block per call their fixed cost per call (dispatch, the
+# Python around it) was a third of the lattice's assembly and forces (2,000 panels, 2 threads:
+# 44 and 38 ms against 26 and 29 ms at 8 blocks, bench/bench_panel.py's lattice, 2026-12-18).
+# Their BLAS products still run one cache-sized block at a time, so the bits do not move.
+NUMBA_BLOCKS_PER_CALL = 8
+
+
 class Kernel(NamedTuple):
-    """One implementation of the kernels: ``influence.factors`` and ``add_ring_normal_influence``."""
+    """One implementation of the kernels: ``influence.factors`` and ``add_ring_normal_influence``,
+    and how many cache-sized blocks of points each call takes (:data:`NUMBA_BLOCKS_PER_CALL`)."""
 
     name: str
     factors: Callable
     add_ring_normal_influence: Callable
+    blocks_per_call: int = 1
 
 
 def kernel_for(n_panels: int, name: str | None = None) -> Kernel:
@@ -53,5 +64,5 @@ def kernel_for(n_panels: int, name: str | None = None) -> Kernel:
         except ImportError:
             name = "numpy"
         else:
-            return Kernel("numba", fused.factors, fused.add_ring_normal_influence)
+            return Kernel("numba", fused.factors, fused.add_ring_normal_influence, NUMBA_BLOCKS_PER_CALL)
     return Kernel("numpy", influence.factors, influence.add_ring_normal_influence)

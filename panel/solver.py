@@ -231,11 +231,13 @@ class Solver:
         # AVL's finite cores between surfaces (panel/avlcore.py) belong to its planar lattice.
         self._cored = lattice.kind == "planar" and len(lattice.names) > 1
         self._core_aic = self._core_bound = None
-        # ||A||_inf = ||A^T||_1 (the LU is of A^T); a cored matrix's after its cores.
-        aic, norm = self.normal_influence(lattice.collocation_m, lattice.normal, with_norm=True)
+        # ||A||_inf = ||A^T||_1 (the LU is of A^T), taken block by block as the matrix is filled;
+        # a cored matrix's after its cores.
         if self._cored:
-            self._with_cores(aic)
+            aic = self._with_cores(self.normal_influence(lattice.collocation_m, lattice.normal))
             norm = float(np.abs(aic).sum(axis=1).max())
+        else:
+            aic, norm = self.normal_influence(lattice.collocation_m, lattice.normal, with_norm=True)
         make = convention(FACTORIZATIONS, factorization, "factorization")
         self.factors = self._factorize_while(lambda: make(aic), (lambda: check_wake_geometry(
             lattice, self.leg_dir)) if check_wake else None)
@@ -305,12 +307,14 @@ class Solver:
                                     influence.mirror_direction(d), -1.0, si * per, origin))
         self._systems = systems
         self._n_nodes = sum(s.n_nodes for s in systems)
+        # The rows of every BLAS product, whichever block a kernel takes (influence._dot_rows).
+        self._rows = influence.rows_per_product(self._n_nodes)
 
     def _map_blocks(self, fn, n_points: int):
-        """``fn`` over cache-sized point blocks, on threads, each BLAS call single-threaded
-        (the small products inside a block do not gain from BLAS threads; nested they would
-        oversubscribe the cores)."""
-        chunks = list(influence.blocks(n_points, self._n_nodes))
+        """``fn`` over point blocks (``kernel.blocks_per_call`` cache-sized ones each), on threads,
+        each BLAS call single-threaded (the small products inside a block do not gain from BLAS
+        threads; nested they would oversubscribe the cores)."""
+        chunks = list(influence.blocks(n_points, self._n_nodes, per_block=self.kernel.blocks_per_call))
         with influence.one_blas_thread():
             if len(chunks) == 1:
                 return [fn(chunks[0])]
@@ -344,7 +348,7 @@ class Solver:
         def add(out, p, sl, system):
             off = system.offset
             self.kernel.add_ring_normal_influence(out[:, off:off + per], p, normals[sl], system,
-                                                  self.core_m)
+                                                  self.core_m, rows=self._rows)
 
         if not with_norm:
             return self._fill(points_m, (), add)
@@ -359,7 +363,7 @@ class Solver:
         def add(out, p, sl, system):
             off = system.offset
             influence.add_ring_velocity_influence(out[:, :, off:off + per], p, system, self.core_m,
-                                                  kernel=self.kernel.factors)
+                                                  kernel=self.kernel.factors, rows=self._rows)
 
         return self._fill(points_m, (3,), add)
 
@@ -421,7 +425,8 @@ class Solver:
             p = points_m[sl]
             w = 0.0
             for system, wf in zip(self._systems, weighted):
-                w = w + influence.system_induced_sums(p, system, self.core_m, wf, kernel=self.kernel.factors)
+                w = w + influence.system_induced_sums(p, system, self.core_m, wf, kernel=self.kernel.factors,
+                                                      rows=self._rows)
             return np.cross((p - self._origin_m)[:, :, None], w[:, 0], axis=1) + w[:, 1]
 
         out = np.concatenate(self._map_blocks(block, len(points_m)), axis=0)

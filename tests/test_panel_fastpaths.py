@@ -73,6 +73,26 @@ def test_numba_kernels_give_the_numpy_kernels_bits(case):
     assert np.array_equal(ref.induced_velocity(points, gamma), fast.induced_velocity(points, gamma))
 
 
+@pytest.mark.parametrize("case", ["rings, image plane", "horseshoes, image plane"])
+def test_numba_kernels_give_the_numpy_kernels_bits_over_many_blocks(case):
+    # The pipeline's 10 x 40 lattice: numba's calls take kernels.NUMBA_BLOCKS_PER_CALL cache-sized
+    # blocks of points at once, the numpy kernel's one, and the BLAS products of both still run
+    # block by block (influence._dot_rows): products of hundreds of rows round otherwise.
+    pytest.importorskip("numba")
+    from coefpack.panel import influence
+
+    (ref, ref_results), (fast, fast_results) = (_solved(k, *CASES[case], n_chord=10, n_span=40)
+                                                for k in ("numpy", "numba"))
+    mid = 0.5 * (ref.lattice.seg_a_m + ref.lattice.seg_b_m)
+    assert influence.rows_per_product(ref._n_nodes) * fast.kernel.blocks_per_call < len(mid)
+    assert np.array_equal(ref.aic, fast.aic)
+    for a, b in zip(ref_results, fast_results):
+        assert np.array_equal(a.gamma, b.gamma) and np.array_equal(a.force_n, b.force_n)
+    points = np.random.default_rng(2).uniform(-1.0, 9.0, (2000, 3))
+    gamma = ref_results[0].gamma
+    assert np.array_equal(ref.induced_velocity(points, gamma), fast.induced_velocity(points, gamma))
+
+
 def test_the_kernel_follows_the_table_and_a_wrong_name_is_refused():
     pytest.importorskip("numba")                           # without it every size takes numpy
     # In a fresh interpreter: numba only where one case pays its start-up, then from fewer panels.
