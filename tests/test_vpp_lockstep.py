@@ -122,11 +122,14 @@ def test_tasks_take_turns_in_the_callers_thread():
     import threading
 
     caller = threading.get_ident()
-    before = threading.active_count()
+    before = {t.ident for t in threading.enumerate()}
+
+    def seen():   # this thread, and whether any thread exists now that did not before
+        return threading.get_ident(), bool({t.ident for t in threading.enumerate()} - before)
 
     def inner(i):
-        return lockstep.together([lambda: (threading.get_ident(), threading.active_count())] * 2)
+        return lockstep.together([seen, seen])
 
-    seen = [pair for group in lockstep.together([lambda i=i: inner(i) for i in range(3)]) for pair in group]
-    assert seen == [(caller, before)] * 6
+    observed = [pair for group in lockstep.together([lambda i=i: inner(i) for i in range(3)]) for pair in group]
+    assert observed == [(caller, False)] * 6
     assert not lockstep.inside()
