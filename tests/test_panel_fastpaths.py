@@ -56,10 +56,10 @@ def _solved(kernel, kind, wake, booked, mirror_z_m, twist_deg, n_chord=4, n_span
     return solver, results
 
 
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_numba_kernels_give_the_numpy_kernels_bits(case):
-    pytest.importorskip("numba")
-    (ref, ref_results), (fast, fast_results) = (_solved(k, *CASES[case]) for k in ("numpy", "numba"))
+def _assert_same_bits(numpy_run, numba_run, n_points: int) -> None:
+    """The matrix, every onset's circulations, forces and coefficients, and the velocity induced at
+    ``n_points`` random points, bit for bit between the two kernels' solvers."""
+    (ref, ref_results), (fast, fast_results) = numpy_run, numba_run
     assert ref.kernel.name == "numpy" and fast.kernel.name == "numba"
     assert len(ref.lattice.names) == 2                     # main and jib: the cross-surface terms too
     assert np.array_equal(ref.aic, fast.aic)
@@ -68,9 +68,15 @@ def test_numba_kernels_give_the_numpy_kernels_bits(case):
         assert np.array_equal(a.gamma, b.gamma)
         assert np.array_equal(a.force_n, b.force_n)
         assert (a.cl, a.cdi, a.cdi_nearfield, a.z_ce_m) == (b.cl, b.cdi, b.cdi_nearfield, b.z_ce_m)
-    points = np.random.default_rng(1).uniform(-1.0, 9.0, (50, 3))
+    points = np.random.default_rng(1).uniform(-1.0, 9.0, (n_points, 3))
     gamma = ref_results[0].gamma
     assert np.array_equal(ref.induced_velocity(points, gamma), fast.induced_velocity(points, gamma))
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_numba_kernels_give_the_numpy_kernels_bits(case):
+    pytest.importorskip("numba")
+    _assert_same_bits(*(_solved(k, *CASES[case]) for k in ("numpy", "numba")), n_points=50)
 
 
 @pytest.mark.parametrize("case", ["rings, image plane", "horseshoes, image plane"])
@@ -81,16 +87,11 @@ def test_numba_kernels_give_the_numpy_kernels_bits_over_many_blocks(case):
     pytest.importorskip("numba")
     from coefpack.panel import influence
 
-    (ref, ref_results), (fast, fast_results) = (_solved(k, *CASES[case], n_chord=10, n_span=40)
-                                                for k in ("numpy", "numba"))
+    runs = [_solved(k, *CASES[case], n_chord=10, n_span=40) for k in ("numpy", "numba")]
+    (ref, _), (fast, _) = runs
     mid = 0.5 * (ref.lattice.seg_a_m + ref.lattice.seg_b_m)
     assert influence.rows_per_product(ref._n_nodes) * fast.kernel.blocks_per_call < len(mid)
-    assert np.array_equal(ref.aic, fast.aic)
-    for a, b in zip(ref_results, fast_results):
-        assert np.array_equal(a.gamma, b.gamma) and np.array_equal(a.force_n, b.force_n)
-    points = np.random.default_rng(2).uniform(-1.0, 9.0, (2000, 3))
-    gamma = ref_results[0].gamma
-    assert np.array_equal(ref.induced_velocity(points, gamma), fast.induced_velocity(points, gamma))
+    _assert_same_bits(*runs, n_points=2000)
 
 
 def test_the_kernel_follows_the_table_and_a_wrong_name_is_refused():
