@@ -42,7 +42,11 @@ class LUFactors:
     def solve(self, rhs):
         import scipy.linalg as la
 
-        return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
+        # One thread, as the factorization: with several right-hand sides (a trim's onsets)
+        # OpenBLAS splits the triangular solves over its threads, whose idle spinning then
+        # took the second core for 1 s of a 1.4 s twist stage.
+        with influence.one_blas_thread():
+            return la.lu_solve(self.lu, rhs, trans=1, check_finite=False)
 
     def singular(self) -> bool:
         """A zero (or 1e-12 relative) pivot: coinciding surfaces or a surface and its wake."""

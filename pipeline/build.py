@@ -32,7 +32,8 @@ log = logging.getLogger("coefpack.build")
 #: build without the stage never loads them). Before the first of those tasks
 #: is forked the build imports them itself: forked workers inherit them, where
 #: otherwise each worker would import cvxpy (1 s of CPU) and scipy.stats (0.5 s) again.
-WORKER_IMPORTS = {"aero": ("cvxpy",), "foils": ("cvxpy", "scipy.stats", "scipy.optimize"), "hull": ("cvxpy",)}
+WORKER_IMPORTS = {"aero": ("cvxpy",), "foils": ("cvxpy", "scipy.stats", "scipy.optimize"), "hull": ("cvxpy",),
+                  "sweeps": ("coefpack.pipeline.stages.sweeps", "sklearn.linear_model", "sklearn.preprocessing")}
 
 @dataclass
 class BuildResult:
@@ -250,6 +251,31 @@ def small_pages():
         yield
     finally:
         setter(before)
+
+
+#: glibc ``mallopt`` parameters of :func:`keep_freed_memory` (``malloc.h``) and their values:
+#: blocks up to 32 MiB (glibc's own ceiling for its dynamic threshold) from the heap, and up to
+#: 256 MiB of freed heap kept for the next allocations.
+MALLOPT = {-3: 32 << 20, -1: 256 << 20}  # M_MMAP_THRESHOLD, M_TRIM_THRESHOLD
+
+
+def keep_freed_memory() -> bool:
+    """For the rest of this process (and the workers it forks): freed memory is kept for reuse.
+
+    glibc returns a freed block of more than 128 KiB to the kernel at once (or trims the heap
+    under it) and faults it in again at the next allocation. The GP fits of the DSYHS series
+    allocate and free a few-MB kernel gradient some 2,500 times: 1.4 million page faults and
+    5-6 s of system time in a 17-19 s build, 0.7 s with the memory kept (peak RSS 246 MB
+    against 244; docs/benchmarks.md). Numbers are not affected: only where blocks come from.
+    The command line's ``build`` calls it; a library caller keeps its process's settings.
+    Returns whether it applied (glibc only; elsewhere nothing changes).
+    """
+    import ctypes
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    mallopt = getattr(ctypes.CDLL(None), "mallopt", None)
+    return mallopt is not None and all(mallopt(param, value) == 1 for param, value in MALLOPT.items())
 
 
 def _unloaded(stage: str) -> bool:

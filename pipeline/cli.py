@@ -53,8 +53,9 @@ def _build(args) -> int:
                       else f"built {out} ({record['outputs']} stages, the pack restored from the cache: "
                            "nothing fitted)")
                 return 0
-    from .build import build_campaign
+    from .build import build_campaign, keep_freed_memory
 
+    keep_freed_memory()
     out, result = build_campaign(args.campaign_dir, out_dir=args.out, cache_dir=None if args.no_cache else args.cache,
                                  progress=not args.quiet and sys.stderr.isatty())
     _log_build(result.gates, [asdict(m) for m in result.campaign.exclusions], result.missing)

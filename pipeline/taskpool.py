@@ -193,3 +193,26 @@ class TaskPool:
             self.lent = False
         if self.owner:
             _SLOTS, self.owner = None, False
+
+
+def run_all(jobs, workers: int) -> list:
+    """The results of ``jobs``, ``(rank, compute)`` pairs, in their order; computed in up to ``workers``
+    forked processes, the lowest ranks started first (the dearest work, so that the cheap jobs fill in
+    behind it), ties in the jobs' order.
+
+    A job whose worker failed (it raised, or was killed) is computed again in this process, so its
+    exception is raised here as a serial loop would raise it; ``compute`` must not return ``None``.
+    With one worker, or none that can be forked, a plain loop.
+    """
+    workers = usable(workers)
+    done: dict = {}
+    if workers > 1 and len(jobs) > 1:
+        pool = TaskPool(workers)
+        try:
+            for i in sorted(range(len(jobs)), key=lambda i: jobs[i][0]):
+                pool.submit((i,), jobs[i][1])
+            while pool.busy:
+                done.update({key[0]: got for key, got, _ in pool.collect() if got is not None})
+        finally:
+            pool.close()
+    return [done[i] if i in done else compute() for i, (_, compute) in enumerate(jobs)]

@@ -255,3 +255,89 @@ def test_a_worker_ends_when_the_build_that_forked_it_is_killed(tmp_path):
         time.sleep(0.05)
     os.kill(worker, 9)
     pytest.fail(f"worker {worker} outlived the build that forked it")
+
+
+def test_a_grouped_sweep_in_workers_gives_the_serial_document(monkeypatch):
+    """Leave-one-design-out with the GP, varying and mean candidates, the QA baselines and the row-wise
+    check: every candidate and baseline cut into runs of folds over two workers gives the serial
+    document byte for byte, and the dearest jobs (the GPs') start first."""
+    import pandas as pd
+
+    from coefpack.pipeline import records
+    from coefpack.pipeline.pack.format import canonical_json
+    from coefpack.pipeline.stages import output_to_json, sweeps
+
+    rng = np.random.default_rng(3)
+    X = np.array([[a, b, t] for a, b in rng.uniform(-1.0, 1.0, (8, 2)) for t in np.linspace(0.0, 1.0, 6)])
+    y = np.exp(2.0 * X[:, 2]) * (1.0 + 0.3 * X[:, 0] - 0.2 * X[:, 1]) + 0.03 * rng.normal(size=len(X))
+    frame = pd.DataFrame(np.column_stack([X, y]), columns=["a", "b", "t", "y"])
+    tab = records.Table("g.csv", frame, np.arange(len(frame)) + 2, "sweep")
+    cfg = records.SweepConfig("g", "g.csv", ("a", "b", "t"), ("y",), groups=("a", "b"))
+    started = []
+    real = taskpool.TaskPool.submit
+    monkeypatch.setattr(taskpool.TaskPool, "submit", lambda self, key, compute: started.append(key[0])
+                        or real(self, key, compute))
+    docs = [canonical_json(output_to_json(sweeps.fit_sweep(tab, cfg, workers=w))) for w in (1, 2)]
+    assert docs[0] == docs[1]
+    qa = json.loads(docs[1])["qa"]["surface/g"]
+    assert {"gp:matern52", "varying:1", "mean:varying:1+gp:matern52"} <= set(qa["outputs"]["y"]["candidates"])
+    assert set(qa["grouped"]["baselines"]) == {"gradient_boosting", "gp_raw"}
+    assert started[:2] == [0, 1]  # the GP candidate's two runs of folds, then the rest
+    assert len(started) > 2 * 4
+
+
+def test_run_all_returns_results_in_order_and_raises_a_failed_jobs_own_error():
+    from coefpack.pipeline.taskpool import run_all
+
+    jobs = [(2, lambda: {"job": 0}), (0, lambda: {"job": 1}), (1, lambda: {"job": 2})]
+    for workers in (1, 2):
+        assert run_all(jobs, workers) == [{"job": 0}, {"job": 1}, {"job": 2}]
+
+    def fails():
+        raise FitError("m", "the job's own message")
+    with pytest.raises(FitError, match="the job's own message"):
+        run_all([(0, lambda: {"ok": 1}), (0, fails)], 2)
+
+
+def test_cross_validation_of_some_folds_is_the_full_loop_s_rows():
+    from coefpack.pipeline.stages import sweep_selection, sweeps
+
+    X = scattered(90, seed=5)
+    Y = ac75_slice(X)
+    fold = sweep_selection.fold_assignment(X, 5, 0)
+    cands, _ = sweep_selection.candidates(X, sweeps.Grid.of(X), fold)
+    whole = sweep_selection.heldout_predictions(cands, X, Y, fold, workers=1)
+    jobs, merge = sweep_selection.heldout_jobs(cands, X, Y, fold, chunks=3)
+    assert len(jobs) == 3 * len({c.share or c.name for c in cands if not c.members})
+    cut = merge([compute() for _, compute in jobs])
+    assert set(cut) == set(whole)
+    for name, pred in whole.items():
+        assert np.array_equal(cut[name], pred), name
+    part = sweep_selection.cross_validate(next(c for c in cands if c.name == "rbf:cubic"), X, Y, fold, only=[1, 3])
+    rows = np.isin(fold, [1, 3])
+    assert np.array_equal(part[rows], whole["rbf:cubic"][rows]) and np.all(np.isnan(part[~rows]))
+
+
+def test_a_build_keeps_freed_memory_for_reuse():
+    """glibc: after keep_freed_memory, few-MB temporaries freed and allocated again come from the heap,
+    with no page faults; by default three of them freed together leave more than the trim threshold
+    at the heap's top, which is returned and faulted in again at every pass (the DSYHS GPs' 1.4 M)."""
+    import platform
+    import subprocess
+    import sys
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("mallopt is glibc's")
+    probe = ("import resource, sys, numpy as np\n"
+             "from coefpack.pipeline.build import keep_freed_memory\n"
+             "kept = keep_freed_memory() if sys.argv[1] == 'keep' else None\n"
+             "def faults():\n"
+             "    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+             "for _ in range(3): (np.ones(500_000) + np.ones(500_000)).sum()\n"
+             "before = faults()\n"
+             "for _ in range(200): (np.ones(500_000) + np.ones(500_000)).sum()\n"
+             "print(kept, faults() - before)\n")
+    got = {mode: subprocess.run([sys.executable, "-c", probe, mode], capture_output=True, text=True,
+                                check=True).stdout.split() for mode in ("keep", "default")}
+    assert got["keep"][0] == "True"
+    assert int(got["keep"][1]) < 1000 < int(got["default"][1]), got

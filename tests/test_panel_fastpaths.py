@@ -152,3 +152,28 @@ def test_the_incidence_products_are_scipy_sparse_s_bits():
     assert np.array_equal(Incidence.identity(5) @ np.arange(5.0), np.arange(5.0))
     with pytest.raises(ValueError, match="incidence of shape"):
         ours @ np.ones(3)
+
+
+def test_the_lu_solves_on_one_blas_thread(monkeypatch):
+    """With several right-hand sides OpenBLAS splits the triangular solves over its threads, whose idle
+    spinning then took the second core from the stage beside the twist stage in a build (1-2 s of CPU,
+    docs/benchmarks.md): the solves run on one thread whatever the caller set, as the LU does."""
+    import scipy.linalg as la
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from coefpack.panel.factorization import LUFactors
+
+    seen, real = [], la.lu_solve
+
+    def spy(*args, **kwargs):
+        seen.append({lib["filepath"]: lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(la, "lu_solve", spy)
+    rng = np.random.default_rng(0)
+    aic = rng.standard_normal((60, 60)) + 60.0 * np.eye(60)
+    rhs = rng.standard_normal((60, 4))
+    with threadpool_limits(limits=2, user_api="blas"):
+        x = LUFactors(aic.copy()).solve(rhs)
+    assert seen and all(n == 1 for threads in seen for n in threads.values()), seen
+    assert np.allclose(aic @ x, rhs, rtol=0.0, atol=1e-12)

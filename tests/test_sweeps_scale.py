@@ -207,3 +207,30 @@ def test_large_full_grid_skips_the_spline_with_its_reason(monkeypatch):
     cands, skipped = sweep_selection.candidates(X, sweeps.Grid.of(X), fold)
     assert "spline" not in [c.name for c in cands]
     assert skipped["spline"].startswith("more than 99 grid nodes")
+
+
+@pytest.mark.parametrize("rows", [1, 7, 10_000])
+def test_the_rbf_system_is_the_same_bits_in_fortran_order_and_any_kernel_blocks(monkeypatch, rows):
+    """The system is built in Fortran order from kernel rows made in blocks (sweep_rbf._factor): its
+    weights and predictions are those of the plain C-ordered matrix ``phi(cdist(U, U))`` that f2py
+    copies, bit for bit, for blocks of one row, a few rows and all rows."""
+    from scipy.linalg import lu_factor, lu_solve
+    from scipy.spatial.distance import cdist
+
+    from coefpack.pipeline.stages import sweep_rbf
+
+    X = scattered(150, seed=3)
+    U, Y = (X - X.min(axis=0)) / np.ptp(X, axis=0), ac75_slice(X)
+    for kernel, (phi, _) in sweep_rbf.KERNELS.items():
+        plain = sweep_rbf.SharedRBF(U, Y, kernel)
+        P = plain._tail(U, plain.shift, plain.scale)
+        lhs = np.block([[phi(cdist(U, U)), P], [P.T, np.zeros((P.shape[1], P.shape[1]))]])
+        rhs = np.vstack([Y, np.zeros((P.shape[1], Y.shape[1]))])
+        assert np.array_equal(plain.coeffs, lu_solve(lu_factor(lhs), rhs)), kernel
+        monkeypatch.setattr(sweep_rbf, "KERNEL_BLOCK_ROWS", rows)
+        blocked = sweep_rbf.SharedRBF(U, Y, kernel)
+        monkeypatch.undo()
+        assert np.array_equal(blocked.coeffs, plain.coeffs), kernel
+        V = U[::3] * 0.97 + 0.01
+        assert np.array_equal(blocked(V), (phi(cdist(V, U)) @ plain.coeffs[:len(U)]
+                                           + plain._tail(V, plain.shift, plain.scale) @ plain.coeffs[len(U):]))

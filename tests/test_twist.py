@@ -173,6 +173,26 @@ def test_rates_converge_to_lifting_line_as_the_aspect_ratio_grows():
     assert 2 * r51 - r25 == pytest.approx(np.ones(3), abs=0.015)
 
 
+def test_the_stage_runs_on_one_blas_thread(monkeypatch):
+    """Every BLAS library, SciPy's included, on one thread through the stage whatever the caller set:
+    the same bits on any core count, and no idle OpenBLAS thread spinning on the core the stage
+    beside it in a build needs."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    seen, real = [], twist.twist_sweep
+
+    def spy(*args, **kwargs):
+        seen.append({lib["filepath"]: lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(twist, "twist_sweep", spy)
+    cfg = SailplanConfig("wing.csv", (0.0, 8.0), mirror_z_m=0.0)
+    with threadpool_limits(limits=2, user_api="blas"):
+        twist.fit_twist_rates(tapered(), wing_boat(AREA_M2), cfg, cl_ref=CL_REF, n_twist=4, **COARSE)
+    assert len(seen) == 1 and any("scipy" in path for path in seen[0]), seen
+    assert set(seen[0].values()) == {1}, seen
+
+
 def test_twist_holds_the_lift_and_opens_the_onset(tapered_fit):
     rates, qa = tapered_fit
     assert all(p["cl"] == pytest.approx(CL_REF, abs=1e-9) for p in qa["points"])

@@ -20,7 +20,8 @@ from typing import Sequence
 import numpy as np
 
 from ..pack import numerics
-from .sweep_selection import DEFAULT_FOLDS, GATE_SAMPLES, GATE_SPAN_FACTOR, cross_validate, fold_assignment
+from .sweep_selection import (DEFAULT_FOLDS, GATE_SAMPLES, GATE_SPAN_FACTOR, cross_validate, fold_assignment,
+                              fold_chunks, joined_rows)
 
 
 def gate_points(validity: numerics.Validity, *, seed: int = 0) -> np.ndarray:
@@ -68,23 +69,50 @@ BASELINES = {
 }
 
 
+#: Which baseline's fits start first (``taskpool.run_all``; the candidates' ranks are
+#: ``sweep_selection.COST_RANK``): the GP optimizes its kernel on every fold.
+BASELINE_COST = {"gp_raw": 0, "gradient_boosting": 1}
+
+
 def baselines(X: np.ndarray, Y: np.ndarray, folds: np.ndarray, outputs: Sequence[str]) -> dict:
     """Held-out RMSE and largest error of each baseline on ``folds``, per output."""
+    jobs, record = baseline_jobs(X, Y, folds)
+    return record([compute() for _, compute in jobs], outputs)
+
+
+def baseline_jobs(X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *, chunks: int = 1):
+    """:func:`baselines` as ``(rank, compute)`` jobs for ``taskpool.run_all``, one per baseline and run
+    of folds (``sweep_selection.fold_chunks``), and the function that makes the record of their
+    results: ``record(results, outputs)``. Every fold is fitted as in a single loop."""
+    parts = fold_chunks(folds, chunks)
+    jobs = [((BASELINE_COST[name], i), lambda name=name, part=part: _predictions(name, X, Y, folds, part))
+            for i, name in enumerate(BASELINES) for part in parts]
+
+    def record(results, outputs) -> dict:
+        out = {}
+        for i, (name, (what, _)) in enumerate(BASELINES.items()):
+            pred = joined_rows(results[i * len(parts):(i + 1) * len(parts)], parts, folds)
+            err = pred - Y
+            out[name] = {"model": what, **{o: {"cv_rmse": float(np.sqrt(np.mean(err[:, j] ** 2))),
+                                              "cv_max_abs": float(np.abs(err[:, j]).max())}
+                                           for j, o in enumerate(outputs)}}
+        return out
+    return jobs, record
+
+
+def _predictions(name: str, X, Y, folds, only) -> np.ndarray:
+    """Held-out predictions of baseline ``name`` on the folds ``only`` (NaN elsewhere)."""
     from sklearn.exceptions import ConvergenceWarning
-    out = {}
-    for name, (what, make) in BASELINES.items():
-        pred = np.empty_like(Y)
-        for f in range(int(folds.max()) + 1):
-            test = folds == f
-            for j in range(Y.shape[1]):
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", ConvergenceWarning)
-                    pred[test, j] = make(X.shape[1]).fit(X[~test], Y[~test, j]).predict(X[test])
-        err = pred - Y
-        out[name] = {"model": what, **{o: {"cv_rmse": float(np.sqrt(np.mean(err[:, j] ** 2))),
-                                          "cv_max_abs": float(np.abs(err[:, j]).max())}
-                                       for j, o in enumerate(outputs)}}
-    return out
+
+    make = BASELINES[name][1]
+    pred = np.full_like(Y, np.nan)
+    for f in only:
+        test = folds == f
+        for j in range(Y.shape[1]):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                pred[test, j] = make(X.shape[1]).fit(X[~test], Y[~test, j]).predict(X[test])
+    return pred
 
 
 def identical_groups(X: np.ndarray, Y: np.ndarray, labels: np.ndarray, lines: np.ndarray,
@@ -120,15 +148,27 @@ def identical_groups(X: np.ndarray, Y: np.ndarray, labels: np.ndarray, lines: np
 
 
 def grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table, inputs, outputs, seed,
-               heldout) -> dict:
-    """Row-wise CV of the chosen surfaces beside the grouped one, baselines, identical designs."""
+               heldout, baseline_record: dict | None = None, workers: int = 1) -> dict:
+    """Row-wise CV of the chosen surfaces beside the grouped one, baselines, identical designs.
+
+    ``baseline_record``: :func:`baselines`' record when the caller has it (``sweeps`` computes it in one
+    batch with the candidates' cross-validation); the row-wise cross-validations run in up to
+    ``workers`` processes, one job per output and run of folds.
+    """
+    from ..taskpool import run_all, usable
+
     rowwise = fold_assignment(X, DEFAULT_FOLDS, seed)
     by_name = {c.name: c for c in cands}
+    parts = fold_chunks(rowwise, usable(workers))
+
+    def rowwise_pred(j, part):
+        members = [by_name[m] for m in by_name[choices[j].candidate].members] or [by_name[choices[j].candidate]]
+        return sum(cross_validate(m, X, Y[:, [j]], rowwise, only=part) for m in members) / len(members)
+    results = run_all([((0, j), lambda j=j, part=part: rowwise_pred(j, part))
+                       for j in range(len(choices)) for part in parts], workers)
     row_rmse = {}
     for j, ch in enumerate(choices):
-        c = by_name[ch.candidate]
-        members = [by_name[m] for m in c.members] or [c]
-        pred = sum(cross_validate(m, X, Y[:, [j]], rowwise) for m in members) / len(members)
+        pred = joined_rows(results[j * len(parts):(j + 1) * len(parts)], parts, rowwise)
         row_rmse[ch.output] = {"chosen": ch.candidate,
                                "grouped_cv_rmse": ch.scores[ch.candidate]["cv_rmse"],
                                "rowwise_cv_rmse": float(np.sqrt(np.mean((pred[:, 0] - Y[:, j]) ** 2)))}
@@ -144,6 +184,6 @@ def grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table, inp
         by_line = dict(zip(np.asarray(table.lines)[order], frame["case_id"].to_numpy()[order]))
         case_ids = [by_line[int(line)] for line in lines]
     return {"rowwise_folds": DEFAULT_FOLDS, "errors": row_rmse,
-            "baselines": baselines(X, Y, fold, outputs),
+            "baselines": baselines(X, Y, fold, outputs) if baseline_record is None else baseline_record,
             "identical_designs": identical_groups(X, Y, labels, lines, case_ids,
                                                   [inputs[c] for c in group_cols], group_cols)}

@@ -54,6 +54,19 @@ def _quintic(r: np.ndarray) -> np.ndarray:
 #: kernel -> (phi, degree of the polynomial tail): SciPy's defaults for the polyharmonic kernels.
 #: ``phi(r)`` overwrites ``r``.
 KERNELS = {"thin_plate_spline": (_thin_plate, 1), "cubic": (_cubic, 1), "quintic": (_quintic, 2)}
+#: Rows of the kernel matrix made per pass (1 MB at 2,000 points). ``cdist`` works pair by pair
+#: and ``phi`` element by element, so the entries are the same bits whatever the blocks.
+KERNEL_BLOCK_ROWS = 64
+
+
+def _kernel_rows(phi, U: np.ndarray, centers: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``phi(cdist(U, centers))`` into ``out`` (a new array by default), :data:`KERNEL_BLOCK_ROWS`
+    rows at a time: each block's distances and kernel stay in cache, one pass over ``out`` instead
+    of three over memory."""
+    out = np.empty((U.shape[0], centers.shape[0])) if out is None else out
+    for s in range(0, U.shape[0], KERNEL_BLOCK_ROWS):
+        out[s:s + KERNEL_BLOCK_ROWS] = phi(cdist(U[s:s + KERNEL_BLOCK_ROWS], centers))
+    return out
 
 
 def monomial_powers(n_inputs: int, degree: int) -> np.ndarray:
@@ -98,8 +111,12 @@ class SharedRBF:
         lo, hi = U.min(axis=0), U.max(axis=0)
         shift, scale = (hi + lo) / 2, (hi - lo) / 2
         scale = np.where(scale == 0.0, 1.0, scale)
-        lhs = np.zeros((p + t, p + t))
-        lhs[:p, :p] = phi(cdist(U, U))
+        # The matrix is symmetric, so it is built in Fortran order and LAPACK factors it where
+        # it lies: a C-ordered matrix is first copied by f2py (at 2,000 points a fresh 32 MB,
+        # whose page faults and copy were 0.09 s of a 0.19 s factorization). The kernel block
+        # is made in cache-sized column blocks: one pass over the matrix instead of three.
+        lhs = np.zeros((p + t, p + t), order="F")
+        _kernel_rows(phi, U, U, out=lhs[:p, :p].T)
         lhs[:p, p:] = self._tail(U, shift, scale)
         lhs[p:, :p] = lhs[:p, p:].T
         lu, piv = lu_factor(lhs, overwrite_a=True, check_finite=False)
@@ -117,7 +134,9 @@ class SharedRBF:
         out = np.empty((U.shape[0], self.coeffs.shape[1]))
         for s in range(0, U.shape[0], chunk):  # bounded (chunk, centres) work arrays
             u = U[s:s + chunk]
-            out[s:s + chunk] = (phi(cdist(u, self.centers)) @ self.coeffs[:p]
+            # One product per chunk, as before the kernel rows were made in blocks: the last bits
+            # of a BLAS product may depend on its row count.
+            out[s:s + chunk] = (_kernel_rows(phi, u, self.centers) @ self.coeffs[:p]
                                 + self._tail(u, self.shift, self.scale) @ self.coeffs[p:])
         return out
 

@@ -245,18 +245,19 @@ def _smoothing_candidates(X, grid, group_columns, out, skipped) -> None:
 
 
 def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np.ndarray,
-                   fold_fits: dict | None = None, with_std: bool = False):
+                   fold_fits: dict | None = None, with_std: bool = False, only=None):
     """Held-out predictions of ``candidate`` for every point, shape ``(n, m)``.
 
     ``fold_fits``, when given, maps ``(candidate name, fold)`` to the
     estimator fitted without that fold; polynomial fits are stored there and a
     trend candidate (``candidate.trend``) reuses them instead of refitting.
     With ``with_std`` (estimators with ``predict_std`` only) also the held-out
-    prediction standard deviations: ``(pred, std)``.
+    prediction standard deviations: ``(pred, std)``. ``only`` (fold indices)
+    computes those folds alone; the other rows are NaN.
     """
-    pred = np.empty_like(Y)
-    std = np.empty_like(Y) if with_std else None
-    for f in range(int(folds.max()) + 1):
+    pred = np.full_like(Y, np.nan)
+    std = np.full_like(Y, np.nan) if with_std else None
+    for f in range(int(folds.max()) + 1) if only is None else only:
         test = folds == f
         shared = None if fold_fits is None or candidate.trend is None else \
             fold_fits.get((candidate.trend, f))
@@ -269,54 +270,104 @@ def cross_validate(candidate: Candidate, X: np.ndarray, Y: np.ndarray, folds: np
     return (pred, std) if with_std else pred
 
 
+#: Which candidates' cross-validation starts first (``taskpool.run_all``): the dearest families, so
+#: that the cheap ones fill in behind them (a GP fold fit optimizes its kernel: 0.5 s on the
+#: 18-hull DSYHS series, against milliseconds for an RBF).
+COST_RANK = {"gp": 0, "varying": 1}
+
+
+def fold_chunks(folds: np.ndarray, chunks: int) -> list:
+    """The fold indices cut into ``chunks`` runs of consecutive folds (at most one per fold)."""
+    k = int(folds.max()) + 1
+    return [[int(f) for f in part] for part in np.array_split(np.arange(k), max(1, min(int(chunks), k)))]
+
+
+def heldout_jobs(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *,
+                 chunks: int = 1):
+    """:func:`heldout_predictions` as ``(rank, compute)`` jobs for ``taskpool.run_all``, and the
+    function that assembles their results.
+
+    Candidates of one ``share`` are one job per run of folds (:func:`fold_chunks`), the
+    polynomials first (the trends reuse their fold fits, the RBFs one LU per fold): every fold is
+    computed as in a single loop, so the predictions are the same bits for any ``chunks``.
+    """
+    groups: dict[str, list] = {}
+    for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
+        groups.setdefault(c.share or c.name, []).append(c)
+
+    def cost(group) -> int:
+        return min(COST_RANK.get(c.family, len(COST_RANK)) for c in group)
+    ordered = sorted(groups.values(), key=lambda g: (cost(g), -len(g)))
+    parts = fold_chunks(folds, chunks)
+    jobs = [((cost(group), i), lambda g=group, p=part: _heldout_group(g, X, Y, folds, p))
+            for i, group in enumerate(ordered) for part in parts]
+
+    def merge(results) -> dict:
+        out: dict = {}
+        for i, group in enumerate(ordered):
+            pieces = results[i * len(parts):(i + 1) * len(parts)]
+            for c in group:
+                out[c.name] = _joined([piece[c.name] for piece in pieces], parts, folds)
+        return out
+    return jobs, merge
+
+
+def joined_rows(pieces: list, parts: list, folds: np.ndarray) -> np.ndarray:
+    """One array from the arrays of runs of folds ``parts``: each piece gives the rows of its folds."""
+    whole = pieces[0].copy()
+    for piece, part in zip(pieces[1:], parts[1:]):
+        rows = np.isin(folds, part)
+        whole[rows] = piece[rows]
+    return whole
+
+
+def _joined(pieces: list, parts: list, folds: np.ndarray):
+    """One candidate's held-out predictions (or ``(pred, std)``) from those of its runs of folds; the
+    first failure wins: the one a single loop over the folds would have met."""
+    failed = next((p for p in pieces if isinstance(p, str)), None)
+    if failed is not None:
+        return failed
+    if not isinstance(pieces[0], tuple):
+        return joined_rows(pieces, parts, folds)
+    return tuple(joined_rows([p[i] for p in pieces], parts, folds) for i in range(len(pieces[0])))
+
+
+def preload(cands: Sequence[Candidate]) -> None:
+    """Import the candidates' scikit-learn modules here, before workers are forked: inherited, instead of
+    imported once per worker and again for the final fits (0.6 s of CPU each)."""
+    if any(c.family == "polynomial" for c in cands):
+        import sklearn.linear_model  # noqa: F401
+        import sklearn.preprocessing  # noqa: F401
+    if any(c.family == "gp" for c in cands):
+        import sklearn.gaussian_process  # noqa: F401
+
+
 def heldout_predictions(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *,
                         workers: int = 1) -> dict:
     """Held-out predictions of every candidate but the means, by :func:`cross_validate`.
 
     Returns ``name -> pred`` (``(pred, std)`` for the smoothing families), or
     ``name -> message`` (a ``str``) when its fits failed (a singular system,
-    too few points). Candidates of one ``share`` make one task, in which the
-    polynomials come first (the trends reuse their fold fits); the tasks run
-    in up to ``workers`` forked processes (``pipeline/taskpool.py``), the
-    largest first. Each fits with the BLAS threads its caller set (one, in
-    :func:`sweeps.fit_sweep`), so the predictions are the same bits for any
-    ``workers``; a task whose worker failed is computed again here.
+    too few points). The jobs of :func:`heldout_jobs` run in up to ``workers``
+    forked processes (``taskpool.run_all``), the dearest families first. Each
+    fits with the BLAS threads its caller set (one, in :func:`sweeps.fit_sweep`),
+    so the predictions are the same bits for any ``workers``.
     """
-    from ..taskpool import TaskPool, usable
+    from ..taskpool import run_all, usable
 
-    workers = usable(workers)
-    groups: dict[str, list] = {}
-    for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
-        groups.setdefault(c.share or c.name, []).append(c)
-    tasks = sorted(groups.values(), key=len, reverse=True)  # stable: the candidates' order on ties
-    done: dict = {}
-    if workers > 1 and len(tasks) > 1:
-        if any(c.family == "polynomial" for c in cands):
-            # Imported once here, inherited by the workers, instead of once per worker and again for
-            # the final fits (0.6 s of CPU each).
-            import sklearn.linear_model  # noqa: F401
-            import sklearn.preprocessing  # noqa: F401
-        pool = TaskPool(workers)
-        try:
-            for i, group in enumerate(tasks):
-                pool.submit((i,), lambda g=group: _heldout_group(g, X, Y, folds))
-            while pool.busy:
-                done.update({key[0]: got for key, got, _ in pool.collect() if got is not None})
-        finally:
-            pool.close()
-    out: dict = {}
-    for i, group in enumerate(tasks):
-        out.update(done[i] if i in done else _heldout_group(group, X, Y, folds))
-    return out
+    jobs, merge = heldout_jobs(cands, X, Y, folds, chunks=usable(workers))
+    preload(cands)
+    return merge(run_all(jobs, workers))
 
 
-def _heldout_group(group: Sequence[Candidate], X, Y, folds) -> dict:
+def _heldout_group(group: Sequence[Candidate], X, Y, folds, only=None) -> dict:
     fold_fits: dict = {}
     out: dict = {}
     for c in group:
         try:
             with np.errstate(all="ignore"):
-                out[c.name] = cross_validate(c, X, Y, folds, fold_fits, with_std=c.family in SMOOTHING_FAMILIES)
+                out[c.name] = cross_validate(c, X, Y, folds, fold_fits, with_std=c.family in SMOOTHING_FAMILIES,
+                                             only=only)
         except (np.linalg.LinAlgError, ValueError) as exc:
             out[c.name] = str(exc)
     return out

@@ -82,7 +82,8 @@ from .sweep_smoothers import MeanSurface
 from .sweep_selection import (DEFAULT_FOLDS, EXACT_RTOL, FAMILIES, GATE_SPAN_FACTOR,  # noqa: F401
                               SMOOTHING_FAMILIES,
                               REGRESSION_MARGIN, REGRESSION_MIN_GAIN, Candidate, Choice, candidates,
-                              choose, cross_validate, fold_assignment, group_folds, heldout_predictions)
+                              choose, cross_validate, fold_assignment, group_folds, heldout_jobs,
+                              heldout_predictions, preload)
 
 #: Reader self-check: numpy evaluation vs the fitted SciPy/scikit-learn model.
 READER_RTOL = 1e-10
@@ -174,17 +175,35 @@ def _cv_plan(X: np.ndarray, config: records.SweepConfig, inputs: Sequence[str], 
     return fold_assignment(X, k, seed), None, [], {"kind": "k-fold", "independent": True}
 
 
-def _score(cands, X, Y, fold, outputs, heldout: dict, workers: int = 1) -> dict:
+def _heldout(cands, X, Y, fold, outputs, workers: int, *, baselines: bool):
+    """The candidates' held-out predictions (``sweep_selection.heldout_jobs``) and, for a grouped sweep,
+    the QA baselines' record on the same folds (``sweep_qa.baseline_jobs``): one batch of jobs over
+    up to ``workers`` processes (``taskpool.run_all``), the dearest first, so that the baselines'
+    fits (GPs: 13 s of the DSYHS series' 27 s when they ran after the choice, one at a time) share
+    the workers with the candidates' instead of following them. Same bits for any ``workers``."""
+    from ..taskpool import run_all, usable
+
+    chunks = usable(workers)
+    jobs, merge = heldout_jobs(cands, X, Y, fold, chunks=chunks)
+    qa_jobs, record = sweep_qa.baseline_jobs(X, Y, fold, chunks=chunks) if baselines else ([], None)
+    preload(cands)
+    if baselines:
+        import sklearn.ensemble  # noqa: F401  (the baselines' libraries, inherited by the workers)
+        import sklearn.gaussian_process  # noqa: F401
+    results = run_all(jobs + qa_jobs, workers)
+    return merge(results[:len(jobs)]), record(results[len(jobs):], outputs) if baselines else None
+
+
+def _score(cands, predictions: dict, Y, outputs, heldout: dict) -> dict:
     """Every candidate's held-out RMSE, largest error and RMSE over the spread, per output.
 
+    ``predictions`` are the candidates' held-out predictions (:func:`_heldout`);
     ``heldout`` receives, per smoothing candidate, its held-out predictions and
     standard deviations (the band's coverage on held-out designs goes to QA).
-    The candidates are cross-validated in up to ``workers`` processes
-    (``sweep_selection.heldout_predictions``); means last, from their members'
-    held-out predictions.
+    Means last, from their members' held-out predictions.
     """
     scores = {o: {} for o in outputs}
-    predictions = heldout_predictions(cands, X, Y, fold, workers=workers)
+    predictions = dict(predictions)
     for c in sorted(cands, key=lambda c: c.family == "mean"):
         got = predictions.get(c.name)
         if c.members and all(not isinstance(predictions.get(m), (str, type(None))) for m in c.members):
@@ -322,7 +341,8 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
         why = "; ".join(f"{c}: {r}" for c, r in skipped.items() if c.split(":")[0] == config.model)
         raise errors.FitError(model, f"model = '{config.model}' cannot be fitted to this sweep ({why})")
     heldout: dict = {}
-    scores = _score(cands, X, Y, fold, outputs, heldout, workers)
+    predictions, baseline_record = _heldout(cands, X, Y, fold, outputs, workers, baselines=bool(group_cols))
+    scores = _score(cands, predictions, Y, outputs, heldout)
     fits, sample = _Fits(cands, X, Y), sweep_qa.gate_points(validity, seed=seed)
     choices = _choose_gated(outputs, scores, cands, k, config.model, fits, sample, Y, model)
     doc, fitted_values = _document(config, table, inputs, outputs, validity, moment_record, choices,
@@ -332,7 +352,7 @@ def _fit_sweep(table: records.Table, config: records.SweepConfig, seed: int, fol
                       residual, reader_diff, Y, lines, cv_record)
     if group_cols:
         qa["grouped"] = sweep_qa.grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table,
-                                            inputs, outputs, seed, heldout)
+                                            inputs, outputs, seed, heldout, baseline_record, workers)
     notes = [f"{model}: {ch.output} -> {ch.candidate}" for ch in choices]
     if merged:
         notes.append(f"{model}: {len(merged)} identical repeated run(s) merged")

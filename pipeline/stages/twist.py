@@ -348,74 +348,83 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
         Bad sail-plan geometry (from ``coefpack.panel``), or a wake running
         along another sail at the trimmed onset angle.
     """
-    s_g = float(boat.geometric_span_m)
-    a_ref = float(boat.reference_area_m2)
-    grid = twist_grid(config.twist_deg, n_twist)
-    sections = load_sections(sailplan)
-    if surfaces is not None:
-        sections = select_surfaces(sections, surfaces, sail_set=sail_set)
-    points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
-                                 mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
-                                 n_chord=n_chord, n_span=n_span,
-                                 conventions={"wake": config.wake, "forces": config.forces,
-                                              "lattice": config.lattice},
-                                 onset=onset_profile(config, boat.rho_air_kgm3))
-    rows = [point_row(p, s_g) for p in points]
-    cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
-    vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
-    rates_cov = joint_slope_covariance(grid, [[r["cdi"] for r in rows], [r["vce"] for r in rows]])
-    sensitivity = cl_sensitivity(points[0], points[-1], cl_ref=cl_ref, d_cl=CL_SENSITIVITY,
-                                 reference_area_m2=a_ref, geometric_span_m=s_g)
-    span = effective_span(points[0].case, cl_ref=cl_ref, reference_area_m2=a_ref, geometric_span_m=s_g)
-    rates = TwistRates(
-        dcd_dtwist_per_deg=cd_fit["dcd_dtwist_per_deg"], dvce_dtwist_per_deg=vce_fit["dvce_dtwist_per_deg"],
-        dcd_dtwist_stderr=cd_fit["stderr_per_deg"], dvce_dtwist_stderr=vce_fit["stderr_per_deg"],
-        cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
-        twist_range_deg=(float(grid[0]), float(grid[-1])), sail_set=sail_set,
-        surfaces=tuple(s.name for s in sections.surfaces),
-        cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY),
-        dcd_dvce_dtwist_covariance=float(rates_cov[0, 1]))
-    qa = {
-        "model": MODEL,
-        "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
-                  "(0) to its head (twist deg less) about its luff; onset re-trimmed to cl_ref at each twist; "
-                  "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
-        "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
-                  "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
-                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
-                  "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
-                  "correlation": rates_correlation(rates_cov)},
-        "published_nacra17": dict(PUBLISHED_NACRA17),
-        "ratio_to_published": {
-            "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
-            "dvce_dtwist": rates.dvce_dtwist_per_deg / PUBLISHED_NACRA17["dvce_dtwist_per_deg"]},
-        "sail_set": sail_set,
-        "cl_range": list(rates.cl_range),
-        "cl_ref": float(cl_ref),
-        "cl_ref_reason": "fully powered upwind trim, where the crew depowers by twisting: the top of the "
-                         "wind-tunnel upwind lift curve, end of the linear range (seed 000 sec. 4.3, 10-25 deg "
-                         "AWA) to the lift peak; on A_ref, the normalization of the wind-tunnel coefficients "
-                         "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
-        "reference_area_m2": a_ref, "geometric_span_m": s_g,
-        "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
-        "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
-        "twist_range_deg": [float(grid[0]), float(grid[-1])],
-        "twisted_surfaces": [s.name for s in sections.surfaces],
-        "points": rows,
-        "fits": {"cd": cd_fit, "vce": vce_fit},
-        "cl_sensitivity": sensitivity,
-        "effective_span": span,
-        "loading": [loading(points[0]), loading(points[-1])],
-        "lattice": lattice_summary(points, sections),
-        "wake_clearance_deg": {
-            "at_range_start": wake_clearance_deg(points[0]), "at_range_end": wake_clearance_deg(points[-1]),
-            "meaning": "how many degrees the trimmed onset may close before a wake would run along another "
-                       "sail (the lattice then refuses the case); null: clear for 5 deg or one surface"},
-        "solves": {"twists": len(points), "factorizations": int(n_fact),
-                   "note": "one LU per lattice build; trims, the cl sensitivity and the slope-based span are "
-                           "right-hand sides on those factorizations"},
-        "conventions": "cdi = D_i / (q A_ref) in the Trefftz plane; vce = z_ce_m / S_G with z_ce_m the moment "
-                       "of the lift about the flow axis through the origin (z = 0, the water plane) over the "
-                       "lift; twist positive = less incidence at the head",
-    }
-    return rates, qa
+    # One BLAS thread, as in every stage: the same bits on any core count, and no idle OpenBLAS
+    # thread spinning on the core the stage beside it in a build needs (the lattice's solves,
+    # before they ran on one thread too, spun 1.0-2.0 s of CPU in this 1.4 s stage). SciPy
+    # first: threadpoolctl limits only the BLAS libraries loaded when it is entered, and SciPy's
+    # own OpenBLAS comes with scipy.linalg.
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        s_g = float(boat.geometric_span_m)
+        a_ref = float(boat.reference_area_m2)
+        grid = twist_grid(config.twist_deg, n_twist)
+        sections = load_sections(sailplan)
+        if surfaces is not None:
+            sections = select_surfaces(sections, surfaces, sail_set=sail_set)
+        points, n_fact = twist_sweep(sections, grid, cl_ref=cl_ref, reference_area_m2=a_ref,
+                                     mirror_z_m=config.mirror_z_m, rho_kgm3=boat.rho_air_kgm3,
+                                     n_chord=n_chord, n_span=n_span,
+                                     conventions={"wake": config.wake, "forces": config.forces,
+                                                  "lattice": config.lattice},
+                                     onset=onset_profile(config, boat.rho_air_kgm3))
+        rows = [point_row(p, s_g) for p in points]
+        cd_fit = line_summary(grid, [r["cdi"] for r in rows], "cd")
+        vce_fit = line_summary(grid, [r["vce"] for r in rows], "vce")
+        rates_cov = joint_slope_covariance(grid, [[r["cdi"] for r in rows], [r["vce"] for r in rows]])
+        sensitivity = cl_sensitivity(points[0], points[-1], cl_ref=cl_ref, d_cl=CL_SENSITIVITY,
+                                     reference_area_m2=a_ref, geometric_span_m=s_g)
+        span = effective_span(points[0].case, cl_ref=cl_ref, reference_area_m2=a_ref, geometric_span_m=s_g)
+        rates = TwistRates(
+            dcd_dtwist_per_deg=cd_fit["dcd_dtwist_per_deg"], dvce_dtwist_per_deg=vce_fit["dvce_dtwist_per_deg"],
+            dcd_dtwist_stderr=cd_fit["stderr_per_deg"], dvce_dtwist_stderr=vce_fit["stderr_per_deg"],
+            cl_ref=float(cl_ref), awa_deg=rows[0]["awa_deg"], r2_cd=cd_fit["r2"], r2_vce=vce_fit["r2"],
+            twist_range_deg=(float(grid[0]), float(grid[-1])), sail_set=sail_set,
+            surfaces=tuple(s.name for s in sections.surfaces),
+            cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY),
+            dcd_dvce_dtwist_covariance=float(rates_cov[0, 1]))
+        qa = {
+            "model": MODEL,
+            "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
+                      "(0) to its head (twist deg less) about its luff; onset re-trimmed to cl_ref at each twist; "
+                      "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
+            "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
+                      "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
+                      "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
+                      "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
+                      "correlation": rates_correlation(rates_cov)},
+            "published_nacra17": dict(PUBLISHED_NACRA17),
+            "ratio_to_published": {
+                "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
+                "dvce_dtwist": rates.dvce_dtwist_per_deg / PUBLISHED_NACRA17["dvce_dtwist_per_deg"]},
+            "sail_set": sail_set,
+            "cl_range": list(rates.cl_range),
+            "cl_ref": float(cl_ref),
+            "cl_ref_reason": "fully powered upwind trim, where the crew depowers by twisting: the top of the "
+                             "wind-tunnel upwind lift curve, end of the linear range (seed 000 sec. 4.3, 10-25 deg "
+                             "AWA) to the lift peak; on A_ref, the normalization of the wind-tunnel coefficients "
+                             "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
+            "reference_area_m2": a_ref, "geometric_span_m": s_g,
+            "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
+            "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
+            "twist_range_deg": [float(grid[0]), float(grid[-1])],
+            "twisted_surfaces": [s.name for s in sections.surfaces],
+            "points": rows,
+            "fits": {"cd": cd_fit, "vce": vce_fit},
+            "cl_sensitivity": sensitivity,
+            "effective_span": span,
+            "loading": [loading(points[0]), loading(points[-1])],
+            "lattice": lattice_summary(points, sections),
+            "wake_clearance_deg": {
+                "at_range_start": wake_clearance_deg(points[0]), "at_range_end": wake_clearance_deg(points[-1]),
+                "meaning": "how many degrees the trimmed onset may close before a wake would run along another "
+                           "sail (the lattice then refuses the case); null: clear for 5 deg or one surface"},
+            "solves": {"twists": len(points), "factorizations": int(n_fact),
+                       "note": "one LU per lattice build; trims, the cl sensitivity and the slope-based span are "
+                               "right-hand sides on those factorizations"},
+            "conventions": "cdi = D_i / (q A_ref) in the Trefftz plane; vce = z_ce_m / S_G with z_ce_m the moment "
+                           "of the lift about the flow axis through the origin (z = 0, the water plane) over the "
+                           "lift; twist positive = less incidence at the head",
+        }
+        return rates, qa
