@@ -15,6 +15,8 @@ The no-op anchor is make's own no-op (``make -q fits``: make reads the
 Makefile and stats the files, runs nothing).
 
 * clean: fresh output and cache folders, ``--no-cache``;
+* clean_real: the same for the real DSYHS campaign (``raw_data/dsyhs``: 252 tank
+  points of 18 hulls, a sweep of GP and smoothing fits), no goal of its own;
 * cached: the cache of a finished build, the pack removed: the build record
   has its pack's files (``pipeline/uptodate.py``), so the pack is restored;
 * assembled: the same with those files pruned from the cache: every stage from
@@ -42,13 +44,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CAMPAIGN = ROOT / "raw_data" / "nacra17-demo"
+#: The real-data campaign timed beside the demo: the DSYHS hull series, whose sweep is GP fits.
+REAL_CAMPAIGN = ROOT / "raw_data" / "dsyhs"
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table import before_python, newest_release  # noqa: E402  (bench/table.py)
 
 RELEASE = newest_release("nacra17-demo")
 #: The "before" checkout's interpreter ($COEFPACK_BENCH_BEFORE, bench/table.py), or None.
 BEFORE = Path(before_python()) if before_python() else None
-GOALS = {"clean": 5.0, "cached": 0.3, "assembled": None, "noop": 0.3}
+GOALS = {"clean": 5.0, "clean_real": None, "cached": 0.3, "assembled": None, "noop": 0.3}
 
 
 def timed(argv: list[str], *, cwd: Path = ROOT) -> dict:
@@ -75,8 +79,8 @@ class Tree:
         self.python, self.scratch = str(python), scratch
         self.out, self.cache = scratch / "pack", scratch / "cache"
 
-    def build(self, *extra: str) -> dict:
-        got = timed([self.python, "-m", "coefpack.pipeline.cli", "-q", "build", str(CAMPAIGN), "--out",
+    def build(self, *extra: str, campaign: Path = CAMPAIGN) -> dict:
+        got = timed([self.python, "-m", "coefpack.pipeline.cli", "-q", "build", str(campaign), "--out",
                      str(self.out), *extra])
         if got["status"] != 0:
             raise RuntimeError(f"{self.python}: build failed: {got['stderr']}")
@@ -86,6 +90,12 @@ class Tree:
         shutil.rmtree(self.scratch, ignore_errors=True)
         self.scratch.mkdir(parents=True)
         return self.build("--no-cache")
+
+    def clean_real(self) -> dict:
+        """:meth:`clean` of the real-data campaign (:data:`REAL_CAMPAIGN`)."""
+        shutil.rmtree(self.scratch, ignore_errors=True)
+        self.scratch.mkdir(parents=True)
+        return self.build("--no-cache", campaign=REAL_CAMPAIGN)
 
     def cached(self) -> dict:
         if not self.cache.is_dir():
@@ -147,13 +157,15 @@ def run(repeats: int | None = None, before: Path | None = BEFORE, full: bool = F
             trees["before"] = Tree(Path(before), Path(tmp) / "before")
         rows, out = [], {}
         for action, label, n in (("clean", "demo build from clean, all stages", clean_n),
+                                 ("clean_real", "DSYHS build from clean (real tank data, 18 hulls)",
+                                  3 if full else 1),
                                  ("cached", "build with every stage cached, pack removed (restored)", quick_n),
                                  ("assembled", "build with every stage cached, pack assembled and written", quick_n),
                                  ("noop", "build with nothing changed (no-op)", quick_n)):
             load = [round(x, 2) for x in os.getloadavg()]
             runs = _alternate(trees, action, n)
             anchor = None
-            if action != "clean":
+            if action not in ("clean", "clean_real"):
                 anchor = {"name": "make -q fits (make's own no-op)", **spread(_make_noop(n), 4)}
             rows.append(_row(label, "s", runs, "wall", GOALS[action], load, anchor))
             out[action] = {name: {"wall_s": spread([r["wall"] for r in rs]), "cpu_s": spread([r["cpu"] for r in rs]),
