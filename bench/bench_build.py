@@ -86,16 +86,14 @@ class Tree:
             raise RuntimeError(f"{self.python}: build failed: {got['stderr']}")
         return got
 
-    def clean(self) -> dict:
+    def clean(self, campaign: Path = CAMPAIGN) -> dict:
         shutil.rmtree(self.scratch, ignore_errors=True)
         self.scratch.mkdir(parents=True)
-        return self.build("--no-cache")
+        return self.build("--no-cache", campaign=campaign)
 
     def clean_real(self) -> dict:
         """:meth:`clean` of the real-data campaign (:data:`REAL_CAMPAIGN`)."""
-        shutil.rmtree(self.scratch, ignore_errors=True)
-        self.scratch.mkdir(parents=True)
-        return self.build("--no-cache", campaign=REAL_CAMPAIGN)
+        return self.clean(REAL_CAMPAIGN)
 
     def cached(self) -> dict:
         if not self.cache.is_dir():

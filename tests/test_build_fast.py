@@ -306,7 +306,10 @@ def test_cross_validation_of_some_folds_is_the_full_loop_s_rows():
     Y = ac75_slice(X)
     fold = sweep_selection.fold_assignment(X, 5, 0)
     cands, _ = sweep_selection.candidates(X, sweeps.Grid.of(X), fold)
-    whole = sweep_selection.heldout_predictions(cands, X, Y, fold, workers=1)
+    groups: dict = {}  # the single loop over the folds, share group by share group, polynomials first
+    for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
+        groups.setdefault(c.share or c.name, []).append(c)
+    whole = {k: v for g in groups.values() for k, v in sweep_selection._heldout_group(g, X, Y, fold).items()}
     jobs, merge = sweep_selection.heldout_jobs(cands, X, Y, fold, chunks=3)
     assert len(jobs) == 3 * len({c.share or c.name for c in cands if not c.members})
     cut = merge([compute() for _, compute in jobs])

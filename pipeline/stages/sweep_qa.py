@@ -21,7 +21,7 @@ import numpy as np
 
 from ..pack import numerics
 from .sweep_selection import (DEFAULT_FOLDS, GATE_SAMPLES, GATE_SPAN_FACTOR, cross_validate, fold_assignment,
-                              fold_chunks, joined_rows)
+                              fold_chunks, joined_rows, per_item)
 
 
 def gate_points(validity: numerics.Validity, *, seed: int = 0) -> np.ndarray:
@@ -90,8 +90,8 @@ def baseline_jobs(X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *, chunks: in
 
     def record(results, outputs) -> dict:
         out = {}
-        for i, (name, (what, _)) in enumerate(BASELINES.items()):
-            pred = joined_rows(results[i * len(parts):(i + 1) * len(parts)], parts, folds)
+        for (name, (what, _)), pieces in zip(BASELINES.items(), per_item(results, parts)):
+            pred = joined_rows(pieces, parts, folds)
             err = pred - Y
             out[name] = {"model": what, **{o: {"cv_rmse": float(np.sqrt(np.mean(err[:, j] ** 2))),
                                               "cv_max_abs": float(np.abs(err[:, j]).max())}
@@ -167,8 +167,8 @@ def grouped_qa(X, Y, fold, labels, group_cols, choices, cands, lines, table, inp
     results = run_all([((0, j), lambda j=j, part=part: rowwise_pred(j, part))
                        for j in range(len(choices)) for part in parts], workers)
     row_rmse = {}
-    for j, ch in enumerate(choices):
-        pred = joined_rows(results[j * len(parts):(j + 1) * len(parts)], parts, rowwise)
+    for j, (ch, pieces) in enumerate(zip(choices, per_item(results, parts))):
+        pred = joined_rows(pieces, parts, rowwise)
         row_rmse[ch.output] = {"chosen": ch.candidate,
                                "grouped_cv_rmse": ch.scores[ch.candidate]["cv_rmse"],
                                "rowwise_cv_rmse": float(np.sqrt(np.mean((pred[:, 0] - Y[:, j]) ** 2)))}

@@ -112,9 +112,10 @@ class SharedRBF:
         shift, scale = (hi + lo) / 2, (hi - lo) / 2
         scale = np.where(scale == 0.0, 1.0, scale)
         # The matrix is symmetric, so it is built in Fortran order and LAPACK factors it where
-        # it lies: a C-ordered matrix is first copied by f2py (at 2,000 points a fresh 32 MB,
-        # whose page faults and copy were 0.09 s of a 0.19 s factorization). The kernel block
-        # is made in cache-sized column blocks: one pass over the matrix instead of three.
+        # it lies: a C-ordered matrix is first copied by f2py (at 2,000 points a fresh 32 MB:
+        # 0.03 s of a fold's 0.19 s in a build, 0.09 s where the kernel compacts huge pages for
+        # it). The kernel block is made in cache-sized column blocks: one pass over the matrix
+        # instead of three.
         lhs = np.zeros((p + t, p + t), order="F")
         _kernel_rows(phi, U, U, out=lhs[:p, :p].T)
         lhs[:p, p:] = self._tail(U, shift, scale)

@@ -114,8 +114,8 @@ class Candidate:
     members: tuple = ()
     #: Candidates of one ``share`` label reuse one another's work in
     #: cross-validation (one factorization cache, a trend's polynomial fold
-    #: fits), so :func:`heldout_predictions` runs them in one process; empty:
-    #: the candidate's own name.
+    #: fits), so :func:`heldout_jobs` makes them one job per run of folds;
+    #: empty: the candidate's own name.
     share: str = ""
 
 
@@ -284,12 +284,16 @@ def fold_chunks(folds: np.ndarray, chunks: int) -> list:
 
 def heldout_jobs(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *,
                  chunks: int = 1):
-    """:func:`heldout_predictions` as ``(rank, compute)`` jobs for ``taskpool.run_all``, and the
-    function that assembles their results.
+    """Held-out predictions of every candidate but the means, by :func:`cross_validate`, as
+    ``(rank, compute)`` jobs for ``taskpool.run_all``, and the function that assembles their
+    results: ``name -> pred`` (``(pred, std)`` for the smoothing families), or ``name -> message``
+    (a ``str``) when its fits failed (a singular system, too few points).
 
     Candidates of one ``share`` are one job per run of folds (:func:`fold_chunks`), the
-    polynomials first (the trends reuse their fold fits, the RBFs one LU per fold): every fold is
-    computed as in a single loop, so the predictions are the same bits for any ``chunks``.
+    polynomials first (the trends reuse their fold fits, the RBFs one LU per fold), the dearest
+    families first (:data:`COST_RANK`). Every fold is computed as in a single loop, with the BLAS
+    threads the caller set (one, in :func:`sweeps.fit_sweep`), so the predictions are the same
+    bits for any ``chunks`` and any number of workers.
     """
     groups: dict[str, list] = {}
     for c in sorted((c for c in cands if not c.members), key=lambda c: c.family != "polynomial"):
@@ -303,13 +307,15 @@ def heldout_jobs(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds
             for i, group in enumerate(ordered) for part in parts]
 
     def merge(results) -> dict:
-        out: dict = {}
-        for i, group in enumerate(ordered):
-            pieces = results[i * len(parts):(i + 1) * len(parts)]
-            for c in group:
-                out[c.name] = _joined([piece[c.name] for piece in pieces], parts, folds)
-        return out
+        return {c.name: _joined([piece[c.name] for piece in pieces], parts, folds)
+                for group, pieces in zip(ordered, per_item(results, parts)) for c in group}
     return jobs, merge
+
+
+def per_item(results: list, parts: list) -> list:
+    """The results of jobs made item by item, one per run of folds of ``parts``, as one list of
+    pieces per item."""
+    return [results[i:i + len(parts)] for i in range(0, len(results), len(parts))]
 
 
 def joined_rows(pieces: list, parts: list, folds: np.ndarray) -> np.ndarray:
@@ -340,24 +346,6 @@ def preload(cands: Sequence[Candidate]) -> None:
         import sklearn.preprocessing  # noqa: F401
     if any(c.family == "gp" for c in cands):
         import sklearn.gaussian_process  # noqa: F401
-
-
-def heldout_predictions(cands: Sequence[Candidate], X: np.ndarray, Y: np.ndarray, folds: np.ndarray, *,
-                        workers: int = 1) -> dict:
-    """Held-out predictions of every candidate but the means, by :func:`cross_validate`.
-
-    Returns ``name -> pred`` (``(pred, std)`` for the smoothing families), or
-    ``name -> message`` (a ``str``) when its fits failed (a singular system,
-    too few points). The jobs of :func:`heldout_jobs` run in up to ``workers``
-    forked processes (``taskpool.run_all``), the dearest families first. Each
-    fits with the BLAS threads its caller set (one, in :func:`sweeps.fit_sweep`),
-    so the predictions are the same bits for any ``workers``.
-    """
-    from ..taskpool import run_all, usable
-
-    jobs, merge = heldout_jobs(cands, X, Y, folds, chunks=usable(workers))
-    preload(cands)
-    return merge(run_all(jobs, workers))
 
 
 def _heldout_group(group: Sequence[Candidate], X, Y, folds, only=None) -> dict:

@@ -82,8 +82,7 @@ from .sweep_smoothers import MeanSurface
 from .sweep_selection import (DEFAULT_FOLDS, EXACT_RTOL, FAMILIES, GATE_SPAN_FACTOR,  # noqa: F401
                               SMOOTHING_FAMILIES,
                               REGRESSION_MARGIN, REGRESSION_MIN_GAIN, Candidate, Choice, candidates,
-                              choose, cross_validate, fold_assignment, group_folds, heldout_jobs,
-                              heldout_predictions, preload)
+                              choose, cross_validate, fold_assignment, group_folds, heldout_jobs, preload)
 
 #: Reader self-check: numpy evaluation vs the fitted SciPy/scikit-learn model.
 READER_RTOL = 1e-10
@@ -112,8 +111,8 @@ def fit_sweep(table: records.Table, config: records.SweepConfig, *, seed: int = 
     folds : int
         Number of cross-validation folds (fewer when there are fewer points).
     workers : int, optional
-        Processes the candidates' cross-validation is spread over
-        (``sweep_selection.heldout_predictions``); default the cores this
+        Processes the candidates' cross-validation and a grouped sweep's QA
+        baselines are spread over (:func:`_heldout`); default the cores this
         process may use. The document does not depend on it.
 
     Returns
