@@ -9,6 +9,9 @@
   ``now`` with this tree's interpreter, ``before`` with
   the checkout named by ``COEFPACK_BENCH_BEFORE`` (bench/table.py; unset: none), alternated over the repeats so
   that both see the same load (goal: 5 s on a quiet 2-core machine);
+* ``polar_exact``: the same polar of this tree with exact Jacobians (the boat
+  file's ``[solver] jacobian = "analytic"``, :mod:`coefpack.vpp.jets`), in the
+  same rounds, and how far its optima are from the forward differences';
 
 and reports min/median/max wall seconds, CPU seconds (the process and its
 pool's workers), the local solves and model evaluations, the force-model calls
@@ -52,6 +55,8 @@ from coefpack.vpp.solve import Condition, solve
 
 args = json.loads(sys.argv[1])
 boat = load_boat(default_boat_path())
+if args.get("jacobian"):
+    boat = boat.with_changes(solver_jacobian=args["jacobian"])
 models = models_from_pack(load_pack(args["pack"]), boat)
 calls = [0]
 evaluate = physics.evaluate
@@ -105,8 +110,9 @@ def _trees() -> dict:
     return trees
 
 
-def _measure(python: str, tree: Path, what: str, pack: Path, workers: int = WORKERS) -> dict:
-    proc = subprocess.run([python, "-c", _MEASURE, json.dumps({"what": what, "pack": str(pack), "workers": workers})],
+def _measure(python: str, tree: Path, what: str, pack: Path, workers: int = WORKERS, jacobian: str | None = None) -> dict:
+    args = {"what": what, "pack": str(pack), "workers": workers, "jacobian": jacobian}
+    proc = subprocess.run([python, "-c", _MEASURE, json.dumps(args)],
                           cwd=tree, capture_output=True, text=True, check=False,
                           env={**os.environ, "PYTHONHASHSEED": "0"})
     if proc.returncode != 0:
@@ -141,10 +147,12 @@ def run(repeats: int = 1) -> dict:
         load = list(os.getloadavg())
         point = {name: [] for name in trees}
         polar = {name: [] for name in trees}
+        exact = []
         for _ in range(max(1, repeats)):
             for name, (python, tree) in trees.items():   # now, before, now, before ...
                 point[name].append(_measure(python, tree, "point", pack))
                 polar[name].append(_measure(python, tree, "polar", pack))
+            exact.append(_measure(sys.executable, ROOT, "polar", pack, jacobian="analytic"))
         calls = _measure(sys.executable, ROOT, "polar", pack, workers=1)  # the force-model calls, one process
     out = {"pack": str(pack), "workers": WORKERS, "load_average_start": [round(x, 2) for x in load],
            "load_average_end": [round(x, 2) for x in os.getloadavg()]}
@@ -157,6 +165,9 @@ def run(repeats: int = 1) -> dict:
         out[f"one_point_{name}"] = {"wall_s": _spread([r["wall_s"] for r in point[name]]),
                                     "u_kts": round(point[name][-1]["points"][0]["u_kts"], 4)}
     out["polar_now"]["model_calls_one_process"] = calls["model_calls_in_process"]
+    out["polar_exact"] = {"wall_s": _spread([r["wall_s"] for r in exact]), "cpu_s": _spread([r["cpu_s"] for r in exact]),
+                          "local_solves": exact[-1]["local_solves"], "model_evaluations": exact[-1]["model_evaluations"],
+                          "vs_forward_differences": _compare(polar["now"][-1]["points"], exact[-1]["points"])}
     if "before" in trees:
         out["polar_now_vs_before"] = _compare(polar["before"][-1]["points"], polar["now"][-1]["points"])
     now = out["polar_now"]["wall_s"]
@@ -165,6 +176,11 @@ def run(repeats: int = 1) -> dict:
                           anchor_name="one point (12 kts, TWA 60, 8 starts), now",
                           before=out["polar_before"]["wall_s"] if "before" in trees else None,
                           goal=f"<= {GOAL_S:g} s (quiet machine)", met=now["median"] <= GOAL_S,
+                          load_average=out["load_average_start"]),
+                      row("VPP polar, exact Jacobians (jacobian = \"analytic\")", unit="s",
+                          now=out["polar_exact"]["wall_s"], anchor=now,
+                          anchor_name="the same polar with forward differences (the default), now",
+                          goal=f"<= {GOAL_S:g} s (quiet machine)", met=out["polar_exact"]["wall_s"]["median"] <= GOAL_S,
                           load_average=out["load_average_start"])]
     return out
 

@@ -265,3 +265,10 @@ def test_extrapolation_continues_the_normalized_resistance_linearly():
     fd_v = (hull.resistance_n(1.5 * u_top, 2 * v_top + h, extrapolate=True)
             - hull.resistance_n(1.5 * u_top, 2 * v_top - h, extrapolate=True)) / (2 * h)
     np.testing.assert_allclose([g.dr_du_n_per_mps, g.dr_dbuoyancy_n_per_m3], [fd_u, fd_v], rtol=1e-5)
+    # One input beyond the grid, the other inside: the continuation's tangent plane moves with the
+    # inside input, so its slope there holds the mixed partial (the VPP's exact Jacobians need it).
+    for u, v in ((0.5 * (lo[0] + hi[0]), 2.5 * v_top), (1.3 * u_top, 0.5 * (lo[1] + hi[1]))):
+        g = hull.resistance_gradient(u, v, extrapolate=True)
+        fd_u = (hull.resistance_n(u + h, v, extrapolate=True) - hull.resistance_n(u - h, v, extrapolate=True)) / (2 * h)
+        fd_v = (hull.resistance_n(u, v + h, extrapolate=True) - hull.resistance_n(u, v - h, extrapolate=True)) / (2 * h)
+        np.testing.assert_allclose([g.dr_du_n_per_mps, g.dr_dbuoyancy_n_per_m3], [fd_u, fd_v], rtol=1e-5)

@@ -54,9 +54,28 @@ def test_shared_basis_evaluation_equals_separate_calls_bit_for_bit():
     shared = numerics.evaluate_shared(curves, awa)
     for spline, values in zip(curves, shared):
         assert np.array_equal(values, spline.evaluate(awa))
+    for spline, (values, jac) in zip(curves, numerics.evaluate_shared(curves, awa, gradient=True)):
+        expected = spline.evaluate(awa, gradient=True)
+        assert np.array_equal(values, expected[0]) and np.array_equal(jac, expected[1])
     other = numerics.TensorBSpline((np.r_[0.0, 0.0, 1.0, 1.0],), (1,), np.ones((2, 1)))
     with pytest.raises(ValueError, match="do not share"):
         numerics.evaluate_shared([curves[0], other], awa)
+
+
+def test_mixed_partial_is_the_central_difference_of_the_gradient():
+    rng = np.random.default_rng(6)
+    knots = (np.r_[0.0, 0.0, 0.0, 0.0, 0.4, 1.0, 1.0, 1.0, 1.0], np.r_[0.0, 0.0, 0.0, 0.3, 0.7, 1.0, 1.0, 1.0],
+             np.r_[0.0, 0.0, 1.0, 1.0])
+    spline = numerics.TensorBSpline(knots, (3, 2, 1), rng.standard_normal((5, 5, 2, 2)))
+    pts, h = rng.random((8, 3)), 1e-6
+    for i, j in ((0, 1), (1, 0), (0, 2), (2, 1)):
+        e = np.zeros(3)
+        e[j] = h
+        fd = (spline.evaluate(pts + e, gradient=True)[1][:, :, i]
+              - spline.evaluate(pts - e, gradient=True)[1][:, :, i]) / (2 * h)
+        np.testing.assert_allclose(spline.mixed_partial(pts, i, j), fd, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="must differ"):
+        spline.mixed_partial(pts, 1, 1)
 
 
 @pytest.mark.parametrize("with_std", [False, True])

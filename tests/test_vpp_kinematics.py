@@ -1,18 +1,18 @@
-"""The VPP's small-batch kinematics (vpp/physics.py) against numpy's own cross product and rotation matrices."""
+"""The VPP's small-batch kinematics (vpp/physics.py, vpp/jets.py) against numpy's own cross product and rotation matrices."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from coefpack.vpp import physics
+from coefpack.vpp import jets, physics
 
 
 def test_cross_is_numpys_cross_for_rows_and_a_fixed_vector():
     rng = np.random.default_rng(3)
     a, b = rng.normal(size=(14, 3)), rng.normal(size=(14, 3))
-    assert np.allclose(physics._cross(a, b), np.cross(a, b), rtol=1e-15, atol=1e-15)
-    assert np.allclose(physics._cross(a[0], b), np.cross(a[0], b), rtol=1e-15, atol=1e-15)
+    assert np.allclose(jets.cross(a, b), np.cross(a, b), rtol=1e-15, atol=1e-15)
+    assert np.allclose(jets.cross(a[0], b), np.cross(a[0], b), rtol=1e-15, atol=1e-15)
 
 
 @pytest.mark.parametrize("side", [1, -1])

@@ -123,6 +123,7 @@ class Boat:
     solver_maxiter: int
     tolerance: float
     description: str = ""
+    solver_jacobian: str = "differences"   # or "analytic" (exact; needs models that take Jets)
 
     @property
     def mass_kg(self) -> float:
@@ -275,7 +276,7 @@ def parse_boat(doc: Mapping[str, Any], path: str = "<boat>", text: str = "") -> 
         yaw_balance=bool(d["equilibrium"]["yaw_balance"]),
         bounds={k: (float(lo), float(hi)) for k, (lo, hi) in d["bounds"].items()},
         solver_method=so["method"], solver_starts=int(so["starts"]), solver_seed=int(so["seed"]),
-        solver_maxiter=int(so["maxiter"]), tolerance=float(so["tolerance"]),
+        solver_maxiter=int(so["maxiter"]), tolerance=float(so["tolerance"]), solver_jacobian=so["jacobian"],
     )
 
 

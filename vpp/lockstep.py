@@ -115,7 +115,7 @@ def _answer(batch) -> list:
     groups: dict = {}
     for item in batch:
         p = item[0]
-        groups.setdefault((id(p.models), id(p.boat), p.side), []).append(item)
+        groups.setdefault((id(p.models), id(p.boat), p.side, p.analytic), []).append(item)
     answers = []
     for items in groups.values():
         try:
@@ -123,6 +123,8 @@ def _answer(batch) -> list:
             tws = np.concatenate([np.full(rows.shape[0], p.tws_mps) for p, rows, _ in items])
             sets = [p.cond.sail_set for p, rows, _ in items for _ in range(rows.shape[0])]
             p0 = items[0][0]
+            if p0.analytic:
+                x = physics.seeded(x)
             out = physics.evaluate(p0.models, p0.boat, sets, tws, p0.side, x, extrapolate=True)
             vectors = p0.stacked_vectors([p for p, _, _ in items], [rows.shape[0] for _, rows, _ in items], out, x)
         except Exception as exc:  # noqa: BLE001 - each waiting solve raises it, as it would alone

@@ -38,6 +38,7 @@ from typing import Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
+from . import jets as J
 from .boat import Boat
 from coefpack.pipeline.errors import CoefpackError
 from coefpack.pipeline.pack.numerics import Evaluation, OutOfRangeError
@@ -87,6 +88,14 @@ class Models:
     source: str = "<models>"
     notes: tuple = ()          # what the VPP could not use from the source (printed by the CLI)
 
+    @property
+    def tangents(self) -> bool:
+        """Whether every model gives analytic derivatives: takes :class:`~coefpack.vpp.jets.Jet`
+        inputs (its ``tangents`` attribute is true), so the equilibrium's Jacobians are exact
+        (:func:`coefpack.vpp.physics.evaluate` with ``tangents=True``)."""
+        return all(getattr(m, "tangents", False)
+                   for m in (*self.sails.values(), self.daggerboard, self.rudder, self.hull))
+
     def sail(self, name: str) -> SailModel:
         try:
             return self.sails[name]
@@ -104,9 +113,9 @@ def dls_axes(awa_deg):
     ``D = (-cos awa, sin awa, 0)`` along the apparent wind, ``L = (sin awa,
     cos awa, 0)`` to leeward and forward, ``S = (0, 0, 1)`` up the mast.
     """
-    a = np.radians(np.asarray(awa_deg, dtype=float).ravel())
-    z = np.zeros_like(a)
-    return (np.stack([-np.cos(a), np.sin(a), z], -1), np.stack([np.sin(a), np.cos(a), z], -1),
+    a = J.radians(awa_deg.ravel() if J.is_jet(awa_deg) else np.asarray(awa_deg, dtype=float).ravel())
+    z = np.zeros(np.shape(J.value(a)))
+    return (J.stack([-J.cos(a), J.sin(a), z], -1), J.stack([J.sin(a), J.cos(a), z], -1),
             np.stack([z, z, z + 1.0], -1))
 
 
@@ -161,13 +170,22 @@ class Halfspaces:
         number of constraints), never above ``min d_i`` and at most
         ``TAU log(faces)`` below it.
         """
-        d = self.inside(x)
+        d = self.inside(J.value(x))
         m = d.min(axis=1)
         # In place, the same operations as -(d - m) / TAU (IEEE negation and division commute):
         # the VPP asks for four hulls per force-model call.
         np.subtract(d, m[:, None], out=d)
         np.divide(d, -self.TAU, out=d)
-        return m - self.TAU * np.log(np.exp(d, out=d).sum(axis=1))
+        e = np.exp(d, out=d)
+        total = e.sum(axis=1)
+        margin = m - self.TAU * np.log(total)
+        if not J.is_jet(x):
+            return margin
+        # d margin / d d_i = the softmin weight e_i / sum e, and d d_i / d x_j = -a_ij / span_j;
+        # summed column by column, like inside(), so that a row's derivative is its own.
+        e /= total[:, None]
+        grad = [-(e * col).sum(axis=1) / span for col, span in zip(self._columns, self.span)]
+        return J.chain(margin, grad, [x[:, j] for j in range(len(grad))])
 
 
 def halfspaces_of(validity, names) -> Halfspaces | None:
@@ -236,7 +254,36 @@ class PackSails:
     #: Width of the ramp (deg of AWA) over which twist fades in at the ends of the AWA range where it acts.
     TWIST_RAMP_DEG = 1.0
 
+    #: Takes :class:`~coefpack.vpp.jets.Jet` inputs: analytic derivatives (:attr:`Models.tangents`).
+    tangents = True
+
     def applied_twist(self, awa_deg, flat, twist_deg):
+        """:meth:`_applied_twist`; for Jet inputs a Jet, the derivative of the acting twist.
+
+        Where a row's twist acts it is ``clip(twist) ramp_lo(awa) ramp_hi(awa)``,
+        whose derivative is taken piece by piece; a refused row has twist 0.
+        """
+        if not (J.is_jet(awa_deg) or J.is_jet(twist_deg)):
+            return self._applied_twist(awa_deg, flat, twist_deg)
+        awa, tw = (J.value(v).ravel() for v in (awa_deg, twist_deg))
+        applied, refused = self._applied_twist(awa, J.value(flat), tw, refusals=True)
+        if not self.twist_available:
+            return applied
+        lo, hi = self._twist_awa_range
+        t_lo, t_hi = self._twist_range
+        ramp = self.TWIST_RAMP_DEG
+        r_lo, r_hi = (awa - lo) / ramp, (hi - awa) / ramp
+        f_lo, f_hi = np.clip(r_lo, 0.0, 1.0), np.clip(r_hi, 0.0, 1.0)
+        # At a kink the slope on the side a forward step in the variable goes to (the optimizer's
+        # bounds often sit there: twist 0, the end of a ramp).
+        acts = ~refused
+        d_tw = acts * ((tw >= t_lo) & (tw < t_hi)) * f_lo * f_hi
+        slope_lo = ((r_lo >= 0.0) & (r_lo < 1.0)) / ramp
+        slope_hi = ((r_hi > 0.0) & (r_hi <= 1.0)) / ramp
+        d_awa = acts * np.clip(tw, t_lo, t_hi) * (slope_lo * f_hi - f_lo * slope_hi)
+        return J.chain(applied, (d_awa, d_tw), (awa_deg, twist_deg))
+
+    def _applied_twist(self, awa_deg, flat, twist_deg, *, refusals: bool = False):
         """The twist that acts, deg (seed 000 eq. 9-10, issue 13): the requested one where the rates hold.
 
         Twist acts only (a) inside the AWA range where the pack's reader holds the
@@ -251,22 +298,24 @@ class PackSails:
         held at 0.
         """
         awa, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, flat, twist_deg))
+        none = np.zeros(awa.shape, bool)
         if not self.twist_available or not np.any(tw != 0.0):
-            return np.zeros(awa.shape)
+            return (np.zeros(awa.shape), none) if refusals else np.zeros(awa.shape)
         lo, hi = self._twist_awa_range
         ramp = self.TWIST_RAMP_DEG
         tw = np.clip(tw, *self._twist_range) * np.clip((awa - lo) / ramp, 0.0, 1.0) * np.clip((hi - awa) / ramp, 0.0, 1.0)
         if not np.any(tw != 0.0):
-            return tw
+            return (tw, none) if refusals else tw
         c = self._sailed(awa, fl, tw)
         a_lo, a_hi = self.ranges["awa_deg"]
         # What the reader flags without twist: the AWA box and flat outside [0, 1].
         plain = (awa < a_lo) | (awa > a_hi) | (fl < 0.0) | (fl > 1.0)
         refused = (tw != 0.0) & np.asarray(c.extrapolated, bool).ravel() & ~plain
         if refused.any():
-            return np.where(refused, 0.0, tw)
-        self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
-        return tw
+            tw = np.where(refused, 0.0, tw)
+        else:
+            self._memo = (awa, fl, tw, c)   # evaluated at the twist that acts: wrench() reuses it
+        return (tw, refused) if refusals else tw
 
     def _twist_limits(self, aero):
         """``(awa range, twist range)`` where twist may act: the reader's ``twist_validity`` cut to the
@@ -296,18 +345,27 @@ class PackSails:
                               np.concatenate([np.ravel(r.extrapolated) for r in rows]))
 
     def wrench(self, awa_deg, aws_mps, flat, twist_deg, *, extrapolate: bool = False):
-        awa, aws, fl, tw = (_flat(v) for v in np.broadcast_arrays(awa_deg, aws_mps, flat, twist_deg))
+        """``(F, M)`` (:class:`SailModel`); Jets for Jet inputs, through the reader's ``sailed_gradient``."""
+        inputs = [v if J.is_jet(v) else np.asarray(v, float) for v in (awa_deg, aws_mps, flat, twist_deg)]
+        shape = np.broadcast_shapes(*(np.shape(J.value(v)) for v in inputs))
+        awa_j, aws_j, fl_j, tw_j = (v.ravel() if J.is_jet(v) else np.broadcast_to(v, shape).ravel() for v in inputs)
+        awa, aws, fl, tw = (J.value(v) for v in (awa_j, aws_j, fl_j, tw_j))
         if not self.twist_available:
-            tw = np.zeros_like(tw)
+            tw = tw_j = np.zeros_like(tw)
         memo = self._memo
         if (extrapolate and memo is not None and memo[0].shape == awa.shape and np.array_equal(memo[0], awa)
                 and np.array_equal(memo[1], fl) and np.array_equal(memo[2], tw)):
             c = memo[3]      # applied_twist() just evaluated these very inputs
         else:
             c = self.aero.sailed(awa, fl, tw, extrapolate=extrapolate)
-        d, l_, s = dls_axes(awa)
-        q = 0.5 * self.rho * aws**2
-        col = lambda k: np.asarray(c[k], dtype=float).ravel()[:, None]  # noqa: E731
+        grads = self.aero.sailed_gradient(awa, fl, tw, extrapolate=extrapolate) if any(
+            J.is_jet(v) for v in (awa_j, fl_j, tw_j)) else None
+        d, l_, s = dls_axes(awa_j)
+        q = 0.5 * self.rho * aws_j**2
+
+        def col(k):
+            v = np.asarray(c[k], dtype=float).ravel()
+            return (v if grads is None else J.chain(v, grads[k], (awa_j, fl_j, tw_j)))[:, None]
         force = (q * self.a_ref)[:, None] * (col("cd") * d + col("cl") * l_ + col("cs") * s)
         # The reader's moments already hold eq. 15-16, the lowering of the centre of effort by twist
         # (pipeline/pack/models/aero.py); adding dz_ce_m x F here again would count it twice.
@@ -329,12 +387,20 @@ class PackFoil:
                                    f"cannot serve the VPP")
         self.halfspaces = halfspaces_of(foil.validity, FOIL_INPUTS)
 
+    #: Takes :class:`~coefpack.vpp.jets.Jet` inputs: analytic derivatives (:attr:`Models.tangents`).
+    tangents = True
+
     def forces(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False):
-        u, lw, pt, fly = (_flat(v) for v in np.broadcast_arrays(u_mps, leeway_deg, pitch_deg, fly_mm))
-        al, ad, as_ = self.foil.force_areas(u, lw, pt, fly, extrapolate=extrapolate)
+        """``(lift, drag, side)`` (:class:`FoilModel`); Jets for Jet inputs, through the reader's ``gradient``."""
+        inputs = (u_mps, leeway_deg, pitch_deg, fly_mm)
+        u, lw, pt, fly = (_flat(v) for v in np.broadcast_arrays(*(J.value(v) for v in inputs)))
+        areas = [np.asarray(a, float).ravel() for a in self.foil.force_areas(u, lw, pt, fly, extrapolate=extrapolate)]
+        if any(J.is_jet(v) for v in inputs):
+            grads = self.foil.gradients(u, lw, pt, fly, extrapolate=extrapolate)
+            areas = [J.chain(a, [np.asarray(g, float).ravel() for g in grad], inputs) for a, grad in zip(areas, grads)]
+            u = u_mps
         q = 0.5 * self.rho * u**2
-        return (q * np.asarray(al, float).ravel(), q * np.asarray(ad, float).ravel(),
-                q * np.asarray(as_, float).ravel())
+        return tuple(q * a for a in areas)
 
 
 class PackHull:
@@ -354,7 +420,14 @@ class PackHull:
             raise ModelNeededError("hull", "validity range lacks u_mps or buoyancy_m3")
         self.v_lo = max(self.ranges["buoyancy_m3"][0], 0.0)
 
+    #: Takes :class:`~coefpack.vpp.jets.Jet` inputs: analytic derivatives (:attr:`Models.tangents`).
+    tangents = True
+
     def resistance(self, u_mps, buoyancy_m3, *, extrapolate: bool = False):
+        """Resistance of one hull, N (:class:`HullModel`); a Jet for Jet inputs, through the reader's
+        ``resistance_gradient`` (the bridge below ``V_lo`` and the clip at zero differentiated as written)."""
+        if J.is_jet(u_mps) or J.is_jet(buoyancy_m3):
+            return self._resistance_jet(u_mps, buoyancy_m3, extrapolate)
         u, v = (_flat(x) for x in np.broadcast_arrays(u_mps, buoyancy_m3))
         out = np.zeros_like(u)
         wet = v > 0
@@ -368,6 +441,22 @@ class PackHull:
             r = np.where(low, r * vw / self.v_lo, r)
         out[wet] = np.maximum(r, 0.0)
         return out
+
+    def _resistance_jet(self, u_mps, buoyancy_m3, extrapolate):
+        u, v = (_flat(x) for x in np.broadcast_arrays(J.value(u_mps), J.value(buoyancy_m3)))
+        out = self.resistance(u, v, extrapolate=extrapolate)
+        d_u, d_v = np.zeros_like(u), np.zeros_like(u)
+        wet = v > 0
+        if wet.any():
+            uw, vw = u[wet], v[wet]
+            low = vw < self.v_lo
+            g = self.hull.resistance_gradient(uw, np.where(low, self.v_lo, vw), extrapolate=extrapolate)
+            r, dr_du, dr_dv = (np.asarray(a, float).ravel() for a in g)
+            if self.v_lo > 0:    # the bridge R(u, V_lo) V / V_lo
+                dr_du, dr_dv = np.where(low, dr_du * vw / self.v_lo, dr_du), np.where(low, r / self.v_lo, dr_dv)
+            on = out[wet] > 0.0
+            d_u[wet], d_v[wet] = dr_du * on, dr_dv * on
+        return J.chain(out, (d_u, d_v), (u_mps, buoyancy_m3))
 
 
 def _pack_models_list(pack) -> str:

@@ -1,7 +1,9 @@
 """Forces, moments and equilibrium residuals of the sailing catamaran (seed 000 sec. 3-8).
 
-Everything is vectorized over ``n`` states (rows), so that a finite-difference
-Jacobian is one call of the models.
+Everything is vectorized over ``n`` states (rows), and written once for plain
+arrays and for :class:`~coefpack.vpp.jets.Jet` states (:func:`seeded`): then
+every output carries its exact partial derivatives with respect to the state,
+through the models' analytic gradients (issue 19 item 6).
 
 Frames (seed 000 sec. 3; the raw-data contract's axes, x forward, y to port, z up):
 
@@ -71,6 +73,7 @@ from typing import Mapping
 
 import numpy as np
 
+from . import jets as J
 from .boat import STATE_NAMES, Boat
 from .models import Models
 
@@ -98,37 +101,31 @@ def sail_height(boat: Boat, models: Models, sail_set: str) -> float:
 def rotations(side: int, heel_deg, leeway_deg):
     """``(R, Hm)``: body -> equilibrium and heading -> equilibrium rotations, ``(n, 3, 3)``."""
     s = float(side)
-    phi, lw = np.radians(heel_deg), np.radians(leeway_deg)
-    cp, sp, cl, sl = np.cos(phi), np.sin(phi), np.cos(lw), np.sin(lw)
-    n = cp.size
-    # Filled in place rather than stacked (eight np.stack calls cost more than the trigonometry
-    # at the solver's ~14 rows); the same entries, so the same rotations bit for bit.
-    rx, hm = np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
-    rx[:, 0, 0] = 1.0
-    rx[:, 1, 1], rx[:, 1, 2], rx[:, 2, 1], rx[:, 2, 2] = cp, s * sp, -s * sp, cp
-    hm[:, 0, 0], hm[:, 0, 1], hm[:, 1, 0], hm[:, 1, 1] = cl, s * sl, -s * sl, cl
-    hm[:, 2, 2] = 1.0
-    return hm @ rx, hm
+    phi, lw = J.radians(heel_deg), J.radians(leeway_deg)
+    cp, sp, cl, sl = J.cos(phi), J.sin(phi), J.cos(lw), J.sin(lw)
+    rx = _matrix({(0, 0): 1.0, (1, 1): cp, (1, 2): s * sp, (2, 1): -s * sp, (2, 2): cp})
+    hm = _matrix({(0, 0): cl, (0, 1): s * sl, (1, 0): -s * sl, (1, 1): cl, (2, 2): 1.0})
+    return J.matmul(hm, rx), hm
 
 
-def _cross(a, b):
-    """Row-wise cross product of ``(n, 3)`` (or ``(3,)``) arrays; cheaper than ``np.cross`` for small n."""
-    a = np.broadcast_to(a, np.shape(b)) if np.ndim(a) == 1 else a
-    out = np.empty(np.shape(b))  # filled, not np.stack-ed: the stack's set-up outweighs the products
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+def _matrix(entries) -> np.ndarray:
+    """``(n, 3, 3)`` rows from their non-zero entries ``{(i, j): (n,) array, Jet or number}``.
 
-
-def _apply(m, v):
-    """``m @ v`` row by row: ``(n,3,3) x (n,3) -> (n,3)``."""
-    return np.einsum("nij,nj->ni", m, v)
-
-
-def _apply_t(m, v):
-    """``m.T @ v`` row by row."""
-    return np.einsum("nji,nj->ni", m, v)
+    Filled in place rather than stacked (eight np.stack calls cost more than the trigonometry
+    at the solver's ~14 rows); the same entries, so the same rotations bit for bit.
+    """
+    n = max(np.size(J.value(e)) for e in entries.values())
+    m = np.zeros((n, 3, 3))
+    for (i, j), e in entries.items():
+        m[:, i, j] = J.value(e)
+    jets = [e for e in entries.values() if J.is_jet(e)]
+    if not jets:
+        return m
+    d = np.zeros((n, 3, 3, jets[0].d.shape[-1]))
+    for (i, j), e in entries.items():
+        if J.is_jet(e):
+            d[:, i, j] = e.d
+    return J.Jet(m, d)
 
 
 def righting_moment_max(boat: Boat, heel_deg) -> np.ndarray:
@@ -138,14 +135,14 @@ def righting_moment_max(boat: Boat, heel_deg) -> np.ndarray:
     ``crew_y_m`` (seed 000 sec. 8). Reported for the trim plot; the roll balance
     itself is the equality ``res_mx_nm = 0`` with the crew inside its bounds.
     """
-    phi = np.radians(heel_deg)
+    phi = J.radians(heel_deg)
     g = boat.g_mps2
-    return g * (boat.crew_kg * boat.crew_arm_m * np.cos(phi) - boat.mass_kg * boat.cg_z_m * np.sin(phi))
+    return g * (boat.crew_kg * boat.crew_arm_m * J.cos(phi) - boat.mass_kg * boat.cg_z_m * J.sin(phi))
 
 
 def hull_buoyancy(boat: Boat, immersion_m) -> np.ndarray:
     """Displaced volume of one hull at an immersion of its bottom, m^3."""
-    d = np.maximum(np.asarray(immersion_m, float), 0.0)
+    d = J.maximum(immersion_m if J.is_jet(immersion_m) else np.asarray(immersion_m, float), 0.0)
     return boat.hull_reference_volume_m3 * (d / boat.hull_reference_draft_m) ** boat.hull_draft_exponent
 
 
@@ -161,7 +158,10 @@ def evaluate(models: Models, boat: Boat, sail_set, tws_mps, side: int,
         True wind speed at the reference height, m/s: one for every row or one per row.
     x : mapping
         Every name of :data:`coefpack.vpp.boat.VARIABLES` and ``twa_deg``
-        (the magnitude; ``side`` gives the tack), arrays broadcastable to ``(n,)``.
+        (the magnitude; ``side`` gives the tack), arrays broadcastable to ``(n,)``;
+        or the Jets of :func:`seeded` (every output then a Jet: its value, bit
+        for bit the plain one, and its exact partial derivatives with respect to
+        the state; the models must take Jets, :attr:`coefpack.vpp.models.Models.tangents`).
     extrapolate : bool
         Passed to every model; ``False`` raises ``OutOfRangeError`` outside
         a validity range.
@@ -176,26 +176,28 @@ def evaluate(models: Models, boat: Boat, sail_set, tws_mps, side: int,
     force components for reporting.
     """
     s = 1 if side >= 0 else -1
-    arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in STATE_NAMES))
-    v = dict(zip(STATE_NAMES, arrays))
-    n = arrays[0].size
+    if J.is_jet(x[STATE_NAMES[0]]):
+        v = {k: x[k] for k in STATE_NAMES}
+    else:
+        v = dict(zip(STATE_NAMES, np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in STATE_NAMES))))
+    n = v[STATE_NAMES[0]].size
     R, hm = rotations(s, v["heel_deg"], v["leeway_deg"])
     groups = _sail_groups(sail_set)
     out = _apparent_wind(models, boat, groups, tws_mps, s, v, R)
     f_sail, m_total = _sails_of(models, groups, boat, s, v, R, out, extrapolate)
     f_total = f_sail.copy()
     _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate)
-    heeling = -s * np.einsum("ni,ni->n", m_total, R[:, :, 0])   # flow forces of sails and foils about x'
+    heeling = -s * J.dot(m_total, R[:, :, 0])   # flow forces of sails and foils about x'
     _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate)
     # Gravity: the light ship on the centreline, the crew at (crew_x, crew_y to windward).
     for mass, x_m, y_m in ((boat.light_ship_kg, np.full(n, boat.light_ship_x_m), np.zeros(n)),
                            (boat.crew_kg, v["crew_x_m"], -s * v["crew_y_m"])):
-        p_g = _apply(R, np.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
+        p_g = J.matvec(R, J.stack([x_m, y_m, np.full(n, boat.cg_z_m)], -1))
         w = np.zeros((n, 3))
         w[:, 2] = -mass * boat.g_mps2
         f_total += w
-        m_total += _cross(p_g, w)
-    m_head = _apply_t(hm, m_total)
+        m_total += J.cross(p_g, w)
+    m_head = J.matvec_t(hm, m_total)
     out.update({
         "res_fx_n": f_total[:, 0], "res_fy_n": f_total[:, 1], "res_fz_n": f_total[:, 2],
         "res_mx_nm": m_head[:, 0], "res_my_nm": m_head[:, 1], "res_mz_nm": m_head[:, 2],
@@ -205,6 +207,16 @@ def evaluate(models: Models, boat: Boat, sail_set, tws_mps, side: int,
         "sail_drive_n": f_sail[:, 0], "sail_side_n": s * f_sail[:, 1], "sail_vertical_n": f_sail[:, 2],
     })
     return out
+
+
+def seeded(x: Mapping[str, np.ndarray]) -> dict:
+    """The states ``x`` (every name of ``STATE_NAMES``) as Jets: ``d[:, i]`` is 1 for ``STATE_NAMES[i]``.
+
+    :func:`evaluate` of them gives every output's partial derivatives with respect to
+    the state variables, in their units (per m/s, per deg, ...).
+    """
+    arrays = np.broadcast_arrays(*(np.asarray(x[k], float).ravel() for k in STATE_NAMES))
+    return dict(zip(STATE_NAMES, J.seeds(arrays)))
 
 
 def _sail_groups(sail_set) -> list:
@@ -223,13 +235,13 @@ def _apparent_wind(models, boat, groups, tws_mps, s, v, R) -> dict:
     for name, rows in groups:
         factor[rows] = wind_profile_factor(boat, sail_height(boat, models, name))
     tws_top = np.broadcast_to(np.asarray(tws_mps, float) * factor, (n,))
-    beta = np.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
-    air = -tws_top[:, None] * np.stack([np.cos(beta), -s * np.sin(beta), np.zeros(n)], -1)
-    app_e = air - np.stack([u, np.zeros(n), np.zeros(n)], -1)
-    app_b = _apply_t(R, app_e)
-    return {"awa_deg": np.degrees(np.arctan2(s * app_b[:, 1], -app_b[:, 0])),
-            "aws_mps": np.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": tws_top.copy(),
-            "vmg_mps": u * np.cos(beta)}
+    beta = J.radians(v["twa_deg"] + v["leeway_deg"])          # course angle off the wind
+    air = -tws_top[:, None] * J.stack([J.cos(beta), -s * J.sin(beta), np.zeros(n)], -1)
+    app_e = air - J.stack([u, np.zeros(n), np.zeros(n)], -1)
+    app_b = J.matvec_t(R, app_e)
+    return {"awa_deg": J.degrees(J.arctan2(s * app_b[:, 1], -app_b[:, 0])),
+            "aws_mps": J.hypot(app_b[:, 0], app_b[:, 1]), "tws_sail_mps": tws_top.copy(),
+            "vmg_mps": u * J.cos(beta)}
 
 
 def _sails_of(models, groups, boat, s, v, R, out, extrapolate):
@@ -237,7 +249,7 @@ def _sails_of(models, groups, boat, s, v, R, out, extrapolate):
     if len(groups) == 1:
         return _sails(models.sail(groups[0][0]), boat, s, v, R, out, extrapolate)
     n = R.shape[0]
-    f_sail, m_sail, out["twist_applied_deg"] = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+    f_sail, m_sail, out["twist_applied_deg"] = J.zeros_like(R, (n, 3)), J.zeros_like(R, (n, 3)), J.zeros_like(R, (n,))
     for name, rows in groups:
         sub = {k: out[k][rows] for k in ("awa_deg", "aws_mps")}
         f_sail[rows], m_sail[rows] = _sails(models.sail(name), boat, s, {k: v[k][rows] for k in ("flat", "twist_deg")},
@@ -254,18 +266,18 @@ def _sails(sail, boat, s, v, R, out, extrapolate):
     f_c, m_c = sail.wrench(awa, out["aws_mps"], v["flat"], twist, extrapolate=extrapolate)
     f_b = f_c * np.array([1.0, s, 1.0])
     m_b = m_c * np.array([s, 1.0, s])
-    m_b = m_b + _cross(np.asarray(boat.rig_origin_m, float), f_b)
+    m_b = m_b + J.cross(np.asarray(boat.rig_origin_m, float), f_b)
     out["twist_applied_deg"] = twist
-    return _apply(R, f_b), _apply(R, m_b)
+    return J.matvec(R, f_b), J.matvec(R, m_b)
 
 
 def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
     """Add the four foils' forces and moments; their fly heights, leeways and forces go into ``out``."""
     n, u = v["u_mps"].size, v["u_mps"]
     span = R[:, :, 2]
-    s_hat = np.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
-    s_hat /= np.linalg.norm(s_hat, axis=1, keepdims=True)
-    l_hat = np.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
+    s_hat = J.stack([np.zeros(n), span[:, 1], span[:, 2]], -1)
+    s_hat = s_hat / J.norm(s_hat)
+    l_hat = J.stack([np.zeros(n), -s * s_hat[:, 2], s * s_hat[:, 1]], -1)
     # One model call per foil kind: leeward and windward foil are stacked rows.
     for role, pair in (("daggerboard", FOILS[:2]), ("rudder", FOILS[2:])):
         spec, model = getattr(boat, role), getattr(models, role)
@@ -275,11 +287,11 @@ def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
             origin = np.array([spec.origin_m[0], sy * abs(spec.origin_m[1]), spec.origin_m[2]])
             points.append(np.array([spec.force_point_m[0], sy * abs(spec.force_point_m[1]),
                                     spec.force_point_m[2]]))
-            fly_mm.append(1000.0 * (v["fly_m"] + R[:, 2, :] @ origin))
+            fly_mm.append(1000.0 * (v["fly_m"] + J.apply_const(R[:, 2, :], origin)))
             lws.append(v["leeway_deg"] + (v["rudder_angle_deg"] if adds_ra else 0.0))
             pitches.append(v[pitch_var])
-        lift, drag, side_f = model.forces(np.concatenate([u, u]), np.concatenate(lws),
-                                          np.concatenate(pitches), np.concatenate(fly_mm),
+        lift, drag, side_f = model.forces(J.concatenate([u, u]), J.concatenate(lws),
+                                          J.concatenate(pitches), J.concatenate(fly_mm),
                                           extrapolate=extrapolate)
         for i, (key, *_rest) in enumerate(pair):
             rows = slice(i * n, (i + 1) * n)
@@ -287,7 +299,7 @@ def _foils(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
             f = li[:, None] * l_hat + si[:, None] * s_hat
             f[:, 0] -= di  # drag along -X, the water flow
             f_total += f
-            m_total += _cross(R @ points[i], f)
+            m_total += J.cross(J.apply_const(R, points[i]), f)
             out[f"fly_{key}_mm"], out[f"leeway_{key}_deg"] = fly_mm[i], lws[i]
             out[f"lift_{key}_n"], out[f"drag_{key}_n"], out[f"vertical_{key}_n"] = li, di, f[:, 2]
 
@@ -296,15 +308,15 @@ def _hulls(models, boat, s, v, R, f_total, m_total, out, extrapolate) -> None:
     """Add both hulls' buoyancy and resistance, each of its own immersion (fly height and heel)."""
     n, u = v["u_mps"].size, v["u_mps"]
     sides = (("lee", +1), ("wind", -1))
-    p_h = [R @ np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0]) for _, which in sides]
+    p_h = [J.apply_const(R, np.array([boat.hull_x_m, which * s * boat.hull_y_m, 0.0])) for _, which in sides]
     immersion = [-(v["fly_m"] + p[:, 2]) for p in p_h]
     vol = [hull_buoyancy(boat, d) for d in immersion]
     # One model call for both hulls (stacked rows): a call costs about the same for 2n rows as for n.
-    res = models.hull.resistance(np.concatenate([u, u]), np.concatenate(vol), extrapolate=extrapolate)
+    res = models.hull.resistance(J.concatenate([u, u]), J.concatenate(vol), extrapolate=extrapolate)
     for i, (key, _) in enumerate(sides):
         res_h = res[i * n:(i + 1) * n]
-        f_h = np.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol[i]], -1)
+        f_h = J.stack([-res_h, np.zeros(n), boat.rho_water_kgm3 * boat.g_mps2 * vol[i]], -1)
         f_total += f_h
-        m_total += _cross(p_h[i], f_h)
+        m_total += J.cross(p_h[i], f_h)
         out[f"buoyancy_{key}_m3"], out[f"hull_immersion_{key}_m"] = vol[i], immersion[i]
         out[f"hull_resistance_{key}_n"] = res_h

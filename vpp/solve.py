@@ -21,7 +21,13 @@ The optimizer is SciPy's ``SLSQP`` or ``trust-constr`` (the interior-point
 method of the paper) in variables scaled to ``[0, 1]``; constraints are scaled
 by ``m g`` (forces) and ``m g x 1 m`` (moments). Gradients are forward
 differences computed in **one** vectorized call of the force model (all
-perturbed states are rows of one array). Starts are a scrambled Sobol
+perturbed states are rows of one array; ``[solver] jacobian = "differences"``,
+the default), or exact (``"analytic"``): the readers' analytic gradients
+chained through the force model by forward-mode derivatives
+(:mod:`coefpack.vpp.jets`), objective and constraints alike. Both give the same
+optima; at the lockstep's stacked shapes the exact ones cost more, because a
+call's cost is numpy's per-operation overhead, not its rows (docs/vpp.md,
+"Exact Jacobians"). Starts are a scrambled Sobol
 sequence (:mod:`scipy.stats.qmc`, seeded from the boat file), stratified
 into the displacement and the flying regime (:func:`start_points`); the best
 *feasible* optimum is kept.
@@ -45,6 +51,7 @@ import numpy as np
 from scipy import optimize
 
 from . import feasibility, physics
+from . import jets as J
 from . import lockstep
 from .boat import RESIDUALS, STATE_NAMES, TWA, VARIABLES, Boat, state_dict  # noqa: F401  (re-exported)
 from .errors import RangeError
@@ -118,7 +125,7 @@ class Problem:
     ``z`` are the free variables (bounds with lower < upper) scaled to ``[0, 1]``.
     """
 
-    #: forward-difference step in scaled variables
+    #: forward-difference step in scaled variables (``jacobian = "differences"``)
     STEP = 1e-7
 
     def __init__(self, models: Models, boat: Boat, cond: Condition):
@@ -127,6 +134,10 @@ class Problem:
         self.free = tuple(n for n in STATE_NAMES if self.bounds[n][1] > self.bounds[n][0])
         self.fixed = {n: self.bounds[n][0] for n in STATE_NAMES if n not in self.free}
         self.lo = np.array([self.bounds[n][0] for n in self.free])
+        self._template = np.array([self.fixed.get(n, 0.0) for n in STATE_NAMES])[:, None]
+        self._free_rows = np.array([STATE_NAMES.index(n) for n in self.free], dtype=np.intp)
+        #: exact Jacobians (the boat file's ``[solver] jacobian``, when every model gives gradients)
+        self.analytic = boat.solver_jacobian == "analytic" and models.tangents
         self._steps = self.STEP * np.eye(len(self.free))   # the forward-difference perturbations, formed once
         self.span = np.array([self.bounds[n][1] - self.bounds[n][0] for n in self.free])
         self.tws_mps = float(kts_to_mps(cond.tws_kts))
@@ -157,9 +168,6 @@ class Problem:
         """:meth:`states` as one ``(len(STATE_NAMES), k)`` array, a row per name: the rows of several
         problems are stacked by one concatenation (vpp/lockstep.py)."""
         z = np.atleast_2d(np.asarray(z, float))
-        if getattr(self, "_template", None) is None:
-            self._template = np.array([self.fixed.get(n, 0.0) for n in STATE_NAMES])[:, None]
-            self._free_rows = np.array([STATE_NAMES.index(n) for n in self.free], dtype=np.intp)
         out = np.repeat(self._template, z.shape[0], axis=1)
         out[self._free_rows] = (self.lo + z * self.span).T
         return out
@@ -174,8 +182,11 @@ class Problem:
         return self._rows_memo[1]
 
     def vectors(self, z):
-        """Objective, equality and inequality vectors (scaled) of the rows of ``z``: one model call."""
+        """Objective, equality and inequality vectors (scaled) of the rows of ``z``: one model call
+        (Jets of the state's derivatives when :attr:`analytic`)."""
         x = self.states(z)
+        if self.analytic:
+            x = physics.seeded(x)
         return self.scaled_vectors(physics.evaluate(self.models, self.boat, self.cond.sail_set, self.tws_mps,
                                                     self.side, x, extrapolate=True), x)
 
@@ -236,11 +247,13 @@ class Problem:
         return self._labels
 
     def _at(self, z):
-        """Objective, constraints and their forward-difference Jacobians at ``z``.
+        """Objective, constraints and their Jacobians at ``z``: exact (:attr:`analytic`) or forward differences.
 
-        The point and its ``n`` perturbations are rows of **one** model call, which
-        costs little more than the point alone; SLSQP asks for values and
-        Jacobians at the same points, so both come from this cached call.
+        Exact: one row whose Jets carry the derivatives with respect to the state,
+        scaled here to ``z``. Differences: the point and its ``n`` perturbations are
+        rows of **one** model call, which costs little more than the point alone.
+        SLSQP asks for values and Jacobians at the same points, so both come from
+        this cached call.
         """
         key = np.asarray(z, float).tobytes()
         hit = self._cache.get(key)
@@ -251,10 +264,16 @@ class Problem:
                 raise _OutOfBudget
             z = np.asarray(z, float)
             self.last_z = z.copy()
-            rows = np.vstack([z, z + self._steps])
-            obj, eq, ineq = (self.evaluator or self.vectors)(rows)
-            d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
-            hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
+            if self.analytic:
+                obj, eq, ineq = (self.evaluator or self.vectors)(z[None, :])
+                d = lambda v: v.d[0][..., self._free_rows] * self.span  # noqa: E731  (m, n) Jacobian in z
+                hit = (obj.v[0], eq.v[0], ineq.v[0], d(obj), d(eq), d(ineq))
+                obj, eq, ineq = obj.v, eq.v, ineq.v
+            else:
+                rows = np.vstack([z, z + self._steps])
+                obj, eq, ineq = (self.evaluator or self.vectors)(rows)
+                d = lambda v: ((v[1:] - v[0]) / self.STEP).T  # noqa: E731  (m, n) Jacobian
+                hit = (obj[0], eq[0], ineq[0], d(obj[:, None])[0], d(eq), d(ineq))
             if self.watch is not None and self.watch.stalled(
                     max(np.max(np.abs(eq[0])), np.max(np.maximum(-ineq[0], 0.0)))):
                 raise _OutOfBudget
@@ -295,7 +314,7 @@ def _margins(problem: Problem, out, x, awa_lo, awa_hi) -> list:
     for key in FOIL_KEYS:
         hs = getattr(board if key.startswith("board") else rudder, "halfspaces", None)
         if hs is not None:  # inside the data's convex hull (10 = 1 per tenth of the box)
-            pts = np.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
+            pts = J.stack([x["u_mps"], out[f"leeway_{key}_deg"], x[f"pitch_{key}_deg"], out[f"fly_{key}_mm"]], -1)
             g.append(10.0 * hs.margin(pts))
     lw_r = out["leeway_rudder_lee_deg"]
     g += [problem.rudder_lw_hi - lw_r, lw_r - problem.rudder_lw_lo]
@@ -311,15 +330,15 @@ def stacked_vectors(problems, counts, out, x) -> list:
     are stacked in ``out`` and ``x``: the shared margins formed once for all rows (vpp/lockstep.py)."""
     p0 = problems[0]
     awa = np.repeat(np.array([p.awa_range for p in problems], float), counts, axis=0)
-    common = np.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
-    eq = np.stack([out[k] / p0.mg for k in p0.residuals], -1)
-    modes = {m: np.stack([g for _, g in MODES[m](out)], -1) for m in {p.cond.mode for p in problems} if m}
+    common = J.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
+    eq = J.stack([out[k] / p0.mg for k in p0.residuals], -1)
+    modes = {m: J.stack([g for _, g in MODES[m](out)], -1) for m in {p.cond.mode for p in problems} if m}
     res, start = [], 0
     for p, count in zip(problems, counts):
         part = slice(start, start + count)
         start = part.stop
         obj = -p.cond.direction * out["vmg_mps"][part] if p.vmg else -x["u_mps"][part]
-        ineq = np.concatenate([common[part], modes[p.cond.mode][part]], axis=1) if p.cond.mode else common[part]
+        ineq = J.concatenate([common[part], modes[p.cond.mode][part]], axis=1) if p.cond.mode else common[part]
         res.append((obj, eq[part], ineq))
     return res
 

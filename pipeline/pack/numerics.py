@@ -246,6 +246,23 @@ class TensorBSpline:
             jac[:, :, j] = np.einsum("nt,ntm->nm", w, gathered)
         return values, jac
 
+    def mixed_partial(self, points: np.ndarray, i: int, j: int) -> np.ndarray:
+        """``d^2 s / dx_i dx_j`` at ``points`` (``i != j``), shape ``(n, m)``: the term a linear
+        continuation beyond the knots needs in its gradient (pipeline/pack/models/hull.py)."""
+        if i == j:
+            raise ValueError("TensorBSpline.mixed_partial: i and j must differ (a pure second derivative)")
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        n = pts.shape[0]
+        flat_idx, weight = np.zeros((n, 1), np.intp), np.ones((n, 1))
+        for a in range(self.n_inputs):
+            x, t, k = pts[:, a], self.knots[a], self.degrees[a]
+            span = find_span(x, t, k)
+            basis = (local_basis_derivative if a in (i, j) else local_basis)(x, t, k, span)
+            index = (span - k)[:, None] + self._offsets[a][None, :]
+            flat_idx = (flat_idx[:, :, None] + index[:, None, :] * self._strides[a]).reshape(n, -1)
+            weight = (weight[:, :, None] * basis[:, None, :]).reshape(n, -1)
+        return np.einsum("nt,ntm->nm", weight, self._flat_coef[flat_idx])
+
     def same_basis(self, other: "TensorBSpline") -> bool:
         """Whether ``other`` has this spline's knots and degrees (so one basis evaluation serves both)."""
         return self.degrees == other.degrees and all(
@@ -266,8 +283,8 @@ class TensorBSpline:
         return cls(tuple(doc["knots"]), tuple(doc["degrees"]), coef)
 
 
-def evaluate_shared(splines: Sequence[TensorBSpline], points: np.ndarray) -> list[np.ndarray]:
-    """``[s.evaluate(points) for s in splines]`` for splines of one basis (:meth:`TensorBSpline.same_basis`).
+def evaluate_shared(splines: Sequence[TensorBSpline], points: np.ndarray, gradient: bool = False) -> list:
+    """``[s.evaluate(points, gradient) for s in splines]`` for splines of one basis (:meth:`TensorBSpline.same_basis`).
 
     The basis is evaluated once and contracted with each spline's own
     coefficients: the same operations as separate calls, so bit for bit the
@@ -280,12 +297,15 @@ def evaluate_shared(splines: Sequence[TensorBSpline], points: np.ndarray) -> lis
     points = np.atleast_2d(np.asarray(points, dtype=float))
     n = points.shape[0]
     out = [np.empty((n, s.n_outputs)) for s in splines]
+    jac = [np.empty((n, s.n_outputs, s.n_inputs)) for s in splines] if gradient else None
     for start in range(0, n, _CHUNK):
         sl = slice(start, min(start + _CHUNK, n))
-        terms = first._local_terms(points[sl], False)
-        for s, o in zip(splines, out):
-            o[sl] = s._contract(terms, False)[0]
-    return out
+        terms = first._local_terms(points[sl], gradient)
+        for i, s in enumerate(splines):
+            out[i][sl], g = s._contract(terms, gradient)
+            if gradient:
+                jac[i][sl] = g
+    return list(zip(out, jac)) if gradient else out
 
 # --------------------------------------------------------------------------- #
 # Validity ranges

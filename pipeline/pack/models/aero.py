@@ -329,6 +329,15 @@ class AeroModel:
         errors.ModelMissingError
             Non-zero twist without twist rates in the pack.
         """
+        awa, fl, tw, mask, params = self._sailed_inputs(awa_deg, flat, twist_deg, extrapolate)
+        wt = self._tunnel(awa)
+        out = self._depower(wt, params, fl, tw)
+        if with_std:
+            out.update(self._sailed_std(awa, wt, params, fl, tw))
+        return numerics.Evaluation(out, mask)
+
+    def _sailed_inputs(self, awa_deg, flat, twist_deg, extrapolate: bool):
+        """:meth:`sailed`'s inputs broadcast and checked: ``(awa, flat, twist, mask, params)``."""
         pts, shape = numerics.broadcast_inputs(("awa_deg", "flat", "twist_deg"), (awa_deg, flat, twist_deg))
         awa, fl, tw = (pts[:, i].reshape(shape) for i in range(3))
         mask = self.validity.check(pts[:, :1], extrapolate, self.name).reshape(shape)
@@ -344,8 +353,42 @@ class AeroModel:
                   "dvce_dtwist_per_deg": self.dvce_dtwist_per_deg if twisted else 0.0}
         if twisted:
             mask = mask | self._check_twist(awa, tw, extrapolate)
-        wt = self._tunnel(awa)
-        out = self._depower(wt, params, fl, tw)
-        if with_std:
-            out.update(self._sailed_std(awa, wt, params, fl, tw))
-        return numerics.Evaluation(out, mask)
+        return awa, fl, tw, mask, params
+
+    def sailed_gradient(self, awa_deg, flat, twist_deg, *, extrapolate: bool = False) -> dict:
+        """Analytic partial derivatives of :meth:`sailed`'s coefficients (eq. 9-13, 15-16).
+
+        Same inputs, validity handling and refusals as :meth:`sailed`.
+
+        Returns
+        -------
+        dict
+            ``{name: (d/d awa_deg, d/d flat, d/d twist_deg)}`` for ``cl, cd, cs,
+            ml, md, ms, vce``: per deg, per unit flat, per deg of twist, arrays
+            of the broadcast shape. The twist derivatives hold at zero twist too
+            (the pack's rates; 0 without them).
+        """
+        awa, fl, tw, _, _ = self._sailed_inputs(awa_deg, flat, twist_deg, extrapolate)  # sailed()'s refusals
+        shape = awa.shape
+        rcd, rvce = ((self.dcd_dtwist_per_deg, self.dvce_dtwist_per_deg) if self.has_twist_rates else (0.0, 0.0))
+        wt, slope = {"cs": np.full(shape, self.cs)}, {}
+        for names in self._curve_groups:   # values and slopes of a group of curves from one basis
+            for c, (v, g) in zip(names, numerics.evaluate_shared([self._curves[c] for c in names],
+                                                                 awa.reshape(-1, 1), gradient=True)):
+                wt[c], slope[c] = v[:, 0].reshape(shape), g[:, 0, 0].reshape(shape)
+        zero = np.zeros(shape)
+        # Eq. 11-13: every coefficient but cd scales with flat; cd keeps its profile part.
+        g = {k: (slope.get(k, zero) * fl, wt[k] + zero, zero) for k in ("cl", "cs", "ml", "md", "ms")}
+        ce, cl, dcl = self.ce, wt["cl"], slope["cl"]
+        g["cd"] = (slope["cd"] - 2.0 * ce * cl * dcl * (1.0 - fl ** 2), 2.0 * ce * cl ** 2 * fl, zero + rcd)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dvce = self._vce_scale * (slope["md"] * cl - wt["md"] * dcl) / cl ** 2
+        g["vce"] = (dvce, zero, zero + rvce)
+        # Eq. 15-16: md gains cl lever, ml loses cd lever, lever = S_G dvce/dtwist twist / sqrt(A_ref).
+        per_twist = self.geometric_span_m * rvce / np.sqrt(self.reference_area_m2)
+        lever = per_twist * tw
+        cd = wt["cd"] - ce * cl ** 2 * (1.0 - fl ** 2) + rcd * tw
+        g["md"] = tuple(a + lever * b for a, b in zip(g["md"], g["cl"][:2])) + (cl * fl * per_twist,)
+        g["ml"] = tuple(a - lever * b for a, b in zip(g["ml"], g["cd"][:2])) + (
+            -(g["cd"][2] * lever + cd * per_twist),)
+        return g

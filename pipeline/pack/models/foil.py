@@ -257,9 +257,18 @@ class FoilModel:
         """
         if quantity not in _KEYS:
             raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
+        return self.gradients(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate=extrapolate, only=(quantity,))[0]
+
+    def gradients(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False,
+                  only: tuple = _KEYS) -> tuple:
+        """:meth:`gradient` of every force area in ``only`` (all three by default), in that order; the
+        inputs checked and their powers formed once."""
         pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
-        t = self._terms[quantity]
         parts = self._parts(pts)
+        return tuple(self._gradient(q, pts, parts, shape, mask if extrapolate else None) for q in only)
+
+    def _gradient(self, quantity, pts, parts, shape, mask) -> ForceAreaGradient:
+        t = self._terms[quantity]
         b, ff, sp = self._area(quantity, parts)
         lw_p, pt_p = parts[0], parts[1]
         dlw, dpt = np.zeros_like(b), np.zeros_like(b)
@@ -271,6 +280,6 @@ class FoilModel:
         du = b * ff * sp * t.e / pts[:, 0]
         dfly = -b * t.f / self.fly_ref_mm * sp
         grads = [g.reshape(shape) for g in (du, dlw * ff * sp, dpt * ff * sp, dfly)]
-        if extrapolate:
+        if mask is not None:
             grads = [numerics.FlaggedArray(g, mask.reshape(shape)) for g in grads]
         return ForceAreaGradient(*grads)

@@ -122,7 +122,15 @@ class HullModel:
             return (q_dyn * self._drag_area(Q),), shape, mask
         q, J = self.spline.evaluate(inside, gradient=True)
         if beyond:
-            q = q + np.einsum("nk,nk->n", J[:, 0, :], xy - inside)[:, None]
+            delta = xy - inside
+            q = q + np.einsum("nk,nk->n", J[:, 0, :], delta)[:, None]
+            if gradient:
+                # The continuation's own slope: along an input inside the grid the tangent plane moves
+                # with the point, which adds the mixed partial times the other input's step beyond.
+                mixed = self.spline.mixed_partial(inside, 0, 1)[:, 0]
+                J = J.copy()
+                J[:, 0, 0] += np.where(delta[:, 0] == 0.0, mixed * delta[:, 1], 0.0)
+                J[:, 0, 1] += np.where(delta[:, 1] == 0.0, mixed * delta[:, 0], 0.0)
         if not gradient:
             return (q_dyn * self._drag_area(q[:, 0]),), shape, mask
         Q = self._drag_area(q[:, 0])
