@@ -15,17 +15,21 @@ from scipy.interpolate import RBFInterpolator
 from coefpack.pipeline.pack.models.surface_rbf import RBFPart
 
 
-@pytest.mark.parametrize("kernel, degree", [("cubic", 1), ("thin_plate_spline", 1), ("quintic", 2)])
-def test_chunked_rbf_equals_scipy(kernel, degree):
+@pytest.mark.parametrize("kernel, degree, epsilon", [
+    ("cubic", 1, 1.0), ("thin_plate_spline", 1, 1.0), ("quintic", 2, 1.0), ("linear", 0, 1.0),
+    ("multiquadric", 0, 3.0), ("inverse_multiquadric", 0, 3.0), ("inverse_quadratic", 0, 3.0), ("gaussian", 0, 3.0)])
+def test_chunked_rbf_equals_scipy(kernel, degree, epsilon):
+    """Every kernel: the squared distances from one matrix product (all but linear) and the differences."""
     rng = np.random.default_rng(3)
     U = rng.random((700, 4))
     Y = np.column_stack([np.sin(3 * U[:, 0]) * U[:, 1], U @ [1.0, -2.0, 0.5, 0.25], np.exp(-U[:, 2] * U[:, 3])])
-    fit = RBFInterpolator(U, Y, kernel=kernel, degree=degree)
-    doc = {"outputs": ["a", "b", "c"], "kernel": kernel, "epsilon": 1.0, "input_offset": [0.0] * 4,
+    fit = RBFInterpolator(U, Y, kernel=kernel, degree=degree, epsilon=epsilon)
+    doc = {"outputs": ["a", "b", "c"], "kernel": kernel, "epsilon": epsilon, "input_offset": [0.0] * 4,
            "input_scale": [1.0] * 4, "centers": U.tolist(), "weights": fit._coeffs[:700].tolist(),
            "tail_exponents": fit.powers.tolist(), "tail_shift": fit._shift.tolist(),
            "tail_scale": fit._scale.tolist(), "tail_coefficients": fit._coeffs[700:].tolist()}
     part = RBFPart(doc, 4)
+    assert (part._gram is None) == (kernel == "linear")
     P = np.vstack([U[:50], rng.random((1500, 4))])
     want = fit(P)
     scale = np.abs(want).max(axis=0)

@@ -58,7 +58,7 @@ from .models import Models
 from .modes import MODES  # noqa: F401  (re-exported: vpp/polar.py)
 from .records import KNOT_MPS, record  # noqa: F401  (KNOT_MPS re-exported)
 from .starts import WARM_SOBOL_STARTS, scaled, start_points  # noqa: F401  (re-exported)
-from .vectors import FOIL_KEYS, _margins, stacked_vectors  # noqa: F401  (stacked_vectors re-exported)
+from .vectors import FOIL_KEYS, margins, stacked_vectors  # noqa: F401  (stacked_vectors re-exported)
 
 def kts_to_mps(v_kts):
     """Knots to m/s."""
@@ -216,9 +216,9 @@ class Problem:
         ``label`` names the model validity bound, ``""`` for the regime (mode)
         constraints, which are not validity bounds.
         """
-        margins = _margins(self, out, x, *self.awa_range)
+        validity = margins(self, out, x, *self.awa_range)
         mode = MODES[self.cond.mode](out) if self.cond.mode else []
-        return list(zip(self.labels(), margins)) + mode
+        return list(zip(self.labels(), validity)) + mode
 
     def labels(self) -> list:
         """The labels of :meth:`inequalities`' validity bounds, in their order (formed once)."""

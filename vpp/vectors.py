@@ -1,7 +1,7 @@
 """The scaled objective, equality and inequality vectors of the VPP's nonlinear program.
 
 Split from :mod:`coefpack.vpp.solve` (which re-exports :func:`stacked_vectors`):
-the validity margins of every model input (:func:`_margins`) and the vectors of
+the validity margins of every model input (:func:`margins`) and the vectors of
 problems whose rows are stacked in one force-model call (vpp/lockstep.py).
 Every operation takes arrays or :class:`~coefpack.vpp.jets.Jet` s, so the
 exact Jacobians come out of the same lines.
@@ -17,8 +17,8 @@ from .modes import MODES
 FOIL_KEYS = ("board_lee", "board_wind", "rudder_lee", "rudder_wind")
 
 
-def _margins(problem, out, x, awa_lo, awa_hi) -> list:
-    """The validity margins of :meth:`Problem.inequalities` (no mode constraints); the AWA bounds may be
+def margins(problem, out, x, awa_lo, awa_hi) -> list:
+    """The validity margins of :meth:`coefpack.vpp.solve.Problem.inequalities` (no mode constraints); the AWA bounds may be
     one per row (:func:`stacked_vectors`)."""
     board, rudder = problem.models.daggerboard, problem.models.rudder
     g = [(out["awa_deg"] - awa_lo) / 10.0, (awa_hi - out["awa_deg"]) / 10.0]
@@ -45,7 +45,7 @@ def stacked_vectors(problems, counts, out, x) -> list:
     are stacked in ``out`` and ``x``: the shared margins formed once for all rows (vpp/lockstep.py)."""
     p0 = problems[0]
     awa = np.repeat(np.array([p.awa_range for p in problems], float), counts, axis=0)
-    common = J.stack(_margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
+    common = J.stack(margins(p0, out, x, awa[:, 0], awa[:, 1]), -1)
     eq = J.stack([out[k] / p0.mg for k in p0.residuals], -1)
     modes = {m: J.stack([g for _, g in MODES[m](out)], -1) for m in {p.cond.mode for p in problems} if m}
     res, start = [], 0

@@ -101,7 +101,10 @@ class _PolynomialPart:
             mono, dmono = monomials(u, self.exponents, gradient)
             values[sl] = mono @ self.coefficients
             if gradient:
-                jac[sl] = np.einsum("ntd,tm->nmd", dmono, self.coefficients) / self.scale
+                # one matrix product over every (point, input) row: einsum's loop was 5 times the values'
+                k = dmono.shape[0]
+                rows = np.ascontiguousarray(dmono.transpose(0, 2, 1)).reshape(k * d, -1) @ self.coefficients
+                jac[sl] = rows.reshape(k, d, m).transpose(0, 2, 1) / self.scale
         return values, jac
 
 

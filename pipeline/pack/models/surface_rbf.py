@@ -19,8 +19,9 @@ import numpy as np
 # points; the RBF part's own chunks are bounded by CACHE_FLOATS below.
 WORK_FLOATS = 1 << 21
 #: Floats of one (points, centres) array of an RBF chunk: 1 MiB, so that the distance passes stay in
-#: cache (measured on the 2,250-centre bench surface: 58-point chunks 2.5 times the speed of 233-point
-#: ones for values, 1.5 times for the Jacobian; docs/sweeps.md, "Evaluation speed").
+#: cache (measured on the 2,250-centre bench surface with the differences: 58-point chunks 2.5 times
+#: the speed of 233-point ones for values, 1.5 times for the Jacobian; with the squared distances of
+#: one product, chunks of 13 to 209 points are within 20 %: docs/sweeps.md, "Evaluation speed").
 CACHE_FLOATS = 1 << 17
 
 
@@ -46,6 +47,33 @@ _KERNELS = {
                              lambda r: -(r * r + 1.0) ** -1.5),
     "inverse_quadratic": (lambda r: 1.0 / (r * r + 1.0), lambda r: -2.0 / (r * r + 1.0) ** 2),
     "gaussian": (lambda r: np.exp(-r * r), lambda r: -2.0 * np.exp(-r * r)),
+}
+
+# --------------------------------------------------------------------------- #
+# The same kernels as functions of s = r**2 and its root r = sqrt(s) (formed once per chunk, and
+# only for the kernels that use it), for the distances from one matrix product:
+# |a - c|^2 = |a|^2 + |c|^2 - 2 a.c (RBFPart._squared_distances). Its rounding is
+# ~1e-16 (|a|^2 + |c|^2) in s, so s can be ~1e-16 where r = 0: harmless for every kernel smooth
+# in s at 0 (r**3 errs by 1e-24), not for linear's -r (1e-8), which keeps the differences.
+# --------------------------------------------------------------------------- #
+def _tps_phi(s, _):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(s > 0, 0.5 * s * np.log(s), 0.0)
+
+
+def _tps_g(s, _):
+    with np.errstate(divide="ignore"):
+        return np.where(s > 0, np.log(s) + 1.0, 0.0)
+
+
+_KERNELS_OF_SQUARES = {  # name: (phi(s, r), g(s, r), whether they use r)
+    "thin_plate_spline": (_tps_phi, _tps_g, False),
+    "cubic": (lambda s, r: s * r, lambda s, r: 3.0 * r, True),
+    "quintic": (lambda s, r: -(s * s) * r, lambda s, r: -5.0 * s * r, True),
+    "multiquadric": (lambda s, _: -np.sqrt(s + 1.0), lambda s, _: -1.0 / np.sqrt(s + 1.0), False),
+    "inverse_multiquadric": (lambda s, _: 1.0 / np.sqrt(s + 1.0), lambda s, _: -(s + 1.0) ** -1.5, False),
+    "inverse_quadratic": (lambda s, _: 1.0 / (s + 1.0), lambda s, _: -2.0 / (s + 1.0) ** 2, False),
+    "gaussian": (lambda s, _: np.exp(-s), lambda s, _: -2.0 * np.exp(-s), False),
 }
 
 
@@ -108,6 +136,13 @@ class RBFPart:
             self.centers.shape[0], -1)
         # Work arrays are (chunk, centres), a few of them at a time, sized to stay in cache.
         self.chunk = max(1, CACHE_FLOATS // self.centers.shape[0])
+        # Squared distances as one product [a, |a|^2, 1] @ [-2 c; 1; |c|^2]^T (a = eps u), instead of
+        # 3 d passes over the (chunk, centres) arrays: for the kernels smooth in r**2 at 0.
+        squares = _KERNELS_OF_SQUARES.get(self.kernel)
+        self.phi_s, self.g_s, self.root = squares if squares else (None, None, False)
+        c = self.centers_eps
+        self._gram = (np.vstack([-2.0 * c.T, np.ones((1, c.shape[0])), np.einsum("cd,cd->c", c, c)[None, :]])
+                      if squares else None)
 
     def _distances(self, u_eps: np.ndarray) -> np.ndarray:
         """``|eps u - eps c|`` for every point and centre, shape (points, centres).
@@ -123,6 +158,15 @@ class RBFPart:
             r2 += t
         return np.sqrt(r2, out=r2)
 
+    def _squared_distances(self, u_eps: np.ndarray) -> np.ndarray:
+        """``|eps u - eps c|^2`` from one matrix product (``_gram``), clipped at 0, (points, centres)."""
+        a = np.empty((u_eps.shape[0], u_eps.shape[1] + 2))
+        a[:, :-2] = u_eps
+        a[:, -2] = np.einsum("nd,nd->n", u_eps, u_eps)
+        a[:, -1] = 1.0
+        s = a @ self._gram
+        return np.maximum(s, 0.0, out=s)
+
     def evaluate(self, points: np.ndarray, gradient: bool):
         n, d = points.shape
         m = self.weights.shape[1]
@@ -132,13 +176,19 @@ class RBFPart:
             sl = slice(s, min(s + self.chunk, n))
             u = (points[sl] - self.offset) / self.scale
             u_eps = u * self.epsilon
-            r = self._distances(u_eps)
+            if self._gram is None:
+                r = self._distances(u_eps)
+                phi, g = self.phi(r), (lambda: self.g(r))
+            else:
+                sq = self._squared_distances(u_eps)
+                r = np.sqrt(sq) if self.root else None
+                phi, g = self.phi_s(sq, r), (lambda: self.g_s(sq, r))
             uh = (u - self.tail_shift) / self.tail_scale
             mono, dmono = monomials(uh, self.tail_exponents, gradient)
-            values[sl] = self.phi(r) @ self.weights + mono @ self.tail_coefficients
+            values[sl] = phi @ self.weights + mono @ self.tail_coefficients
             if gradient:
                 # d/du of the kernel sum, then chain rule through u = (x - offset) / scale.
-                gk = self.g(r)  # (chunk, centres)
+                gk = g()  # (chunk, centres)
                 gw = gk @ self.weights  # (chunk, m)
                 gcw = (gk @ self.centers_weights).reshape(-1, d, m)
                 du = self.epsilon * (u_eps[:, None, :] * gw[:, :, None] - gcw.transpose(0, 2, 1))
