@@ -21,7 +21,11 @@ validity range, ``True`` evaluates there):
 
 Each model has ``name`` (the pack model it stands for, e.g.
 ``"foil/rudder"``) and ``ranges``: input name -> ``(lower, upper)`` of its
-validity box, which the optimizer uses as bounds and constraints.
+validity box, which the optimizer uses as bounds and constraints. A model
+whose ``tangents`` attribute is true also takes :class:`~coefpack.vpp.jets.Jet`
+inputs and returns Jets (the adapters below: through the readers' analytic
+gradients), so that the solver's Jacobians can be exact (``[solver] jacobian =
+"analytic"``); models without it get forward differences.
 
 References
 ----------
@@ -91,8 +95,8 @@ class Models:
     @property
     def tangents(self) -> bool:
         """Whether every model gives analytic derivatives: takes :class:`~coefpack.vpp.jets.Jet`
-        inputs (its ``tangents`` attribute is true), so the equilibrium's Jacobians are exact
-        (:func:`coefpack.vpp.physics.evaluate` with ``tangents=True``)."""
+        inputs (its ``tangents`` attribute is true), so the equilibrium's Jacobians can be exact
+        (:func:`coefpack.vpp.physics.evaluate` of :func:`~coefpack.vpp.physics.seeded` states)."""
         return all(getattr(m, "tangents", False)
                    for m in (*self.sails.values(), self.daggerboard, self.rudder, self.hull))
 
@@ -315,7 +319,7 @@ class PackFoil:
     tangents = True
 
     def forces(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False):
-        """``(lift, drag, side)`` (:class:`FoilModel`); Jets for Jet inputs, through the reader's ``gradient``."""
+        """``(lift, drag, side)`` (:class:`FoilModel`); Jets for Jet inputs, through the reader's ``gradients``."""
         inputs = (u_mps, leeway_deg, pitch_deg, fly_mm)
         u, lw, pt, fly = (_flat(v) for v in np.broadcast_arrays(*(J.value(v) for v in inputs)))
         areas = [np.asarray(a, float).ravel() for a in self.foil.force_areas(u, lw, pt, fly, extrapolate=extrapolate)]

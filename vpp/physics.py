@@ -108,7 +108,7 @@ def rotations(side: int, heel_deg, leeway_deg):
     return J.matmul(hm, rx), hm
 
 
-def _matrix(entries) -> np.ndarray:
+def _matrix(entries):
     """``(n, 3, 3)`` rows from their non-zero entries ``{(i, j): (n,) array, Jet or number}``.
 
     Filled in place rather than stacked (eight np.stack calls cost more than the trigonometry
