@@ -355,43 +355,10 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     knots = spline_knots(x, DEGREE, n_segments or MAX_SEGMENTS)
     b = design_matrix(x, knots, DEGREE)
     pen = curvature_penalty(knots, DEGREE)
-    y_scale = max(float(np.max(np.abs(y))), 1e-12)
-
-    def diagnostics(w, c, inv):
-        fitted = b @ c
-        r = y - fitted
-        # Leverage: of the point's own weight when kept, of a new point when rejected.
-        h0 = leverages(b, inv)[1]
-        denom = np.where(w > 0, np.sqrt(np.clip(1.0 - w * h0, 0.05, None)), np.sqrt(1.0 + h0))
-        rs = r / denom
-        kept = w > 0
-        mad = float(np.median(np.abs(rs[kept] - np.median(rs[kept]))))
-        sigma = max(1.4826 * mad, 1e-9 * y_scale)
-        return fitted, r, rs / sigma, sigma
-
-    # 1) Huber IRLS to a robust fit.
-    w = np.ones_like(y)
-    it = 0
-    for it in range(1, 51):
-        crit, lam, c, inv, edf = reml_fit(b, y, w, pen)
-        _, _, z, _ = diagnostics(w, c, inv)
-        w_new = np.minimum(1.0, HUBER_C / np.maximum(np.abs(z), 1e-300))
-        if np.max(np.abs(w_new - w)) < 1e-4:
-            break
-        w = w_new
-    # 2) Rejection rule, then least squares on the points kept (re-checked until stable).
-    outlier = np.abs(z) > OUTLIER_Z
-    for _ in range(10):
-        w = np.where(outlier, 0.0, 1.0)
-        if np.count_nonzero(w) < MIN_ANGLES + 2:
-            raise errors.FitError(model, f"{name}: too few points left after outlier rejection")
-        crit, lam, c, inv, edf = reml_fit(b, y, w, pen)
-        fitted, r, z, sigma = diagnostics(w, c, inv)
-        new = np.abs(z) > OUTLIER_Z
-        if np.array_equal(new, outlier):
-            break
-        outlier = new | outlier  # monotone: a rejected point is not re-admitted, so this ends
-
+    diagnostics = _Diagnostics(b, y, max(float(np.max(np.abs(y))), 1e-12))
+    z, it = _huber_irls(b, y, pen, diagnostics)
+    w, outlier, (crit, lam, c, inv, edf), (fitted, r, z, sigma) = _reject_outliers(
+        b, y, pen, diagnostics, z, name=name, model=model)
     constrained = False
     if lower_bound is not None:
         grid = np.arange(lo, hi + 0.5 * GRID_STEP_DEG, GRID_STEP_DEG)
@@ -407,6 +374,56 @@ def smooth_coefficient(awa_deg, values, *, lower_bound: float | None = None,
     spline = numerics.TensorBSpline((knots,), (DEGREE,), c.reshape(-1, 1))
     return SmoothFit(spline, fitted, r, z, outlier, residual_std, sigma, float(lam), float(edf),
                      float(crit), it, constrained, lower_bound, residual_std ** 2 * inv, inv, x)
+
+
+class _Diagnostics:
+    """Fitted values, residuals, standardized residuals and robust scale of a weighted fit."""
+
+    def __init__(self, b, y, y_scale: float):
+        self.b, self.y, self.y_scale = b, y, y_scale
+
+    def __call__(self, w, c, inv):
+        fitted = self.b @ c
+        r = self.y - fitted
+        # Leverage: of the point's own weight when kept, of a new point when rejected.
+        h0 = leverages(self.b, inv)[1]
+        denom = np.where(w > 0, np.sqrt(np.clip(1.0 - w * h0, 0.05, None)), np.sqrt(1.0 + h0))
+        rs = r / denom
+        kept = w > 0
+        mad = float(np.median(np.abs(rs[kept] - np.median(rs[kept]))))
+        sigma = max(1.4826 * mad, 1e-9 * self.y_scale)
+        return fitted, r, rs / sigma, sigma
+
+
+def _huber_irls(b, y, pen, diagnostics):
+    """Huber IRLS to a robust fit: ``(standardized residuals, iterations)``."""
+    w = np.ones_like(y)
+    it = 0
+    for it in range(1, 51):
+        _, _, c, inv, _ = reml_fit(b, y, w, pen)
+        _, _, z, _ = diagnostics(w, c, inv)
+        w_new = np.minimum(1.0, HUBER_C / np.maximum(np.abs(z), 1e-300))
+        if np.max(np.abs(w_new - w)) < 1e-4:
+            break
+        w = w_new
+    return z, it
+
+
+def _reject_outliers(b, y, pen, diagnostics, z, *, name: str, model: str):
+    """The rejection rule, then least squares on the points kept, re-checked until stable:
+    ``(weights, outlier mask, reml_fit's result, diagnostics' result)``."""
+    outlier = np.abs(z) > OUTLIER_Z
+    for _ in range(10):
+        w = np.where(outlier, 0.0, 1.0)
+        if np.count_nonzero(w) < MIN_ANGLES + 2:
+            raise errors.FitError(model, f"{name}: too few points left after outlier rejection")
+        fit = reml_fit(b, y, w, pen)
+        diag = diagnostics(w, fit[2], fit[3])
+        new = np.abs(diag[2]) > OUTLIER_Z
+        if np.array_equal(new, outlier):
+            break
+        outlier = new | outlier  # monotone: a rejected point is not re-admitted, so this ends
+    return w, outlier, fit, diag
 
 
 def _constrained_solve(b, y, w, pen, lam, lower_bound, c0):

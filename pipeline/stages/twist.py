@@ -384,47 +384,56 @@ def fit_twist_rates(sailplan: Sailplan, boat: BoatConfig, config: SailplanConfig
             surfaces=tuple(s.name for s in sections.surfaces),
             cl_range=(float(cl_ref) - CL_SENSITIVITY, float(cl_ref) + CL_SENSITIVITY),
             dcd_dvce_dtwist_covariance=float(rates_cov[0, 1]))
-        qa = {
-            "model": MODEL,
-            "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
-                      "(0) to its head (twist deg less) about its luff; onset re-trimmed to cl_ref at each twist; "
-                      "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
-            "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
-                      "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
-                      "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
-                      "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
-                      "correlation": rates_correlation(rates_cov)},
-            "published_nacra17": dict(PUBLISHED_NACRA17),
-            "ratio_to_published": {
-                "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
-                "dvce_dtwist": rates.dvce_dtwist_per_deg / PUBLISHED_NACRA17["dvce_dtwist_per_deg"]},
-            "sail_set": sail_set,
-            "cl_range": list(rates.cl_range),
-            "cl_ref": float(cl_ref),
-            "cl_ref_reason": "fully powered upwind trim, where the crew depowers by twisting: the top of the "
-                             "wind-tunnel upwind lift curve, end of the linear range (seed 000 sec. 4.3, 10-25 deg "
-                             "AWA) to the lift peak; on A_ref, the normalization of the wind-tunnel coefficients "
-                             "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
-            "reference_area_m2": a_ref, "geometric_span_m": s_g,
-            "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
-            "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
-            "twist_range_deg": [float(grid[0]), float(grid[-1])],
-            "twisted_surfaces": [s.name for s in sections.surfaces],
-            "points": rows,
-            "fits": {"cd": cd_fit, "vce": vce_fit},
-            "cl_sensitivity": sensitivity,
-            "effective_span": span,
-            "loading": [loading(points[0]), loading(points[-1])],
-            "lattice": lattice_summary(points, sections),
-            "wake_clearance_deg": {
-                "at_range_start": wake_clearance_deg(points[0]), "at_range_end": wake_clearance_deg(points[-1]),
-                "meaning": "how many degrees the trimmed onset may close before a wake would run along another "
-                           "sail (the lattice then refuses the case); null: clear for 5 deg or one surface"},
-            "solves": {"twists": len(points), "factorizations": int(n_fact),
-                       "note": "one LU per lattice build; trims, the cl sensitivity and the slope-based span are "
-                               "right-hand sides on those factorizations"},
-            "conventions": "cdi = D_i / (q A_ref) in the Trefftz plane; vce = z_ce_m / S_G with z_ce_m the moment "
-                           "of the lift about the flow axis through the origin (z = 0, the water plane) over the "
-                           "lift; twist positive = less incidence at the head",
-        }
+        qa = _qa_document(rates, rates_cov, config=config, boat=boat, grid=grid, points=points, rows=rows,
+                          sections=sections, fits={"cd": cd_fit, "vce": vce_fit}, sensitivity=sensitivity,
+                          span=span, n_fact=n_fact)
         return rates, qa
+
+
+def _qa_document(rates: TwistRates, rates_cov, *, config: SailplanConfig, boat: BoatConfig, grid, points, rows,
+                 sections, fits: dict, sensitivity: dict, span: dict, n_fact: int) -> dict:
+    """The twist stage's JSON-able QA document (:func:`fit_twist_rates`)."""
+    s_g, a_ref = float(boat.geometric_span_m), float(boat.reference_area_m2)
+    return {
+        "model": MODEL,
+        "method": "vortex-lattice (coefpack.panel): every surface twisted linearly in incidence from its foot "
+                  "(0) to its head (twist deg less) about its luff; onset re-trimmed to cl_ref at each twist; "
+                  "least-squares lines of the Trefftz-plane cdi and of vce = z_ce / S_G over twist",
+        "rates": {"dcd_dtwist_per_deg": rates.dcd_dtwist_per_deg, "dcd_dtwist_stderr": rates.dcd_dtwist_stderr,
+                  "dvce_dtwist_per_deg": rates.dvce_dtwist_per_deg,
+                  "dvce_dtwist_stderr": rates.dvce_dtwist_stderr,
+                  "dcd_dvce_dtwist_covariance": rates.dcd_dvce_dtwist_covariance,
+                  "correlation": rates_correlation(rates_cov)},
+        "published_nacra17": dict(PUBLISHED_NACRA17),
+        "ratio_to_published": {
+            "dcd_dtwist": rates.dcd_dtwist_per_deg / PUBLISHED_NACRA17["dcd_dtwist_per_deg"],
+            "dvce_dtwist": rates.dvce_dtwist_per_deg / PUBLISHED_NACRA17["dvce_dtwist_per_deg"]},
+        "sail_set": rates.sail_set,
+        "cl_range": list(rates.cl_range),
+        "cl_ref": float(rates.cl_ref),
+        "cl_ref_reason": "fully powered upwind trim, where the crew depowers by twisting: the top of the "
+                         "wind-tunnel upwind lift curve, end of the linear range (seed 000 sec. 4.3, 10-25 deg "
+                         "AWA) to the lift peak; on A_ref, the normalization of the wind-tunnel coefficients "
+                         "the rates are added to. dvce/dtwist scales about as 1/cl_ref: see cl_sensitivity",
+        "reference_area_m2": a_ref, "geometric_span_m": s_g,
+        "mirror_z_m": None if config.mirror_z_m is None else float(config.mirror_z_m),
+        "onset": onset_summary(config.onset, points[0], boat.rho_air_kgm3),
+        "twist_range_deg": [float(grid[0]), float(grid[-1])],
+        "twisted_surfaces": [s.name for s in sections.surfaces],
+        "points": rows,
+        "fits": fits,
+        "cl_sensitivity": sensitivity,
+        "effective_span": span,
+        "loading": [loading(points[0]), loading(points[-1])],
+        "lattice": lattice_summary(points, sections),
+        "wake_clearance_deg": {
+            "at_range_start": wake_clearance_deg(points[0]), "at_range_end": wake_clearance_deg(points[-1]),
+            "meaning": "how many degrees the trimmed onset may close before a wake would run along another "
+                       "sail (the lattice then refuses the case); null: clear for 5 deg or one surface"},
+        "solves": {"twists": len(points), "factorizations": int(n_fact),
+                   "note": "one LU per lattice build; trims, the cl sensitivity and the slope-based span are "
+                           "right-hand sides on those factorizations"},
+        "conventions": "cdi = D_i / (q A_ref) in the Trefftz plane; vce = z_ce_m / S_G with z_ce_m the moment "
+                       "of the lift about the flow axis through the origin (z = 0, the water plane) over the "
+                       "lift; twist positive = less incidence at the head",
+    }
