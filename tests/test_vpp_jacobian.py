@@ -126,6 +126,9 @@ def test_the_foil_readers_gradients_at_once_are_each_gradient():
     for q, g in zip(("al_m2", "ad_m2", "as_m2"), together):
         for a, b in zip(g, foil.gradient(q, *pts.T)):
             np.testing.assert_array_equal(a, b)
+    for call in (lambda: foil.gradient("lift", *pts.T), lambda: foil.gradients(*pts.T, only=("al_m2", "lift"))):
+        with pytest.raises(KeyError, match="unknown force area 'lift'"):
+            call()
 
 
 def test_the_hull_margin_derivative_is_its_central_differences():

@@ -255,14 +255,15 @@ class FoilModel:
         Same inputs and validity handling as :meth:`force_areas`; the arrays
         are FlaggedArrays when ``extrapolate=True``.
         """
-        if quantity not in _KEYS:
-            raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
         return self.gradients(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate=extrapolate, only=(quantity,))[0]
 
     def gradients(self, u_mps, leeway_deg, pitch_deg, fly_mm, *, extrapolate: bool = False,
                   only: tuple = _KEYS) -> tuple:
         """:meth:`gradient` of every force area in ``only`` (all three by default), in that order; the
         inputs checked and their powers formed once."""
+        for quantity in only:
+            if quantity not in _KEYS:
+                raise KeyError(f"{self.model}: unknown force area {quantity!r}; one of {', '.join(_KEYS)}")
         pts, shape, mask = self._points(u_mps, leeway_deg, pitch_deg, fly_mm, extrapolate)
         parts = self._parts(pts)
         return tuple(self._gradient(q, pts, parts, shape, mask if extrapolate else None) for q in only)
