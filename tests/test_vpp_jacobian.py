@@ -164,11 +164,17 @@ def test_jets_differentiate_a_composite_of_every_operation():
         np.testing.assert_allclose(out.d[:, i], fd, rtol=1e-6, atol=1e-8)
 
 
-def test_a_polar_with_exact_jacobians_has_the_optima_of_forward_differences(release):
+def test_a_polar_with_exact_jacobians_has_the_optima_of_forward_differences(release, monkeypatch):
     boat, models = release
     conds = speed_conditions(boat, [7.0, 13.0], [45.0, 90.0, 140.0])
-    runs = {j: best_per_condition(run_conditions(models, boat.with_changes(solver_jacobian=j), conds, workers=1))
-            for j in ("differences", "analytic")}
+    seeded, calls = physics.seeded, []
+    monkeypatch.setattr(physics, "seeded", lambda x: calls.append(1) or seeded(x))
+    runs, seeded_calls = {}, {}
+    for j in ("differences", "analytic"):
+        calls.clear()
+        runs[j] = best_per_condition(run_conditions(models, boat.with_changes(solver_jacobian=j), conds, workers=1))
+        seeded_calls[j] = len(calls)
+    assert seeded_calls["differences"] == 0 < seeded_calls["analytic"]    # each polar took its own path
     exact, diff = runs["analytic"], runs["differences"]
     assert [(r["tws_kts"], r["twa_deg"], r["feasible"]) for r in exact] == [
         (r["tws_kts"], r["twa_deg"], r["feasible"]) for r in diff]

@@ -209,31 +209,30 @@ class TensorBSpline:
     def _local_terms(self, pts: np.ndarray, gradient: bool):
         """Flat coefficient index and weight of every local tensor term, ``(n, terms)`` each,
         and with ``gradient`` the weights of the derivative along each input."""
+        bases, derivs, flat_idx = self._local_factors(pts, gradient)
+        weight = _tensor_weights(bases)
+        dweights = [_tensor_weights([derivs[i] if i == j else bases[i] for i in range(len(bases))])
+                    for j in range(len(bases) if gradient else 0)]
+        return flat_idx, weight, dweights
+
+    def _local_factors(self, pts: np.ndarray, derivatives: bool):
+        """Per input the local basis and, with ``derivatives``, its derivative ``(n, k + 1)``; and the
+        flat coefficient index of every local tensor term ``(n, terms)``."""
         n = pts.shape[0]
-        d = self.n_inputs
         bases, derivs, index = [], [], []
-        for i in range(d):
+        for i in range(self.n_inputs):
             x, t, k = pts[:, i], self.knots[i], self.degrees[i]
             span = find_span(x, t, k)
             bases.append(local_basis(x, t, k, span))
-            if gradient:
+            if derivatives:
                 derivs.append(local_basis_derivative(x, t, k, span))
             index.append((span - k)[:, None] + self._offsets[i][None, :])
-        # The first input's terms as they are: 0 + i s and 1 * B are exact.
+        # The first input's terms as they are: 0 + i s is exact.
         strides = self._strides
         flat_idx = index[0] * strides[0]
-        weight = bases[0]
-        for i in range(1, d):
+        for i in range(1, self.n_inputs):
             flat_idx = (flat_idx[:, :, None] + index[i][:, None, :] * strides[i]).reshape(n, -1)
-            weight = (weight[:, :, None] * bases[i][:, None, :]).reshape(n, -1)
-        dweights = []
-        for j in range(d if gradient else 0):
-            w = derivs[0] if j == 0 else bases[0]
-            for i in range(1, d):
-                f = derivs[i] if i == j else bases[i]
-                w = (w[:, :, None] * f[:, None, :]).reshape(n, -1)
-            dweights.append(w)
-        return flat_idx, weight, dweights
+        return bases, derivs, flat_idx
 
     def _contract(self, terms, gradient: bool):
         flat_idx, weight, dweights = terms
@@ -251,16 +250,8 @@ class TensorBSpline:
         continuation beyond the knots needs in its gradient (pipeline/pack/models/hull.py)."""
         if i == j:
             raise ValueError("TensorBSpline.mixed_partial: i and j must differ (a pure second derivative)")
-        pts = np.atleast_2d(np.asarray(points, dtype=float))
-        n = pts.shape[0]
-        flat_idx, weight = np.zeros((n, 1), np.intp), np.ones((n, 1))
-        for a in range(self.n_inputs):
-            x, t, k = pts[:, a], self.knots[a], self.degrees[a]
-            span = find_span(x, t, k)
-            basis = (local_basis_derivative if a in (i, j) else local_basis)(x, t, k, span)
-            index = (span - k)[:, None] + self._offsets[a][None, :]
-            flat_idx = (flat_idx[:, :, None] + index[:, None, :] * self._strides[a]).reshape(n, -1)
-            weight = (weight[:, :, None] * basis[:, None, :]).reshape(n, -1)
+        bases, derivs, flat_idx = self._local_factors(np.atleast_2d(np.asarray(points, dtype=float)), True)
+        weight = _tensor_weights([derivs[a] if a in (i, j) else bases[a] for a in range(len(bases))])
         return np.einsum("nt,ntm->nm", weight, self._flat_coef[flat_idx])
 
     def same_basis(self, other: "TensorBSpline") -> bool:
@@ -281,6 +272,15 @@ class TensorBSpline:
     def from_dict(cls, doc: Mapping) -> "TensorBSpline":
         coef = np.asarray(doc["coefficients"], dtype=float).reshape(doc["coefficient_shape"])
         return cls(tuple(doc["knots"]), tuple(doc["degrees"]), coef)
+
+
+def _tensor_weights(factors) -> np.ndarray:
+    """Row-wise outer product of per-input factors ``(n, k_i + 1)``, flattened to ``(n, terms)`` in the
+    coefficients' order. The first input's factors as they are: 1 * B is exact."""
+    weight = factors[0]
+    for f in factors[1:]:
+        weight = (weight[:, :, None] * f[:, None, :]).reshape(weight.shape[0], -1)
+    return weight
 
 
 def evaluate_shared(splines: Sequence[TensorBSpline], points: np.ndarray, gradient: bool = False) -> list:
